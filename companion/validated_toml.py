@@ -1,0 +1,198 @@
+"""Reading TOML configuration with errors that name the field and the reason.
+
+Vehicle and scenario files are written by people; a typo must not become a silently
+ignored key or a stack trace. `Table` wraps one TOML table, hands out typed values and,
+on `finish()`, rejects keys nobody asked for (with a did-you-mean hint).
+
+Errors are `ConfigError("hex550.toml: body.mass_kg: must be > 0, got -1")`.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import tomllib
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+
+class ConfigError(ValueError):
+    """A configuration file is wrong; the message names file, field and reason."""
+
+
+_MISSING = object()
+
+
+def load_toml(path: Path) -> dict[str, Any]:
+    """Parse a TOML file, turning syntax errors into ConfigError naming the file."""
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+
+
+class Table:
+    """A TOML table being read. Every accessor records the key as known."""
+
+    def __init__(self, data: dict[str, Any], source: str, path: str = "") -> None:
+        if not isinstance(data, dict):
+            raise ConfigError(f"{source}: {path or '<top>'}: expected a table, got {type(data).__name__}")
+        self._data = data
+        self._source = source
+        self._path = path
+        self._seen: set[str] = set()
+
+    # -- error helpers -------------------------------------------------------------
+    def where(self, key: str) -> str:
+        return f"{self._path}.{key}" if self._path else key
+
+    def error(self, key: str, reason: str) -> ConfigError:
+        return ConfigError(f"{self._source}: {self.where(key)}: {reason}")
+
+    def has(self, key: str) -> bool:
+        return key in self._data
+
+    def _get(self, key: str, default: Any) -> Any:
+        self._seen.add(key)
+        if key in self._data:
+            return self._data[key]
+        if default is _MISSING:
+            raise self.error(key, "missing")
+        return default
+
+    # -- accessors -----------------------------------------------------------------
+    def table(self, key: str, optional: bool = False) -> "Table":
+        value = self._get(key, {} if optional else _MISSING)
+        if not isinstance(value, dict):
+            raise self.error(key, f"expected a table, got {_kind(value)}")
+        return Table(value, self._source, self.where(key))
+
+    def tables(self, key: str) -> list["Table"]:
+        """An array of tables (`[[key]]`), possibly empty."""
+        value = self._get(key, [])
+        if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
+            raise self.error(key, f"expected an array of tables ([[{key}]]), got {_kind(value)}")
+        return [Table(v, self._source, f"{self.where(key)}[{i}]") for i, v in enumerate(value)]
+
+    def number(
+        self,
+        key: str,
+        default: Any = _MISSING,
+        *,
+        positive: bool = False,
+        nonnegative: bool = False,
+        lo: float | None = None,
+        hi: float | None = None,
+    ) -> float:
+        value = self._get(key, default)
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.error(key, f"expected a number, got {_kind(value)}")
+        value = float(value)
+        self._check_number(key, value, positive, nonnegative, lo, hi)
+        return value
+
+    def integer(self, key: str, default: Any = _MISSING, *, lo: int | None = None, hi: int | None = None) -> int:
+        value = self._get(key, default)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.error(key, f"expected an integer, got {_kind(value)}")
+        if lo is not None and value < lo:
+            raise self.error(key, f"must be >= {lo}, got {value}")
+        if hi is not None and value > hi:
+            raise self.error(key, f"must be <= {hi}, got {value}")
+        return value
+
+    def boolean(self, key: str, default: Any = _MISSING) -> bool:
+        value = self._get(key, default)
+        if not isinstance(value, bool):
+            raise self.error(key, f"expected true or false, got {_kind(value)}")
+        return value
+
+    def string(self, key: str, default: Any = _MISSING, *, choices: Iterable[str] | None = None) -> str:
+        value = self._get(key, default)
+        if not isinstance(value, str):
+            raise self.error(key, f"expected a string, got {_kind(value)}")
+        if choices is not None:
+            options = list(choices)
+            if value not in options:
+                hint = difflib.get_close_matches(value, options, n=1)
+                extra = f" (did you mean '{hint[0]}'?)" if hint else ""
+                raise self.error(key, f"unknown value '{value}'{extra}; expected one of {', '.join(options)}")
+        return value
+
+    def vector(
+        self,
+        key: str,
+        length: int | None = None,
+        default: Any = _MISSING,
+        *,
+        positive: bool = False,
+        nonnegative: bool = False,
+        min_length: int = 1,
+    ) -> tuple[float, ...]:
+        value = self._get(key, default)
+        if not isinstance(value, (list, tuple)):
+            raise self.error(key, f"expected an array of numbers, got {_kind(value)}")
+        if length is not None and len(value) != length:
+            raise self.error(key, f"expected {length} numbers, got {len(value)}")
+        if len(value) < min_length:
+            raise self.error(key, f"expected at least {min_length} numbers, got {len(value)}")
+        out = []
+        for i, item in enumerate(value):
+            if isinstance(item, bool) or not isinstance(item, (int, float)):
+                raise self.error(key, f"element {i}: expected a number, got {_kind(item)}")
+            item = float(item)
+            self._check_number(f"{key}[{i}]", item, positive, nonnegative, None, None)
+            out.append(item)
+        return tuple(out)
+
+    def finish(self) -> None:
+        """Reject keys that no accessor asked for: a typo must not be ignored."""
+        unknown = [k for k in self._data if k not in self._seen]
+        if unknown:
+            key = unknown[0]
+            hint = difflib.get_close_matches(key, sorted(self._seen), n=1)
+            extra = f" (did you mean '{hint[0]}'?)" if hint else ""
+            raise self.error(key, f"unknown key{extra}")
+
+    def _check_number(self, key, value, positive, nonnegative, lo, hi) -> None:
+        if not math.isfinite(value):
+            raise self.error(key, f"must be finite, got {value}")
+        if positive and value <= 0:
+            raise self.error(key, f"must be > 0, got {value:g}")
+        if nonnegative and value < 0:
+            raise self.error(key, f"must be >= 0, got {value:g}")
+        if lo is not None and value < lo:
+            raise self.error(key, f"must be >= {lo:g}, got {value:g}")
+        if hi is not None and value > hi:
+            raise self.error(key, f"must be <= {hi:g}, got {value:g}")
+
+
+def _kind(value: Any) -> str:
+    if isinstance(value, bool):
+        return f"boolean {str(value).lower()}"
+    if isinstance(value, str):
+        return f"string '{value}'"
+    if isinstance(value, dict):
+        return "a table"
+    if isinstance(value, list):
+        return "an array"
+    return f"{type(value).__name__} {value!r}"
+
+
+def resolve_named_file(name_or_path: str, builtin_dir: Path, kind: str) -> Path:
+    """A shipped file by name (`hex550`) or any file by path (`./my.toml`)."""
+    candidate = Path(name_or_path)
+    if candidate.suffix == ".toml" or candidate.exists() or "/" in name_or_path:
+        if not candidate.exists():
+            raise ConfigError(f"{name_or_path}: no such {kind} file")
+        return candidate
+    builtin = builtin_dir / f"{name_or_path}.toml"
+    if builtin.exists():
+        return builtin
+    names: Sequence[str] = sorted(p.stem for p in builtin_dir.glob("*.toml"))
+    hint = difflib.get_close_matches(name_or_path, names, n=1)
+    extra = f" (did you mean '{hint[0]}'?)" if hint else ""
+    raise ConfigError(f"{name_or_path}: no such {kind}{extra}; shipped: {', '.join(names)}")
