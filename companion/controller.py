@@ -1,0 +1,310 @@
+"""One control tick: EHGO family -> feedback linearization -> allocation -> ESC map.
+
+This module only composes the pure pieces (`ehgo`, `dynamics`, `position_control`,
+`attitude_control`, `allocation`, `rotor`, `esc_model`, `esc_map`) into the per-tick
+computation of spec 5.2-5.5 and 7; it owns no maths of its own and does no I/O.
+
+The observers form a family of K models (K = 1 for the plain controller; K = n + 1 for
+failure detection, spec 7). Model k assumes failure mode `modes[k]` (0 nominal, j = rotor j
+produces no force): its known parts use `M F(i) f(w^)`. Every model runs its observer and
+translational law every tick (its rotational observer measures `eta - eta_r^(k)`, so it
+needs its own attitude reference); only the active model's attitude law and allocation
+produce the command. All models are updated with the input actually applied.
+
+Order within a tick k (measurement at t_k):
+ 1. translational observers corrected with the measured position;
+ 2. per model: acceleration command f_t, attitude reference eta_r and thrust u_fd, the
+    analytic reference rate eta_r'bar, then the rotational observer corrected with
+    `wrap(eta - eta_r)`;
+ 3. active model: torque, allocation, rotor speeds, PWM (rounded to whole microseconds, as
+    the ESC receives it) and the speed the ESC will settle at for that pulse;
+ 4. the companion's ESC model is advanced over the tick and every observer propagated with
+    the mean force over the tick (or, with the actuator model off, with the commanded
+    speeds as if the rotors followed instantly: Remark 2.1).
+
+Frames and units: positions m NED, angles rad (Z-Y-X Euler), forces N, torques N m FRD,
+rotor speeds rad/s, pulses us.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from companion import allocation, ehgo
+from companion.attitude_control import torque_command
+from companion.dynamics import rotational_known_part, translational_known_part
+from companion.esc_map import pwm_from_speed, speed_from_pwm
+from companion.esc_model import EscDiscretisation, advance, mean_force
+from companion.jit import kernel
+from companion.position_control import (
+    acceleration_command,
+    acceleration_command_rate,
+    attitude_reference,
+    attitude_reference_rate,
+    limit_tilt,
+)
+from companion.rotation import wrap_angle
+from companion.rotor import force_from_speed, speed_from_force
+from companion.vehicle import GRAVITY, Vehicle
+
+ALLOC_CLIP = 0
+ALLOC_WLS = 1
+
+
+class TickParams(NamedTuple):
+    """Everything a tick needs that does not change between ticks (numba-friendly)."""
+
+    mass: float
+    gravity: float
+    inertia: np.ndarray  # (3,)
+    beta1: float
+    beta2: float
+    gamma1: float
+    gamma2: float
+    max_tilt: float
+    Phi_t: np.ndarray
+    Gamma_t: np.ndarray
+    Lc_t: np.ndarray
+    Phi_r: np.ndarray
+    Gamma_r: np.ndarray
+    Lc_r: np.ndarray
+    sat_t: np.ndarray  # (rho_t,) bounds; entry 0 unused (position uses the tanh bound)
+    sat_r: np.ndarray  # (rho_r,)
+    position_bound: float
+    effectiveness: np.ndarray  # (K, 4, n): M F(mode_k)
+    pinv: np.ndarray  # (K, n, 4)
+    hessian: np.ndarray  # (K, n, n) WLS Hessians
+    f_min: np.ndarray  # (K, n)
+    f_max: np.ndarray  # (K, n)
+    alloc_method: np.ndarray  # (K,) ALLOC_CLIP / ALLOC_WLS
+    wls_weights: np.ndarray  # (4,)
+    wls_lambda: float
+    c_fwd: float
+    c_rev: float
+    esc_decay: float
+    esc_k1: float
+    esc_k2: float
+    map_fwd: np.ndarray
+    map_rev: np.ndarray
+    reversible: bool
+    pwm_min: float
+    pwm_max: float
+    actuator_model: bool  # feed the observers modelled speeds (True) or commands (False)
+    use_disturbance: bool  # disturbance estimates enter the control laws
+
+
+class TickState(NamedTuple):
+    """Everything a tick changes (arrays, updated in place)."""
+
+    Xt: np.ndarray  # (K, 3, rho_t) translational chains on position [p, p', sigma_rho, ...]
+    Xr: np.ndarray  # (K, 3, rho_r) rotational chains on xi1 = eta - eta_r [xi1, xi2, varsigma, ...]
+    w_model: np.ndarray  # (n,) modelled rotor speeds
+    f_alloc: np.ndarray  # (n,) last allocated forces (WLS warm start)
+    working: np.ndarray  # (n,) int64 WLS working set (warm start)
+
+
+class TickOutput(NamedTuple):
+    """What a tick produced (arrays, overwritten each tick)."""
+
+    eta_r: np.ndarray  # (K, 3) attitude reference per model
+    eta_r_dot: np.ndarray  # (K, 3)
+    thrust_ref: np.ndarray  # (K,) u_fd per model (N)
+    torque: np.ndarray  # (3,) commanded torque of the active model (N m)
+    forces: np.ndarray  # (n,) allocated forces (N)
+    w_cmd: np.ndarray  # (n,) speeds commanded by the allocation (rad/s)
+    pwm: np.ndarray  # (n,) pulses sent (us, whole numbers)
+    w_applied: np.ndarray  # (n,) speeds the ESC settles at for those pulses (rad/s)
+    info: np.ndarray  # (2,) [WLS iterations, 0]
+
+
+@kernel
+def _saturated_block(X: np.ndarray, bounds: np.ndarray, position_bound: float, use_position_bound: bool):
+    """Saturated copies of the first three states of a (3, rho) block (spec 5.3)."""
+    s0 = np.empty(3)
+    s1 = np.empty(3)
+    s2 = np.empty(3)
+    s3 = np.zeros(3)
+    for a in range(3):
+        if use_position_bound:
+            s0[a] = ehgo.position_bound(X[a, 0], position_bound)
+        else:
+            s0[a] = ehgo.saturate(X[a, 0], bounds[0])
+        s1[a] = ehgo.saturate(X[a, 1], bounds[1])
+        s2[a] = ehgo.saturate(X[a, 2], bounds[2])
+        if X.shape[1] > 3:
+            s3[a] = ehgo.saturate(X[a, 3], bounds[3])
+    return s0, s1, s2, s3
+
+
+@kernel
+def control_tick(
+    P: TickParams, S: TickState, O: TickOutput, active: int,
+    p_meas: np.ndarray, eta: np.ndarray, ref: np.ndarray, psi_r: float, psi_r_dot: float,
+) -> None:
+    K = S.Xt.shape[0]
+    n = S.w_model.shape[0]
+    f_now = force_from_speed(S.w_model, P.c_fwd, P.c_rev)
+    dist = 1.0 if P.use_disturbance else 0.0
+
+    # 1-2: every model's translational observer, law and rotational observer
+    for k in range(K):
+        ehgo.correct(S.Xt[k], p_meas, P.Lc_t)
+        rel = S.Xt[k].copy()
+        for a in range(3):
+            rel[a, 0] -= ref[0, a]
+            rel[a, 1] -= ref[1, a]
+        rho1, rho2, sig, sig_rate = _saturated_block(rel, P.sat_t, P.position_bound, True)
+        f_t = acceleration_command(rho1, rho2, dist * sig, ref[2], P.gamma1, P.gamma2, P.gravity)
+        f_t = limit_tilt(f_t, P.max_tilt, P.gravity)
+        att = attitude_reference(f_t, psi_r, P.mass)
+        thrust_now = 0.0
+        for j in range(n):
+            thrust_now += P.effectiveness[k, 0, j] * f_now[j]
+        acc_model = translational_known_part(thrust_now, P.mass, eta, P.gravity) + dist * sig
+        f_t_dot = acceleration_command_rate(rho2, acc_model, ref[2], ref[3], dist * sig_rate, P.gamma1, P.gamma2)
+        rates = attitude_reference_rate(f_t, f_t_dot, psi_r, psi_r_dot)
+        O.eta_r[k, 0] = att[0]
+        O.eta_r[k, 1] = att[1]
+        O.eta_r[k, 2] = psi_r
+        O.thrust_ref[k] = att[2]
+        O.eta_r_dot[k] = rates
+        xi_meas = np.empty(3)
+        for a in range(3):
+            xi_meas[a] = wrap_angle(eta[a] - O.eta_r[k, a])
+        ehgo.correct(S.Xr[k], xi_meas, P.Lc_r)
+
+    # 3: the active model's attitude law and allocation
+    xi1, xi2, vs, _ = _saturated_block(S.Xr[active], P.sat_r, 0.0, False)
+    tau = torque_command(xi1, xi2, dist * vs, eta, O.eta_r_dot[active], P.inertia, P.beta1, P.beta2)
+    O.torque[:] = tau
+    u = np.empty(4)
+    u[0] = O.thrust_ref[active]
+    u[1:] = tau
+    iterations = 0
+    if P.alloc_method[active] == ALLOC_WLS:
+        iterations = allocation.wls_allocate(
+            P.hessian[active], P.effectiveness[active], P.wls_weights, P.wls_lambda, u,
+            np.zeros(n), P.f_min[active], P.f_max[active], S.f_alloc, S.working, 50,
+        )
+        O.forces[:] = S.f_alloc
+    else:
+        O.forces[:] = allocation.clip_allocate(P.pinv[active], u, P.f_min[active], P.f_max[active])
+        S.f_alloc[:] = O.forces
+    O.info[0] = iterations
+    O.w_cmd[:] = speed_from_force(O.forces, P.c_fwd, P.c_rev)
+    pwm = np.round(pwm_from_speed(O.w_cmd, P.map_fwd, P.map_rev, P.reversible, P.pwm_min, P.pwm_max))
+    O.pwm[:] = pwm
+    O.w_applied[:] = speed_from_pwm(pwm, P.map_fwd, P.map_rev, P.reversible, P.pwm_min, P.pwm_max)
+
+    # 4: ESC model and observer propagation with the input the vehicle receives
+    if P.actuator_model:
+        f_bar = mean_force(S.w_model, O.w_applied, P.esc_k1, P.esc_k2, P.c_fwd, P.c_rev)
+    else:
+        f_bar = force_from_speed(O.w_applied, P.c_fwd, P.c_rev)
+    S.w_model[:] = advance(S.w_model, O.w_applied, P.esc_decay)
+    for k in range(K):
+        u_bar = np.zeros(4)
+        for i in range(4):
+            for j in range(n):
+                u_bar[i] += P.effectiveness[k, i, j] * f_bar[j]
+        phi_t = translational_known_part(u_bar[0], P.mass, eta, P.gravity)
+        eta2 = S.Xr[k, :, 1] + O.eta_r_dot[k]
+        phi_r = rotational_known_part(eta, eta2, u_bar[1:], P.inertia)
+        ehgo.propagate(S.Xt[k], phi_t, P.Phi_t, P.Gamma_t)
+        ehgo.propagate(S.Xr[k], phi_r, P.Phi_r, P.Gamma_r)
+
+
+@dataclass(frozen=True)
+class ControllerOptions:
+    """Choices a scenario or a user makes on top of the vehicle file."""
+
+    discretisation: ehgo.Discretisation = "exact"
+    actuator_model: bool = True  # Remark 2.1 switch
+    use_disturbance_estimates: bool = True
+    rate_hz: float | None = None  # default: the vehicle's control rate
+    modes: tuple[int, ...] = (0,)  # failure modes of the family; (0,) = single model
+    wls_weights: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 0.01)  # thrust, roll, pitch, yaw
+    wls_lambda: float = 1.0e4
+
+
+class FlightController:
+    """The pure controller with its state: arrays in, arrays out, no clock, no I/O.
+
+    `step()` runs one tick; the caller supplies the measurement, the reference sample
+    and (implicitly, by calling once a period) the clock.
+    """
+
+    def __init__(self, vehicle: Vehicle, options: ControllerOptions = ControllerOptions()) -> None:
+        self.vehicle = vehicle
+        self.options = options
+        rate = options.rate_hz or vehicle.control.rate_hz
+        self.period_s = 1.0 / rate
+        obs = vehicle.observer
+        self.trans_design = ehgo.design_chain(obs.alpha, obs.eps, self.period_s, 2, options.discretisation)
+        self.rot_design = ehgo.design_chain(obs.alpha, obs.eps, self.period_s, 2, options.discretisation)
+        rho = len(obs.alpha)
+        n = vehicle.n_rotors
+        modes = tuple(options.modes)
+        K = len(modes)
+        effectiveness = np.array([allocation.mode_effectiveness(vehicle.mixer, m) for m in modes])
+        pinv = np.array([allocation.mode_inverse(vehicle.mixer, m) for m in modes])
+        w_v = np.asarray(options.wls_weights, float)
+        hessian = np.array([allocation.wls_problem(B, w_v, options.wls_lambda) for B in effectiveness])
+        f_min = np.full((K, n), vehicle.min_force_n)
+        f_max = np.full((K, n), vehicle.max_force_n)
+        for k, m in enumerate(modes):
+            if m:
+                f_min[k, m - 1] = f_max[k, m - 1] = 0.0
+        esc = EscDiscretisation(self.period_s, vehicle.esc.time_constant_s)
+        sat_t = np.full(rho, 1e9)
+        sat_t[1] = obs.sat_velocity
+        sat_t[2:] = obs.sat_translational_disturbance
+        sat_r = np.full(rho, 1e9)
+        sat_r[0] = obs.sat_attitude_error
+        sat_r[1] = obs.sat_attitude_rate
+        sat_r[2:] = obs.sat_rotational_disturbance
+        c = vehicle.control
+        self.modes = modes
+        self.params = TickParams(
+            mass=vehicle.mass_kg, gravity=GRAVITY, inertia=vehicle.inertia.astype(float),
+            beta1=c.beta[0], beta2=c.beta[1], gamma1=c.gamma[0], gamma2=c.gamma[1], max_tilt=c.max_tilt_rad,
+            Phi_t=self.trans_design.Phi, Gamma_t=self.trans_design.Gamma, Lc_t=self.trans_design.Lc,
+            Phi_r=self.rot_design.Phi, Gamma_r=self.rot_design.Gamma, Lc_r=self.rot_design.Lc,
+            sat_t=sat_t, sat_r=sat_r, position_bound=obs.position_bound_m,
+            effectiveness=effectiveness, pinv=pinv, hessian=hessian, f_min=f_min, f_max=f_max,
+            alloc_method=np.zeros(K, dtype=np.int64), wls_weights=w_v, wls_lambda=options.wls_lambda,
+            c_fwd=vehicle.thrust_coeff_fwd, c_rev=max(vehicle.thrust_coeff_rev, 1e-12),
+            esc_decay=esc.decay, esc_k1=esc.k1, esc_k2=esc.k2,
+            map_fwd=vehicle.esc.map_fwd, map_rev=vehicle.esc.map_rev, reversible=vehicle.esc.reversible,
+            pwm_min=vehicle.esc.pwm_min_us, pwm_max=vehicle.esc.pwm_max_us,
+            actuator_model=options.actuator_model, use_disturbance=options.use_disturbance_estimates,
+        )
+        self.state = TickState(
+            Xt=np.zeros((K, 3, rho)), Xr=np.zeros((K, 3, rho)), w_model=np.zeros(n),
+            f_alloc=np.zeros(n), working=np.zeros(n, dtype=np.int64),
+        )
+        self.output = TickOutput(
+            eta_r=np.zeros((K, 3)), eta_r_dot=np.zeros((K, 3)), thrust_ref=np.zeros(K), torque=np.zeros(3),
+            forces=np.zeros(n), w_cmd=np.zeros(n), pwm=np.zeros(n), w_applied=np.zeros(n), info=np.zeros(2),
+        )
+        self.active = 0
+
+    def reset(self, position: np.ndarray, velocity: np.ndarray, rotor_speeds: np.ndarray) -> None:
+        """Start the observers at a known state (e.g. hover) and the ESC model at the speeds
+        the rotors actually have (spec 5.4: not at 0 when starting in flight)."""
+        S = self.state
+        S.Xt[:] = 0.0
+        S.Xt[:, :, 0] = position
+        S.Xt[:, :, 1] = velocity
+        S.Xr[:] = 0.0
+        S.w_model[:] = rotor_speeds
+        S.f_alloc[:] = force_from_speed(np.asarray(rotor_speeds, float), self.params.c_fwd, self.params.c_rev)
+        S.working[:] = 0
+
+    def step(self, position: np.ndarray, eta: np.ndarray, ref: np.ndarray, psi_r: float, psi_r_dot: float) -> TickOutput:
+        """One tick. `ref` is the (5, 3) reference sample; returns the (reused) output arrays."""
+        control_tick(self.params, self.state, self.output, self.active, position, eta, ref, psi_r, psi_r_dot)
+        return self.output

@@ -1,0 +1,133 @@
+"""Reference trajectories with analytic derivatives to 4th order (NED, m, s).
+
+Every trajectory answers `sample(t)` with a `(5, 3)` array `[p, p', p'', p''', p'''']` and a
+yaw reference with its rate. The controller needs p'' (feed-forward) and p''' (reference
+rates, spec 4); p'''' is there for smoothness checks and for the observer-based variants.
+
+- `Hold`: a fixed point.
+- `RestToRest`: 9th-order polynomial between two points, all derivatives to 4th order zero
+  at both ends: `p0 + (p1 - p0) h(s)`, `h = 126 s^5 - 420 s^6 + 540 s^7 - 315 s^8 + 70 s^9`.
+- `Circle`: horizontal circle, constant speed.
+- `FigureEight`: horizontal 1:2 Lissajous figure.
+- `Sequence`: segments back to back (a mission: take-off, pattern, landing); each segment
+  is sampled in its own time.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Protocol, Sequence as Seq
+
+import numpy as np
+
+# h(s) and its derivatives: coefficients of s^k, k = 0..9, for derivative orders 0..4
+_H = np.zeros((5, 10))
+_H[0, 5:] = [126.0, -420.0, 540.0, -315.0, 70.0]
+for _d in range(1, 5):
+    _H[_d, :-1] = _H[_d - 1, 1:] * np.arange(1, 10)
+
+
+class Trajectory(Protocol):
+    duration_s: float
+
+    def sample(self, t: float) -> tuple[np.ndarray, float, float]:
+        """`(derivs (5, 3), yaw (rad), yaw rate (rad/s))` at time t (s)."""
+
+
+@dataclass
+class Hold:
+    position: np.ndarray
+    yaw: float = 0.0
+    duration_s: float = math.inf
+
+    def sample(self, t: float) -> tuple[np.ndarray, float, float]:
+        out = np.zeros((5, 3))
+        out[0] = self.position
+        return out, self.yaw, 0.0
+
+
+@dataclass
+class RestToRest:
+    start: np.ndarray
+    end: np.ndarray
+    duration_s: float
+    yaw_start: float = 0.0
+    yaw_end: float = 0.0
+
+    def sample(self, t: float) -> tuple[np.ndarray, float, float]:
+        s = min(max(t / self.duration_s, 0.0), 1.0)
+        powers = s ** np.arange(10)
+        h = _H @ powers  # h, h', ..., h'''' with respect to s
+        if t <= 0.0 or t >= self.duration_s:
+            h[1:] = 0.0
+        scale = self.duration_s ** -np.arange(5.0)
+        delta = np.asarray(self.end) - np.asarray(self.start)
+        out = np.outer(h * scale, delta)
+        out[0] += self.start
+        dyaw = self.yaw_end - self.yaw_start
+        return out, self.yaw_start + dyaw * h[0], dyaw * h[1] * scale[1]
+
+
+@dataclass
+class Circle:
+    centre: np.ndarray
+    radius_m: float
+    period_s: float
+    phase_rad: float = 0.0
+    duration_s: float = math.inf
+    yaw: float = 0.0
+
+    def sample(self, t: float) -> tuple[np.ndarray, float, float]:
+        w = 2.0 * math.pi / self.period_s
+        a = w * t + self.phase_rad
+        out = np.zeros((5, 3))
+        for k in range(5):
+            # d^k/dt^k [cos a, sin a] = w^k [cos(a + k pi/2), sin(a + k pi/2)]
+            out[k, 0] = self.radius_m * w ** k * math.cos(a + k * math.pi / 2)
+            out[k, 1] = self.radius_m * w ** k * math.sin(a + k * math.pi / 2)
+        out[0] += self.centre
+        return out, self.yaw, 0.0
+
+
+@dataclass
+class FigureEight:
+    centre: np.ndarray
+    size_m: tuple[float, float]  # half-extent along north and east
+    period_s: float
+    duration_s: float = math.inf
+    yaw: float = 0.0
+
+    def sample(self, t: float) -> tuple[np.ndarray, float, float]:
+        w = 2.0 * math.pi / self.period_s
+        out = np.zeros((5, 3))
+        for k in range(5):
+            out[k, 0] = self.size_m[0] * w ** k * math.sin(w * t + k * math.pi / 2)
+            out[k, 1] = self.size_m[1] * (2 * w) ** k * math.sin(2 * w * t + k * math.pi / 2) / 2.0
+        out[0] += self.centre
+        return out, self.yaw, 0.0
+
+
+@dataclass
+class Sequence:
+    """Segments flown one after another; the last one is held after its end."""
+
+    segments: Seq[Trajectory]
+    starts: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        durations = [s.duration_s for s in self.segments]
+        if any(math.isinf(d) for d in durations[:-1]):
+            raise ValueError("only the last segment of a sequence may be open-ended")
+        self.starts = np.concatenate(([0.0], np.cumsum(durations[:-1])))
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.starts[-1] + self.segments[-1].duration_s)
+
+    def segment_at(self, t: float) -> int:
+        return max(0, int(np.searchsorted(self.starts, t, side="right")) - 1)
+
+    def sample(self, t: float) -> tuple[np.ndarray, float, float]:
+        i = self.segment_at(t)
+        return self.segments[i].sample(t - self.starts[i])

@@ -1,0 +1,148 @@
+"""The simulated vehicle as the rest of the SITL sees it: a plant built from a vehicle
+file and a scenario (mismatch, disturbances, failures, reversal model), stepped with the
+pulses the flight controller outputs.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from companion.rotation import euler_from_quat, quat_from_euler, tilt_angle
+from companion.scenario import Scenario
+from companion.vehicle import GRAVITY, Vehicle
+from sitl import plant
+
+STALL_SPEED_FRACTION = 0.08  # a braking motor has stopped below 8 % of hover speed
+
+
+class SimulatedVehicle:
+    def __init__(self, vehicle: Vehicle, scenario: Scenario) -> None:
+        mm = scenario.mismatch
+        self.vehicle = vehicle
+        self.scenario = scenario
+        tau_m = vehicle.esc.time_constant_s * mm.esc_time_constant
+        w_hover = vehicle.hover_speed_rad_s
+        w_stop = STALL_SPEED_FRACTION * w_hover
+        rot, tr = scenario.rotation_disturbance, scenario.translation_disturbance
+        self.params = plant.PlantParams(
+            mass=vehicle.mass_kg * mm.mass,
+            inertia=vehicle.inertia * mm.inertia,
+            gravity=GRAVITY,
+            mixer=vehicle.mixer.copy(),
+            c_fwd=vehicle.thrust_coeff_fwd * mm.thrust_coeff,
+            c_rev=max(vehicle.thrust_coeff_rev, 1e-12) * mm.thrust_coeff,
+            tau_m=tau_m,
+            map_fwd=vehicle.esc.map_fwd.copy(),
+            map_rev=vehicle.esc.map_rev.copy(),
+            reversible=vehicle.esc.reversible,
+            pwm_min=vehicle.esc.pwm_min_us,
+            pwm_max=vehicle.esc.pwm_max_us,
+            ideal_reversal=scenario.ideal_reversal,
+            w_stop=w_stop,
+            dwell_s=plant.dwell_from_reversal_time(vehicle.esc.reversal_time_s, tau_m, w_hover, w_stop),
+            has_ground=scenario.ground,
+            ground_z=0.0,
+            rot_amp=rot.amplitude, rot_freq=rot.frequency, rot_phase=rot.phase, rot_const=rot.constant,
+            rot_dist_in_body=rot.frame == "body",
+            tr_amp=tr.amplitude, tr_freq=tr.frequency, tr_phase=tr.phase, tr_const=tr.constant,
+        )
+        n = vehicle.n_rotors
+        self.state = plant.PlantState(
+            x=np.zeros(13), w=np.zeros(n), phase=np.zeros(n, dtype=np.int64), timer=np.zeros(n),
+            health=np.ones(n), info=np.zeros(4),
+        )
+        self.step_s = 1.0 / scenario.plant_rate_hz
+        self._pending_failures = sorted(scenario.failures, key=lambda f: f.time_s)
+        for f in self._pending_failures:
+            if f.rotor > n:
+                raise ValueError(f"{scenario.source}: failure.rotor {f.rotor} but {vehicle.name} has {n} rotors")
+        self.failed_rotor = 0
+
+    # -- set-up -------------------------------------------------------------------
+    def reset_hover(self, position: np.ndarray, velocity: np.ndarray | None = None, yaw: float = 0.0) -> np.ndarray:
+        """Place the vehicle in trimmed hover (plant's own mass and thrust coefficient);
+        returns the rotor speeds it has."""
+        S = self.state
+        S.x[:] = 0.0
+        S.x[0:3] = position
+        if velocity is not None:
+            S.x[3:6] = velocity
+        S.x[6:10] = quat_from_euler(0.0, 0.0, yaw)
+        w = math.sqrt(self.params.mass * GRAVITY / self.vehicle.n_rotors / self.params.c_fwd)
+        S.w[:] = w
+        S.phase[:] = plant.RUN
+        S.info[:] = 0.0
+        return S.w.copy()
+
+    def reset_landed(self, position: np.ndarray, yaw: float = 0.0) -> None:
+        S = self.state
+        S.x[:] = 0.0
+        S.x[0:3] = position
+        S.x[6:10] = quat_from_euler(0.0, 0.0, yaw)
+        S.w[:] = 0.0
+        S.phase[:] = plant.RUN
+        S.info[:] = 0.0
+        S.info[1] = 1.0
+
+    # -- stepping -----------------------------------------------------------------
+    def advance(self, pwm: np.ndarray, duration_s: float) -> None:
+        """Hold `pwm` for `duration_s`, applying scheduled failures at their plant step."""
+        t_end = self.time + duration_s
+        while self._pending_failures and self._pending_failures[0].time_s < t_end - 1e-12:
+            f = self._pending_failures.pop(0)
+            if f.time_s > self.time:
+                plant.advance(self.params, self.state, pwm, f.time_s - self.time, self.step_s)
+            self.fail_rotor(f.rotor)
+        plant.advance(self.params, self.state, pwm, t_end - self.time, self.step_s)
+
+    def fail_rotor(self, rotor: int) -> None:
+        self.state.health[rotor - 1] = 0.0
+        if not self.failed_rotor:
+            self.failed_rotor = rotor
+
+    # -- truth ----------------------------------------------------------------------
+    @property
+    def time(self) -> float:
+        return float(self.state.info[0])
+
+    @property
+    def position(self) -> np.ndarray:
+        return self.state.x[0:3]
+
+    @property
+    def velocity(self) -> np.ndarray:
+        return self.state.x[3:6]
+
+    @property
+    def quaternion(self) -> np.ndarray:
+        return self.state.x[6:10]
+
+    @property
+    def euler(self) -> np.ndarray:
+        return euler_from_quat(self.state.x[6:10])
+
+    @property
+    def body_rates(self) -> np.ndarray:
+        return self.state.x[10:13]
+
+    @property
+    def rotor_speeds(self) -> np.ndarray:
+        return self.state.w
+
+    @property
+    def tilt_rad(self) -> float:
+        return float(tilt_angle(self.state.x[6:10]))
+
+    @property
+    def landed(self) -> bool:
+        return bool(self.state.info[1])
+
+    @property
+    def touchdown_speed(self) -> float:
+        return float(self.state.info[2])
+
+    def true_disturbances(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """(rotational, translational) disturbance the plant applies at t."""
+        return self.scenario.rotation_disturbance(t), self.scenario.translation_disturbance(t)
