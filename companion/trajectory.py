@@ -15,17 +15,34 @@ rates, spec 4); p'''' is there for smoothness checks and for the observer-based 
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass, field
 from typing import Protocol, Sequence as Seq
 
 import numpy as np
 
+from companion.jit import kernel
+
 # h(s) and its derivatives: coefficients of s^k, k = 0..9, for derivative orders 0..4
 _H = np.zeros((5, 10))
 _H[0, 5:] = [126.0, -420.0, 540.0, -315.0, 70.0]
 for _d in range(1, 5):
     _H[_d, :-1] = _H[_d - 1, 1:] * np.arange(1, 10)
+
+
+@kernel
+def _rest_to_rest(t: float, duration: float, H: np.ndarray) -> np.ndarray:
+    """h(s(t)) and its first four time derivatives, s = t / duration clamped to [0, 1]."""
+    s = min(max(t / duration, 0.0), 1.0)
+    inside = 0.0 < t < duration
+    out = np.empty(5)
+    for d in range(5):
+        acc = 0.0
+        for k in range(9, -1, -1):  # Horner
+            acc = acc * s + H[d, k]
+        out[d] = acc / duration ** d if (d == 0 or inside) else 0.0
+    return out
 
 
 class Trajectory(Protocol):
@@ -56,17 +73,11 @@ class RestToRest:
     yaw_end: float = 0.0
 
     def sample(self, t: float) -> tuple[np.ndarray, float, float]:
-        s = min(max(t / self.duration_s, 0.0), 1.0)
-        powers = s ** np.arange(10)
-        h = _H @ powers  # h, h', ..., h'''' with respect to s
-        if t <= 0.0 or t >= self.duration_s:
-            h[1:] = 0.0
-        scale = self.duration_s ** -np.arange(5.0)
-        delta = np.asarray(self.end) - np.asarray(self.start)
-        out = np.outer(h * scale, delta)
+        h = _rest_to_rest(t, self.duration_s, _H)
+        out = np.outer(h, np.asarray(self.end) - np.asarray(self.start))
         out[0] += self.start
         dyaw = self.yaw_end - self.yaw_start
-        return out, self.yaw_start + dyaw * h[0], dyaw * h[1] * scale[1]
+        return out, self.yaw_start + dyaw * h[0], dyaw * h[1]
 
 
 @dataclass
@@ -120,13 +131,14 @@ class Sequence:
         if any(math.isinf(d) for d in durations[:-1]):
             raise ValueError("only the last segment of a sequence may be open-ended")
         self.starts = np.concatenate(([0.0], np.cumsum(durations[:-1])))
+        self._starts = [float(x) for x in self.starts]
 
     @property
     def duration_s(self) -> float:
         return float(self.starts[-1] + self.segments[-1].duration_s)
 
     def segment_at(self, t: float) -> int:
-        return max(0, int(np.searchsorted(self.starts, t, side="right")) - 1)
+        return max(0, bisect.bisect_right(self._starts, t) - 1)
 
     def sample(self, t: float) -> tuple[np.ndarray, float, float]:
         i = self.segment_at(t)

@@ -35,8 +35,7 @@ import numpy as np
 
 from companion.esc_map import speed_from_pwm
 from companion.jit import kernel
-from companion.rotation import body_rate_matrix, cross, euler_from_quat, matvec3, quat_from_euler, quat_multiply
-from companion.rotor import force_from_speed
+from companion.rotation import euler_from_quat, quat_from_euler
 
 RUN, BRAKE, DWELL = 0, 1, 2
 
@@ -98,38 +97,66 @@ def disturbance(t: float, amp: np.ndarray, freq: np.ndarray, phase: np.ndarray, 
 
 
 @kernel
-def _derivative(P: PlantParams, t: float, x: np.ndarray, w: np.ndarray, target: np.ndarray,
-                frozen: np.ndarray, health: np.ndarray) -> np.ndarray:
-    n = w.shape[0]
-    dx = np.empty(13 + n)
-    f = force_from_speed(w, P.c_fwd, P.c_rev) * health
-    u = np.zeros(4)
-    for i in range(4):
-        for j in range(n):
-            u[i] += P.mixer[i, j] * f[j]
-    q = x[6:10]
-    # third column of R(q): the body z axis in NED
-    r3x = 2.0 * (q[1] * q[3] + q[0] * q[2])
-    r3y = 2.0 * (q[2] * q[3] - q[0] * q[1])
-    r3z = 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])
-    sr = disturbance(t, P.tr_amp, P.tr_freq, P.tr_phase, P.tr_const)
-    dx[0:3] = x[3:6]
-    dx[3] = -u[0] / P.mass * r3x + sr[0]
-    dx[4] = -u[0] / P.mass * r3y + sr[1]
-    dx[5] = -u[0] / P.mass * r3z + P.gravity + sr[2]
-    omega = x[10:13]
-    qw = np.empty(4)
-    qw[0] = 0.0
-    qw[1:] = omega
-    dx[6:10] = 0.5 * quat_multiply(q, qw)
-    sx = disturbance(t, P.rot_amp, P.rot_freq, P.rot_phase, P.rot_const)
-    if not P.rot_dist_in_body:
-        eta = euler_from_quat(q)
-        sx = matvec3(body_rate_matrix(eta[0], eta[1]), sx)
-    dx[10:13] = (u[1:] - cross(omega, P.inertia * omega)) / P.inertia + sx
+def _derivative(P: PlantParams, t: float, y: np.ndarray, target: np.ndarray, frozen: np.ndarray,
+                health: np.ndarray, dy: np.ndarray) -> None:
+    """dy = f(t, y) for y = [p, v, q, Omega, w] (written out in scalars: this is the
+    innermost loop of every simulation)."""
+    n = target.shape[0]
+    thrust = 0.0
+    tx = 0.0
+    ty = 0.0
+    tz = 0.0
     for j in range(n):
-        dx[13 + j] = 0.0 if frozen[j] else (target[j] - w[j]) / P.tau_m
-    return dx
+        w = y[13 + j]
+        f = (P.c_fwd * w * w if w >= 0.0 else -P.c_rev * w * w) * health[j]
+        thrust += P.mixer[0, j] * f
+        tx += P.mixer[1, j] * f
+        ty += P.mixer[2, j] * f
+        tz += P.mixer[3, j] * f
+        dy[13 + j] = 0.0 if frozen[j] else (target[j] - w) / P.tau_m
+    qw, qx, qy, qz = y[6], y[7], y[8], y[9]
+    # third column of R(q): the body z axis in NED
+    r3x = 2.0 * (qx * qz + qw * qy)
+    r3y = 2.0 * (qy * qz - qw * qx)
+    r3z = 1.0 - 2.0 * (qx * qx + qy * qy)
+    sr0, sr1, sr2 = P.tr_const[0], P.tr_const[1], P.tr_const[2]
+    for k in range(P.tr_amp.shape[0]):
+        sr0 += P.tr_amp[k, 0] * math.sin(P.tr_freq[k, 0] * t + P.tr_phase[k, 0])
+        sr1 += P.tr_amp[k, 1] * math.sin(P.tr_freq[k, 1] * t + P.tr_phase[k, 1])
+        sr2 += P.tr_amp[k, 2] * math.sin(P.tr_freq[k, 2] * t + P.tr_phase[k, 2])
+    a = -thrust / P.mass
+    dy[0] = y[3]
+    dy[1] = y[4]
+    dy[2] = y[5]
+    dy[3] = a * r3x + sr0
+    dy[4] = a * r3y + sr1
+    dy[5] = a * r3z + P.gravity + sr2
+    ox, oy, oz = y[10], y[11], y[12]
+    dy[6] = 0.5 * (-qx * ox - qy * oy - qz * oz)
+    dy[7] = 0.5 * (qw * ox + qy * oz - qz * oy)
+    dy[8] = 0.5 * (qw * oy - qx * oz + qz * ox)
+    dy[9] = 0.5 * (qw * oz + qx * oy - qy * ox)
+    sx0, sx1, sx2 = P.rot_const[0], P.rot_const[1], P.rot_const[2]
+    for k in range(P.rot_amp.shape[0]):
+        sx0 += P.rot_amp[k, 0] * math.sin(P.rot_freq[k, 0] * t + P.rot_phase[k, 0])
+        sx1 += P.rot_amp[k, 1] * math.sin(P.rot_freq[k, 1] * t + P.rot_phase[k, 1])
+        sx2 += P.rot_amp[k, 2] * math.sin(P.rot_freq[k, 2] * t + P.rot_phase[k, 2])
+    if not P.rot_dist_in_body:
+        # Euler-rate disturbance -> body angular acceleration: W(eta) sigma_xi
+        sphi = 2.0 * (qw * qx + qy * qz)
+        cphi_cth = 1.0 - 2.0 * (qx * qx + qy * qy)
+        sth = min(1.0, max(-1.0, 2.0 * (qw * qy - qz * qx)))
+        phi = math.atan2(sphi, cphi_cth)
+        cf, sf = math.cos(phi), math.sin(phi)
+        cth = math.sqrt(1.0 - sth * sth)
+        b0 = sx0 - sth * sx2
+        b1 = cf * sx1 + sf * cth * sx2
+        b2 = -sf * sx1 + cf * cth * sx2
+        sx0, sx1, sx2 = b0, b1, b2
+    jx, jy, jz = P.inertia[0], P.inertia[1], P.inertia[2]
+    dy[10] = (tx - (oy * jz * oz - oz * jy * oy)) / jx + sx0
+    dy[11] = (ty - (oz * jx * ox - ox * jz * oz)) / jy + sx1
+    dy[12] = (tz - (ox * jy * oy - oy * jx * ox)) / jz + sx2
 
 
 @kernel
@@ -169,21 +196,31 @@ def advance(P: PlantParams, S: PlantState, pwm: np.ndarray, duration: float, h: 
     target = np.empty(n)
     frozen = np.empty(n, dtype=np.bool_)
     y = np.empty(13 + n)
+    k1 = np.empty(13 + n)
+    k2 = np.empty(13 + n)
+    k3 = np.empty(13 + n)
+    k4 = np.empty(13 + n)
+    yt = np.empty(13 + n)
     for _ in range(steps):
         t = S.info[0]
         _esc_targets(P, S, w_cmd, h, target, frozen)
         y[:13] = S.x
         y[13:] = S.w
-        k1 = _derivative(P, t, y[:13], y[13:], target, frozen, S.health)
-        y2 = y + 0.5 * h * k1
-        k2 = _derivative(P, t + 0.5 * h, y2[:13], y2[13:], target, frozen, S.health)
-        y3 = y + 0.5 * h * k2
-        k3 = _derivative(P, t + 0.5 * h, y3[:13], y3[13:], target, frozen, S.health)
-        y4 = y + h * k3
-        k4 = _derivative(P, t + h, y4[:13], y4[13:], target, frozen, S.health)
-        y += (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        q = y[6:10]
-        y[6:10] = q / math.sqrt(q[0] ** 2 + q[1] ** 2 + q[2] ** 2 + q[3] ** 2)
+        _derivative(P, t, y, target, frozen, S.health, k1)
+        for i in range(y.shape[0]):
+            yt[i] = y[i] + 0.5 * h * k1[i]
+        _derivative(P, t + 0.5 * h, yt, target, frozen, S.health, k2)
+        for i in range(y.shape[0]):
+            yt[i] = y[i] + 0.5 * h * k2[i]
+        _derivative(P, t + 0.5 * h, yt, target, frozen, S.health, k3)
+        for i in range(y.shape[0]):
+            yt[i] = y[i] + h * k3[i]
+        _derivative(P, t + h, yt, target, frozen, S.health, k4)
+        for i in range(y.shape[0]):
+            y[i] += (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        norm = math.sqrt(y[6] ** 2 + y[7] ** 2 + y[8] ** 2 + y[9] ** 2)
+        for i in range(6, 10):
+            y[i] /= norm
         S.x[:] = y[:13]
         S.w[:] = y[13:]
         S.info[0] = t + h
