@@ -243,9 +243,10 @@ class FlightController:
         rate = options.rate_hz or vehicle.control.rate_hz
         self.period_s = 1.0 / rate
         obs = vehicle.observer
-        self.trans_design = ehgo.design_chain(obs.alpha, obs.eps, self.period_s, 2, options.discretisation)
-        self.rot_design = ehgo.design_chain(obs.alpha, obs.eps, self.period_s, 2, options.discretisation)
-        rho = len(obs.alpha)
+        tr, rt = obs.translation, obs.rotation
+        self.trans_design = ehgo.design_chain(tr.alpha, tr.eps, self.period_s, 2, options.discretisation)
+        self.rot_design = ehgo.design_chain(rt.alpha, rt.eps, self.period_s, 2, options.discretisation)
+        rho_t, rho_r = len(tr.alpha), len(rt.alpha)
         n = vehicle.n_rotors
         modes = tuple(options.modes)
         K = len(modes)
@@ -259,10 +260,10 @@ class FlightController:
             if m:
                 f_min[k, m - 1] = f_max[k, m - 1] = 0.0
         esc = EscDiscretisation(self.period_s, vehicle.esc.time_constant_s)
-        sat_t = np.full(rho, 1e9)
+        sat_t = np.full(rho_t, 1e9)
         sat_t[1] = obs.sat_velocity
         sat_t[2:] = obs.sat_translational_disturbance
-        sat_r = np.full(rho, 1e9)
+        sat_r = np.full(rho_r, 1e9)
         sat_r[0] = obs.sat_attitude_error
         sat_r[1] = obs.sat_attitude_rate
         sat_r[2:] = obs.sat_rotational_disturbance
@@ -283,7 +284,7 @@ class FlightController:
             actuator_model=options.actuator_model, use_disturbance=options.use_disturbance_estimates,
         )
         self.state = TickState(
-            Xt=np.zeros((K, 3, rho)), Xr=np.zeros((K, 3, rho)), w_model=np.zeros(n),
+            Xt=np.zeros((K, 3, rho_t)), Xr=np.zeros((K, 3, rho_r)), w_model=np.zeros(n),
             f_alloc=np.zeros(n), working=np.zeros(n, dtype=np.int64),
         )
         self.output = TickOutput(

@@ -54,9 +54,15 @@ class EscParams:
 
 
 @dataclass(frozen=True)
-class ObserverParams:
+class ChainParams:
     eps: float
     alpha: tuple[float, ...]  # chain gains; len(alpha) is the chain order (3: constant disturbance model)
+
+
+@dataclass(frozen=True)
+class ObserverParams:
+    translation: ChainParams  # position block (chi1)
+    rotation: ChainParams  # attitude-error block (chi2)
     reference_alpha: tuple[float, ...]  # order-4 reference-system block (spec 5.2, chi3)
     position_bound_m: float  # delta_rho of the tanh bound (spec 5.3)
     sat_velocity: float  # m/s
@@ -127,9 +133,35 @@ class Vehicle:
 
 
 def load_vehicle(name_or_path: str | Path) -> Vehicle:
-    """Load and validate a vehicle by shipped name or by path."""
+    """Load and validate a vehicle by shipped name or by path.
+
+    A file may start from another with `extends = "NAME"` (or a path relative to it) and
+    give only what differs: its tables are merged key by key over the base's (a tuning of
+    an airframe without copying the airframe).
+    """
     path = resolve_named_file(str(name_or_path), VEHICLE_DIR, "vehicle")
-    return parse_vehicle(load_toml(path), source=path.name)
+    return parse_vehicle(_load_with_base(path, ()), source=path.name)
+
+
+def _load_with_base(path: Path, chain: tuple[Path, ...]) -> dict:
+    data = load_toml(path)
+    base_name = data.pop("extends", None)
+    if base_name is None:
+        return data
+    if not isinstance(base_name, str):
+        raise ConfigError(f"{path.name}: extends: expected a vehicle name or path, got {base_name!r}")
+    relative = path.parent / base_name
+    base_path = relative if relative.suffix == ".toml" and relative.exists() else resolve_named_file(base_name, VEHICLE_DIR, "vehicle")
+    if base_path.resolve() in chain or base_path.resolve() == path.resolve():
+        raise ConfigError(f"{path.name}: extends: '{base_name}' extends itself (cycle)")
+    return _merge(_load_with_base(base_path, chain + (path.resolve(),)), data)
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for key, value in over.items():
+        out[key] = _merge(base[key], value) if isinstance(value, dict) and isinstance(base.get(key), dict) else value
+    return out
 
 
 def shipped_vehicles() -> list[str]:
@@ -201,15 +233,22 @@ def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
 
     obs = top.table("observer")
     eps = obs.number("eps", positive=True)
-    alpha = obs.vector("alpha", min_length=2, positive=True)
+    alpha = obs.vector("alpha", min_length=3, positive=True)
     _check_hurwitz(obs, "alpha", alpha)
+    blocks = {}
+    for block in ("translation", "rotation"):
+        bt = obs.table(block, optional=True)
+        b_alpha = bt.vector("alpha", None, alpha, min_length=3, positive=True)
+        _check_hurwitz(bt, "alpha", b_alpha)
+        blocks[block] = ChainParams(bt.number("eps", eps, positive=True), b_alpha)
+        bt.finish()
     ref_alpha = obs.vector("reference_alpha", 4, (4.0, 6.0, 4.0, 1.0), positive=True)
     _check_hurwitz(obs, "reference_alpha", ref_alpha)
     bound = obs.number("position_bound_m", positive=True)
     sat = obs.table("saturation")
     observer = ObserverParams(
-        eps=eps,
-        alpha=alpha,
+        translation=blocks["translation"],
+        rotation=blocks["rotation"],
         reference_alpha=ref_alpha,
         position_bound_m=bound,
         sat_velocity=sat.number("velocity_m_s", positive=True),

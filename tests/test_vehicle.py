@@ -1,0 +1,114 @@
+"""Vehicle files: shipped ones load with the seed's numbers; bad ones name field and reason."""
+
+import math
+import tomllib
+
+import numpy as np
+import pytest
+
+from companion.validated_toml import ConfigError
+from companion.vehicle import VEHICLE_DIR, load_vehicle, parse_vehicle, shipped_vehicles
+
+
+def seed_data() -> dict:
+    with open(VEHICLE_DIR / "hex550.toml", "rb") as fh:
+        return tomllib.load(fh)
+
+
+def test_shipped_vehicles_load():
+    assert {"hex550", "quad-x", "octo-x"} <= set(shipped_vehicles())
+    for name in shipped_vehicles():
+        v = load_vehicle(name)
+        assert v.mixer.shape == (4, v.n_rotors)
+
+
+def test_hex550_carries_the_seed_parameters():
+    v = load_vehicle("hex550")
+    assert v.mass_kg == 1.824
+    np.testing.assert_allclose(v.inertia, [0.0228, 0.0241, 0.0446])
+    assert (v.arm_length_m, v.drag_ratio_m) == (0.275, 0.1)
+    assert v.thrust_coeff_fwd == 1.8182e-5 and v.thrust_coeff_rev == pytest.approx(1.8182e-5 / 5, rel=1e-3)
+    assert v.esc.time_constant_s == 0.059 and v.esc.reversible
+    assert v.control.beta == (40.0, 20.0) and v.control.gamma == (2.0, 1.5) and v.control.rate_hz == 100
+    assert v.observer.rotation.eps == 0.025 and v.observer.rotation.alpha == (3.0, 3.0, 0.6)
+    # spec 2.6: hover needs about 2.98 N a rotor, 405 rad/s, about 1670 us
+    assert v.hover_force_n == pytest.approx(2.98, abs=0.01)
+    assert v.hover_speed_rad_s == pytest.approx(405, abs=1)
+    assert v.esc.pwm(np.array([v.hover_speed_rad_s]))[0] == pytest.approx(1670, abs=2)
+    # spec 2.4: PWM 2000 is about +910 rad/s, 1000 about -948 rad/s
+    assert v.esc.max_speed == pytest.approx(910, abs=2)
+    assert v.esc.max_reverse_speed == pytest.approx(-948, abs=2)
+
+
+def test_found_by_path_too(tmp_path):
+    path = tmp_path / "mine.toml"
+    path.write_bytes((VEHICLE_DIR / "quad-x.toml").read_bytes())
+    assert load_vehicle(str(path)).name == "quad-x"
+
+
+def test_extends_merges_tables_over_the_base(tmp_path):
+    v = load_vehicle("hex550-ramp")
+    assert v.mass_kg == 1.824 and v.observer.translation.alpha == (4.0, 6.0, 4.0, 1.0)
+    assert v.observer.rotation.eps == 0.05
+    loop = tmp_path / "a.toml"
+    loop.write_text('extends = "a.toml"\nname = "a"\n')
+    with pytest.raises(ConfigError, match="cycle"):
+        load_vehicle(str(loop))
+
+
+def _broken(mutate) -> str:
+    data = seed_data()
+    mutate(data)
+    with pytest.raises(ConfigError) as err:
+        parse_vehicle(data, source="broken.toml")
+    return str(err.value)
+
+
+@pytest.mark.parametrize(
+    "mutate, expected",
+    [
+        (lambda d: d["body"].pop("mass_kg"), "broken.toml: body.mass_kg: missing"),
+        (lambda d: d["body"].update(mass_kg="heavy"), "body.mass_kg: expected a number, got string 'heavy'"),
+        (lambda d: d["body"].update(mass_kg=-1.0), "body.mass_kg: must be > 0, got -1"),
+        (lambda d: d["body"].update(inertia_kg_m2=[0.02, 0.02]), "body.inertia_kg_m2: expected 3 numbers, got 2"),
+        (lambda d: d["observer"].update(alpha=[3.0, -3.0, 0.6]), "observer.alpha[1]: must be > 0, got -3"),
+        (lambda d: d["observer"].update(alpha=[1.0, 1.0, 5.0]), "observer.alpha: s^3 + ... with coefficients [1.0, 1.0, 5.0] is not Hurwitz"),
+        (lambda d: d["rotors"].update(layout="hexa"), "rotors.layout: unknown value 'hexa' (did you mean 'hex-x'?)"),
+        (lambda d: d["rotors"].update(arm_lenght_m=0.3), "rotors.arm_lenght_m: unknown key (did you mean 'arm_length_m'?)"),
+        (lambda d: d["esc"].update(reversible="yes"), "esc.reversible: expected true or false"),
+        (lambda d: d["esc"].update(map_fwd=[3e-4, -0.5, 1528.0]), "esc.map_fwd: pulse width must increase with speed"),
+        (lambda d: d["esc"].update(pwm_max_us=900), "esc.pwm_max_us: must exceed pwm_min_us (1000), got 900"),
+        (lambda d: d["esc"].update(pwm_max_us=1200), "esc.map_fwd"),
+        (lambda d: d["rotors"].pop("thrust_coeff_rev"), "rotors.thrust_coeff_rev: missing (required when esc.reversible = true)"),
+        (lambda d: d["body"].update(mass_kg=10.0), "cannot hover"),
+        (lambda d: d["rotors"].update(layout="custom"), "rotors.angles_deg: missing"),
+    ],
+)
+def test_bad_vehicle_names_field_and_reason(mutate, expected):
+    assert expected in _broken(mutate)
+
+
+def test_custom_layout_reproduces_preset():
+    data = seed_data()
+    data["rotors"].update(layout="custom", angles_deg=[30, 90, 150, 210, 270, 330], yaw_signs=[1, -1, 1, -1, 1, -1])
+    custom = parse_vehicle(data)
+    np.testing.assert_allclose(custom.mixer, load_vehicle("hex550").mixer, atol=1e-12)
+
+
+def test_custom_layout_rejects_bad_sign_and_rank():
+    data = seed_data()
+    data["rotors"].update(layout="custom", angles_deg=[0, 90, 180, 270], yaw_signs=[1, 1, 1, 1])
+    with pytest.raises(ConfigError, match="rank < 4"):
+        parse_vehicle(data)
+    data["rotors"].update(yaw_signs=[1, 2, 1, -1])
+    with pytest.raises(ConfigError, match=r"rotors.yaw_signs: each yaw sign must be \+1 or -1"):
+        parse_vehicle(data)
+
+
+def test_not_toml_and_missing_file(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("name = [unclosed")
+    with pytest.raises(ConfigError, match="bad.toml: not valid TOML"):
+        load_vehicle(str(bad))
+    with pytest.raises(ConfigError, match="no such vehicle.*did you mean 'hex550'"):
+        load_vehicle("hex55")
