@@ -23,9 +23,10 @@ from companion.rotation import body_rate_matrix, body_rate_matrix_dot, cross, ma
 @kernel
 def torque_command(
     xi1: np.ndarray, xi2: np.ndarray, varsigma: np.ndarray, eta: np.ndarray, eta_r_dot: np.ndarray,
-    inertia: np.ndarray, beta1: float, beta2: float,
+    inertia: np.ndarray, beta1: np.ndarray, beta2: np.ndarray,
 ) -> np.ndarray:
-    """Body torque (N m, FRD) from (saturated) estimates; `inertia` is diag(J) (kg m^2)."""
+    """Body torque (N m, FRD) from (saturated) estimates; `inertia` is diag(J) (kg m^2),
+    `beta1`, `beta2` the gains per Euler axis (yaw is usually softer)."""
     v = -beta1 * xi1 - beta2 * xi2 - varsigma
     eta2 = xi2 + eta_r_dot
     W = body_rate_matrix(eta[0], eta[1])

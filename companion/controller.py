@@ -60,8 +60,8 @@ class TickParams(NamedTuple):
     mass: float
     gravity: float
     inertia: np.ndarray  # (3,)
-    beta1: float
-    beta2: float
+    beta1: np.ndarray  # (3,) per axis: roll, pitch, yaw
+    beta2: np.ndarray  # (3,)
     gamma1: float
     gamma2: float
     max_tilt: float
@@ -93,6 +93,8 @@ class TickParams(NamedTuple):
     pwm_min: float
     pwm_max: float
     actuator_model: bool  # feed the observers modelled speeds (True) or commands (False)
+    trim_gain: float  # T / tau of the collective-thrust trim (0: off)
+    trim_limit: float  # N
     use_disturbance: bool  # disturbance estimates enter the control laws
 
 
@@ -104,6 +106,7 @@ class TickState(NamedTuple):
     w_model: np.ndarray  # (n,) modelled rotor speeds
     f_alloc: np.ndarray  # (n,) last allocated forces (WLS warm start)
     working: np.ndarray  # (n,) int64 WLS working set (warm start)
+    trim: np.ndarray  # (1,) collective-thrust trim (N)
 
 
 class TickOutput(NamedTuple):
@@ -181,7 +184,7 @@ def control_tick(
     tau = torque_command(xi1, xi2, dist * vs, eta, O.eta_r_dot[active], P.inertia, P.beta1, P.beta2)
     O.torque[:] = tau
     u = np.empty(4)
-    u[0] = O.thrust_ref[active]
+    u[0] = O.thrust_ref[active] + S.trim[0]
     u[1:] = tau
     iterations = 0
     if P.alloc_method[active] == ALLOC_WLS:
@@ -205,6 +208,15 @@ def control_tick(
     else:
         f_bar = force_from_speed(O.w_applied, P.c_fwd, P.c_rev)
     S.w_model[:] = advance(S.w_model, O.w_applied, P.esc_decay)
+    if P.trim_gain > 0.0:
+        # The ESC low-passes rotor speed while force goes with its square, so a noisy
+        # command delivers less mean thrust than it asks for (the hover "sags"). The model
+        # knows what it delivers: integrate the shortfall slowly and ask for it back.
+        delivered = 0.0
+        for j in range(n):
+            delivered += P.effectiveness[active, 0, j] * f_bar[j]
+        trim = S.trim[0] + P.trim_gain * (O.thrust_ref[active] - delivered)
+        S.trim[0] = min(P.trim_limit, max(-P.trim_limit, trim))
     for k in range(K):
         u_bar = np.zeros(4)
         for i in range(4):
@@ -271,7 +283,8 @@ class FlightController:
         self.modes = modes
         self.params = TickParams(
             mass=vehicle.mass_kg, gravity=GRAVITY, inertia=vehicle.inertia.astype(float),
-            beta1=c.beta[0], beta2=c.beta[1], gamma1=c.gamma[0], gamma2=c.gamma[1], max_tilt=c.max_tilt_rad,
+            beta1=np.array([c.beta[0], c.beta[0], c.beta_yaw[0]]), beta2=np.array([c.beta[1], c.beta[1], c.beta_yaw[1]]),
+            gamma1=c.gamma[0], gamma2=c.gamma[1], max_tilt=c.max_tilt_rad,
             Phi_t=self.trans_design.Phi, Gamma_t=self.trans_design.Gamma, Lc_t=self.trans_design.Lc,
             Phi_r=self.rot_design.Phi, Gamma_r=self.rot_design.Gamma, Lc_r=self.rot_design.Lc,
             sat_t=sat_t, sat_r=sat_r, position_bound=obs.position_bound_m,
@@ -282,10 +295,12 @@ class FlightController:
             map_fwd=vehicle.esc.map_fwd, map_rev=vehicle.esc.map_rev, reversible=vehicle.esc.reversible,
             pwm_min=vehicle.esc.pwm_min_us, pwm_max=vehicle.esc.pwm_max_us,
             actuator_model=options.actuator_model, use_disturbance=options.use_disturbance_estimates,
+            trim_gain=self.period_s / c.thrust_trim_s if c.thrust_trim_s > 0 else 0.0,
+            trim_limit=0.1 * vehicle.mass_kg * GRAVITY,
         )
         self.state = TickState(
             Xt=np.zeros((K, 3, rho_t)), Xr=np.zeros((K, 3, rho_r)), w_model=np.zeros(n),
-            f_alloc=np.zeros(n), working=np.zeros(n, dtype=np.int64),
+            f_alloc=np.zeros(n), working=np.zeros(n, dtype=np.int64), trim=np.zeros(1),
         )
         self.output = TickOutput(
             eta_r=np.zeros((K, 3)), eta_r_dot=np.zeros((K, 3)), thrust_ref=np.zeros(K), torque=np.zeros(3),
@@ -304,6 +319,7 @@ class FlightController:
         S.w_model[:] = rotor_speeds
         S.f_alloc[:] = force_from_speed(np.asarray(rotor_speeds, float), self.params.c_fwd, self.params.c_rev)
         S.working[:] = 0
+        S.trim[:] = 0.0
 
     def step(self, position: np.ndarray, eta: np.ndarray, ref: np.ndarray, psi_r: float, psi_r_dot: float) -> TickOutput:
         """One tick. `ref` is the (5, 3) reference sample; returns the (reused) output arrays."""

@@ -3,7 +3,7 @@
 Kernels are compiled with `cache=True` so a process pays compilation once per source
 change. numba's own cache invalidation only looks at the file that defines a function,
 not at the files of the functions it calls; a stale caller would silently run old maths.
-So the cache directory is keyed by a hash of every kernel source file of the project:
+So the cache directory is keyed by a hash of every kernel-defining source file:
 any edit to any of them starts a fresh cache.
 """
 
@@ -17,11 +17,14 @@ _ROOT = Path(__file__).resolve().parent.parent
 
 
 def _source_hash() -> str:
+    """Hash of every source file that defines kernels (those that use `@kernel`)."""
     digest = hashlib.sha256()
     for package in ("companion", "sitl"):
         for path in sorted((_ROOT / package).rglob("*.py")):
-            digest.update(path.name.encode())
-            digest.update(path.read_bytes())
+            source = path.read_bytes()
+            if b"@kernel" in source:
+                digest.update(path.name.encode())
+                digest.update(source)
     return digest.hexdigest()[:16]
 
 

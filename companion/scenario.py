@@ -104,6 +104,7 @@ class Scenario:
     ideal_reversal: bool
     ground: bool
     trajectory: TrajectorySpec
+    start_position: tuple[float, float, float] | None  # None: where the trajectory starts
     rotation_disturbance: Disturbance
     translation_disturbance: Disturbance
     failures: tuple[Failure, ...]
@@ -151,6 +152,9 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
     obs.finish()
 
     trajectory = parse_trajectory(top.table("trajectory"))
+    start = top.table("start", optional=True)
+    start_position = start.vector("position", 3) if start.has("position") else None
+    start.finish()
 
     dist = top.table("disturbance", optional=True)
     rot = parse_disturbance(dist.table("rotation", optional=True), rotation=True)
@@ -179,7 +183,7 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
     return Scenario(
         name=name, source=source, description=description, vehicle=vehicle, duration_s=duration, seed=seed,
         control_rate_hz=control_rate, plant_rate_hz=plant_rate, ideal_reversal=reversal == "ideal", ground=ground,
-        trajectory=trajectory, rotation_disturbance=rot, translation_disturbance=trans, failures=tuple(failures),
+        trajectory=trajectory, start_position=start_position, rotation_disturbance=rot, translation_disturbance=trans, failures=tuple(failures),
         position_noise_m=pos_noise, attitude_noise_rad=att_noise, mismatch=mismatch, observer=observer,
     )
 

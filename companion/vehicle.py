@@ -75,9 +75,11 @@ class ObserverParams:
 @dataclass(frozen=True)
 class ControlParams:
     rate_hz: float
-    beta: tuple[float, float]  # rotation gains (spec 4)
+    beta: tuple[float, float]  # rotation gains (spec 4), roll and pitch
+    beta_yaw: tuple[float, float]  # rotation gains for yaw (default: beta)
     gamma: tuple[float, float]  # translation gains (spec 4)
     max_tilt_rad: float  # reference roll/pitch limit
+    thrust_trim_s: float  # time constant of the collective-thrust trim; 0 = off
 
 
 @dataclass(frozen=True)
@@ -227,8 +229,10 @@ def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
     ctl = top.table("control")
     rate = ctl.number("rate_hz", positive=True)
     beta = ctl.vector("beta", 2, positive=True)
+    beta_yaw = ctl.vector("beta_yaw", 2, beta, positive=True)
     gamma = ctl.vector("gamma", 2, positive=True)
     max_tilt = math.radians(ctl.number("max_tilt_deg", 45.0, lo=5.0, hi=80.0))
+    thrust_trim = ctl.number("thrust_trim_s", 0.0, nonnegative=True)
     ctl.finish()
 
     obs = top.table("observer")
@@ -281,7 +285,7 @@ def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
         thrust_coeff_fwd=c_fwd,
         thrust_coeff_rev=c_rev if reversible else 0.0,
         esc=esc,
-        control=ControlParams(rate, beta, gamma, max_tilt),
+        control=ControlParams(rate, beta, beta_yaw, gamma, max_tilt, thrust_trim),
         observer=observer,
         mixer=M,
     )

@@ -55,7 +55,8 @@ def simulate(
     trajectory = scenario.trajectory.build()
     T = controller.period_s
     ref0, yaw0, _ = trajectory.sample(0.0)
-    controller.reset(ref0[0], ref0[1], sim.reset_hover(ref0[0], ref0[1], yaw0))
+    p0 = np.array(scenario.start_position) if scenario.start_position is not None else ref0[0]
+    controller.reset(p0, ref0[1], sim.reset_hover(p0, ref0[1], yaw0))
 
     n_ticks = int(round(scenario.duration_s / T))
     n = vehicle.n_rotors

@@ -47,8 +47,8 @@ def test_found_by_path_too(tmp_path):
 
 
 def test_extends_merges_tables_over_the_base(tmp_path):
-    v = load_vehicle("hex550-ramp")
-    assert v.mass_kg == 1.824 and v.observer.translation.alpha == (4.0, 6.0, 4.0, 1.0)
+    v = load_vehicle("hex550-tuned")
+    assert v.mass_kg == 1.824 and v.observer.translation.alpha == (4.0, 6.0, 4.0, 1.0) and v.control.thrust_trim_s == 0.5
     assert v.observer.rotation.eps == 0.05
     loop = tmp_path / "a.toml"
     loop.write_text('extends = "a.toml"\nname = "a"\n')
