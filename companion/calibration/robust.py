@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from typing import Callable, Sequence
 
 import numpy as np
-from scipy import optimize, stats
+from scipy import optimize, special
 
 from companion.calibration import CalibrationError, FitQualityError
 
@@ -89,13 +89,23 @@ class Fit:
 
 def t_factor(dof: int, level: float = 0.95) -> float:
     """Two-sided Student-t quantile: CI = value +- t_factor * std error."""
-    return float(stats.t.ppf(0.5 + 0.5 * level, max(dof, 1)))
+    return float(special.stdtrit(max(dof, 1), 0.5 + 0.5 * level))
 
 
 def mad_sigma(r: np.ndarray) -> float:
     """Robust standard deviation of zero-centred residuals: 1.4826 * median |r|."""
     r = np.asarray(r, float)
     return float(MAD_TO_SIGMA * np.median(np.abs(r))) if r.size else 0.0
+
+
+def running_median(x: np.ndarray, width: int = 5) -> np.ndarray:
+    """Centred running median (edges padded with the end values): removes isolated outliers."""
+    x = np.asarray(x, float)
+    if x.size < width:
+        return x.copy()
+    pad = width // 2
+    xp = np.pad(x, pad, mode="edge")
+    return np.median(np.lib.stride_tricks.sliding_window_view(xp, width), axis=1)
 
 
 def robust_fit(
@@ -195,19 +205,23 @@ class Location:
         return float(np.std(kept, ddof=1)) if kept.size > 1 else float("nan")
 
 
-def robust_mean(values: Sequence[float], *, k: float = DEFAULT_K, min_for_rejection: int = 5) -> Location:
-    """Mean of the values within k robust standard deviations of the median.
+def robust_mean(values: Sequence[float], *, k: float = DEFAULT_K, min_for_rejection: int = 5,
+                rel_floor: float = 0.0) -> Location:
+    """Mean of the values within max(k robust standard deviations, rel_floor * |median|) of
+    the median.
 
-    Rejection needs at least `min_for_rejection` values (the MAD of fewer is meaningless).
-    The standard error is the sample standard deviation / sqrt(n) (NaN for one value).
+    Rejection needs at least `min_for_rejection` values (the MAD of fewer is meaningless); the
+    relative floor keeps a small sample whose values happen to agree closely (tiny MAD) from
+    rejecting good values. The standard error is the sample standard deviation / sqrt(n)
+    (NaN for one value).
     """
     v = np.asarray(values, float)
     rejected = np.zeros(v.shape, bool)
     if v.size >= min_for_rejection:
         med = np.median(v)
-        s = mad_sigma(v - med)
-        if s > 0:
-            rejected = np.abs(v - med) > k * s
+        limit = max(k * mad_sigma(v - med), rel_floor * abs(med))
+        if limit > 0:
+            rejected = np.abs(v - med) > limit
     kept = v[~rejected]
     se = float(np.std(kept, ddof=1) / np.sqrt(kept.size)) if kept.size > 1 else float("nan")
     return Location(float(np.mean(kept)), se, rejected, v)
