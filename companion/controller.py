@@ -29,8 +29,6 @@ rotor speeds rad/s, pulses us.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
-
 import numpy as np
 
 from companion import allocation, ehgo
@@ -39,6 +37,7 @@ from companion.dynamics import rotational_known_part, translational_known_part
 from companion.esc_map import pwm_from_speed, speed_from_pwm
 from companion.esc_model import EscDiscretisation, advance, mean_force
 from companion.jit import kernel
+from companion.kernel_record import Record
 from companion.position_control import (
     acceleration_command,
     acceleration_command_rate,
@@ -54,73 +53,24 @@ ALLOC_CLIP = 0
 ALLOC_WLS = 1
 
 
-class TickParams(NamedTuple):
-    """Everything a tick needs that does not change between ticks (numba-friendly)."""
-
-    mass: float
-    gravity: float
-    inertia: np.ndarray  # (3,)
-    beta1: np.ndarray  # (3,) per axis: roll, pitch, yaw
-    beta2: np.ndarray  # (3,)
-    gamma1: float
-    gamma2: float
-    max_tilt: float
-    Phi_t: np.ndarray
-    Gamma_t: np.ndarray
-    Lc_t: np.ndarray
-    Phi_r: np.ndarray
-    Gamma_r: np.ndarray
-    Lc_r: np.ndarray
-    sat_t: np.ndarray  # (rho_t,) bounds; entry 0 unused (position uses the tanh bound)
-    sat_r: np.ndarray  # (rho_r,)
-    position_bound: float
-    effectiveness: np.ndarray  # (K, 4, n): M F(mode_k)
-    pinv: np.ndarray  # (K, n, 4)
-    hessian: np.ndarray  # (K, n, n) WLS Hessians
-    f_min: np.ndarray  # (K, n)
-    f_max: np.ndarray  # (K, n)
-    alloc_method: np.ndarray  # (K,) ALLOC_CLIP / ALLOC_WLS
-    wls_weights: np.ndarray  # (4,)
-    wls_lambda: float
-    c_fwd: float
-    c_rev: float
-    esc_decay: float
-    esc_k1: float
-    esc_k2: float
-    map_fwd: np.ndarray
-    map_rev: np.ndarray
-    reversible: bool
-    pwm_min: float
-    pwm_max: float
-    actuator_model: bool  # feed the observers modelled speeds (True) or commands (False)
-    trim_gain: float  # T / tau of the collective-thrust trim (0: off)
-    trim_limit: float  # N
-    use_disturbance: bool  # disturbance estimates enter the control laws
-
-
-class TickState(NamedTuple):
-    """Everything a tick changes (arrays, updated in place)."""
-
-    Xt: np.ndarray  # (K, 3, rho_t) translational chains on position [p, p', sigma_rho, ...]
-    Xr: np.ndarray  # (K, 3, rho_r) rotational chains on xi1 = eta - eta_r [xi1, xi2, varsigma, ...]
-    w_model: np.ndarray  # (n,) modelled rotor speeds
-    f_alloc: np.ndarray  # (n,) last allocated forces (WLS warm start)
-    working: np.ndarray  # (n,) int64 WLS working set (warm start)
-    trim: np.ndarray  # (1,) collective-thrust trim (N)
-
-
-class TickOutput(NamedTuple):
-    """What a tick produced (arrays, overwritten each tick)."""
-
-    eta_r: np.ndarray  # (K, 3) attitude reference per model
-    eta_r_dot: np.ndarray  # (K, 3)
-    thrust_ref: np.ndarray  # (K,) u_fd per model (N)
-    torque: np.ndarray  # (3,) commanded torque of the active model (N m)
-    forces: np.ndarray  # (n,) allocated forces (N)
-    w_cmd: np.ndarray  # (n,) speeds commanded by the allocation (rad/s)
-    pwm: np.ndarray  # (n,) pulses sent (us, whole numbers)
-    w_applied: np.ndarray  # (n,) speeds the ESC settles at for those pulses (rad/s)
-    info: np.ndarray  # (2,) [WLS iterations, 0]
+# The tick's arguments are three records (see `kernel_record`):
+#  params  - everything fixed between ticks: mass, gravity, inertia (3,), beta1/beta2 (3,)
+#            per axis, gamma1/gamma2, max_tilt; chain matrices Phi_t, Gamma_t, Lc_t and
+#            Phi_r, Gamma_r, Lc_r; saturation bounds sat_t (rho_t,), sat_r (rho_r,) and
+#            position_bound; per model k: effectiveness (K, 4, n) = M F(mode_k), pinv
+#            (K, n, 4), hessian (K, n, n) of the WLS problem, f_min/f_max (K, n),
+#            alloc_method (K,); wls_weights (4,), wls_lambda; rotor and ESC constants
+#            c_fwd, c_rev, esc_decay, esc_k1, esc_k2, map_fwd, map_rev, reversible,
+#            pwm_min, pwm_max; switches actuator_model (observers fed modelled speeds, not
+#            commands: Remark 2.1) and use_disturbance (estimates enter the laws);
+#            trim_gain (T / tau of the collective-thrust trim, 0 = off), trim_limit (N).
+#  state   - what a tick updates: Xt (K, 3, rho_t) translational chains on position
+#            [p, p', sigma_rho, ...]; Xr (K, 3, rho_r) rotational chains on
+#            xi1 = eta - eta_r [xi1, xi2, varsigma_xi, ...]; w_model (n,) modelled rotor
+#            speeds; f_alloc (n,) and working (n,) the WLS warm start; trim (N).
+#  output  - what a tick produced: eta_r, eta_r_dot (K, 3) and thrust_ref (K,) per model;
+#            torque (3,), forces (n,), w_cmd (n,), pwm (n,) whole microseconds, w_applied
+#            (n,) the speeds the ESC settles at for those pulses; wls_iterations.
 
 
 @kernel
@@ -144,9 +94,10 @@ def _saturated_block(X: np.ndarray, bounds: np.ndarray, position_bound: float, u
 
 @kernel
 def control_tick(
-    P: TickParams, S: TickState, O: TickOutput, active: int,
+    params: np.ndarray, state: np.ndarray, output: np.ndarray, active: int,
     p_meas: np.ndarray, eta: np.ndarray, ref: np.ndarray, psi_r: float, psi_r_dot: float,
 ) -> None:
+    P, S, O = params[0], state[0], output[0]
     K = S.Xt.shape[0]
     n = S.w_model.shape[0]
     f_now = force_from_speed(S.w_model, P.c_fwd, P.c_rev)
@@ -184,7 +135,7 @@ def control_tick(
     tau = torque_command(xi1, xi2, dist * vs, eta, O.eta_r_dot[active], P.inertia, P.beta1, P.beta2)
     O.torque[:] = tau
     u = np.empty(4)
-    u[0] = O.thrust_ref[active] + S.trim[0]
+    u[0] = O.thrust_ref[active] + S.trim
     u[1:] = tau
     iterations = 0
     if P.alloc_method[active] == ALLOC_WLS:
@@ -196,7 +147,7 @@ def control_tick(
     else:
         O.forces[:] = allocation.clip_allocate(P.pinv[active], u, P.f_min[active], P.f_max[active])
         S.f_alloc[:] = O.forces
-    O.info[0] = iterations
+    O.wls_iterations = iterations
     O.w_cmd[:] = speed_from_force(O.forces, P.c_fwd, P.c_rev)
     pwm = np.round(pwm_from_speed(O.w_cmd, P.map_fwd, P.map_rev, P.reversible, P.pwm_min, P.pwm_max))
     O.pwm[:] = pwm
@@ -215,8 +166,8 @@ def control_tick(
         delivered = 0.0
         for j in range(n):
             delivered += P.effectiveness[active, 0, j] * f_bar[j]
-        trim = S.trim[0] + P.trim_gain * (O.thrust_ref[active] - delivered)
-        S.trim[0] = min(P.trim_limit, max(-P.trim_limit, trim))
+        trim = S.trim + P.trim_gain * (O.thrust_ref[active] - delivered)
+        S.trim = min(P.trim_limit, max(-P.trim_limit, trim))
     for k in range(K):
         u_bar = np.zeros(4)
         for i in range(4):
@@ -281,7 +232,7 @@ class FlightController:
         sat_r[2:] = obs.sat_rotational_disturbance
         c = vehicle.control
         self.modes = modes
-        self.params = TickParams(
+        self.params = Record(
             mass=vehicle.mass_kg, gravity=GRAVITY, inertia=vehicle.inertia.astype(float),
             beta1=np.array([c.beta[0], c.beta[0], c.beta_yaw[0]]), beta2=np.array([c.beta[1], c.beta[1], c.beta_yaw[1]]),
             gamma1=c.gamma[0], gamma2=c.gamma[1], max_tilt=c.max_tilt_rad,
@@ -298,13 +249,13 @@ class FlightController:
             trim_gain=self.period_s / c.thrust_trim_s if c.thrust_trim_s > 0 else 0.0,
             trim_limit=0.1 * vehicle.mass_kg * GRAVITY,
         )
-        self.state = TickState(
+        self.state = Record(
             Xt=np.zeros((K, 3, rho_t)), Xr=np.zeros((K, 3, rho_r)), w_model=np.zeros(n),
-            f_alloc=np.zeros(n), working=np.zeros(n, dtype=np.int64), trim=np.zeros(1),
+            f_alloc=np.zeros(n), working=np.zeros(n, dtype=np.int64), trim=0.0,
         )
-        self.output = TickOutput(
+        self.output = Record(
             eta_r=np.zeros((K, 3)), eta_r_dot=np.zeros((K, 3)), thrust_ref=np.zeros(K), torque=np.zeros(3),
-            forces=np.zeros(n), w_cmd=np.zeros(n), pwm=np.zeros(n), w_applied=np.zeros(n), info=np.zeros(2),
+            forces=np.zeros(n), w_cmd=np.zeros(n), pwm=np.zeros(n), w_applied=np.zeros(n), wls_iterations=0,
         )
         self.active = 0
 
@@ -319,9 +270,9 @@ class FlightController:
         S.w_model[:] = rotor_speeds
         S.f_alloc[:] = force_from_speed(np.asarray(rotor_speeds, float), self.params.c_fwd, self.params.c_rev)
         S.working[:] = 0
-        S.trim[:] = 0.0
+        self.state.set("trim", 0.0)
 
-    def step(self, position: np.ndarray, eta: np.ndarray, ref: np.ndarray, psi_r: float, psi_r_dot: float) -> TickOutput:
-        """One tick. `ref` is the (5, 3) reference sample; returns the (reused) output arrays."""
-        control_tick(self.params, self.state, self.output, self.active, position, eta, ref, psi_r, psi_r_dot)
+    def step(self, position: np.ndarray, eta: np.ndarray, ref: np.ndarray, psi_r: float, psi_r_dot: float) -> Record:
+        """One tick. `ref` is the (5, 3) reference sample; returns the (reused) output record."""
+        control_tick(self.params.array, self.state.array, self.output.array, self.active, position, eta, ref, psi_r, psi_r_dot)
         return self.output

@@ -32,16 +32,20 @@ for _d in range(1, 5):
 
 
 @kernel
-def _rest_to_rest(t: float, duration: float, H: np.ndarray) -> np.ndarray:
-    """h(s(t)) and its first four time derivatives, s = t / duration clamped to [0, 1]."""
+def _rest_to_rest(t: float, duration: float, start: np.ndarray, delta: np.ndarray, H: np.ndarray) -> np.ndarray:
+    """Rows: position and its first four time derivatives; column 3 carries the profile
+    h and h' (for yaw). s = t / duration is clamped to [0, 1]."""
     s = min(max(t / duration, 0.0), 1.0)
     inside = 0.0 < t < duration
-    out = np.empty(5)
+    out = np.zeros((5, 4))
     for d in range(5):
         acc = 0.0
         for k in range(9, -1, -1):  # Horner
             acc = acc * s + H[d, k]
-        out[d] = acc / duration ** d if (d == 0 or inside) else 0.0
+        h = acc / duration ** d if (d == 0 or inside) else 0.0
+        for a in range(3):
+            out[d, a] = h * delta[a] + (start[a] if d == 0 else 0.0)
+        out[d, 3] = h
     return out
 
 
@@ -72,12 +76,14 @@ class RestToRest:
     yaw_start: float = 0.0
     yaw_end: float = 0.0
 
+    def __post_init__(self) -> None:
+        self.start = np.asarray(self.start, float)
+        self._delta = np.asarray(self.end, float) - self.start
+
     def sample(self, t: float) -> tuple[np.ndarray, float, float]:
-        h = _rest_to_rest(t, self.duration_s, _H)
-        out = np.outer(h, np.asarray(self.end) - np.asarray(self.start))
-        out[0] += self.start
+        out = _rest_to_rest(t, self.duration_s, self.start, self._delta, _H)
         dyaw = self.yaw_end - self.yaw_start
-        return out, self.yaw_start + dyaw * h[0], dyaw * h[1]
+        return out[:, :3], self.yaw_start + dyaw * out[0, 3], dyaw * out[1, 3]
 
 
 @dataclass

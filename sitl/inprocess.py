@@ -7,13 +7,15 @@ reference the MAVLink SITL path is compared against (same semantics in lockstep)
 
 from __future__ import annotations
 
+import copy
+import math
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from companion.controller import ControllerOptions, FlightController
-from companion.flight_metrics import tracking_metrics
+from companion.flight_metrics import CRASH_POSITION_ERROR_M, CRASH_TILT_RAD, tracking_metrics
 from companion.scenario import Scenario, check_rates
 from companion.vehicle import Vehicle, load_vehicle
 from sitl.sensors import Sensors
@@ -36,6 +38,17 @@ def controller_options(scenario: Scenario, vehicle: Vehicle, **overrides) -> Con
     )
     base.update(overrides)
     return ControllerOptions(**base)
+
+
+def _distance(a: np.ndarray, b: np.ndarray) -> float:
+    return math.sqrt((a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2 + (a[2] - b[2]) ** 2)
+
+
+def _warm_up(controller: FlightController, sim: SimulatedVehicle, p0: np.ndarray, ref0: np.ndarray) -> None:
+    """Load (or compile) the kernels on throwaway copies, so `wall_s` measures flying."""
+    c, v = copy.deepcopy(controller), copy.deepcopy(sim)
+    out = c.step(p0, np.zeros(3), ref0, 0.0, 0.0)
+    v.advance(out.pwm, c.period_s)
 
 
 def simulate(
@@ -66,30 +79,34 @@ def simulate(
         "sigma_rho": np.zeros((n_ticks, 3)), "varsigma_xi": np.zeros((n_ticks, 3)),
         "pwm": np.zeros((n_ticks, n)), "w_model": np.zeros((n_ticks, n)), "w_true": np.zeros((n_ticks, n)),
     }
+    _warm_up(controller, sim, p0, ref0)
     wall0 = time.perf_counter()
     ticks = 0
+    X_t, X_r, w_model = controller.state.Xt, controller.state.Xr, controller.state.w_model
+    position, quaternion, rotor_speeds = sim.position, sim.quaternion, sim.rotor_speeds  # live views
     for k in range(n_ticks):
         t = k * T
-        p_meas = sensors.position(sim.position)
-        _, eta_meas = sensors.attitude(sim.quaternion)
+        p_meas = sensors.position(position)
+        _, eta_meas = sensors.attitude(quaternion)
         ref, yaw, yaw_rate = trajectory.sample(t)
         out = controller.step(p_meas, eta_meas, ref, yaw, yaw_rate)
         a = controller.active
+        euler, tilt = sim.attitude_truth()
         rec["t"][k] = t
-        rec["position"][k] = sim.position
+        rec["position"][k] = position
         rec["position_ref"][k] = ref[0]
-        rec["euler"][k] = sim.euler
+        rec["euler"][k] = euler
         rec["euler_ref"][k] = out.eta_r[a]
-        rec["tilt"][k] = sim.tilt_rad
-        rec["sigma_rho"][k] = controller.state.Xt[a, :, 2]
-        rec["varsigma_xi"][k] = controller.state.Xr[a, :, 2]
+        rec["tilt"][k] = tilt
+        rec["sigma_rho"][k] = X_t[a, :, 2]
+        rec["varsigma_xi"][k] = X_r[a, :, 2]
         rec["pwm"][k] = out.pwm
-        rec["w_model"][k] = controller.state.w_model
-        rec["w_true"][k] = sim.rotor_speeds
-        sim.advance(out.pwm, T)
+        rec["w_model"][k] = w_model
+        rec["w_true"][k] = rotor_speeds
         ticks = k + 1
-        if stop_on_crash and (sim.tilt_rad > 1.4 or np.linalg.norm(sim.position - ref[0]) > 10.0):
+        if stop_on_crash and (tilt > CRASH_TILT_RAD or _distance(position, ref[0]) > CRASH_POSITION_ERROR_M):
             break
+        sim.advance(out.pwm, T)
     wall = time.perf_counter() - wall0
     rec = {key: v[:ticks] for key, v in rec.items()}
     metrics = tracking_metrics(rec["t"], rec["position"], rec["position_ref"], rec["euler"], rec["euler_ref"], rec["tilt"])

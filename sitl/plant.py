@@ -29,54 +29,25 @@ records the vertical touchdown speed.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
-
 import numpy as np
 
 from companion.esc_map import speed_from_pwm
 from companion.jit import kernel
-from companion.rotation import euler_from_quat, quat_from_euler
+from companion.rotation import euler_from_quat, quat_from_euler, tilt_angle
 
 RUN, BRAKE, DWELL = 0, 1, 2
 
 
-class PlantParams(NamedTuple):
-    mass: float
-    inertia: np.ndarray  # (3,)
-    gravity: float
-    mixer: np.ndarray  # (4, n)
-    c_fwd: float
-    c_rev: float
-    tau_m: float
-    map_fwd: np.ndarray
-    map_rev: np.ndarray
-    reversible: bool
-    pwm_min: float
-    pwm_max: float
-    ideal_reversal: bool
-    w_stop: float  # rad/s: below this a braking motor has stopped
-    dwell_s: float
-    has_ground: bool
-    ground_z: float
-    # disturbances: sum_k amp[k] sin(freq[k] t + phase[k]) + const, per axis
-    rot_amp: np.ndarray  # (K, 3)
-    rot_freq: np.ndarray
-    rot_phase: np.ndarray
-    rot_const: np.ndarray  # (3,)
-    rot_dist_in_body: bool
-    tr_amp: np.ndarray
-    tr_freq: np.ndarray
-    tr_phase: np.ndarray
-    tr_const: np.ndarray
-
-
-class PlantState(NamedTuple):
-    x: np.ndarray  # (13,) p, v, q, Omega
-    w: np.ndarray  # (n,) rotor speeds (rad/s)
-    phase: np.ndarray  # (n,) int64 ESC phase RUN / BRAKE / DWELL
-    timer: np.ndarray  # (n,) dwell time left (s)
-    health: np.ndarray  # (n,) 1 healthy, 0 failed
-    info: np.ndarray  # (4,) [time (s), landed flag, max touchdown speed (m/s), 0]
+# Kernels take two records (see `companion.kernel_record`):
+#  params - mass, inertia (3,), gravity, mixer (4, n), c_fwd, c_rev, tau_m, the ESC's own
+#           map_fwd/map_rev/reversible/pwm_min/pwm_max, ideal_reversal, w_stop (below it a
+#           braking motor has stopped, rad/s), dwell_s, has_ground, ground_z, and the
+#           disturbances as `sum_k amp[k] sin(freq[k] t + phase[k]) + const` per axis:
+#           rot_amp/rot_freq/rot_phase (K, 3), rot_const (3,), rot_dist_in_body, and
+#           tr_amp/tr_freq/tr_phase/tr_const for translation.
+#  state  - x (13,) = p, v, q, Omega; w (n,) rotor speeds; phase (n,) ESC phase RUN /
+#           BRAKE / DWELL; timer (n,) dwell left (s); health (n,) 1 healthy, 0 failed;
+#           time (s); landed (bool); touchdown_speed (m/s, largest so far).
 
 
 def dwell_from_reversal_time(reversal_time_s: float, tau_m: float, w_hover: float, w_stop: float) -> float:
@@ -97,7 +68,7 @@ def disturbance(t: float, amp: np.ndarray, freq: np.ndarray, phase: np.ndarray, 
 
 
 @kernel
-def _derivative(P: PlantParams, t: float, y: np.ndarray, target: np.ndarray, frozen: np.ndarray,
+def _derivative(P, t: float, y: np.ndarray, target: np.ndarray, frozen: np.ndarray,
                 health: np.ndarray, dy: np.ndarray) -> None:
     """dy = f(t, y) for y = [p, v, q, Omega, w] (written out in scalars: this is the
     innermost loop of every simulation)."""
@@ -160,7 +131,7 @@ def _derivative(P: PlantParams, t: float, y: np.ndarray, target: np.ndarray, fro
 
 
 @kernel
-def _esc_targets(P: PlantParams, S: PlantState, w_cmd: np.ndarray, h: float, target: np.ndarray, frozen: np.ndarray) -> None:
+def _esc_targets(P, S, w_cmd: np.ndarray, h: float, target: np.ndarray, frozen: np.ndarray) -> None:
     """Advance each ESC's reversal state machine by one step; set its speed target."""
     for j in range(S.w.shape[0]):
         frozen[j] = False
@@ -188,8 +159,9 @@ def _esc_targets(P: PlantParams, S: PlantState, w_cmd: np.ndarray, h: float, tar
 
 
 @kernel
-def advance(P: PlantParams, S: PlantState, pwm: np.ndarray, duration: float, h: float) -> None:
+def advance(params: np.ndarray, state: np.ndarray, pwm: np.ndarray, duration: float, h: float) -> None:
     """Integrate the plant over `duration` (s) in RK4 steps of `h` with pulses `pwm` held."""
+    P, S = params[0], state[0]
     n = S.w.shape[0]
     w_cmd = speed_from_pwm(pwm, P.map_fwd, P.map_rev, P.reversible, P.pwm_min, P.pwm_max)
     steps = int(round(duration / h))
@@ -202,7 +174,7 @@ def advance(P: PlantParams, S: PlantState, pwm: np.ndarray, duration: float, h: 
     k4 = np.empty(13 + n)
     yt = np.empty(13 + n)
     for _ in range(steps):
-        t = S.info[0]
+        t = S.time
         _esc_targets(P, S, w_cmd, h, target, frozen)
         y[:13] = S.x
         y[13:] = S.w
@@ -223,18 +195,24 @@ def advance(P: PlantParams, S: PlantState, pwm: np.ndarray, duration: float, h: 
             y[i] /= norm
         S.x[:] = y[:13]
         S.w[:] = y[13:]
-        S.info[0] = t + h
+        S.time = t + h
         if P.has_ground and S.x[2] >= P.ground_z:
             _ground_contact(P, S)
         else:
-            S.info[1] = 0.0
+            S.landed = False
 
 
 @kernel
-def _ground_contact(P: PlantParams, S: PlantState) -> None:
-    if S.info[1] == 0.0:
-        S.info[2] = max(S.info[2], S.x[5])  # touchdown: vertical speed (m/s, down positive)
-    S.info[1] = 1.0
+def euler_and_tilt(x: np.ndarray):
+    """Z-Y-X Euler angles and tilt (rad) of the attitude in state vector x."""
+    return euler_from_quat(x[6:10]), tilt_angle(x[6:10])
+
+
+@kernel
+def _ground_contact(P, S) -> None:
+    if not S.landed:
+        S.touchdown_speed = max(S.touchdown_speed, S.x[5])  # vertical speed (m/s, down positive)
+    S.landed = True
     S.x[2] = P.ground_z
     S.x[3:6] = 0.0
     S.x[10:13] = 0.0

@@ -10,19 +10,46 @@ from __future__ import annotations
 
 import numpy as np
 
+from companion.jit import kernel
 from companion.rotation import euler_from_quat, quat_from_rotvec, quat_multiply
 
 
+@kernel
+def _perturbed_attitude(q_true: np.ndarray, rotvec: np.ndarray):
+    q = quat_multiply(q_true, quat_from_rotvec(rotvec))
+    return q, euler_from_quat(q)
+
+
 class Sensors:
+    """Noise is drawn from `rng` in blocks (one call per `BLOCK` samples, not per sample):
+    the same seed gives the same sequence, at a fraction of the per-call cost."""
+
+    BLOCK = 4096
+
     def __init__(self, position_std_m: float, attitude_std_rad: float, rng: np.random.Generator) -> None:
         self.position_std_m = position_std_m
         self.attitude_std_rad = attitude_std_rad
         self.rng = rng
+        self._pos = _NoiseStream(rng, position_std_m, self.BLOCK)
+        self._att = _NoiseStream(rng, attitude_std_rad, self.BLOCK)
 
     def position(self, p_true: np.ndarray) -> np.ndarray:
-        return p_true + self.position_std_m * self.rng.standard_normal(3)
+        return p_true + self._pos.next()
 
     def attitude(self, q_true: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(quaternion, Euler angles) of the noisy attitude."""
-        q = quat_multiply(q_true, quat_from_rotvec(self.attitude_std_rad * self.rng.standard_normal(3)))
-        return q, euler_from_quat(q)
+        return _perturbed_attitude(q_true, self._att.next())
+
+
+class _NoiseStream:
+    def __init__(self, rng: np.random.Generator, std: float, block: int) -> None:
+        self._rng, self._std, self._block = rng, std, block
+        self._buf = np.empty((0, 3))
+        self._i = 0
+
+    def next(self) -> np.ndarray:
+        if self._i == len(self._buf):
+            self._buf = self._std * self._rng.standard_normal((self._block, 3))
+            self._i = 0
+        self._i += 1
+        return self._buf[self._i - 1]

@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 
+from companion.kernel_record import Record
 from companion.rotation import euler_from_quat, quat_from_euler, tilt_angle
 from companion.scenario import Scenario
 from companion.vehicle import GRAVITY, Vehicle
@@ -26,7 +27,7 @@ class SimulatedVehicle:
         w_hover = vehicle.hover_speed_rad_s
         w_stop = STALL_SPEED_FRACTION * w_hover
         rot, tr = scenario.rotation_disturbance, scenario.translation_disturbance
-        self.params = plant.PlantParams(
+        self.params = Record(
             mass=vehicle.mass_kg * mm.mass,
             inertia=vehicle.inertia * mm.inertia,
             gravity=GRAVITY,
@@ -49,9 +50,9 @@ class SimulatedVehicle:
             tr_amp=tr.amplitude, tr_freq=tr.frequency, tr_phase=tr.phase, tr_const=tr.constant,
         )
         n = vehicle.n_rotors
-        self.state = plant.PlantState(
+        self.state = Record(
             x=np.zeros(13), w=np.zeros(n), phase=np.zeros(n, dtype=np.int64), timer=np.zeros(n),
-            health=np.ones(n), info=np.zeros(4),
+            health=np.ones(n), time=0.0, landed=False, touchdown_speed=0.0,
         )
         self.step_s = 1.0 / scenario.plant_rate_hz
         self._pending_failures = sorted(scenario.failures, key=lambda f: f.time_s)
@@ -73,7 +74,7 @@ class SimulatedVehicle:
         w = math.sqrt(self.params.mass * GRAVITY / self.vehicle.n_rotors / self.params.c_fwd)
         S.w[:] = w
         S.phase[:] = plant.RUN
-        S.info[:] = 0.0
+        self._reset_clock(landed=False)
         return S.w.copy()
 
     def reset_landed(self, position: np.ndarray, yaw: float = 0.0) -> None:
@@ -83,8 +84,12 @@ class SimulatedVehicle:
         S.x[6:10] = quat_from_euler(0.0, 0.0, yaw)
         S.w[:] = 0.0
         S.phase[:] = plant.RUN
-        S.info[:] = 0.0
-        S.info[1] = 1.0
+        self._reset_clock(landed=True)
+
+    def _reset_clock(self, landed: bool) -> None:
+        self.state.set("time", 0.0)
+        self.state.set("landed", landed)
+        self.state.set("touchdown_speed", 0.0)
 
     # -- stepping -----------------------------------------------------------------
     def advance(self, pwm: np.ndarray, duration_s: float) -> None:
@@ -93,9 +98,9 @@ class SimulatedVehicle:
         while self._pending_failures and self._pending_failures[0].time_s < t_end - 1e-12:
             f = self._pending_failures.pop(0)
             if f.time_s > self.time:
-                plant.advance(self.params, self.state, pwm, f.time_s - self.time, self.step_s)
+                plant.advance(self.params.array, self.state.array, pwm, f.time_s - self.time, self.step_s)
             self.fail_rotor(f.rotor)
-        plant.advance(self.params, self.state, pwm, t_end - self.time, self.step_s)
+        plant.advance(self.params.array, self.state.array, pwm, t_end - self.time, self.step_s)
 
     def fail_rotor(self, rotor: int) -> None:
         self.state.health[rotor - 1] = 0.0
@@ -105,7 +110,7 @@ class SimulatedVehicle:
     # -- truth ----------------------------------------------------------------------
     @property
     def time(self) -> float:
-        return float(self.state.info[0])
+        return float(self.state.time)
 
     @property
     def position(self) -> np.ndarray:
@@ -131,17 +136,21 @@ class SimulatedVehicle:
     def rotor_speeds(self) -> np.ndarray:
         return self.state.w
 
+    def attitude_truth(self) -> tuple[np.ndarray, float]:
+        """(Euler angles, tilt) of the true attitude, in one kernel call."""
+        return plant.euler_and_tilt(self.state.x)
+
     @property
     def tilt_rad(self) -> float:
         return float(tilt_angle(self.state.x[6:10]))
 
     @property
     def landed(self) -> bool:
-        return bool(self.state.info[1])
+        return bool(self.state.landed)
 
     @property
     def touchdown_speed(self) -> float:
-        return float(self.state.info[2])
+        return float(self.state.touchdown_speed)
 
     def true_disturbances(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """(rotational, translational) disturbance the plant applies at t."""
