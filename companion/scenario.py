@@ -57,6 +57,19 @@ class Mismatch:
 
 
 @dataclass(frozen=True)
+class MocapConfig:
+    """How the motion-capture stream reaches the companion (SITL side)."""
+
+    rate_hz: float = 100.0
+    latency_s: float = 0.0
+    loss_probability: float = 0.0
+    dropouts: tuple[tuple[float, float], ...] = ()  # (start_s, duration_s) windows with no samples
+
+    def in_dropout(self, t: float) -> bool:
+        return any(start <= t < start + dur for start, dur in self.dropouts)
+
+
+@dataclass(frozen=True)
 class ObserverOptions:
     discretisation: str = "exact"
     actuator_model: bool = True
@@ -112,6 +125,9 @@ class Scenario:
     attitude_noise_rad: float
     mismatch: Mismatch
     observer: ObserverOptions
+    mocap: MocapConfig = MocapConfig()
+    failsafe_land_after_s: float = 5.0
+    path: Path | None = None  # the file it was loaded from (logged with every flight)
 
     def with_overrides(self, **changes) -> "Scenario":
         return replace(self, **changes)
@@ -119,7 +135,7 @@ class Scenario:
 
 def load_scenario(name_or_path: str | Path) -> Scenario:
     path = resolve_named_file(str(name_or_path), SCENARIO_DIR, "scenario")
-    return parse_scenario(load_toml(path), source=path.name)
+    return replace(parse_scenario(load_toml(path), source=path.name), path=path.resolve())
 
 
 def shipped_scenarios() -> list[str]:
@@ -171,6 +187,22 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
     att_noise = noise.number("attitude_std_rad", math.radians(0.1), nonnegative=True)
     noise.finish()
 
+    mc = top.table("mocap", optional=True)
+    dropouts = []
+    for d in mc.tables("dropout"):
+        dropouts.append((d.number("start_s", nonnegative=True), d.number("duration_s", positive=True)))
+        d.finish()
+    mocap = MocapConfig(
+        rate_hz=mc.number("rate_hz", 100.0, positive=True),
+        latency_s=mc.number("latency_s", 0.0, nonnegative=True),
+        loss_probability=mc.number("loss_probability", 0.0, lo=0.0, hi=1.0),
+        dropouts=tuple(dropouts),
+    )
+    mc.finish()
+    fs = top.table("failsafe", optional=True)
+    land_after = fs.number("land_after_s", 5.0, nonnegative=True)
+    fs.finish()
+
     mm = top.table("mismatch", optional=True)
     mismatch = Mismatch(
         mass=mm.number("mass", 1.0, positive=True),
@@ -185,6 +217,7 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
         control_rate_hz=control_rate, plant_rate_hz=plant_rate, ideal_reversal=reversal == "ideal", ground=ground,
         trajectory=trajectory, start_position=start_position, rotation_disturbance=rot, translation_disturbance=trans, failures=tuple(failures),
         position_noise_m=pos_noise, attitude_noise_rad=att_noise, mismatch=mismatch, observer=observer,
+        mocap=mocap, failsafe_land_after_s=land_after,
     )
 
 

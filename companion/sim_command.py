@@ -23,6 +23,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--vehicle", help="vehicle name or path (overrides the scenario's)")
     p.add_argument("--seed", type=int, help="random seed (overrides the scenario's)")
     p.add_argument("--metrics", type=Path, help="write the flight metrics to this JSON file")
+    p.add_argument("--log", type=Path, default=Path("flight.mcap"), help="flight log to write (default flight.mcap)")
+    p.add_argument("--no-log", action="store_true", help="do not write a flight log")
     p.add_argument("--quiet", action="store_true", help="no summary on stdout")
 
 
@@ -33,16 +35,17 @@ def main(args: argparse.Namespace) -> int:
 
     scenario = load_scenario(args.scenario)
     vehicle = load_vehicle(args.vehicle or scenario.vehicle)
-    result = simulate(scenario, vehicle=vehicle, seed=args.seed)
+    log_path = None if args.no_log else args.log
+    result = simulate(scenario, vehicle=vehicle, seed=args.seed, log_path=log_path)
     metrics = result.metrics
     if args.metrics:
         args.metrics.write_text(json.dumps(metrics, indent=2) + "\n")
     if not args.quiet:
-        print(summary(metrics, args.metrics))
+        print(summary(metrics, args.metrics, log_path))
     return 0
 
 
-def summary(m: dict, metrics_path: Path | None = None) -> str:
+def summary(m: dict, metrics_path: Path | None = None, log_path: Path | None = None) -> str:
     lines = [
         f"scenario {m['scenario']}  vehicle {m['vehicle']}  seed {m['seed']}",
         f"  flown          {m['duration_s']:.1f} s, {m['ticks']} ticks" + ("   CRASHED at %.2f s" % m["crash_time_s"] if m["crashed"] else ""),
@@ -50,6 +53,8 @@ def summary(m: dict, metrics_path: Path | None = None) -> str:
         f"  attitude error {m['attitude_rms_rad'] * 57.29578:.2f} deg RMS",
         f"  speed          {m['realtime_factor']:.0f}x real time ({m['wall_s']:.2f} s wall)",
     ]
+    if log_path:
+        lines.append(f"  flight log     {log_path}   (companion review {log_path})")
     if metrics_path:
         lines.append(f"  metrics        {metrics_path}")
     return "\n".join(lines)

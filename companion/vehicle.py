@@ -100,6 +100,7 @@ class Vehicle:
     control: ControlParams
     observer: ObserverParams
     mixer: np.ndarray = field(repr=False)  # (4, n), spec 2.1
+    path: Path | None = None  # the file it was loaded from (logged with every flight)
 
     @property
     def n_rotors(self) -> int:
@@ -142,7 +143,7 @@ def load_vehicle(name_or_path: str | Path) -> Vehicle:
     an airframe without copying the airframe).
     """
     path = resolve_named_file(str(name_or_path), VEHICLE_DIR, "vehicle")
-    return parse_vehicle(_load_with_base(path, ()), source=path.name)
+    return parse_vehicle(_load_with_base(path, ()), source=path.name).with_changes(path=path.resolve())
 
 
 def _load_with_base(path: Path, chain: tuple[Path, ...]) -> dict:

@@ -11,11 +11,14 @@ import copy
 import math
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from companion.controller import ControllerOptions, FlightController
 from companion.flight_metrics import CRASH_POSITION_ERROR_M, CRASH_TILT_RAD, tracking_metrics
+from companion.flight_log import FlightLog
+from companion.flight_recorder import FlightRecorder
 from companion.scenario import Scenario, check_rates
 from companion.vehicle import Vehicle, load_vehicle
 from sitl.sensors import Sensors
@@ -40,6 +43,27 @@ def controller_options(scenario: Scenario, vehicle: Vehicle, **overrides) -> Con
     return ControllerOptions(**base)
 
 
+def open_sim_log(path: str | Path, scenario: Scenario, vehicle: Vehicle, seed: int, runner: str) -> FlightLog:
+    """A flight log on the simulation epoch, with the vehicle and scenario files attached."""
+    log = FlightLog(path, epoch="sim", metadata={
+        "vehicle": vehicle.name, "scenario": scenario.name, "seed": seed, "runner": runner,
+        "n_rotors": vehicle.n_rotors, "control_rate_hz": scenario.control_rate_hz or vehicle.control.rate_hz,
+    })
+    for f in (vehicle.path, scenario.path):
+        if f is not None:
+            log.attach(0, f.name, f.read_bytes(), "application/toml")
+    return log
+
+
+def log_truth(log: FlightLog, t_ns: int, sim: SimulatedVehicle) -> None:
+    t = t_ns * 1e-9
+    rot, tr = sim.true_disturbances(t)
+    euler, _ = sim.attitude_truth()
+    log.write("/truth", t_ns, {"t": t, "position": sim.position, "velocity": sim.velocity, "quaternion": sim.quaternion,
+                               "euler": euler, "body_rates": sim.body_rates, "rotor_speeds": sim.rotor_speeds,
+                               "disturbance_rotation": rot, "disturbance_translation": tr, "failed_rotor": sim.failed_rotor})
+
+
 def _distance(a: np.ndarray, b: np.ndarray) -> float:
     return math.sqrt((a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2 + (a[2] - b[2]) ** 2)
 
@@ -57,7 +81,9 @@ def simulate(
     seed: int | None = None,
     options: ControllerOptions | None = None,
     stop_on_crash: bool = True,
+    log_path: str | Path | None = None,
 ) -> SimResult:
+    """Fly `scenario` in one loop; with `log_path`, record the flight to MCAP (sim epoch)."""
     vehicle = vehicle or load_vehicle(scenario.vehicle)
     options = options or controller_options(scenario, vehicle)
     check_rates(scenario, options.rate_hz)
@@ -79,6 +105,12 @@ def simulate(
         "sigma_rho": np.zeros((n_ticks, 3)), "varsigma_xi": np.zeros((n_ticks, 3)),
         "pwm": np.zeros((n_ticks, n)), "w_model": np.zeros((n_ticks, n)), "w_true": np.zeros((n_ticks, n)),
     }
+    log = recorder = None
+    if log_path is not None:
+        log = open_sim_log(log_path, scenario, vehicle, seed, runner="in-process")
+        recorder = FlightRecorder(log, controller)
+        log.write("/mission", 0, {"t": 0.0, "phase": "track"})
+    failures = sorted(scenario.failures, key=lambda f: f.time_s)
     _warm_up(controller, sim, p0, ref0)
     wall0 = time.perf_counter()
     ticks = 0
@@ -104,10 +136,20 @@ def simulate(
         rec["w_model"][k] = w_model
         rec["w_true"][k] = rotor_speeds
         ticks = k + 1
+        if log is not None:
+            t_ns = round(t * 1e9)
+            recorder.tick(t_ns, p_meas, eta_meas, None, ref, yaw, seq=k)
+            log_truth(log, t_ns, sim)
+            while failures and failures[0].time_s <= t:
+                log.event(round(failures[0].time_s * 1e9), "rotor_failure_injected", rotor=failures.pop(0).rotor)
         if stop_on_crash and (tilt > CRASH_TILT_RAD or _distance(position, ref[0]) > CRASH_POSITION_ERROR_M):
             break
         sim.advance(out.pwm, T)
     wall = time.perf_counter() - wall0
+    if log is not None:
+        if ticks < n_ticks:
+            log.event(round(ticks * T * 1e9), "crash", tilt_deg=math.degrees(tilt))
+        log.close()
     rec = {key: v[:ticks] for key, v in rec.items()}
     metrics = tracking_metrics(rec["t"], rec["position"], rec["position_ref"], rec["euler"], rec["euler_ref"], rec["tilt"])
     metrics.update({

@@ -1,0 +1,131 @@
+"""The MCAP flight log every flight writes (real or simulated).
+
+JSON messages with a registered jsonschema per channel (`log_schema.CHANNELS`), zstd
+chunks, `publish_time = log_time` (PlotJuggler plots against publish time), nanosecond
+stamps on an epoch recorded in the `flight` metadata record ("unix" for real flights,
+"sim" for simulated ones: nanoseconds since the simulation started). The writer flushes
+the chunk in progress at least once a second, so a crash loses at most about a second
+(`companion log recover` rewrites a cut-off file).
+
+This is I/O at the edge: the controller never sees it.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import orjson
+from mcap.writer import CompressionType, Writer
+
+from companion.log_schema import CHANNELS, FOXGLOVE_LOG_SCHEMA, LOG_TOPIC, SCHEMA_VERSION
+
+_OPTS = orjson.OPT_SERIALIZE_NUMPY
+
+
+def _default(obj: Any) -> Any:
+    """orjson serialises contiguous numpy arrays itself; everything else numpy goes here."""
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    raise TypeError(f"cannot log a {type(obj).__name__}")
+
+LEVELS = {logging.DEBUG: 1, logging.INFO: 2, logging.WARNING: 3, logging.ERROR: 4, logging.CRITICAL: 5}
+
+
+class FlightLog:
+    def __init__(self, path: str | Path, epoch: str, metadata: dict[str, str] | None = None,
+                 flush_interval_s: float = 1.0, chunk_size: int = 1 << 20) -> None:
+        if epoch not in ("unix", "sim"):
+            raise ValueError("epoch must be 'unix' or 'sim'")
+        self.path = Path(path)
+        self._fh = open(self.path, "wb")
+        self._writer = Writer(self._fh, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._writer.start(profile="", library="ehgo-companion")
+        self._channels: dict[str, int] = {}
+        self._seq: dict[int, int] = {}
+        self._flush_interval = flush_interval_s
+        self._last_flush = time.monotonic()
+        self.messages = 0
+        meta = {"epoch": epoch, "schema_version": str(SCHEMA_VERSION)}
+        meta.update({k: str(v) for k, v in (metadata or {}).items()})
+        self._writer.add_metadata("flight", meta)
+        self._closed = False
+
+    # -- channels ------------------------------------------------------------------
+    def _channel(self, topic: str) -> int:
+        ch = self._channels.get(topic)
+        if ch is None:
+            schema = FOXGLOVE_LOG_SCHEMA if topic == LOG_TOPIC else CHANNELS[topic]
+            sid = self._writer.register_schema(name=schema["title"], encoding="jsonschema", data=orjson.dumps(schema))
+            ch = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=sid)
+            self._channels[topic] = ch
+            self._seq[ch] = 0
+        return ch
+
+    # -- writing -------------------------------------------------------------------
+    def write(self, topic: str, t_ns: int, message: dict[str, Any]) -> None:
+        """Write one message on a channel of `log_schema.CHANNELS` (registered on first use).
+        float64 arrays in `message` are replaced by float32 copies (in the dict itself)."""
+        ch = self._channel(topic)
+        self._seq[ch] += 1
+        for key, value in message.items():
+            # float32 keeps 7 significant digits (0.1 um at 1 m, 1e-7 rad): ample for a
+            # flight log, and the log is a third the size of float64's 17 digits
+            if isinstance(value, np.ndarray) and value.dtype == np.float64:
+                message[key] = value.astype(np.float32)
+        self._writer.add_message(channel_id=ch, log_time=t_ns, publish_time=t_ns, sequence=self._seq[ch],
+                                 data=orjson.dumps(message, default=_default, option=_OPTS))
+        self.messages += 1
+        now = time.monotonic()
+        if now - self._last_flush >= self._flush_interval:
+            self.flush()
+
+    def text(self, t_ns: int, level: int, message: str, name: str = "companion") -> None:
+        """A text line on `/log` (Foxglove Log schema); `level` is a `logging` level."""
+        self.write(LOG_TOPIC, t_ns, {"timestamp": {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000},
+                                      "level": LEVELS.get(level, 2), "message": message, "name": name, "file": "", "line": 0})
+
+    def event(self, t_ns: int, kind: str, **detail: Any) -> None:
+        self.write("/event", t_ns, {"t": t_ns * 1e-9, "kind": kind, "detail": detail})
+
+    def attach(self, t_ns: int, name: str, data: bytes, media_type: str = "text/plain") -> None:
+        """Attach a file (the vehicle and scenario files a flight used)."""
+        self._writer.add_attachment(create_time=t_ns, log_time=t_ns, name=name, media_type=media_type, data=data)
+
+    def metadata(self, name: str, data: dict[str, Any]) -> None:
+        self._writer.add_metadata(name, {k: str(v) for k, v in data.items()})
+
+    def flush(self) -> None:
+        self._writer.flush()
+        self._last_flush = time.monotonic()
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            self._writer.finish()
+            self._fh.close()
+
+    def __enter__(self) -> "FlightLog":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class LogHandler(logging.Handler):
+    """Mirror Python `logging` records into the flight log's `/log` channel."""
+
+    def __init__(self, log: FlightLog, clock) -> None:
+        super().__init__()
+        self._log, self._clock = log, clock
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            self._log.text(self._clock(), record.levelno, record.getMessage(), record.name)
+        except Exception:  # a logging failure must never take the flight down
+            self.handleError(record)

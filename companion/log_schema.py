@@ -1,0 +1,108 @@
+"""The flight log's channels: topic names and the JSON schema of each message.
+
+One place for the contract between the writers (companion runtime, in-process simulator,
+SITL) and the readers (`companion review`, PlotJuggler/Foxglove layouts). Every message
+carries its sample time `t` (s, on the log's epoch); vectors are JSON arrays in the frame
+the field name says (NED inertial, FRD body), SI units unless the name says otherwise.
+Channels may be absent from a given log (a real flight has no `/truth`); readers must
+cope.
+"""
+
+from __future__ import annotations
+
+SCHEMA_VERSION = 1
+
+
+def _vec(n: int | None = None, desc: str = "") -> dict:
+    s: dict = {"type": "array", "items": {"type": "number"}}
+    if n is not None:
+        s["minItems"] = s["maxItems"] = n
+    if desc:
+        s["description"] = desc
+    return s
+
+
+def _matrix(desc: str) -> dict:
+    return {"type": "array", "items": {"type": "array", "items": {"type": "number"}}, "description": desc}
+
+
+def _obj(title: str, props: dict, required: list[str] | None = None) -> dict:
+    props = {"t": {"type": "number", "description": "sample time (s) on the log epoch"}, **props}
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": title, "type": "object",
+            "properties": props, "required": required or ["t"]}
+
+
+NUM = {"type": "number"}
+INT = {"type": "integer"}
+STR = {"type": "string"}
+BOOL = {"type": "boolean"}
+
+CHANNELS: dict[str, dict] = {
+    "/measurement": _obj("ehgo.Measurement", {
+        "position": _vec(3, "mocap position, NED (m)"),
+        "euler": _vec(3, "attitude from the flight controller, Z-Y-X roll, pitch, yaw (rad)"),
+        "quaternion": _vec(4, "attitude quaternion w, x, y, z (body -> NED)"),
+        "mocap_age_s": NUM, "attitude_age_s": NUM,
+    }),
+    "/estimate/translation": _obj("ehgo.TranslationEstimate", {
+        "model": INT,
+        "states": _matrix("per axis N, E, D: [p, p', sigma_rho, (sigma_rho')] (m, m/s, m/s^2, m/s^3)"),
+        "sigma_rho": _vec(3, "translational disturbance estimate, NED (m/s^2)"),
+    }),
+    "/estimate/rotation": _obj("ehgo.RotationEstimate", {
+        "model": INT,
+        "states": _matrix("per Euler axis: [xi1, xi2, varsigma_xi, (varsigma')] (rad, rad/s, rad/s^2, rad/s^3)"),
+        "varsigma_xi": _vec(3, "lumped rotational disturbance estimate (rad/s^2, Euler-rate coordinates)"),
+    }),
+    "/reference": _obj("ehgo.Reference", {
+        "position": _vec(3), "velocity": _vec(3), "acceleration": _vec(3), "jerk": _vec(3),
+        "yaw": NUM, "euler": _vec(3, "attitude reference eta_r (rad)"),
+        "euler_rate": _vec(3, "analytic reference rate eta_r'bar (rad/s)"), "thrust_n": NUM,
+    }),
+    "/command": _obj("ehgo.Command", {
+        "seq": INT, "mode": {"type": "integer", "description": "failure mode of the active controller (0 nominal)"},
+        "thrust_n": NUM, "torque_nm": _vec(3, "body torque, FRD (N m)"),
+        "forces_n": _vec(None, "allocated rotor forces (N)"), "rotor_speed_cmd": _vec(None, "rad/s"),
+        "pwm_us": _vec(None, "pulse widths sent (us)"), "normalized": _vec(None, "PX4 actuator_motors [-1, 1]"),
+        "sent": {"type": "boolean", "description": "false when the watchdog withheld the command"},
+    }),
+    "/rotor_speed/model": _obj("ehgo.RotorSpeedModel", {"rad_s": _vec(None, "the companion's modelled rotor speeds")}),
+    "/truth": _obj("ehgo.Truth", {
+        "position": _vec(3), "velocity": _vec(3), "quaternion": _vec(4), "euler": _vec(3), "body_rates": _vec(3),
+        "rotor_speeds": _vec(None, "true rotor speeds (rad/s)"),
+        "disturbance_rotation": _vec(3, "applied sigma_xi (rad/s^2)"),
+        "disturbance_translation": _vec(3, "applied sigma_rho (m/s^2)"),
+        "failed_rotor": INT,
+    }),
+    "/timing": _obj("ehgo.Timing", {
+        "period_s": {"type": "number", "description": "time since the previous tick's sample"},
+        "latency_s": {"type": "number", "description": "attitude sample received -> command sent (wall clock)"},
+        "compute_s": NUM, "overrun": BOOL,
+    }),
+    "/link": _obj("ehgo.LinkStats", {
+        "rx_msgs": INT, "rx_bytes": INT, "rx_errors": INT, "rx_dropped": INT, "tx_msgs": INT,
+        "mocap_rx": INT, "mocap_rejected": INT, "commands_sent": INT, "watchdog_events": INT,
+    }),
+    "/bridge_status": _obj("ehgo.BridgeStatus", {
+        "state": STR, "armed": BOOL, "applied_pwm": _vec(None), "last_command_age_ms": NUM,
+        "accepted": INT, "rejected": {"type": "object"}, "stale_handbacks": INT,
+    }),
+    "/detector": _obj("ehgo.Detector", {
+        "vdot": NUM, "threshold": NUM, "sigma_norms": _vec(None, "|varsigma_xi^(i)| per model (rad/s^2)"),
+        "mode": INT, "detected": BOOL, "isolated_rotor": INT,
+        "health": _vec(None, "EKF baseline rotor health per rotor"),
+    }),
+    "/mission": _obj("ehgo.MissionPhase", {"phase": STR}),
+    "/event": _obj("ehgo.Event", {"kind": STR, "detail": {"type": "object"}}),
+}
+
+# Text log: Foxglove's Log schema, so Foxglove and PlotJuggler show it as a log panel.
+LOG_TOPIC = "/log"
+FOXGLOVE_LOG_SCHEMA = {
+    "title": "foxglove.Log", "type": "object",
+    "properties": {
+        "timestamp": {"type": "object", "properties": {"sec": INT, "nsec": INT}},
+        "level": {"type": "integer", "description": "1 debug, 2 info, 3 warning, 4 error, 5 fatal"},
+        "message": STR, "name": STR, "file": STR, "line": INT,
+    },
+}
