@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 import pytest
+from mcap.reader import make_reader
 
 from companion.cli import main as companion_main
 from companion.scenario import ObserverOptions, Mismatch, load_scenario, parse_scenario
@@ -92,13 +93,18 @@ def test_runs_are_deterministic_and_seed_matters():
 
 
 def test_sim_command_writes_metrics(tmp_path, capsys):
-    out = tmp_path / "m.json"
-    assert companion_main(["sim", "hover", "--in-process", "--metrics", str(out), "--seed", "3", "--vehicle", "quad-x"]) == 0
+    out, log = tmp_path / "m.json", tmp_path / "f.mcap"
+    assert companion_main(["sim", "hover", "--in-process", "--metrics", str(out), "--seed", "3", "--vehicle", "quad-x",
+                           "--log", str(log)]) == 0
     m = json.loads(out.read_text())
     for key in ("position_rms_m", "position_max_m", "attitude_rms_rad", "duration_s", "ticks", "wall_s", "realtime_factor", "crashed"):
         assert key in m
     assert m["seed"] == 3 and m["vehicle"] == "quad-x" and m["ticks"] == 2000 and not m["crashed"]
     assert "position error" in capsys.readouterr().out
+    with open(log, "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    topics = {c.topic: summary.statistics.channel_message_counts[c.id] for c in summary.channels.values()}
+    assert topics["/command"] == 2000 and topics["/truth"] == 2000 and all(s.encoding == "jsonschema" for s in summary.schemas.values())
 
 
 def test_sim_command_bad_scenario_is_one_line(capsys):
