@@ -12,7 +12,8 @@ needs its own attitude reference); only the active model's attitude law and allo
 produce the command. All models are updated with the input actually applied.
 
 Order within a tick k (measurement at t_k):
- 1. translational observers corrected with the measured position;
+ 1. translational observers corrected with the measured position (if a new mocap sample
+    came since the last tick; otherwise they only predict);
  2. per model: acceleration command f_t, attitude reference eta_r and thrust u_fd, the
     analytic reference rate eta_r'bar, then the rotational observer corrected with
     `wrap(eta - eta_r)`;
@@ -95,7 +96,7 @@ def _saturated_block(X: np.ndarray, bounds: np.ndarray, position_bound: float, u
 @kernel
 def control_tick(
     params: np.ndarray, state: np.ndarray, output: np.ndarray, active: int,
-    p_meas: np.ndarray, eta: np.ndarray, ref: np.ndarray, psi_r: float, psi_r_dot: float,
+    p_meas: np.ndarray, has_position: bool, eta: np.ndarray, ref: np.ndarray, psi_r: float, psi_r_dot: float,
 ) -> None:
     P, S, O = params[0], state[0], output[0]
     K = S.Xt.shape[0]
@@ -105,7 +106,8 @@ def control_tick(
 
     # 1-2: every model's translational observer, law and rotational observer
     for k in range(K):
-        ehgo.correct(S.Xt[k], p_meas, P.Lc_t)
+        if has_position:  # no new mocap sample this tick: the observer only predicts
+            ehgo.correct(S.Xt[k], p_meas, P.Lc_t)
         rel = S.Xt[k].copy()
         for a in range(3):
             rel[a, 0] -= ref[0, a]
@@ -258,6 +260,7 @@ class FlightController:
             forces=np.zeros(n), w_cmd=np.zeros(n), pwm=np.zeros(n), w_applied=np.zeros(n), wls_iterations=0,
         )
         self.active = 0
+        self._no_position = np.zeros(3)
 
     def reset(self, position: np.ndarray, velocity: np.ndarray, rotor_speeds: np.ndarray) -> None:
         """Start the observers at a known state (e.g. hover) and the ESC model at the speeds
@@ -272,7 +275,11 @@ class FlightController:
         S.working[:] = 0
         self.state.set("trim", 0.0)
 
-    def step(self, position: np.ndarray, eta: np.ndarray, ref: np.ndarray, psi_r: float, psi_r_dot: float) -> Record:
-        """One tick. `ref` is the (5, 3) reference sample; returns the (reused) output record."""
-        control_tick(self.params.array, self.state.array, self.output.array, self.active, position, eta, ref, psi_r, psi_r_dot)
+    def step(self, position: np.ndarray | None, eta: np.ndarray, ref: np.ndarray, psi_r: float, psi_r_dot: float) -> Record:
+        """One tick. `position` is this tick's new mocap sample, or None when there is none
+        (the translational observers then only predict); `ref` is the (5, 3) reference
+        sample. Returns the (reused) output record."""
+        has_position = position is not None
+        control_tick(self.params.array, self.state.array, self.output.array, self.active,
+                     position if has_position else self._no_position, has_position, eta, ref, psi_r, psi_r_dot)
         return self.output

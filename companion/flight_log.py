@@ -2,8 +2,10 @@
 
 JSON messages with a registered jsonschema per channel (`log_schema.CHANNELS`), zstd
 chunks, `publish_time = log_time` (PlotJuggler plots against publish time), nanosecond
-stamps on an epoch recorded in the `flight` metadata record ("unix" for real flights,
-"sim" for simulated ones: nanoseconds since the simulation started). The writer flushes
+stamps on an epoch recorded in the `flight` metadata record: "sim" (nanoseconds since a
+simulation started), "fc-boot" (the flight controller's boot clock, which the companion
+runtime uses as its control clock; in SITL that is simulation time, and the Unix time at
+start is recorded too) or "unix". The writer flushes
 the chunk in progress at least once a second, so a crash loses at most about a second
 (`companion log recover` rewrites a cut-off file).
 
@@ -34,14 +36,15 @@ def _default(obj: Any) -> Any:
         return obj.item()
     raise TypeError(f"cannot log a {type(obj).__name__}")
 
+EPOCHS = ("sim", "fc-boot", "unix")
 LEVELS = {logging.DEBUG: 1, logging.INFO: 2, logging.WARNING: 3, logging.ERROR: 4, logging.CRITICAL: 5}
 
 
 class FlightLog:
     def __init__(self, path: str | Path, epoch: str, metadata: dict[str, str] | None = None,
                  flush_interval_s: float = 1.0, chunk_size: int = 1 << 20) -> None:
-        if epoch not in ("unix", "sim"):
-            raise ValueError("epoch must be 'unix' or 'sim'")
+        if epoch not in EPOCHS:
+            raise ValueError(f"epoch must be one of {EPOCHS}")
         self.path = Path(path)
         self._fh = open(self.path, "wb")
         self._writer = Writer(self._fh, chunk_size=chunk_size, compression=CompressionType.ZSTD)

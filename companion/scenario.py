@@ -70,6 +70,14 @@ class MocapConfig:
 
 
 @dataclass(frozen=True)
+class MissionSpec:
+    """Fly from the ground: climb to the trajectory's start, fly it, land under its end."""
+
+    takeoff_s: float = 4.0
+    land_s: float = 4.0
+
+
+@dataclass(frozen=True)
 class ObserverOptions:
     discretisation: str = "exact"
     actuator_model: bool = True
@@ -125,6 +133,7 @@ class Scenario:
     attitude_noise_rad: float
     mismatch: Mismatch
     observer: ObserverOptions
+    mission: MissionSpec | None = None  # None: start hovering at the trajectory's start
     mocap: MocapConfig = MocapConfig()
     failsafe_land_after_s: float = 5.0
     path: Path | None = None  # the file it was loaded from (logged with every flight)
@@ -199,6 +208,13 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
         dropouts=tuple(dropouts),
     )
     mc.finish()
+    mission = None
+    if top.has("mission"):
+        ms = top.table("mission")
+        mission = MissionSpec(ms.number("takeoff_s", 4.0, positive=True), ms.number("land_s", 4.0, positive=True))
+        ms.finish()
+        if not ground:
+            raise top.error("mission", "a mission starts and ends on the ground: set [plant] ground = true")
     fs = top.table("failsafe", optional=True)
     land_after = fs.number("land_after_s", 5.0, nonnegative=True)
     fs.finish()
@@ -217,7 +233,7 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
         control_rate_hz=control_rate, plant_rate_hz=plant_rate, ideal_reversal=reversal == "ideal", ground=ground,
         trajectory=trajectory, start_position=start_position, rotation_disturbance=rot, translation_disturbance=trans, failures=tuple(failures),
         position_noise_m=pos_noise, attitude_noise_rad=att_noise, mismatch=mismatch, observer=observer,
-        mocap=mocap, failsafe_land_after_s=land_after,
+        mission=mission, mocap=mocap, failsafe_land_after_s=land_after,
     )
 
 

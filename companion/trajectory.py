@@ -149,3 +149,14 @@ class Sequence:
     def sample(self, t: float) -> tuple[np.ndarray, float, float]:
         i = self.segment_at(t)
         return self.segments[i].sample(t - self.starts[i])
+
+
+@dataclass
+class Clip:
+    """`inner` flown for `duration_s` only (a finite segment of an open-ended pattern)."""
+
+    inner: Trajectory
+    duration_s: float
+
+    def sample(self, t: float) -> tuple[np.ndarray, float, float]:
+        return self.inner.sample(min(t, self.duration_s))

@@ -1,8 +1,11 @@
-"""In-process simulation: the companion's controller and the plant in one loop, no I/O.
+"""In-process simulation: the companion's flight session and the plant in one loop, no I/O.
 
 Deterministic for a given scenario and seed. Each control tick: sample the sensors at
-t_k, run the controller, hold its pulses on the plant for one period. This is the
-reference the MAVLink SITL path is compared against (same semantics in lockstep).
+t_k (position noise first, then attitude, as the SITL does), run the same
+`FlightSession.tick` the companion runtime runs, hold its pulses on the plant for one
+period. A scenario with a `[mission]` starts on the ground, takes off, flies and lands
+(arming is instantaneous here); otherwise it starts hovering at the trajectory's start.
+This is the reference the MAVLink SITL path is compared against.
 """
 
 from __future__ import annotations
@@ -15,32 +18,23 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.controller import ControllerOptions, FlightController
-from companion.flight_metrics import CRASH_POSITION_ERROR_M, CRASH_TILT_RAD, tracking_metrics
+from companion.controller import ControllerOptions
 from companion.flight_log import FlightLog
+from companion.flight_metrics import CRASH_POSITION_ERROR_M, CRASH_TILT_RAD, tracking_metrics
 from companion.flight_recorder import FlightRecorder
+from companion.flight_session import FlightSession, controller_options, mission_metrics_mask
 from companion.scenario import Scenario, check_rates
 from companion.vehicle import Vehicle, load_vehicle
 from sitl.sensors import Sensors
 from sitl.simulated_vehicle import SimulatedVehicle
+
+MISSION_SLACK_S = 10.0  # a mission that has not landed this long after its plan ends stops
 
 
 @dataclass
 class SimResult:
     metrics: dict
     series: dict[str, np.ndarray] = field(repr=False)
-
-
-def controller_options(scenario: Scenario, vehicle: Vehicle, **overrides) -> ControllerOptions:
-    o = scenario.observer
-    base = dict(
-        discretisation=o.discretisation,
-        actuator_model=o.actuator_model,
-        use_disturbance_estimates=o.estimates_in_control,
-        rate_hz=scenario.control_rate_hz or vehicle.control.rate_hz,
-    )
-    base.update(overrides)
-    return ControllerOptions(**base)
 
 
 def open_sim_log(path: str | Path, scenario: Scenario, vehicle: Vehicle, seed: int, runner: str) -> FlightLog:
@@ -64,15 +58,25 @@ def log_truth(log: FlightLog, t_ns: int, sim: SimulatedVehicle) -> None:
                                "disturbance_rotation": rot, "disturbance_translation": tr, "failed_rotor": sim.failed_rotor})
 
 
+def start_state(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, float, bool]:
+    """(position, velocity, yaw, on_ground) the vehicle starts in, as the SITL uses too."""
+    ref0, yaw0, _ = scenario.trajectory.build().sample(0.0)
+    p0 = np.array(scenario.start_position, float) if scenario.start_position is not None else ref0[0].copy()
+    if scenario.mission is not None:
+        p0[2] = 0.0
+        return p0, np.zeros(3), yaw0, True
+    return p0, ref0[1].copy(), yaw0, False
+
+
 def _distance(a: np.ndarray, b: np.ndarray) -> float:
     return math.sqrt((a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2 + (a[2] - b[2]) ** 2)
 
 
-def _warm_up(controller: FlightController, sim: SimulatedVehicle, p0: np.ndarray, ref0: np.ndarray) -> None:
+def _warm_up(session: FlightSession, sim: SimulatedVehicle) -> None:
     """Load (or compile) the kernels on throwaway copies, so `wall_s` measures flying."""
-    c, v = copy.deepcopy(controller), copy.deepcopy(sim)
-    out = c.step(p0, np.zeros(3), ref0, 0.0, 0.0)
-    v.advance(out.pwm, c.period_s)
+    s, v = copy.deepcopy(session), copy.deepcopy(sim)
+    res = s.tick(0.0, v.position.copy(), v.euler, 0.0)
+    v.advance(res.pwm if res.pwm is not None else np.full(v.vehicle.n_rotors, v.vehicle.esc.pwm_min_us), s.period_s)
 
 
 def simulate(
@@ -88,16 +92,20 @@ def simulate(
     options = options or controller_options(scenario, vehicle)
     check_rates(scenario, options.rate_hz)
     seed = scenario.seed if seed is None else seed
-    controller = FlightController(vehicle, options)
+    session = FlightSession(vehicle, scenario, options)
+    controller = session.controller
     sim = SimulatedVehicle(vehicle, scenario)
     sensors = Sensors(scenario.position_noise_m, scenario.attitude_noise_rad, np.random.default_rng(seed))
-    trajectory = scenario.trajectory.build()
-    T = controller.period_s
-    ref0, yaw0, _ = trajectory.sample(0.0)
-    p0 = np.array(scenario.start_position) if scenario.start_position is not None else ref0[0]
-    controller.reset(p0, ref0[1], sim.reset_hover(p0, ref0[1], yaw0))
+    T = session.period_s
 
-    n_ticks = int(round(scenario.duration_s / T))
+    p0, v0, yaw0, on_ground = start_state(scenario)
+    if on_ground:
+        sim.reset_landed(p0, yaw0)
+    else:
+        sim.reset_hover(p0, v0, yaw0)
+    session.begin(0.0, p0, on_ground)
+    horizon = session.plan.land_end_s + MISSION_SLACK_S if session.plan else scenario.duration_s
+    n_ticks = int(round(horizon / T))
     n = vehicle.n_rotors
     rec = {
         "t": np.zeros(n_ticks), "position": np.zeros((n_ticks, 3)), "position_ref": np.zeros((n_ticks, 3)),
@@ -109,52 +117,72 @@ def simulate(
     if log_path is not None:
         log = open_sim_log(log_path, scenario, vehicle, seed, runner="in-process")
         recorder = FlightRecorder(log, controller)
-        log.write("/mission", 0, {"t": 0.0, "phase": "track"})
     failures = sorted(scenario.failures, key=lambda f: f.time_s)
-    _warm_up(controller, sim, p0, ref0)
-    wall0 = time.perf_counter()
-    ticks = 0
+    phase = None
+    _warm_up(session, sim)
     X_t, X_r, w_model = controller.state.Xt, controller.state.Xr, controller.state.w_model
     position, quaternion, rotor_speeds = sim.position, sim.quaternion, sim.rotor_speeds  # live views
+    wall0 = time.perf_counter()
+    ticks = 0
+    stop = None
     for k in range(n_ticks):
         t = k * T
         p_meas = sensors.position(position)
         _, eta_meas = sensors.attitude(quaternion)
-        ref, yaw, yaw_rate = trajectory.sample(t)
-        out = controller.step(p_meas, eta_meas, ref, yaw, yaw_rate)
+        res = session.tick(t, p_meas, eta_meas, 0.0)
+        if res.pwm is None:
+            stop = res.reason or session.phase.value
+            break
         a = controller.active
+        out = controller.output
         euler, tilt = sim.attitude_truth()
         rec["t"][k] = t
         rec["position"][k] = position
-        rec["position_ref"][k] = ref[0]
+        rec["position_ref"][k] = res.ref[0]
         rec["euler"][k] = euler
         rec["euler_ref"][k] = out.eta_r[a]
         rec["tilt"][k] = tilt
         rec["sigma_rho"][k] = X_t[a, :, 2]
         rec["varsigma_xi"][k] = X_r[a, :, 2]
-        rec["pwm"][k] = out.pwm
+        rec["pwm"][k] = res.pwm
         rec["w_model"][k] = w_model
         rec["w_true"][k] = rotor_speeds
         ticks = k + 1
         if log is not None:
             t_ns = round(t * 1e9)
-            recorder.tick(t_ns, p_meas, eta_meas, None, ref, yaw, seq=k)
+            if session.phase != phase:
+                phase = session.phase
+                log.write("/mission", t_ns, {"t": t, "phase": phase.value})
+            recorder.tick(t_ns, p_meas, eta_meas, None, res.ref, res.yaw, seq=k)
             log_truth(log, t_ns, sim)
             while failures and failures[0].time_s <= t:
                 log.event(round(failures[0].time_s * 1e9), "rotor_failure_injected", rotor=failures.pop(0).rotor)
-        if stop_on_crash and (tilt > CRASH_TILT_RAD or _distance(position, ref[0]) > CRASH_POSITION_ERROR_M):
+        if stop_on_crash and (tilt > CRASH_TILT_RAD or _distance(position, res.ref[0]) > CRASH_POSITION_ERROR_M):
+            stop = "crash"
             break
-        sim.advance(out.pwm, T)
+        sim.advance(res.pwm, T)
+        if session.ready_to_disarm:
+            session.disarmed()
+            break
+        if session.finished:
+            break
     wall = time.perf_counter() - wall0
     if log is not None:
-        if ticks < n_ticks:
-            log.event(round(ticks * T * 1e9), "crash", tilt_deg=math.degrees(tilt))
+        if stop:
+            log.event(round(ticks * T * 1e9), "crash" if stop == "crash" else "stopped", reason=stop)
         log.close()
     rec = {key: v[:ticks] for key, v in rec.items()}
-    metrics = tracking_metrics(rec["t"], rec["position"], rec["position_ref"], rec["euler"], rec["euler_ref"], rec["tilt"])
+    scored = mission_metrics_mask(rec["t"], 0.0, session.plan)
+    metrics = tracking_metrics(rec["t"], rec["position"], rec["position_ref"], rec["euler"], rec["euler_ref"],
+                               rec["tilt"], scored=scored)
     metrics.update({
         "scenario": scenario.name, "vehicle": vehicle.name, "seed": seed,
         "duration_s": ticks * T, "ticks": ticks, "wall_s": wall,
         "realtime_factor": ticks * T / wall if wall > 0 else float("inf"),
     })
+    if session.plan is not None:
+        metrics["landed"] = session.phase.value == "done"
+        metrics["touchdown_speed_m_s"] = sim.touchdown_speed
+    if stop and stop != "crash":
+        metrics["stop_reason"] = stop
     return SimResult(metrics, rec)

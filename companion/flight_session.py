@@ -1,0 +1,159 @@
+"""One flight, tick by tick: mission phases, watchdogs, controller (pure; no I/O, no clock).
+
+Both the companion runtime (over MAVLink) and the in-process simulator drive a flight
+through `FlightSession.tick()`, once per attitude sample, so what is flown and when the
+companion refuses to command are the same code in both.
+
+Safety rules (checked every tick, before and after the controller):
+- an attitude sample with a non-finite value is dropped (no tick, no command) and counted;
+- a gap of more than `ATTITUDE_GAP_PERIODS` control periods between attitude samples,
+  or a mocap sample older than `MOCAP_TIMEOUT_S` on the flight controller's clock, or a
+  controller output that is not finite or outside the pulse limits, makes the session
+  stop commanding for good (phase FAILSAFE) with the reason; the flight controller's own
+  failsafe then flies (the bridge hands back when the command stream stops).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion.controller import ControllerOptions, FlightController
+from companion.mission import LandedDetector, MissionPlan, Phase
+from companion.scenario import Scenario
+from companion.vehicle import Vehicle
+
+ATTITUDE_GAP_PERIODS = 3.0
+MOCAP_TIMEOUT_S = 0.3
+IDLE_BEFORE_DISARM_S = 0.3
+
+
+def controller_options(scenario: Scenario, vehicle: Vehicle, **overrides) -> ControllerOptions:
+    """The controller options a scenario asks for (observer switches, control rate)."""
+    o = scenario.observer
+    base = dict(
+        discretisation=o.discretisation,
+        actuator_model=o.actuator_model,
+        use_disturbance_estimates=o.estimates_in_control,
+        rate_hz=scenario.control_rate_hz or vehicle.control.rate_hz,
+    )
+    base.update(overrides)
+    return ControllerOptions(**base)
+
+
+@dataclass
+class TickResult:
+    pwm: np.ndarray | None  # pulses to send now, or None: send nothing
+    reason: str | None = None  # why nothing is sent, when that is new this tick
+    ref: np.ndarray | None = None  # (5, 3) reference used
+    yaw: float = 0.0
+
+
+class FlightSession:
+    def __init__(self, vehicle: Vehicle, scenario: Scenario, options: ControllerOptions) -> None:
+        self.vehicle = vehicle
+        self.scenario = scenario
+        self.controller = FlightController(vehicle, options)
+        self.period_s = self.controller.period_s
+        self.pattern = scenario.trajectory.build()
+        self.phase = Phase.PREFLIGHT
+        self.plan: MissionPlan | None = None
+        self.t_start: float | None = None  # sample time at which control began
+        self._t_last: float | None = None
+        self._landed: LandedDetector | None = None
+        self._landed_at: float | None = None
+        self.dropped_samples = 0
+        self.stop_reason: str | None = None
+        esc = vehicle.esc
+        self._idle = esc.pwm(np.zeros(vehicle.n_rotors))
+        self._pwm_limits = (esc.pwm_min_us, esc.pwm_max_us)
+
+    # -- start ------------------------------------------------------------------------
+    def begin(self, t: float, position: np.ndarray, on_ground: bool) -> None:
+        """Take control at sample time t with the vehicle at `position` (mocap)."""
+        self.t_start = t
+        self._t_last = None
+        if on_ground and self.scenario.mission is not None:
+            m = self.scenario.mission
+            self.plan = MissionPlan.build(self.pattern, self.scenario.duration_s, position, m.takeoff_s, m.land_s)
+            self.controller.reset(position, np.zeros(3), np.zeros(self.vehicle.n_rotors))
+            self._landed = LandedDetector(self.plan.ground_z)
+            self.phase = Phase.TAKEOFF
+        else:
+            start = self.pattern.sample(0.0)[0]
+            self.controller.reset(position, start[1], np.full(self.vehicle.n_rotors, self.vehicle.hover_speed_rad_s))
+            self.phase = Phase.TRACK
+
+    def reference(self, tau: float) -> tuple[np.ndarray, float, float]:
+        return (self.plan.reference if self.plan else self.pattern).sample(tau)
+
+    @property
+    def finished(self) -> bool:
+        """The flight is over: landed (mission) or the scenario's duration flown."""
+        if self.phase in (Phase.DONE, Phase.FAILSAFE):
+            return True
+        return self.plan is None and self.t_start is not None and self._t_last is not None \
+            and self._t_last - self.t_start >= self.scenario.duration_s - 1e-9
+
+    # -- the tick ---------------------------------------------------------------------
+    def tick(self, t: float, position: np.ndarray | None, eta: np.ndarray, mocap_age_s: float) -> TickResult:
+        """One attitude sample at time t (s, flight-controller clock). `position` is a new
+        mocap sample since the last tick, or None; `mocap_age_s` the age of the newest."""
+        if not self.phase.commanding:
+            return TickResult(None)
+        if not np.all(np.isfinite(eta)):
+            self.dropped_samples += 1
+            return TickResult(None, "attitude sample with a non-finite value dropped")
+        if self._t_last is not None and t - self._t_last > ATTITUDE_GAP_PERIODS * self.period_s + 1e-9:
+            return self._stop(f"attitude stale: {1e3 * (t - self._t_last):.0f} ms since the last sample "
+                              f"(limit {ATTITUDE_GAP_PERIODS:g} periods)")
+        if mocap_age_s > MOCAP_TIMEOUT_S + 1e-9:
+            return self._stop(f"mocap stale: newest sample {1e3 * mocap_age_s:.0f} ms old (limit {1e3 * MOCAP_TIMEOUT_S:.0f} ms)")
+        if position is not None and not np.all(np.isfinite(position)):
+            position = None  # never fed to the observer
+        self._t_last = t
+        tau = t - self.t_start
+        ref, yaw, yaw_rate = self.reference(tau)
+        out = self.controller.step(position, eta, ref, yaw, yaw_rate)
+        pwm = out.pwm
+        lo, hi = self._pwm_limits
+        if not (np.all(np.isfinite(pwm)) and np.all(pwm >= lo) and np.all(pwm <= hi)):
+            return self._stop("controller output not finite or outside the pulse limits")
+        self._advance_phase(tau)
+        if self.phase == Phase.LANDED:
+            pwm = self._idle
+            if self._landed_at is None:
+                self._landed_at = tau
+        return TickResult(pwm.copy(), None, ref, yaw)
+
+    def _advance_phase(self, tau: float) -> None:
+        if self.plan is None:
+            return
+        if self.phase in (Phase.TAKEOFF, Phase.TRACK):
+            self.phase = self.plan.phase_at(tau)
+        if self.phase == Phase.LAND and tau > self.plan.track_end_s + 0.5 * (self.plan.land_end_s - self.plan.track_end_s):
+            X = self.controller.state.Xt[self.controller.active]
+            if self._landed.update(tau, X[2, 0], X[2, 1]):
+                self.phase = Phase.LANDED
+
+    @property
+    def ready_to_disarm(self) -> bool:
+        return self.phase == Phase.LANDED and self._landed_at is not None and \
+            self._t_last - self.t_start - self._landed_at >= IDLE_BEFORE_DISARM_S
+
+    def disarmed(self) -> None:
+        self.phase = Phase.DONE
+
+    def _stop(self, reason: str) -> TickResult:
+        self.phase = Phase.FAILSAFE
+        self.stop_reason = reason
+        return TickResult(None, reason)
+
+
+def mission_metrics_mask(t: np.ndarray, t_start: float, plan: MissionPlan | None) -> np.ndarray | None:
+    """Samples scored by the tracking metrics of a mission: the track phase only."""
+    if plan is None:
+        return None
+    tau = t - t_start
+    return (tau >= plan.takeoff_end_s) & (tau < plan.track_end_s)

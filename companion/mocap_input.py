@@ -1,0 +1,150 @@
+"""Motion-capture input: the newest valid sample, with counters for everything rejected.
+
+Samples come as UDP datagrams (`companion.mocap_datagram`) on a socket this module owns,
+or as MAVLink VISION_POSITION_ESTIMATE / ATT_POS_MOCAP handed in by the link. Invalid
+datagrams are dropped and counted by reason; sequence gaps count as lost samples.
+
+Sample times live on the sender's clock (Unix time from a relay, simulation time from the
+SITL). `ClockMap` maps them onto the flight controller's clock (the control clock) by
+tracking the smallest observed offset (the one-way delay floor), so the age of the newest
+sample can be judged at every attitude sample, in real time and in lockstep alike.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import socket
+from collections import Counter, deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion import mocap_datagram
+from companion.mocap_datagram import MocapDecodeError, MocapSample
+from companion.rotation import quat_from_euler
+
+
+class ClockMap:
+    """Offset from a sender's clock to the control clock: min over a window of
+    `(control time at receipt) - (sample time)`."""
+
+    def __init__(self, window: int = 256) -> None:
+        self._offsets: deque[float] = deque(maxlen=window)
+        self.offset: float | None = None
+
+    def observe(self, sample_time: float, control_time_at_receipt: float) -> None:
+        self._offsets.append(control_time_at_receipt - sample_time)
+        self.offset = min(self._offsets)
+
+    def to_control(self, sample_time: float) -> float:
+        return sample_time + (self.offset or 0.0)
+
+
+@dataclass
+class MocapStats:
+    rx: int = 0
+    lost: int = 0
+    rejected: Counter = None  # reason -> count
+
+    def __post_init__(self) -> None:
+        if self.rejected is None:
+            self.rejected = Counter()
+
+    @property
+    def rejected_total(self) -> int:
+        return sum(self.rejected.values())
+
+
+class MocapInput:
+    def __init__(self, bind: str | None) -> None:
+        """`bind` is "HOST:PORT" for the UDP datagrams (None: MAVLink input only)."""
+        self.stats = MocapStats()
+        self.newest: MocapSample | None = None
+        self.newest_control_time: float | None = None  # newest sample's time on the control clock
+        self.fresh = False  # a sample arrived since the last `take()`
+        self.clock = ClockMap()
+        self._last_seq: int | None = None
+        self.sock = None
+        if bind:
+            host, _, port = bind.rpartition(":")
+            self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+            self.sock.bind((host or "0.0.0.0", int(port)))
+            self.sock.setblocking(False)
+        self.control_clock = lambda: None  # set by the runtime: control time now, or None
+
+    def start(self, loop: asyncio.AbstractEventLoop) -> None:
+        if self.sock is not None:
+            loop.add_reader(self.sock.fileno(), self.poll)
+
+    def poll(self) -> None:
+        """Read every pending datagram (called by the loop, and before each tick)."""
+        if self.sock is None:
+            return
+        while True:
+            try:
+                data = self.sock.recv(4096)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                self.stats.rejected["socket"] += 1
+                return
+            try:
+                self.accept(mocap_datagram.decode(data))
+            except MocapDecodeError as err:
+                self.stats.rejected[err.reason] += 1
+
+    def accept(self, sample: MocapSample) -> None:
+        if self._last_seq is not None:
+            gap = (sample.seq - self._last_seq - 1) & 0xFFFFFFFF
+            if gap >= 0x80000000:  # older than the newest: out of order, ignore
+                self.stats.rejected["out_of_order"] += 1
+                return
+            self.stats.lost += gap
+        self._last_seq = sample.seq
+        self.stats.rx += 1
+        t = sample.time_usec * 1e-6
+        now = self.control_clock()
+        if now is not None:
+            self.clock.observe(t, now)
+        self.newest = sample
+        self.newest_control_time = self.clock.to_control(t)
+        self.fresh = True
+
+    def accept_mavlink(self, msg) -> None:
+        """VISION_POSITION_ESTIMATE (usec, x, y, z, roll, pitch, yaw) or ATT_POS_MOCAP
+        (time_usec, q, x, y, z) as a sample; non-finite ones are rejected."""
+        kind = msg.get_type()
+        if kind == "VISION_POSITION_ESTIMATE":
+            values = (msg.x, msg.y, msg.z, msg.roll, msg.pitch, msg.yaw)
+            t_us = msg.usec
+        else:
+            values = (msg.x, msg.y, msg.z, *msg.q)
+            t_us = msg.time_usec
+        if not np.all(np.isfinite(values)):
+            self.stats.rejected["nonfinite"] += 1
+            return
+        if kind == "VISION_POSITION_ESTIMATE":
+            q = quat_from_euler(msg.roll, msg.pitch, msg.yaw)
+        else:
+            q = np.array(msg.q, float)
+        seq = 0 if self._last_seq is None else (self._last_seq + 1) & 0xFFFFFFFF
+        self.accept(MocapSample(seq, int(t_us), np.array([msg.x, msg.y, msg.z], float), q))
+
+    def take(self) -> MocapSample | None:
+        """The newest sample if it is new since the last call, else None."""
+        if not self.fresh:
+            return None
+        self.fresh = False
+        return self.newest
+
+    def age(self, control_time: float) -> float:
+        """Age (s) of the newest sample at `control_time`; infinite when there is none."""
+        if self.newest_control_time is None:
+            return float("inf")
+        return max(0.0, control_time - self.newest_control_time)
+
+    def close(self) -> None:
+        if self.sock is not None:
+            self.sock.close()

@@ -1,0 +1,393 @@
+"""The companion process: asyncio edge around the pure flight session.
+
+    link (MAVLink, serial or UDP) --ATTITUDE--> tick: drain mocap -> FlightSession.tick
+                                                       -> MOTOR_COMMAND -> flight log
+    mocap (UDP datagrams or MAVLink vision) -> newest sample -> VISION_POSITION_ESTIMATE
+
+One control tick runs per attitude sample, inside the link's reader callback, with the
+newest mocap sample; nothing else runs between receiving the sample and sending the
+command. Around it: the handshake (request streams, wait for the flight controller and
+mocap, arm, select companion control = PX4 OFFBOARD), the mission (`FlightSession`),
+disarm after landing, heartbeat, vision forwarding, link statistics and the flight log.
+
+When the session stops commanding (watchdog) or the bridge hands control back, the
+companion sends nothing more to the motors, says why (log, STATUSTEXT-free: it is the
+flight controller that announces its failsafe), and keeps logging until the flight
+controller disarms.
+
+Control clock: the flight controller's sample time (`ATTITUDE.time_boot_ms`), which is
+simulation time in SITL. The flight log uses it as its epoch ("fc-boot").
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import signal
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavcommon
+
+from companion.controller import ControllerOptions
+from companion.esc_map import normalized_from_pwm
+from companion.flight_log import FlightLog, LogHandler
+from companion.flight_recorder import FlightRecorder
+from companion.flight_session import FlightSession
+from companion.link import MavlinkLink
+from companion.mission import Phase
+from companion.mocap_input import MocapInput
+from companion.rotation import euler_from_quat
+from companion.scenario import Scenario
+from companion.vehicle import Vehicle
+from firmware_bridge.protocol import MSG_ID_BRIDGE_STATUS, BridgeState, BridgeStatus, MotorCommand
+
+log = logging.getLogger("companion")
+
+FC_SYSID, FC_COMPID = 1, 1
+OWN_COMPID = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
+PX4_MAIN_OFFBOARD = 6
+VISION_RATE_HZ = 40.0
+BRIDGE_STATUS_RATE_HZ = 20.0
+RETRY_S = 1.0
+RETRIES = 5
+STREAM_LOST_PERIODS = 3.0
+STREAM_LOST_ABORT_S = 1.0
+
+
+@dataclass
+class RunResult:
+    exit_code: int
+    phase: str
+    reason: str | None
+    stats: dict
+
+
+class CompanionRuntime:
+    def __init__(self, fc: str, mocap: str | None, vehicle: Vehicle, scenario: Scenario,
+                 options: ControllerOptions, log_path: str | Path | None, tlog_path: str | Path | None,
+                 timeout_s: float = 600.0) -> None:
+        self.vehicle = vehicle
+        self.scenario = scenario
+        self.session = FlightSession(vehicle, scenario, options)
+        self.period_s = self.session.period_s
+        self.link = MavlinkLink(fc, 1, OWN_COMPID, self._on_message, tlog_path)
+        self.mocap = MocapInput(mocap)
+        self.mocap.control_clock = self._fc_time_now
+        self.timeout_s = timeout_s
+        self.flight_log = None
+        self.recorder = None
+        if log_path is not None:
+            self.flight_log = FlightLog(log_path, epoch="fc-boot", metadata={
+                "vehicle": vehicle.name, "scenario": scenario.name, "runner": "companion",
+                "n_rotors": vehicle.n_rotors, "control_rate_hz": 1.0 / self.period_s,
+                "fc": fc, "mocap": mocap or "mavlink", "unix_time_at_start": time.time(),
+            })
+            for f in (vehicle.path, scenario.path):
+                if f is not None:
+                    self.flight_log.attach(0, f.name, f.read_bytes(), "application/toml")
+            self.recorder = FlightRecorder(self.flight_log, self.session.controller)
+        # flight-controller state as last heard
+        self.fc_heartbeat_wall: float | None = None
+        self.fc_armed = False
+        self.fc_custom_mode = 0
+        self.bridge: BridgeStatus | None = None
+        self.acks: dict[int, int] = {}
+        # attitude samples
+        self._t_sample: float | None = None  # newest sample time (s, FC clock)
+        self._t_sample_wall: float | None = None
+        self._t_ticked: float | None = None
+        self._quaternion: np.ndarray | None = None
+        # bookkeeping
+        self.phase = Phase.PREFLIGHT
+        self.reason: str | None = None
+        self.seq = 0
+        self.commands_sent = 0
+        self.watchdog_events = 0
+        self.handler_errors = 0
+        self._last_vision_wall = 0.0
+        self._logged_phase: Phase | None = None
+        self._stream_lost_logged = False
+        self._done = asyncio.Event()
+
+    # -- clocks ---------------------------------------------------------------------
+    def _fc_time_now(self) -> float | None:
+        """Best estimate of the flight controller's clock now (s)."""
+        if self._t_sample is None:
+            return None
+        return self._t_sample + (time.time() - self._t_sample_wall)
+
+    def _t_ns(self) -> int:
+        t = self._fc_time_now()
+        return 0 if t is None else round(t * 1e9)
+
+    # -- logging helpers --------------------------------------------------------------
+    def _event(self, kind: str, level: int = logging.INFO, message: str | None = None, **detail) -> None:
+        if message:
+            log.log(level, message)
+        if self.flight_log is not None:
+            self.flight_log.event(self._t_ns(), kind, **detail)
+
+    def _set_phase(self, phase: Phase) -> None:
+        if phase != self.phase:
+            log.info("phase %s -> %s", self.phase.value, phase.value)
+            self.phase = phase
+        if self.flight_log is not None and self._logged_phase != phase:
+            self._logged_phase = phase
+            self.flight_log.write("/mission", self._t_ns(), {"t": self._t_ns() * 1e-9, "phase": phase.value})
+
+    def _stop_commanding(self, reason: str) -> None:
+        if self.phase == Phase.FAILSAFE:
+            return
+        self.reason = reason
+        self.watchdog_events += 1
+        self._event("watchdog", logging.ERROR, f"stopped commanding: {reason}; the flight controller's failsafe takes over",
+                    reason=reason)
+        self._set_phase(Phase.FAILSAFE)
+
+    # -- messages -------------------------------------------------------------------
+    def _on_message(self, msg, rx_wall: float) -> None:
+        try:
+            self._dispatch(msg, rx_wall)
+        except Exception:  # one bad message must not stop the flight
+            self.handler_errors += 1
+            log.exception("error handling %s", msg.get_type())
+
+    def _dispatch(self, msg, rx_wall: float) -> None:
+        kind = msg.get_type()
+        if kind == "ATTITUDE":
+            if msg.get_srcSystem() == FC_SYSID and msg.get_srcComponent() == FC_COMPID:
+                self._on_attitude(msg, rx_wall)
+        elif kind == "ATTITUDE_QUATERNION":
+            self._quaternion = np.array([msg.q1, msg.q2, msg.q3, msg.q4], float)
+        elif kind == "HEARTBEAT":
+            if msg.get_srcSystem() == FC_SYSID and msg.get_srcComponent() == FC_COMPID:
+                self.fc_heartbeat_wall = rx_wall
+                self.fc_armed = bool(msg.base_mode & mavcommon.MAV_MODE_FLAG_SAFETY_ARMED)
+                self.fc_custom_mode = msg.custom_mode
+        elif kind == "COMMAND_ACK":
+            self.acks[msg.command] = msg.result
+        elif msg.get_msgId() == MSG_ID_BRIDGE_STATUS:
+            self._on_bridge_status(BridgeStatus.from_message(msg))
+        elif kind in ("VISION_POSITION_ESTIMATE", "ATT_POS_MOCAP") and msg.get_srcComponent() != OWN_COMPID:
+            self.mocap.accept_mavlink(msg)
+        elif kind == "STATUSTEXT":
+            self._event("fc_statustext", logging.INFO, f"FC: {msg.text}", text=msg.text, severity=msg.severity)
+
+    def _on_bridge_status(self, status: BridgeStatus) -> None:
+        self.bridge = status
+        if self.flight_log is not None:
+            self.flight_log.write("/bridge_status", self._t_ns(), {
+                "t": self._t_ns() * 1e-9, "state": status.state.name, "armed": status.armed,
+                "applied_pwm": status.applied_pwm[: status.n_motors].astype(float),
+                "last_command_age_ms": float(status.last_command_age_ms), "accepted": status.accepted,
+                "rejected": {"not_armed": status.rejected_not_armed, "not_in_mode": status.rejected_not_in_mode,
+                             "nonfinite": status.rejected_nonfinite, "malformed": status.rejected_malformed,
+                             "out_of_order": status.rejected_out_of_order, "wrong_target": status.rejected_wrong_target},
+                "stale_handbacks": status.stale_handbacks,
+            })
+        if self.phase.commanding and status.state == BridgeState.HANDED_BACK_STALE:
+            self._stop_commanding("the bridge handed control back (command stream stale at the flight controller)")
+
+    # -- the tick ---------------------------------------------------------------------
+    def _on_attitude(self, msg, rx_wall: float) -> None:
+        t = msg.time_boot_ms * 1e-3
+        self._t_sample, self._t_sample_wall = t, rx_wall
+        self._stream_lost_logged = False
+        if not self.phase.commanding or (self._t_ticked is not None and t <= self._t_ticked):
+            return  # not flying, or a repeat of a sample already used (frozen SITL clock)
+        self.mocap.poll()  # the datagram sent with this sample is already in the socket
+        tick_start = time.perf_counter()
+        sample = self.mocap.take()
+        position = sample.position if sample is not None else None
+        eta = np.array([msg.roll, msg.pitch, msg.yaw], float)
+        age = self.mocap.age(t)
+        period = t - self._t_ticked if self._t_ticked is not None else self.period_s
+        res = self.session.tick(t, position, eta, age)
+        self._t_ticked = t
+        sent = False
+        if res.pwm is not None:
+            self._send_command(res.pwm, round(t * 1e6))
+            sent = True
+        latency = time.time() - rx_wall
+        compute = time.perf_counter() - tick_start
+        if res.reason is not None:
+            if self.session.phase == Phase.FAILSAFE:
+                self._stop_commanding(res.reason)
+            else:
+                self._event("sample_dropped", logging.WARNING, res.reason, reason=res.reason)
+        if self.flight_log is not None and res.ref is not None:
+            t_ns = round(t * 1e9)
+            self.recorder.tick(t_ns, position if position is not None else self.mocap.newest.position, eta,
+                               self._quaternion, res.ref, res.yaw, self.seq, sent=sent, mocap_age_s=age,
+                               attitude_age_s=latency)
+            self.flight_log.write("/timing", t_ns, {"t": t, "period_s": period, "latency_s": latency,
+                                                    "compute_s": compute, "overrun": period > 1.5 * self.period_s})
+        if self.session.phase != self.phase and self.phase.commanding:
+            self._set_phase(self.session.phase)
+
+    def _send_command(self, pwm: np.ndarray, time_usec: int) -> None:
+        self.seq += 1
+        esc = self.vehicle.esc
+        cmd = MotorCommand.build(
+            target_system=FC_SYSID, target_component=FC_COMPID, seq=self.seq, time_usec=time_usec,
+            setpoint=normalized_from_pwm(pwm, esc.reversible, esc.pwm_min_us, esc.pwm_max_us), pwm=pwm,
+            flags=0 if self.session.controller.active == 0 else 1,
+        )
+        self.link.send(cmd.encode(self.link.mav))
+        self.commands_sent += 1
+
+    # -- sending helpers ---------------------------------------------------------------
+    def _command_long(self, command: int, *params: float) -> None:
+        p = list(params) + [0.0] * (7 - len(params))
+        self.acks.pop(command, None)
+        self.link.send(self.link.mav.command_long_encode(FC_SYSID, FC_COMPID, command, 0, *p))
+
+    async def _command(self, command: int, *params: float, what: str) -> bool:
+        """Send a COMMAND_LONG until it is acknowledged; True when accepted."""
+        for _ in range(RETRIES):
+            self._command_long(command, *params)
+            deadline = time.monotonic() + RETRY_S
+            while time.monotonic() < deadline:
+                result = self.acks.get(command)
+                if result is not None:
+                    if result == mavcommon.MAV_RESULT_ACCEPTED:
+                        return True
+                    self._event("command_refused", logging.ERROR, f"{what}: refused (MAV_RESULT {result})",
+                                command=command, result=result)
+                    return False
+                await asyncio.sleep(0.005)
+        self._event("command_timeout", logging.ERROR, f"{what}: no acknowledgement", command=command)
+        return False
+
+    # -- background tasks --------------------------------------------------------------
+    async def _heartbeat(self) -> None:
+        while True:
+            self.link.send(self.link.mav.heartbeat_encode(
+                mavcommon.MAV_TYPE_ONBOARD_CONTROLLER, mavcommon.MAV_AUTOPILOT_INVALID, 0, 0, mavcommon.MAV_STATE_ACTIVE))
+            await asyncio.sleep(1.0)
+
+    async def _housekeeping(self) -> None:
+        """Vision forwarding, stream-loss watchdog, link statistics (1 Hz)."""
+        last_stats = 0.0
+        while True:
+            now = time.time()
+            sample = self.mocap.newest
+            if sample is not None and now - self._last_vision_wall >= 1.0 / VISION_RATE_HZ and self._t_sample is not None:
+                self._last_vision_wall = now
+                eta = _euler(sample.quaternion) if sample.quaternion is not None else (0.0, 0.0, 0.0)
+                t_us = round(self.mocap.newest_control_time * 1e6) if self.mocap.newest_control_time else 0
+                self.link.send(self.link.mav.vision_position_estimate_encode(t_us, *sample.position, *eta))
+            if self.phase.commanding and self._t_sample_wall is not None:
+                silent = now - self._t_sample_wall
+                if silent > STREAM_LOST_PERIODS * self.period_s and not self._stream_lost_logged:
+                    self._stream_lost_logged = True
+                    self._event("attitude_stream_lost", logging.WARNING,
+                                f"no attitude sample for {1e3 * silent:.0f} ms: no commands are being sent")
+                if silent > STREAM_LOST_ABORT_S:
+                    self._stop_commanding(f"attitude stream lost for {silent:.1f} s")
+            if now - last_stats >= 1.0:
+                last_stats = now
+                self._log_stats()
+            await asyncio.sleep(0.005)
+
+    def _log_stats(self) -> None:
+        if self.flight_log is None:
+            return
+        s, m = self.link.stats, self.mocap.stats
+        self.flight_log.write("/link", self._t_ns(), {
+            "t": self._t_ns() * 1e-9, "rx_msgs": s.rx_msgs, "rx_bytes": s.rx_bytes, "rx_errors": s.rx_errors + s.rx_unknown,
+            "rx_dropped": s.rx_dropped, "tx_msgs": s.tx_msgs, "mocap_rx": m.rx, "mocap_rejected": m.rejected_total,
+            "commands_sent": self.commands_sent, "watchdog_events": self.watchdog_events,
+        })
+
+    # -- the flight --------------------------------------------------------------------
+    async def _fly(self) -> None:
+        rate_us = round(self.period_s * 1e6)
+        self._set_phase(Phase.PREFLIGHT)
+        log.info("waiting for the flight controller on %s", self.link.conn)
+        while self.fc_heartbeat_wall is None:
+            await asyncio.sleep(0.01)
+        for msg_id, interval in ((30, rate_us), (31, rate_us), (MSG_ID_BRIDGE_STATUS, round(1e6 / BRIDGE_STATUS_RATE_HZ))):
+            if not await self._command(mavcommon.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval, what=f"stream {msg_id}"):
+                return self._abort(f"the flight controller refused the stream of message {msg_id}")
+        log.info("waiting for attitude and mocap")
+        while self._t_sample is None or self.mocap.newest is None or self.mocap.age(self._fc_time_now()) > 0.3:
+            await asyncio.sleep(0.01)
+        self._set_phase(Phase.ARMING)
+        if not await self._command(mavcommon.MAV_CMD_COMPONENT_ARM_DISARM, 1, what="arm"):
+            return self._abort("arming refused")
+        while not self.fc_armed:
+            await asyncio.sleep(0.005)
+        self._set_phase(Phase.ENTERING_CONTROL)
+        on_ground = self.scenario.mission is not None
+        if not await self._command(mavcommon.MAV_CMD_DO_SET_MODE, mavcommon.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                   PX4_MAIN_OFFBOARD, 0, what="companion control (OFFBOARD)"):
+            return self._abort("companion control (OFFBOARD) refused")
+        self.session.begin(self._t_sample, self.mocap.newest.position, on_ground)
+        self._event("control_started", logging.INFO, "companion in control", on_ground=on_ground)
+        self._set_phase(self.session.phase)
+        while self.phase.commanding and not self.session.ready_to_disarm and not self.session.finished:
+            await asyncio.sleep(0.005)
+        if self.session.ready_to_disarm:
+            if await self._command(mavcommon.MAV_CMD_COMPONENT_ARM_DISARM, 0, what="disarm"):
+                self.session.disarmed()
+                self._set_phase(Phase.DONE)
+                self._event("mission_complete", logging.INFO, "landed and disarmed")
+                return
+            self._stop_commanding("disarm refused after landing")
+        elif self.phase.commanding:  # airborne scenario flown to its end: hand back to the FC
+            self._stop_commanding("scenario duration flown; handing back to the flight controller")
+        while self.fc_armed:  # the flight controller's failsafe flies until it disarms
+            await asyncio.sleep(0.05)
+
+    def _abort(self, reason: str) -> None:
+        self.reason = reason
+        log.error("mission aborted before control: %s", reason)
+        self._event("aborted", logging.ERROR, reason=reason)
+
+    async def run(self) -> RunResult:
+        loop = asyncio.get_running_loop()
+        if self.flight_log is not None:
+            handler = LogHandler(self.flight_log, self._t_ns)
+            logging.getLogger().addHandler(handler)
+        self.link.start(loop)
+        self.mocap.start(loop)
+        stop = asyncio.Event()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                loop.add_signal_handler(sig, stop.set)
+            except (NotImplementedError, RuntimeError):
+                pass
+        tasks = [asyncio.create_task(self._heartbeat()), asyncio.create_task(self._housekeeping())]
+        fly = asyncio.create_task(self._fly())
+        stopper = asyncio.create_task(stop.wait())
+        done, _ = await asyncio.wait({fly, stopper}, timeout=self.timeout_s, return_when=asyncio.FIRST_COMPLETED)
+        if fly not in done:
+            fly.cancel()
+            self._stop_commanding("interrupted" if stopper in done else f"timeout after {self.timeout_s:.0f} s")
+        for task in tasks + [stopper]:
+            task.cancel()
+        self._log_stats()
+        if self.flight_log is not None:
+            logging.getLogger().removeHandler(handler)
+            self.flight_log.close()
+        self.link.close()
+        self.mocap.close()
+        code = 0 if self.phase == Phase.DONE or (self.phase == Phase.FAILSAFE and self.reason and
+                                                  self.reason.startswith("scenario duration flown")) else 3
+        return RunResult(code, self.phase.value, self.reason, self.stats())
+
+    def stats(self) -> dict:
+        s, m = self.link.stats, self.mocap.stats
+        return {"link_rx_msgs": s.rx_msgs, "link_rx_errors": s.rx_errors + s.rx_unknown, "link_rx_dropped": s.rx_dropped,
+                "commands_sent": self.commands_sent, "watchdog_events": self.watchdog_events,
+                "mocap_rx": m.rx, "mocap_rejected": m.rejected_total, "mocap_lost": m.lost,
+                "handler_errors": self.handler_errors, "attitude_samples_dropped": self.session.dropped_samples}
+
+
+def _euler(q: np.ndarray) -> tuple[float, float, float]:
+    e = euler_from_quat(np.asarray(q, float))
+    return float(e[0]), float(e[1]), float(e[2])
