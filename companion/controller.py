@@ -46,12 +46,13 @@ from companion.position_control import (
     attitude_reference_rate,
     limit_tilt,
 )
-from companion.rotation import wrap_angle
+from companion.rotation import euler_rate_matrix, matvec3, wrap_angle
+from companion.failure_detector import lyapunov_blocks
+from companion.recovery import mode_config
 from companion.rotor import force_from_speed, speed_from_force
 from companion.vehicle import GRAVITY, Vehicle
 
-ALLOC_CLIP = 0
-ALLOC_WLS = 1
+ALLOC_CLIP, ALLOC_WLS = 0, 1  # as in companion.recovery
 
 
 # The tick's arguments are three records (see `kernel_record`):
@@ -94,6 +95,32 @@ def _saturated_block(X: np.ndarray, bounds: np.ndarray, position_bound: float, u
 
 
 @kernel
+def _detector_signals(P, S, O, eta: np.ndarray, f_now: np.ndarray, T: float) -> None:
+    """Failure-detection signals of the nominal model (spec 7, [3.14, 3.15]):
+    `s = Vdot^ + |xi^|^2` with `Vdot^ = 2 xi^T P_xi xi^'` (xi^' by finite difference of
+    the corrected estimates), and each rotor's loss signature `-G tau_j = -Psi J^-1 M_j f_j`,
+    the change its failure would make to the nominal disturbance estimate."""
+    X = S.Xr[0]
+    s = 0.0
+    sq = 0.0
+    for a in range(3):
+        x1, x2 = X[a, 0], X[a, 1]
+        d1, d2 = (x1 - S.xi_prev[a, 0]) / T, (x2 - S.xi_prev[a, 1]) / T
+        s += 2.0 * (x1 * (P.p11[a] * d1 + P.p12[a] * d2) + x2 * (P.p12[a] * d1 + P.p22[a] * d2))
+        sq += x1 * x1 + x2 * x2
+        S.xi_prev[a, 0], S.xi_prev[a, 1] = x1, x2
+    O.vdot = s
+    O.xi_norm_sq = sq
+    O.detector_stat = s + sq
+    Psi = euler_rate_matrix(eta[0], eta[1])
+    for j in range(f_now.shape[0]):
+        body = np.empty(3)
+        for a in range(3):
+            body[a] = -P.effectiveness[0, 1 + a, j] * f_now[j] / P.inertia[a]
+        O.signatures[j] = matvec3(Psi, body)
+
+
+@kernel
 def control_tick(
     params: np.ndarray, state: np.ndarray, output: np.ndarray, active: int,
     p_meas: np.ndarray, has_position: bool, eta: np.ndarray, ref: np.ndarray, psi_r: float, psi_r_dot: float,
@@ -103,6 +130,7 @@ def control_tick(
     n = S.w_model.shape[0]
     f_now = force_from_speed(S.w_model, P.c_fwd, P.c_rev)
     dist = 1.0 if P.use_disturbance else 0.0
+    T = P.period
 
     # 1-2: every model's translational observer, law and rotational observer
     for k in range(K):
@@ -115,25 +143,55 @@ def control_tick(
         rho1, rho2, sig, sig_rate = _saturated_block(rel, P.sat_t, P.position_bound, True)
         f_t = acceleration_command(rho1, rho2, dist * sig, ref[2], P.gamma1, P.gamma2, P.gravity)
         f_t = limit_tilt(f_t, P.max_tilt, P.gravity)
-        att = attitude_reference(f_t, psi_r, P.mass)
+        if P.yaw_free[k]:
+            # Yaw is given up (recovery): the attitude reference is built around the actual
+            # heading, and the yaw "reference" only follows the measured yaw smoothly (second
+            # order, yaw_track_w) so the yaw chain keeps estimating the yaw rate.
+            psi_k, psi_dot_k = S.yaw_track[k, 0], S.yaw_track[k, 1]
+            heading, heading_rate = eta[2], S.Xr[k, 2, 1] + psi_dot_k
+        else:
+            psi_k, psi_dot_k = psi_r, psi_r_dot
+            heading, heading_rate = psi_r, psi_r_dot
+        att = attitude_reference(f_t, heading, P.mass)
         thrust_now = 0.0
         for j in range(n):
             thrust_now += P.effectiveness[k, 0, j] * f_now[j]
         acc_model = translational_known_part(thrust_now, P.mass, eta, P.gravity) + dist * sig
         f_t_dot = acceleration_command_rate(rho2, acc_model, ref[2], ref[3], dist * sig_rate, P.gamma1, P.gamma2)
-        rates = attitude_reference_rate(f_t, f_t_dot, psi_r, psi_r_dot)
+        rates = attitude_reference_rate(f_t, f_t_dot, heading, heading_rate)
+        rates[2] = psi_dot_k
         O.eta_r[k, 0] = att[0]
         O.eta_r[k, 1] = att[1]
-        O.eta_r[k, 2] = psi_r
+        O.eta_r[k, 2] = psi_k
         O.thrust_ref[k] = att[2]
         O.eta_r_dot[k] = rates
         xi_meas = np.empty(3)
         for a in range(3):
             xi_meas[a] = wrap_angle(eta[a] - O.eta_r[k, a])
         ehgo.correct(S.Xr[k], xi_meas, P.Lc_r)
+        O.sigma_norms[k] = np.sqrt(np.sum(S.Xr[k, :, 2] ** 2))
+        if P.yaw_free[k]:
+            w = P.yaw_track_w
+            e = wrap_angle(eta[2] - S.yaw_track[k, 0])
+            S.yaw_track[k, 1] += T * (w * w * e - 2.0 * w * S.yaw_track[k, 1])
+            S.yaw_track[k, 0] = wrap_angle(S.yaw_track[k, 0] + T * S.yaw_track[k, 1])
+
+    # absolute-attitude chain of the nominal model (failure detection): measures eta itself,
+    # so its disturbance estimate is free of the attitude reference and of position noise
+    innov = np.empty(3)
+    for a in range(3):
+        innov[a] = S.Xa[a, 0] + wrap_angle(eta[a] - S.Xa[a, 0])
+    ehgo.correct(S.Xa, innov, P.Lc_r)
+    S.Xa[2, 0] = wrap_angle(S.Xa[2, 0])
+    O.sigma_abs[:] = S.Xa[:, 2]
+    _detector_signals(P, S, O, eta, f_now, T)
 
     # 3: the active model's attitude law and allocation
     xi1, xi2, vs, _ = _saturated_block(S.Xr[active], P.sat_r, 0.0, False)
+    if P.yaw_free[active]:
+        # No yaw demand: the yaw acceleration is whatever the tied yaw torque makes it, and
+        # a fictitious demand would leak into roll and pitch through W (by sin(theta) ...).
+        xi1[2] = xi2[2] = vs[2] = 0.0
     tau = torque_command(xi1, xi2, dist * vs, eta, O.eta_r_dot[active], P.inertia, P.beta1, P.beta2)
     O.torque[:] = tau
     u = np.empty(4)
@@ -142,7 +200,7 @@ def control_tick(
     iterations = 0
     if P.alloc_method[active] == ALLOC_WLS:
         iterations = allocation.wls_allocate(
-            P.hessian[active], P.effectiveness[active], P.wls_weights, P.wls_lambda, u,
+            P.hessian[active], P.effectiveness[active], P.wls_weights[active], P.wls_lambda, u,
             np.zeros(n), P.f_min[active], P.f_max[active], S.f_alloc, S.working, 50,
         )
         O.forces[:] = S.f_alloc
@@ -180,6 +238,9 @@ def control_tick(
         phi_r = rotational_known_part(eta, eta2, u_bar[1:], P.inertia)
         ehgo.propagate(S.Xt[k], phi_t, P.Phi_t, P.Gamma_t)
         ehgo.propagate(S.Xr[k], phi_r, P.Phi_r, P.Gamma_r)
+        if k == 0:
+            phi_a = rotational_known_part(eta, S.Xa[:, 1].copy(), u_bar[1:], P.inertia)
+            ehgo.propagate(S.Xa, phi_a, P.Phi_r, P.Gamma_r)
 
 
 @dataclass(frozen=True)
@@ -191,8 +252,9 @@ class ControllerOptions:
     use_disturbance_estimates: bool = True
     rate_hz: float | None = None  # default: the vehicle's control rate
     modes: tuple[int, ...] = (0,)  # failure modes of the family; (0,) = single model
-    wls_weights: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 0.01)  # thrust, roll, pitch, yaw
+    recovery: str = "yaw-free"  # reconfiguration of the failure modes (companion.recovery)
     wls_lambda: float = 1.0e4
+    yaw_track_w: float = 4.0  # rad/s: how fast a yaw-free mode's yaw reference follows the yaw
 
 
 class FlightController:
@@ -217,13 +279,11 @@ class FlightController:
         K = len(modes)
         effectiveness = np.array([allocation.mode_effectiveness(vehicle.mixer, m) for m in modes])
         pinv = np.array([allocation.mode_inverse(vehicle.mixer, m) for m in modes])
-        w_v = np.asarray(options.wls_weights, float)
-        hessian = np.array([allocation.wls_problem(B, w_v, options.wls_lambda) for B in effectiveness])
-        f_min = np.full((K, n), vehicle.min_force_n)
-        f_max = np.full((K, n), vehicle.max_force_n)
-        for k, m in enumerate(modes):
-            if m:
-                f_min[k, m - 1] = f_max[k, m - 1] = 0.0
+        configs = [mode_config(vehicle, m, options.recovery) for m in modes]
+        w_v = np.array([c.weights for c in configs])
+        hessian = np.array([allocation.wls_problem(B, w, options.wls_lambda) for B, w in zip(effectiveness, w_v)])
+        P_xi = [lyapunov_blocks(b1, b2) for b1, b2 in ((vehicle.control.beta[0], vehicle.control.beta[1]),) * 2
+                + ((vehicle.control.beta_yaw[0], vehicle.control.beta_yaw[1]),)]
         esc = EscDiscretisation(self.period_s, vehicle.esc.time_constant_s)
         sat_t = np.full(rho_t, 1e9)
         sat_t[1] = obs.sat_velocity
@@ -241,8 +301,13 @@ class FlightController:
             Phi_t=self.trans_design.Phi, Gamma_t=self.trans_design.Gamma, Lc_t=self.trans_design.Lc,
             Phi_r=self.rot_design.Phi, Gamma_r=self.rot_design.Gamma, Lc_r=self.rot_design.Lc,
             sat_t=sat_t, sat_r=sat_r, position_bound=obs.position_bound_m,
-            effectiveness=effectiveness, pinv=pinv, hessian=hessian, f_min=f_min, f_max=f_max,
-            alloc_method=np.zeros(K, dtype=np.int64), wls_weights=w_v, wls_lambda=options.wls_lambda,
+            effectiveness=effectiveness, pinv=pinv, hessian=hessian,
+            f_min=np.array([c.f_min for c in configs]), f_max=np.array([c.f_max for c in configs]),
+            alloc_method=np.array([c.method for c in configs], dtype=np.int64), wls_weights=w_v,
+            # (numba records cannot hold boolean arrays: 0/1 integers)
+            wls_lambda=options.wls_lambda, yaw_free=np.array([c.yaw_free for c in configs], dtype=np.int64),
+            yaw_track_w=options.yaw_track_w, period=self.period_s,
+            p11=np.array([p[0] for p in P_xi]), p12=np.array([p[1] for p in P_xi]), p22=np.array([p[2] for p in P_xi]),
             c_fwd=vehicle.thrust_coeff_fwd, c_rev=max(vehicle.thrust_coeff_rev, 1e-12),
             esc_decay=esc.decay, esc_k1=esc.k1, esc_k2=esc.k2,
             map_fwd=vehicle.esc.map_fwd, map_rev=vehicle.esc.map_rev, reversible=vehicle.esc.reversible,
@@ -254,18 +319,26 @@ class FlightController:
         self.state = Record(
             Xt=np.zeros((K, 3, rho_t)), Xr=np.zeros((K, 3, rho_r)), w_model=np.zeros(n),
             f_alloc=np.zeros(n), working=np.zeros(n, dtype=np.int64), trim=0.0,
+            yaw_track=np.zeros((K, 2)), xi_prev=np.zeros((3, 2)), Xa=np.zeros((3, rho_r)),
         )
         self.output = Record(
             eta_r=np.zeros((K, 3)), eta_r_dot=np.zeros((K, 3)), thrust_ref=np.zeros(K), torque=np.zeros(3),
             forces=np.zeros(n), w_cmd=np.zeros(n), pwm=np.zeros(n), w_applied=np.zeros(n), wls_iterations=0,
+            detector_stat=0.0, vdot=0.0, xi_norm_sq=0.0, sigma_abs=np.zeros(3), sigma_norms=np.zeros(K), signatures=np.zeros((n, 3)),
         )
         self.active = 0
         self._no_position = np.zeros(3)
 
-    def reset(self, position: np.ndarray, velocity: np.ndarray, rotor_speeds: np.ndarray) -> None:
+    def reset(self, position: np.ndarray, velocity: np.ndarray, rotor_speeds: np.ndarray, yaw: float = 0.0) -> None:
         """Start the observers at a known state (e.g. hover) and the ESC model at the speeds
         the rotors actually have (spec 5.4: not at 0 when starting in flight)."""
         S = self.state
+        self.active = 0
+        S.yaw_track[:, 0] = yaw
+        S.yaw_track[:, 1] = 0.0
+        S.xi_prev[:] = 0.0
+        S.Xa[:] = 0.0
+        S.Xa[2, 0] = yaw
         S.Xt[:] = 0.0
         S.Xt[:, :, 0] = position
         S.Xt[:, :, 1] = velocity
@@ -274,6 +347,17 @@ class FlightController:
         S.f_alloc[:] = force_from_speed(np.asarray(rotor_speeds, float), self.params.c_fwd, self.params.c_rev)
         S.working[:] = 0
         self.state.set("trim", 0.0)
+
+    def switch_to(self, mode: int) -> None:
+        """Make the controller of failure mode `mode` the active one (no switching back:
+        assumption 3.2). Its observers have run on the applied input all along."""
+        self.active = self.modes.index(mode)
+        self.state.working[:] = 0
+        self.state.f_alloc[:] = np.clip(self.output.forces, self.params.f_min[self.active], self.params.f_max[self.active])
+
+    @property
+    def mode(self) -> int:
+        return self.modes[self.active]
 
     def step(self, position: np.ndarray | None, eta: np.ndarray, ref: np.ndarray, psi_r: float, psi_r_dot: float) -> Record:
         """One tick. `position` is this tick's new mocap sample, or None when there is none

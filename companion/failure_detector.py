@@ -8,14 +8,167 @@ Lyapunov function. While the nominal model is right, the estimated derivative
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
+
+
+def lyapunov_blocks(beta1: float, beta2: float) -> tuple[float, float, float]:
+    """(p11, p12, p22): one axis's 2 x 2 block of P_xi for gains beta1, beta2."""
+    return ((beta1 ** 2 + beta1 + beta2 ** 2) / (2 * beta1 * beta2), 1.0 / (2 * beta1),
+            (beta1 + 1.0) / (2 * beta1 * beta2))
 
 
 def lyapunov_matrix(beta1: float, beta2: float) -> np.ndarray:
     """`P_xi` in closed form (6 x 6) for the error ordering `[xi1 (3), xi2 (3)]`:
     `[[(b1^2 + b1 + b2^2)/(2 b1 b2) I, 1/(2 b1) I], [1/(2 b1) I, (b1 + 1)/(2 b1 b2) I]]`."""
     I3 = np.eye(3)
-    p11 = (beta1 ** 2 + beta1 + beta2 ** 2) / (2 * beta1 * beta2)
-    p12 = 1.0 / (2 * beta1)
-    p22 = (beta1 + 1.0) / (2 * beta1 * beta2)
+    p11, p12, p22 = lyapunov_blocks(beta1, beta2)
     return np.block([[p11 * I3, p12 * I3], [p12 * I3, p22 * I3]])
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    statistic: str = "residual"  # "residual" (default) or the seed's "lyapunov" (3.14, 3.15)
+    a0: float = 2.0  # the seed's fixed threshold on Vdot^ + |xi^|^2
+    adaptive: bool = True  # thresholds from the noise seen in nominal flight
+    lyapunov_k: float = 10.0  # adaptive Lyapunov threshold = max(a0, k * RMS)
+    residual_window_s: float = 0.06  # the residual is the change of sigma_abs over this window
+    residual_k: float = 5.0  # adaptive residual threshold = max(residual_min, k * RMS)
+    residual_min: float = 3.0  # rad/s^2
+    residual_fixed: float = 8.0  # rad/s^2, when not adaptive
+    arming_s: float = 2.0  # no decision during the start-up transient
+    adapt_tau_s: float = 5.0  # time constant of the learned RMS
+    isolation: str = "signature"  # "signature" or the seed's "argmin" (3.16)
+    min_cosine: float = 0.9  # signature isolation: accept when the best match is this good...
+    min_margin: float = 0.15  # ... and this much better than the second
+    max_wait_s: float = 0.15  # decide by then at the latest (best match)
+    baseline_s: tuple[float, float] = (0.30, 0.15)  # window before detection: the pre-failure estimate
+
+
+@dataclass
+class Decision:
+    lyapunov: float  # Vdot^ + |xi^|^2
+    lyapunov_threshold: float
+    residual: float  # |sigma_abs(t) - sigma_abs(t - window)| (rad/s^2)
+    residual_threshold: float
+    detected: bool  # a failure has been declared (latched)
+    isolated_rotor: int  # 1-based; 0 while undecided
+    argmin_rotor: int  # the seed's argmin_i |varsigma^(i)| (3.16), for comparison
+    cosines: np.ndarray | None = None
+
+
+class _NoiseLevel:
+    """RMS of a statistic in nominal flight: plain mean until `warm` samples, then EWMA;
+    samples above the current threshold are not learned."""
+
+    def __init__(self, tau_samples: float, warm: int) -> None:
+        self.a = 1.0 / tau_samples
+        self.warm = warm
+        self.n = 0
+        self.ms = 0.0
+
+    def learn(self, x: float) -> None:
+        self.n += 1
+        a = 1.0 / self.n if self.n <= self.warm else self.a
+        self.ms += a * (x * x - self.ms)
+
+    @property
+    def rms(self) -> float:
+        return float(np.sqrt(self.ms)) if self.n else 0.0
+
+
+class FailureDetector:
+    """Detection with an arming window and adaptive thresholds, and isolation of the
+    failed rotor (pure; fed once per tick with the controller's signals).
+
+    Two statistics, both computed every tick:
+    - the seed's Lyapunov statistic `Vdot^ + |xi^|^2` on the nominal model's attitude
+      error (3.14, 3.15). Its noise grows with the square of the position noise: position
+      noise reaches the attitude reference eta_r through the translational estimates, and
+      the error observer differentiates it; at 1 mm mocap noise it is about 60x larger
+      than at 0.1 mm and a failure no longer stands out in the first 100-200 ms;
+    - the residual: how much the nominal absolute-attitude chain's disturbance estimate
+      `sigma_abs` moved over the last `residual_window_s`. A lost rotor steps it by
+      `-G tau_j` (35-50 rad/s^2 on the seed hexrotor) while slowly varying disturbances
+      and model errors move it little; it sees only attitude noise, so its level does not
+      depend on the mocap noise.
+    `statistic` chooses which one declares the failure; each threshold is `k` times the
+    statistic's RMS learned in nominal flight (with a floor), or fixed.
+
+    Isolation by signature: a lost rotor j moves the nominal disturbance estimates by
+    `-G tau_j` (every model's moves by the same amount; only their offsets differ). The
+    change of `sigma_abs` since just before the failure is compared with each rotor's
+    signature (cosine similarity); the rotor is named as soon as one matches clearly. The
+    seed's `argmin_i |varsigma^(i)|` (3.16) is also reported: it is biased by the
+    disturbance until the estimates converge (spec 7).
+    """
+
+    def __init__(self, config: DetectorConfig, period_s: float) -> None:
+        self.config = config
+        self.period_s = period_s
+        tau = config.adapt_tau_s / period_s
+        warm = int(0.5 * config.arming_s / period_s)
+        self._lyap = _NoiseLevel(tau, warm)
+        self._resid = _NoiseLevel(tau, warm)
+        self._window = max(1, round(config.residual_window_s / period_s))
+        self._history: list[tuple[float, np.ndarray]] = []  # (tau, sigma_abs)
+        self.detected_at: float | None = None
+        self.lyapunov_detected_at: float | None = None  # first exceedance of the Lyapunov threshold
+        self.isolated_at: float | None = None
+        self.isolated_rotor = 0
+        self.argmin_at_detection = 0
+        self._baseline: np.ndarray | None = None
+        self._t0: float | None = None
+
+    def thresholds(self) -> tuple[float, float]:
+        c = self.config
+        if not c.adaptive:
+            return c.a0, c.residual_fixed
+        return max(c.a0, c.lyapunov_k * self._lyap.rms), max(c.residual_min, c.residual_k * self._resid.rms)
+
+    def update(self, tau: float, lyapunov: float, sigma_abs: np.ndarray, signatures: np.ndarray,
+               sigma_norms: np.ndarray) -> Decision:
+        """One tick at mission time tau (s) while the detector is armed for this phase."""
+        c = self.config
+        if self._t0 is None:
+            self._t0 = tau
+        elapsed = tau - self._t0
+        self._history.append((tau, np.array(sigma_abs, float)))
+        keep = max(self._window + 1, int(c.baseline_s[0] / self.period_s) + 2)
+        if len(self._history) > keep:
+            del self._history[0]
+        residual = float(np.linalg.norm(self._history[-1][1] - self._history[-1 - self._window][1])) \
+            if len(self._history) > self._window else 0.0
+        argmin = int(np.argmin(sigma_norms[1:])) + 1 if sigma_norms.shape[0] > 1 else 0
+        lyap_thr, resid_thr = self.thresholds()
+        armed = elapsed >= c.arming_s
+        if self.detected_at is None:
+            if armed and lyapunov > lyap_thr and self.lyapunov_detected_at is None:
+                self.lyapunov_detected_at = tau
+            fired = armed and (residual > resid_thr if c.statistic == "residual" else lyapunov > lyap_thr)
+            if fired:
+                self.detected_at = tau
+                self.argmin_at_detection = argmin
+                window = [v for t, v in self._history if c.baseline_s[1] <= tau - t <= c.baseline_s[0]]
+                self._baseline = np.mean(window, axis=0) if window else self._history[0][1]
+            elif elapsed >= 0.5 * c.arming_s:  # learn the noise, past the worst of the start-up
+                if np.isfinite(lyapunov) and (not armed or lyapunov <= lyap_thr):
+                    self._lyap.learn(lyapunov)
+                if not armed or residual <= resid_thr:
+                    self._resid.learn(residual)
+        cosines = None
+        if self.detected_at is not None and not self.isolated_rotor:
+            if c.isolation == "argmin":
+                self.isolated_rotor, self.isolated_at = argmin, tau
+            else:
+                change = self._history[-1][1] - self._baseline
+                norms = np.linalg.norm(signatures, axis=1) * max(float(np.linalg.norm(change)), 1e-12)
+                cosines = signatures @ change / np.maximum(norms, 1e-12)
+                order = np.argsort(cosines)[::-1]
+                best, second = cosines[order[0]], cosines[order[1]]
+                late = tau - self.detected_at >= c.max_wait_s
+                if (best >= c.min_cosine and best - second >= c.min_margin) or late:
+                    self.isolated_rotor, self.isolated_at = int(order[0]) + 1, tau
+        return Decision(lyapunov, lyap_thr, residual, resid_thr, self.detected_at is not None,
+                        self.isolated_rotor, argmin, cosines)

@@ -41,3 +41,53 @@ def tracking_metrics(
         "crashed": crashed,
         "crash_time_s": float(t[np.argmax(bad)]) if crashed else None,
     }
+
+
+RECOVERY_BOUND_M = 0.6  # "back within 0.6 m of the trajectory"
+
+
+def failure_metrics(
+    t: np.ndarray, error: np.ndarray, failure_time_s: float | None, detected_at_s: float | None,
+    isolated_at_s: float | None, isolated_rotor: int, crashed: bool, bound_m: float = RECOVERY_BOUND_M,
+) -> dict:
+    """Detection, isolation and recovery figures of one flight (spec 7, issue 4).
+
+    `error` is the 3-D position error at times `t`. A detection before the failure (or
+    in a flight without one) is a false alarm. `recovered`: no crash and, from some time
+    after the failure on, the error stays under `bound_m` to the end of the flight;
+    `recovery_time_s` is when that starts (0 when the bound was never exceeded).
+    """
+    out: dict = {
+        "failure_time_s": failure_time_s,
+        "failure_detected_at_s": detected_at_s,
+        "detection_delay_s": None,
+        "isolated_rotor": isolated_rotor or None,
+        "isolation_delay_s": None,
+        "false_alarms": 0,
+        "recovered": None,
+        "max_deviation_after_failure_m": None,
+        "recovery_time_s": None,
+    }
+    if detected_at_s is not None and (failure_time_s is None or detected_at_s < failure_time_s):
+        out["false_alarms"] = 1
+    if failure_time_s is None:
+        return out
+    if detected_at_s is not None and detected_at_s >= failure_time_s:
+        out["detection_delay_s"] = detected_at_s - failure_time_s
+        if isolated_at_s is not None:
+            out["isolation_delay_s"] = isolated_at_s - failure_time_s
+    after = t >= failure_time_s
+    if not after.any():
+        return out
+    e, ta = error[after], t[after]
+    out["max_deviation_after_failure_m"] = float(e.max())
+    outside = np.nonzero(e >= bound_m)[0]
+    if crashed:
+        out["recovered"] = False
+    elif outside.size == 0:
+        out["recovered"], out["recovery_time_s"] = True, 0.0
+    elif outside[-1] + 1 < e.size:
+        out["recovered"], out["recovery_time_s"] = True, float(ta[outside[-1] + 1] - failure_time_s)
+    else:
+        out["recovered"] = False
+    return out

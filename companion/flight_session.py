@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.controller import ControllerOptions, FlightController
+from companion.failure_detector import Decision, DetectorConfig, FailureDetector
 from companion.mission import LandedDetector, MissionPlan, Phase
 from companion.scenario import Scenario
 from companion.vehicle import Vehicle
@@ -30,13 +31,16 @@ IDLE_BEFORE_DISARM_S = 0.3
 
 
 def controller_options(scenario: Scenario, vehicle: Vehicle, **overrides) -> ControllerOptions:
-    """The controller options a scenario asks for (observer switches, control rate)."""
-    o = scenario.observer
+    """The controller options a scenario asks for (observer switches, control rate, the
+    failure-mode family when detection is on)."""
+    o, f = scenario.observer, scenario.failure
     base = dict(
         discretisation=o.discretisation,
         actuator_model=o.actuator_model,
         use_disturbance_estimates=o.estimates_in_control,
         rate_hz=scenario.control_rate_hz or vehicle.control.rate_hz,
+        modes=tuple(range(vehicle.n_rotors + 1)) if f.detection else (0,),
+        recovery=f.recovery if f.recovery != "none" else "yaw-free",
     )
     base.update(overrides)
     return ControllerOptions(**base)
@@ -55,6 +59,15 @@ class FlightSession:
         self.vehicle = vehicle
         self.scenario = scenario
         self.controller = FlightController(vehicle, options)
+        f = scenario.failure
+        self.detector = None
+        if len(self.controller.modes) > 1:
+            self.detector = FailureDetector(
+                DetectorConfig(statistic=f.statistic, a0=f.a0, adaptive=f.adaptive_threshold, isolation=f.isolation),
+                self.controller.period_s)
+        self.recover = f.recovery != "none"
+        self.decision: Decision | None = None
+        self.switched_at: float | None = None
         self.period_s = self.controller.period_s
         self.pattern = scenario.trajectory.build()
         self.phase = Phase.PREFLIGHT
@@ -116,6 +129,12 @@ class FlightSession:
         tau = t - self.t_start
         ref, yaw, yaw_rate = self.reference(tau)
         out = self.controller.step(position, eta, ref, yaw, yaw_rate)
+        if self.detector is not None and self.phase == Phase.TRACK:  # take-off and landing touch the ground
+            c = self.controller
+            self.decision = self.detector.update(tau, out.detector_stat, out.sigma_abs, out.signatures, out.sigma_norms)
+            if self.decision.isolated_rotor and self.recover and c.mode == 0:
+                c.switch_to(self.decision.isolated_rotor)
+                self.switched_at = tau
         pwm = out.pwm
         lo, hi = self._pwm_limits
         if not (np.all(np.isfinite(pwm)) and np.all(pwm >= lo) and np.all(pwm <= hi)):

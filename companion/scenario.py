@@ -78,6 +78,18 @@ class MissionSpec:
 
 
 @dataclass(frozen=True)
+class FailureOptions:
+    """Rotor-failure detection and recovery (spec 7)."""
+
+    detection: bool = True  # run the 7-model family and the detector
+    statistic: str = "residual"  # or the seed's "lyapunov"
+    adaptive_threshold: bool = True
+    a0: float = 2.0
+    isolation: str = "signature"  # or the seed's "argmin"
+    recovery: str = "yaw-free"  # companion.recovery.STRATEGIES, or "none" (detect only)
+
+
+@dataclass(frozen=True)
 class ObserverOptions:
     discretisation: str = "exact"
     actuator_model: bool = True
@@ -134,6 +146,7 @@ class Scenario:
     mismatch: Mismatch
     observer: ObserverOptions
     mission: MissionSpec | None = None  # None: start hovering at the trajectory's start
+    failure: FailureOptions = FailureOptions()
     mocap: MocapConfig = MocapConfig()
     failsafe_land_after_s: float = 5.0
     path: Path | None = None  # the file it was loaded from (logged with every flight)
@@ -215,6 +228,16 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
         ms.finish()
         if not ground:
             raise top.error("mission", "a mission starts and ends on the ground: set [plant] ground = true")
+    fo = top.table("failure_handling", optional=True)
+    failure = FailureOptions(
+        detection=fo.boolean("detection", True),
+        statistic=fo.string("statistic", "residual", choices=["residual", "lyapunov"]),
+        adaptive_threshold=fo.string("threshold", "adaptive", choices=["adaptive", "fixed"]) == "adaptive",
+        a0=fo.number("a0", 2.0, positive=True),
+        isolation=fo.string("isolation", "signature", choices=["signature", "argmin"]),
+        recovery=fo.string("recovery", "yaw-free", choices=["yaw-free", "yaw-free-reversed", "seed", "bidirectional", "none"]),
+    )
+    fo.finish()
     fs = top.table("failsafe", optional=True)
     land_after = fs.number("land_after_s", 5.0, nonnegative=True)
     fs.finish()
@@ -233,7 +256,7 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
         control_rate_hz=control_rate, plant_rate_hz=plant_rate, ideal_reversal=reversal == "ideal", ground=ground,
         trajectory=trajectory, start_position=start_position, rotation_disturbance=rot, translation_disturbance=trans, failures=tuple(failures),
         position_noise_m=pos_noise, attitude_noise_rad=att_noise, mismatch=mismatch, observer=observer,
-        mission=mission, mocap=mocap, failsafe_land_after_s=land_after,
+        mission=mission, failure=failure, mocap=mocap, failsafe_land_after_s=land_after,
     )
 
 

@@ -20,7 +20,7 @@ import numpy as np
 
 from companion.controller import ControllerOptions
 from companion.flight_log import FlightLog
-from companion.flight_metrics import CRASH_POSITION_ERROR_M, CRASH_TILT_RAD, tracking_metrics
+from companion.flight_metrics import CRASH_POSITION_ERROR_M, CRASH_TILT_RAD, failure_metrics, tracking_metrics
 from companion.flight_recorder import FlightRecorder
 from companion.flight_session import FlightSession, controller_options, mission_metrics_mask
 from companion.scenario import Scenario, check_rates
@@ -185,4 +185,11 @@ def simulate(
         metrics["touchdown_speed_m_s"] = sim.touchdown_speed
     if stop and stop != "crash":
         metrics["stop_reason"] = stop
+    if session.detector is not None:
+        d = session.detector
+        error = np.linalg.norm(rec["position"] - rec["position_ref"], axis=1)
+        failure_time = scenario.failures[0].time_s if scenario.failures else None
+        metrics.update(failure_metrics(rec["t"], error, failure_time, d.detected_at, d.isolated_at,
+                                       d.isolated_rotor, metrics["crashed"]))
+        metrics["seed_isolated_rotor"] = d.argmin_at_detection or None
     return SimResult(metrics, rec)
