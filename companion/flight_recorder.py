@@ -1,26 +1,30 @@
 """What every control tick writes to the flight log, in one place for all runners.
 
-`FlightRecorder.tick()` takes the measurement, the reference and the controller after its
-step, and writes `/measurement`, `/estimate/translation`, `/estimate/rotation` (active
-model), `/reference`, `/command` and `/rotor_speed/model`. Runners add their own channels
-(`/truth` from a simulator, `/timing` and `/link` from the runtime).
+`FlightRecorder.tick()` takes the measurement, the reference and the flight session after
+its tick, and writes `/measurement`, `/estimate/translation`, `/estimate/rotation` (active
+model), `/reference`, `/command`, `/rotor_speed/model` and, with the failure family,
+`/detector` plus the `failure_detected`, `rotor_isolated`, `mode_switch` and
+`baseline_failure_declared` events. Runners add their own channels (`/truth` from a
+simulator, `/timing` and `/link` from the runtime).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from companion.controller import FlightController
+from companion.flight_session import FlightSession
 from companion.esc_map import normalized_from_pwm
 from companion.flight_log import FlightLog
 
 
 class FlightRecorder:
-    def __init__(self, log: FlightLog, controller: FlightController) -> None:
+    def __init__(self, log: FlightLog, session: FlightSession) -> None:
         self.log = log
-        self.controller = controller
-        v = controller.vehicle
+        self.session = session
+        self.controller = session.controller
+        v = self.controller.vehicle
         self._esc = (v.esc.reversible, v.esc.pwm_min_us, v.esc.pwm_max_us)
+        self._seen = {"detected": False, "isolated": 0, "mode": 0, "baseline": 0}
 
     def tick(self, t_ns: int, position: np.ndarray, euler: np.ndarray, quaternion: np.ndarray | None,
              ref: np.ndarray, yaw: float, seq: int, sent: bool = True,
@@ -41,4 +45,33 @@ class FlightRecorder:
                                      "torque_nm": O.torque, "forces_n": O.forces, "rotor_speed_cmd": O.w_cmd,
                                      "pwm_us": O.pwm, "normalized": normalized_from_pwm(O.pwm, *self._esc), "sent": sent})
         log.write("/rotor_speed/model", t_ns, {"t": t, "rad_s": S.w_model})
+        d = self.session.decision
+        if d is not None:
+            self._detector(t_ns, t, d)
+
+    def _detector(self, t_ns: int, t: float, d) -> None:
+        log, c, O, seen = self.log, self.controller, self.controller.output, self._seen
+        baseline = self.session.baseline
+        log.write("/detector", t_ns, {
+            "t": t, "vdot": float(O.vdot), "threshold": d.lyapunov_threshold - float(O.xi_norm_sq),
+            "lyapunov": d.lyapunov, "lyapunov_threshold": d.lyapunov_threshold,
+            "residual": d.residual, "residual_threshold": d.residual_threshold, "sigma_abs": O.sigma_abs,
+            "sigma_norms": O.sigma_norms, "mode": c.mode, "detected": d.detected,
+            "isolated_rotor": d.isolated_rotor, "argmin_rotor": d.argmin_rotor,
+            "health": baseline.health if baseline is not None else [],
+        })
+        if d.detected and not seen["detected"]:
+            seen["detected"] = True
+            log.event(t_ns, "failure_detected", residual=d.residual, residual_threshold=d.residual_threshold,
+                      lyapunov=d.lyapunov, lyapunov_threshold=d.lyapunov_threshold, argmin_rotor=d.argmin_rotor)
+        if d.isolated_rotor and not seen["isolated"]:
+            seen["isolated"] = d.isolated_rotor
+            log.event(t_ns, "rotor_isolated", rotor=d.isolated_rotor, argmin_rotor=d.argmin_rotor,
+                      cosines=[] if d.cosines is None else [round(float(v), 3) for v in d.cosines])
+        if c.mode != seen["mode"]:
+            seen["mode"] = c.mode
+            log.event(t_ns, "mode_switch", mode=c.mode)
+        if baseline is not None and baseline.failed_rotor and not seen["baseline"]:
+            seen["baseline"] = baseline.failed_rotor
+            log.event(t_ns, "baseline_failure_declared", rotor=baseline.failed_rotor)
 

@@ -21,6 +21,8 @@ import numpy as np
 
 from companion.controller import ControllerOptions, FlightController
 from companion.failure_detector import Decision, DetectorConfig, FailureDetector
+from companion.health_ekf import HealthEkfConfig, RotorHealthEKF
+from companion.rotor import force_from_speed
 from companion.mission import LandedDetector, MissionPlan, Phase
 from companion.scenario import Scenario
 from companion.vehicle import Vehicle
@@ -66,6 +68,9 @@ class FlightSession:
                 DetectorConfig(statistic=f.statistic, a0=f.a0, adaptive=f.adaptive_threshold, isolation=f.isolation),
                 self.controller.period_s)
         self.recover = f.recovery != "none"
+        self.baseline = RotorHealthEKF(vehicle, self.controller.period_s,
+                                       HealthEkfConfig(attitude_std_rad=max(scenario.attitude_noise_rad, 1e-4))) \
+            if f.baseline else None
         self.decision: Decision | None = None
         self.switched_at: float | None = None
         self.period_s = self.controller.period_s
@@ -97,6 +102,8 @@ class FlightSession:
             start = self.pattern.sample(0.0)[0]
             self.controller.reset(position, start[1], np.full(self.vehicle.n_rotors, self.vehicle.hover_speed_rad_s))
             self.phase = Phase.TRACK
+        if self.baseline is not None:
+            self.baseline.reset(np.array([0.0, 0.0, self.pattern.sample(0.0)[1]]))
 
     def reference(self, tau: float) -> tuple[np.ndarray, float, float]:
         return (self.plan.reference if self.plan else self.pattern).sample(tau)
@@ -128,6 +135,9 @@ class FlightSession:
         self._t_last = t
         tau = t - self.t_start
         ref, yaw, yaw_rate = self.reference(tau)
+        if self.baseline is not None:
+            c = self.controller
+            self.baseline.update(tau, eta, force_from_speed(c.state.w_model.copy(), c.params.c_fwd, c.params.c_rev))
         out = self.controller.step(position, eta, ref, yaw, yaw_rate)
         if self.detector is not None and self.phase == Phase.TRACK:  # take-off and landing touch the ground
             c = self.controller

@@ -88,7 +88,7 @@ class CompanionRuntime:
             for f in (vehicle.path, scenario.path):
                 if f is not None:
                     self.flight_log.attach(0, f.name, f.read_bytes(), "application/toml")
-            self.recorder = FlightRecorder(self.flight_log, self.session.controller)
+            self.recorder = FlightRecorder(self.flight_log, self.session)
         # flight-controller state as last heard
         self.fc_heartbeat_wall: float | None = None
         self.fc_armed = False

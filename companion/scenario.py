@@ -87,6 +87,7 @@ class FailureOptions:
     a0: float = 2.0
     isolation: str = "signature"  # or the seed's "argmin"
     recovery: str = "yaw-free"  # companion.recovery.STRATEGIES, or "none" (detect only)
+    baseline: bool = False  # also run the EKF rotor-health baseline (companion.health_ekf)
 
 
 @dataclass(frozen=True)
@@ -236,6 +237,7 @@ def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
         a0=fo.number("a0", 2.0, positive=True),
         isolation=fo.string("isolation", "signature", choices=["signature", "argmin"]),
         recovery=fo.string("recovery", "yaw-free", choices=["yaw-free", "yaw-free-reversed", "seed", "bidirectional", "none"]),
+        baseline=fo.boolean("baseline", False),
     )
     fo.finish()
     fs = top.table("failsafe", optional=True)

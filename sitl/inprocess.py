@@ -116,7 +116,7 @@ def simulate(
     log = recorder = None
     if log_path is not None:
         log = open_sim_log(log_path, scenario, vehicle, seed, runner="in-process")
-        recorder = FlightRecorder(log, controller)
+        recorder = FlightRecorder(log, session)
     failures = sorted(scenario.failures, key=lambda f: f.time_s)
     phase = None
     _warm_up(session, sim)
@@ -192,4 +192,12 @@ def simulate(
         metrics.update(failure_metrics(rec["t"], error, failure_time, d.detected_at, d.isolated_at,
                                        d.isolated_rotor, metrics["crashed"]))
         metrics["seed_isolated_rotor"] = d.argmin_at_detection or None
+        metrics["lyapunov_detected_at_s"] = d.lyapunov_detected_at
+    if session.baseline is not None:
+        b = session.baseline
+        failure_time = scenario.failures[0].time_s if scenario.failures else None
+        metrics["baseline_detected_rotor"] = b.failed_rotor or None
+        metrics["baseline_detected_at_s"] = b.failed_at
+        metrics["baseline_false_alarms"] = int(b.failed_at is not None and (failure_time is None or b.failed_at < failure_time
+                                                                            or b.failed_rotor != scenario.failures[0].rotor))
     return SimResult(metrics, rec)
