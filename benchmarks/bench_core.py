@@ -2,11 +2,16 @@
 
     .venv/bin/python benchmarks/bench_core.py [--ticks N]
 
-Prints median and p99 microseconds of one control tick (observer + control + allocation +
-ESC map, the `FlightController.step` call) for the single-model controller and the
-7-model family, of the plant over one 10 ms control period (10 RK4 steps), and the
-real-time factor of the in-process simulation of the shipped scenarios. Kernels are
-compiled/loaded before timing.
+Prints median and p99 microseconds of
+- one control tick (observer + control + allocation + ESC map: `FlightController.step`)
+  for the single-model controller and the 7-model family;
+- one full flight-session tick with the 7-model family: observers + detector (Python) +
+  control + allocation + watchdog checks (`FlightSession.tick`), before and after a
+  rotor failure (the recovery mode allocates with the active-set WLS);
+- the constrained allocation alone (active-set WLS, failure mode 4, warm-started);
+- the plant over one 10 ms control period (10 RK4 steps);
+and the real-time factor of the in-process simulation of the shipped scenarios. Kernels
+are compiled/loaded before timing.
 """
 
 from __future__ import annotations
@@ -50,6 +55,55 @@ def bench_tick(vehicle_name: str, modes: tuple[int, ...], ticks: int) -> tuple[f
     return percentiles(samples[10:])
 
 
+def bench_session(ticks: int) -> tuple[tuple[float, float], tuple[float, float]]:
+    """7-model flight-session tick before and after rotor 4 fails at half time."""
+    import dataclasses
+
+    from companion.flight_session import FlightSession, controller_options
+    from companion.scenario import Failure
+
+    vehicle = load_vehicle("hex550")
+    scenario = load_scenario("seed-ch2")
+    half = ticks * 0.01 / 2
+    scenario = scenario.with_overrides(failures=(Failure(4, half),), duration_s=ticks * 0.01,
+                                       failure=dataclasses.replace(scenario.failure, baseline=False))
+    session = FlightSession(vehicle, scenario, controller_options(scenario, vehicle))
+    sim = SimulatedVehicle(vehicle, scenario)
+    sensors = Sensors(1e-4, 1.7e-3, np.random.default_rng(0))
+    ref, yaw, _ = session.pattern.sample(0.0)
+    sim.reset_hover(ref[0], ref[1], yaw)
+    session.begin(0.0, ref[0], False)
+    before, after = [], []
+    for k in range(ticks):
+        p, (_, eta) = sensors.position(sim.position), sensors.attitude(sim.quaternion)
+        t0 = time.perf_counter_ns()
+        res = session.tick(k * 0.01, p, eta, 0.0)
+        (before if session.controller.mode == 0 else after).append(time.perf_counter_ns() - t0)
+        sim.advance(res.pwm, 0.01)
+    assert session.controller.mode == 4, "the rotor failure was not isolated"
+    return percentiles(before[300:]), percentiles(after[10:])
+
+
+def bench_wls(calls: int) -> tuple[float, float]:
+    from companion import allocation
+    from companion.recovery import mode_config
+
+    vehicle = load_vehicle("hex550")
+    cfg = mode_config(vehicle, 4, "yaw-free")
+    B = allocation.mode_effectiveness(vehicle.mixer, 4)
+    H = allocation.wls_problem(B, cfg.weights, 1e4)
+    rng = np.random.default_rng(1)
+    f = np.zeros(6)
+    working = np.zeros(6, dtype=np.int64)
+    samples = []
+    for _ in range(calls):
+        u = np.array([17.9, *(0.3 * rng.standard_normal(3))])
+        t0 = time.perf_counter_ns()
+        allocation.wls_allocate(H, B, cfg.weights, 1e4, u, np.zeros(6), cfg.f_min, cfg.f_max, f, working, 50)
+        samples.append(time.perf_counter_ns() - t0)
+    return percentiles(samples[10:])
+
+
 def bench_plant(ticks: int) -> tuple[float, float]:
     vehicle = load_vehicle("hex550")
     sim = SimulatedVehicle(vehicle, load_scenario("seed-ch3"))
@@ -72,6 +126,11 @@ def main() -> None:
     for label, modes in (("single model", (0,)), ("7-model family", tuple(range(7)))):
         med, p99 = bench_tick("hex550", modes, args.ticks)
         print(f"control tick, {label:15s}: median {med:6.1f} us   p99 {p99:6.1f} us")
+    (med, p99), (med2, p992) = bench_session(args.ticks)
+    print(f"flight-session tick, 7 models + detector, nominal : median {med:6.1f} us   p99 {p99:6.1f} us")
+    print(f"flight-session tick, 7 models + detector, recovery: median {med2:6.1f} us   p99 {p992:6.1f} us")
+    med, p99 = bench_wls(args.ticks)
+    print(f"constrained allocation (active-set WLS, mode 4) : median {med:6.1f} us   p99 {p99:6.1f} us")
     med, p99 = bench_plant(args.ticks)
     print(f"plant, one 10 ms period (10 RK4 steps at 1 kHz): median {med:6.1f} us   p99 {p99:6.1f} us")
     for name in ("hover", "seed-ch2", "seed-ch3"):

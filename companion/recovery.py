@@ -15,8 +15,9 @@ Mode 0 (nominal) is the pseudo-inverse with clipping to [idle, max]. For failure
   (bounds [max reverse force, 0]): one sign of yaw torque comes back, weighted lightly.
 - "seed": the dissertation's reconfiguration (3.6): j negative only, yaw weighted low but
   controlled. With level hover it leaves one sign of yaw torque (spec 7) and yaws away.
-- "bidirectional": every remaining rotor reverses freely (the seed's idealised
-  simulation, fig. 3.2); only meaningful with the plant's ideal reversal.
+- "bidirectional": every rotor reverses freely, in the nominal mode too (the seed's
+  idealised simulation, fig. 3.2, and its eps study, remark 3.2); only meaningful with
+  the plant's ideal reversal.
 """
 
 from __future__ import annotations
@@ -48,12 +49,14 @@ def mode_config(vehicle: Vehicle, mode: int, strategy: str) -> ModeConfig:
     n = vehicle.n_rotors
     f_min = np.full(n, vehicle.min_force_n)
     f_max = np.full(n, vehicle.max_force_n)
+    reverse = vehicle.max_reverse_force_n  # <= 0; 0 for unidirectional ESCs
     if mode == 0:
+        if strategy == "bidirectional":  # every rotor reverses freely, in every mode
+            f_min[:] = reverse
         return ModeConfig(f_min, f_max, ALLOC_CLIP, np.array([1.0, 1.0, 1.0, 1.0]), False)
     failed = mode - 1
     f_min[failed] = f_max[failed] = 0.0
     opp = opposite_rotor(mode, n) - 1
-    reverse = vehicle.max_reverse_force_n  # <= 0; 0 for unidirectional ESCs
     if strategy == "yaw-free":
         f_min[opp] = f_max[opp] = 0.0
         return ModeConfig(f_min, f_max, ALLOC_WLS, np.array([1.0, 1.0, 1.0, 0.0]), True)

@@ -86,15 +86,20 @@ def simulate(
     options: ControllerOptions | None = None,
     stop_on_crash: bool = True,
     log_path: str | Path | None = None,
+    plant_vehicle: Vehicle | None = None,
 ) -> SimResult:
-    """Fly `scenario` in one loop; with `log_path`, record the flight to MCAP (sim epoch)."""
+    """Fly `scenario` in one loop; with `log_path`, record the flight to MCAP (sim epoch).
+
+    `vehicle` is what the companion believes (its vehicle file); the plant is built from
+    `plant_vehicle` when given (e.g. the true airframe behind a calibrated file), else from
+    the same file, then scaled by the scenario's mismatch."""
     vehicle = vehicle or load_vehicle(scenario.vehicle)
     options = options or controller_options(scenario, vehicle)
     check_rates(scenario, options.rate_hz)
     seed = scenario.seed if seed is None else seed
     session = FlightSession(vehicle, scenario, options)
     controller = session.controller
-    sim = SimulatedVehicle(vehicle, scenario)
+    sim = SimulatedVehicle(plant_vehicle or vehicle, scenario)
     sensors = Sensors(scenario.position_noise_m, scenario.attitude_noise_rad, np.random.default_rng(seed))
     T = session.period_s
 

@@ -1,0 +1,20 @@
+"""Campaigns run flights in parallel and summarise them."""
+
+import json
+
+from companion.cli import main as companion_main
+
+
+def test_tiny_campaign_runs_on_two_processes_and_summarises(tmp_path, capsys):
+    spec = tmp_path / "tiny.toml"
+    spec.write_text('name = "tiny"\nscenarios = ["seed-ch2"]\nrotors = [0, 3]\nfailure_times_s = [10.0]\n'
+                    'seeds = [1]\nposition_noise_m = [1.0e-4]\nduration_s = 14.0\nbaseline = false\n')
+    out = tmp_path / "res"
+    assert companion_main(["campaign", str(spec), "--jobs", "2", "--out", str(out), "--quiet"]) == 0
+    rows = json.loads(out.with_suffix(".json").read_text())
+    assert [r["rotor"] for r in rows] == [0, 3]
+    assert rows[0]["false_alarms"] == 0 and rows[1]["isolated_rotor"] == 3 and rows[1]["recovered"]
+    summary = json.loads((tmp_path / "res-summary.json").read_text())
+    assert summary[0]["runs"] == 2 and summary[0]["detected"] == 1 and summary[0]["recovered"] == 1
+    assert "recovered" in capsys.readouterr().out
+    assert out.with_suffix(".csv").read_text().count("\n") == 3

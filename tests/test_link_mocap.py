@@ -1,0 +1,84 @@
+"""The companion's inputs over real sockets: MAVLink link statistics and the mocap datagram."""
+
+import asyncio
+import math
+import os
+import socket
+
+import numpy as np
+import pytest
+
+from companion import mocap_datagram
+from companion.link import MavlinkLink, parse_connection
+from companion.mocap_input import MocapInput
+from firmware_bridge.protocol import make_mavlink
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_connection_strings():
+    assert parse_connection("udpin:0.0.0.0:14540") == ("udpin", "0.0.0.0", 14540)
+    assert parse_connection("udpout:127.0.0.1:14550") == ("udpout", "127.0.0.1", 14550)
+    assert parse_connection("/dev/pts/5,921600") == ("serial", "/dev/pts/5", 921600)
+    with pytest.raises(ValueError, match="expected"):
+        parse_connection("tcp:1.2.3.4")
+
+
+def test_mocap_datagram_round_trip_and_rejections():
+    q = np.array([0.9, 0.1, -0.2, 0.3])
+    q /= np.linalg.norm(q)
+    data = mocap_datagram.encode(7, 123456, [1.0, -2.0, 3.5], q)
+    assert len(data) == mocap_datagram.SIZE == 80
+    s = mocap_datagram.decode(data)
+    assert s.seq == 7 and s.time_usec == 123456 and np.allclose(s.position, [1, -2, 3.5]) and np.allclose(s.quaternion, q)
+    assert mocap_datagram.decode(mocap_datagram.encode(1, 0, [0, 0, 0])).quaternion is None
+    bad = bytearray(data)
+    bad[30] ^= 0xFF
+    cases = {"crc": bytes(bad), "size": data[:-1]}
+    for reason, blob in cases.items():
+        with pytest.raises(mocap_datagram.MocapDecodeError) as err:
+            mocap_datagram.decode(blob)
+        assert err.value.reason == reason
+    nan = mocap_datagram.encode(1, 0, [math.nan, 0.0, 0.0])
+    with pytest.raises(mocap_datagram.MocapDecodeError, match="nonfinite"):
+        mocap_datagram.decode(nan)
+
+
+def test_mocap_input_counts_rejections_and_lost_samples():
+    port = free_port()
+    m = MocapInput(f"127.0.0.1:{port}")
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    for seq in (1, 2, 5):  # 3 and 4 lost
+        tx.sendto(mocap_datagram.encode(seq, seq * 10_000, [seq, 0.0, -1.0]), ("127.0.0.1", port))
+    tx.sendto(b"garbage" * 3, ("127.0.0.1", port))
+    tx.sendto(os.urandom(80), ("127.0.0.1", port))
+    asyncio.run(asyncio.sleep(0.05))
+    m.poll()
+    assert m.stats.rx == 3 and m.stats.lost == 2
+    assert m.stats.rejected["size"] == 1 and m.stats.rejected["crc"] == 1
+    assert m.take().position[0] == 5.0 and m.take() is None
+    m.close()
+    tx.close()
+
+
+def test_link_drops_and_counts_corrupt_frames_and_keeps_parsing():
+    port = free_port()
+    got = []
+    link = MavlinkLink(f"udpin:127.0.0.1:{port}", 1, 191, lambda msg, t: got.append(msg.get_type()))
+    sender = make_mavlink(srcSystem=1, srcComponent=1)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    good = sender.attitude_encode(1000, 0.1, 0.2, 0.3, 0, 0, 0).pack(sender)
+    corrupt = bytearray(good)
+    corrupt[12] ^= 0x55
+    for blob in (good, bytes(corrupt), os.urandom(200), good):
+        tx.sendto(blob, ("127.0.0.1", port))
+    asyncio.run(asyncio.sleep(0.05))
+    link.poll()
+    assert got.count("ATTITUDE") == 2
+    assert link.stats.rx_errors >= 2
+    link.close()
+    tx.close()
