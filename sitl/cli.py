@@ -1,0 +1,96 @@
+"""`sitl` command line.
+
+    sitl serve [SCENARIO] --mavlink CONN --mocap CONN [--vehicle NAME|PATH] [--seed N]
+               [--lockstep | --realtime] [--log sitl.mcap] [--mocap-rate HZ] [--mocap-latency S]
+               [--lockstep-timeout S]
+
+Serves a simulated PX4 flight controller and vehicle (docs/sitl.md). Prints one line,
+`sitl ready mavlink=... mocap=... mode=...`, on stdout when it serves, and nothing else
+there (warnings go to stderr). SIGINT or SIGTERM stop it cleanly (the log is closed);
+the exit code is then 0. Bad arguments or files: exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+from companion.validated_toml import ConfigError
+
+DEFAULT_SCENARIO = "hover"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="sitl", description="software-in-the-loop flight controller and vehicle")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    p = sub.add_parser("serve", help="serve a simulated PX4 + vehicle over MAVLink and mocap UDP",
+                       description="serve a simulated PX4 + vehicle over MAVLink and mocap UDP")
+    p.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO,
+                   help=f"scenario name or path (default {DEFAULT_SCENARIO})")
+    p.add_argument("--mavlink", required=True,
+                   help="udpin:HOST:PORT (listen), udpout:HOST:PORT (send to) or a serial device PATH[,BAUD]")
+    p.add_argument("--mocap", required=True, help="where mocap datagrams go: [udpout:]HOST:PORT")
+    p.add_argument("--vehicle", help="vehicle name or path (default: the scenario's)")
+    p.add_argument("--seed", type=int, help="random seed (default: the scenario's)")
+    pace = p.add_mutually_exclusive_group()
+    pace.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
+                      help="step with the companion's motor commands (default)")
+    pace.add_argument("--realtime", dest="lockstep", action="store_false", help="run on the wall clock")
+    p.add_argument("--log", type=Path, help="write an MCAP flight log (simulation epoch) here")
+    p.add_argument("--mocap-rate", type=float, metavar="HZ", help="mocap frame rate (overrides the scenario's)")
+    p.add_argument("--mocap-latency", type=float, metavar="S", help="mocap latency (overrides the scenario's)")
+    p.add_argument("--lockstep-timeout", type=float, metavar="S", default=None,
+                   help="wall time to wait for a motor command in lockstep before stepping on (default 0.25)")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    if args.command != "serve":
+        parser.print_help()
+        return 0 if args.command is None else 2
+    try:
+        server = _server(args)
+    except (ConfigError, ValueError, OSError) as exc:
+        print(f"sitl serve: {exc}", file=sys.stderr)
+        return 2
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: server.stop())
+    print(server.ready_line, flush=True)
+    server.serve()
+    return 0
+
+
+def _server(args: argparse.Namespace):
+    from companion.scenario import load_scenario
+    from companion.vehicle import load_vehicle
+    from sitl.server import DEFAULT_LOCKSTEP_TIMEOUT_S, ServerConfig, SitlServer
+
+    scenario = load_scenario(args.scenario)
+    mocap = scenario.mocap
+    if args.mocap_rate is not None:
+        if args.mocap_rate <= 0:
+            raise ValueError("--mocap-rate must be positive")
+        mocap = replace(mocap, rate_hz=args.mocap_rate)
+    if args.mocap_latency is not None:
+        if args.mocap_latency < 0:
+            raise ValueError("--mocap-latency must not be negative")
+        mocap = replace(mocap, latency_s=args.mocap_latency)
+    scenario = scenario.with_overrides(mocap=mocap)
+    vehicle = load_vehicle(args.vehicle or scenario.vehicle)
+    timeout = DEFAULT_LOCKSTEP_TIMEOUT_S if args.lockstep_timeout is None else args.lockstep_timeout
+    if timeout <= 0:
+        raise ValueError("--lockstep-timeout must be positive")
+    return SitlServer(ServerConfig(
+        scenario=scenario, vehicle=vehicle, mavlink=args.mavlink, mocap=args.mocap,
+        seed=scenario.seed if args.seed is None else args.seed, lockstep=args.lockstep,
+        log_path=args.log, lockstep_timeout_s=timeout,
+    ))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

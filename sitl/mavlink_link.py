@@ -1,0 +1,88 @@
+"""MAVLink 2 framing over one of the SITL's transports, with counters for what is dropped.
+
+Received bytes go to pymavlink's `parse_buffer` with robust parsing (a frame that fails
+its prefix, length, flags or CRC checks comes out as BAD_DATA instead of raising), chunk
+by chunk. A well-framed message of an id the dialect does not know comes out as
+UNKNOWN_<id>; both are counted and dropped here, so the caller only ever sees messages it
+can decode. On a datagram link a frame never spans datagrams, so bytes left in the parser
+at the end of a datagram are a truncated frame: counted and discarded, so they cannot eat
+the start of the next datagram. Messages are sent with `msg.pack(mav)` as the FC
+(system 1, component 1), one sequence number each, and go out together at `flush()`:
+on UDP as one datagram of up to `MAX_BATCH_BYTES` (as PX4's mavlink module batches its
+UDP output), so an instant's telemetry costs one system call.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from firmware_bridge.generated import ehgo_bridge as mavlink
+from firmware_bridge.protocol import make_mavlink
+from sitl import px4
+from sitl.endpoint import Transport
+
+MAX_BATCH_BYTES = 1400  # fits an Ethernet MTU with IP and UDP headers
+
+@dataclass
+class LinkCounters:
+    rx_bytes: int = 0
+    rx_msgs: int = 0  # decodable messages handed on
+    rx_bad_data: int = 0  # BAD_DATA: bad prefix, length, flags or CRC
+    rx_unknown_id: int = 0  # well-framed, but a message id the dialect does not know
+    rx_truncated: int = 0  # a datagram ending inside a frame
+    tx_msgs: int = 0
+    tx_bytes: int = 0
+
+
+class MavlinkLink:
+    def __init__(self, transport: Transport) -> None:
+        self.transport = transport
+        self.mav = make_mavlink(srcSystem=px4.SYSTEM_ID, srcComponent=px4.COMPONENT_ID)
+        self.counters = LinkCounters()
+        self._batch = bytearray()
+
+    def fileno(self) -> int:
+        return self.transport.fileno()
+
+    def receive(self) -> list[mavlink.MAVLink_message]:
+        """Every decodable message that has arrived, in order."""
+        out = []
+        c = self.counters
+        for chunk in self.transport.read():
+            c.rx_bytes += len(chunk)
+            for msg in self.mav.parse_buffer(chunk) or ():
+                msg_id = msg.get_msgId()
+                if msg_id == mavlink.MAVLINK_MSG_ID_BAD_DATA:
+                    c.rx_bad_data += 1
+                elif msg_id == mavlink.MAVLINK_MSG_ID_UNKNOWN:
+                    c.rx_unknown_id += 1
+                else:
+                    c.rx_msgs += 1
+                    out.append(msg)
+            if self.transport.packet_oriented and self.mav.buf_len() > 0:
+                c.rx_truncated += 1
+                self._reset_parser()
+        return out
+
+    def send(self, msg: mavlink.MAVLink_message) -> None:
+        """Queue `msg` for the next `flush()` (which happens first if the batch is full)."""
+        data = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        if len(self._batch) + len(data) > MAX_BATCH_BYTES:
+            self.flush()
+        self._batch += data
+        self.counters.tx_msgs += 1
+        self.counters.tx_bytes += len(data)
+
+    def flush(self) -> None:
+        """Write what `send` queued, and whatever the transport still holds."""
+        if self._batch:
+            self.transport.write(bytes(self._batch))
+            self._batch.clear()
+        self.transport.flush()
+
+    def _reset_parser(self) -> None:
+        """Drop a partial frame (pymavlink keeps it in its buffer awaiting more bytes)."""
+        self.mav.buf = bytearray()
+        self.mav.buf_index = 0
+        self.mav.expected_length = mavlink.HEADER_LEN_V1 + 2

@@ -1,0 +1,90 @@
+"""What identifies a PX4 flight controller on MAVLink: ids, vehicle type, flight-mode
+encoding, base-mode flags, version and capabilities.
+
+PX4's custom mode packs the main mode in bits 16-23 and the sub mode in bits 24-31
+(`px4_custom_mode.h`); `base_mode` carries MAV_MODE_FLAG_CUSTOM_MODE_ENABLED always,
+SAFETY_ARMED when armed, and the AUTO/GUIDED/STABILIZE/MANUAL_INPUT flags PX4's mavlink
+module derives from the navigation state (`get_mavlink_navigation_mode`). The SITL emulates
+the modes in `EMULATED_MODES`; docs/interfaces.md lists the encoding.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from firmware_bridge.generated import ehgo_bridge as mavlink
+
+SYSTEM_ID = 1
+COMPONENT_ID = mavlink.MAV_COMP_ID_AUTOPILOT1  # 1
+
+# PX4 main modes (px4_custom_mode.h): MANUAL 1, ALTCTL 2, POSCTL 3, AUTO 4, ACRO 5,
+# OFFBOARD 6, STABILIZED 7; AUTO sub modes: TAKEOFF 2, LOITER 3, MISSION 4, RTL 5, LAND 6.
+MAIN_MANUAL, MAIN_POSCTL, MAIN_AUTO, MAIN_OFFBOARD = 1, 3, 4, 6
+SUB_AUTO_LOITER, SUB_AUTO_LAND = 3, 6
+
+_AUTO_FLAGS = (mavlink.MAV_MODE_FLAG_AUTO_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+               | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED)
+_MANUAL_POSITION_FLAGS = (mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+                          | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED)
+
+
+@dataclass(frozen=True)
+class Px4Mode:
+    """A PX4 flight mode: main mode and (for AUTO) sub mode."""
+
+    main: int
+    sub: int
+    name: str
+    base_flags: int  # MAV_MODE_FLAGs besides CUSTOM_MODE_ENABLED and SAFETY_ARMED
+
+    @property
+    def custom_mode(self) -> int:
+        """HEARTBEAT.custom_mode in PX4's encoding."""
+        return (self.main << 16) | (self.sub << 24)
+
+
+POSCTL = Px4Mode(MAIN_POSCTL, 0, "POSCTL", _MANUAL_POSITION_FLAGS)
+OFFBOARD = Px4Mode(MAIN_OFFBOARD, 0, "OFFBOARD", _AUTO_FLAGS)
+AUTO_LOITER = Px4Mode(MAIN_AUTO, SUB_AUTO_LOITER, "AUTO.LOITER", _AUTO_FLAGS)
+AUTO_LAND = Px4Mode(MAIN_AUTO, SUB_AUTO_LAND, "AUTO.LAND", _AUTO_FLAGS)
+
+EMULATED_MODES: dict[tuple[int, int], Px4Mode] = {(m.main, m.sub): m for m in (POSCTL, OFFBOARD, AUTO_LOITER, AUTO_LAND)}
+
+
+def base_mode(mode: Px4Mode, armed: bool) -> int:
+    """HEARTBEAT.base_mode for `mode`."""
+    flags = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mode.base_flags
+    return flags | mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else flags
+
+
+_MAV_TYPE_BY_ROTORS = {4: mavlink.MAV_TYPE_QUADROTOR, 6: mavlink.MAV_TYPE_HEXAROTOR, 8: mavlink.MAV_TYPE_OCTOROTOR}
+
+
+def mav_type(n_rotors: int) -> int:
+    """HEARTBEAT.type for a multirotor with `n_rotors` rotors (GENERIC for counts MAVLink has no type for)."""
+    return _MAV_TYPE_BY_ROTORS.get(n_rotors, mavlink.MAV_TYPE_GENERIC)
+
+
+# AUTOPILOT_VERSION: the capability bits PX4 reports, except FTP (the SITL has no MAVLink
+# FTP server, and a client seeing the bit would wait for component metadata over it).
+CAPABILITIES = (
+    mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+)
+FIRMWARE_VERSION = (1, 15, 4)  # reported as an official release, PX4's (major, minor, patch, type) packing
+
+
+def flight_sw_version() -> int:
+    """AUTOPILOT_VERSION.flight_sw_version: major << 24 | minor << 16 | patch << 8 | FIRMWARE_VERSION_TYPE."""
+    major, minor, patch = FIRMWARE_VERSION
+    return (major << 24) | (minor << 16) | (patch << 8) | mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL
+
+
+DISARM_FORCE_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2 that forces a disarm in the air

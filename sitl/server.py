@@ -1,0 +1,268 @@
+"""`sitl serve`'s loop: the simulator on a MAVLink link and a mocap destination, paced in
+lockstep or in real time (docs/interfaces.md, "SITL modes"; docs/sitl.md).
+
+All simulation logic is in `sitl.simulator.Simulator`; this module does the I/O and the
+timing. One thread, one `select` on the link and a wake-up pipe:
+
+- **Frozen** (lockstep, before the vehicle is armed with a mode selected): simulation
+  time stays 0; streams and mocap repeats go out on the wall clock.
+- **Lockstep** (lockstep, the companion has control): for each attitude instant t_k,
+  advance to t_k (the mocap datagrams due, then the attitude messages, go out), then wait
+  for the MOTOR_COMMAND with `time_usec == t_k` (everything else that arrives is handled
+  at t_k). If it does not come within `lockstep_timeout_s` of wall time the loop steps on
+  without it, and keeps stepping at real-time pace (waiting at most one period for each
+  next answer) until an answer comes in time again or the bridge hands back.
+- **Real time** (`--realtime`, or lockstep while nobody is in companion control):
+  simulation time follows the wall clock from an anchor set on entry; the loop sleeps
+  until the next event or until a message arrives, which is handled at the current plant
+  step. A loop that falls more than `MAX_LAG_S` behind re-anchors (and says so on stderr).
+
+Usage in-process (the constructor binds the sockets, so ports are known before serving):
+
+    server = SitlServer(ServerConfig(...))
+    thread = threading.Thread(target=server.serve); thread.start()
+    print(server.ready_line)
+    ...
+    server.stop(); thread.join()
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from companion.scenario import Scenario
+from companion.vehicle import Vehicle
+from firmware_bridge.generated import ehgo_bridge as mavlink
+from firmware_bridge.protocol import MSG_ID_MOTOR_COMMAND
+from sitl.endpoint import UdpSender, open_endpoint, parse_connection, parse_udp_destination
+from sitl.mavlink_link import MavlinkLink
+from sitl.simulator import MAVLINK, Simulator
+from sitl.sitl_log import SitlLog
+
+DEFAULT_LOCKSTEP_TIMEOUT_S = 0.25
+MAX_LAG_S = 0.5  # real-time pacing re-anchors when this far behind the wall clock
+LINK_LOG_INTERVAL_S = 1.0
+
+
+@dataclass(frozen=True)
+class ServerConfig:
+    """What `sitl serve` runs: the scenario and vehicle (already with any command-line
+    overrides applied), the MAVLink connection string, the mocap UDP destination, the seed,
+    lockstep or real time, and the flight log path (None: no log)."""
+
+    scenario: Scenario
+    vehicle: Vehicle
+    mavlink: str
+    mocap: str
+    seed: int
+    lockstep: bool = True
+    log_path: Path | None = None
+    lockstep_timeout_s: float = DEFAULT_LOCKSTEP_TIMEOUT_S
+
+
+class SitlServer:
+    def __init__(self, config: ServerConfig) -> None:
+        self.config = config
+        mavlink_endpoint, mocap_destination = parse_connection(config.mavlink), parse_udp_destination(config.mocap)
+        self._warm_up()  # also rejects a configuration the simulator cannot run, before anything is opened
+        self.link = MavlinkLink(open_endpoint(mavlink_endpoint))
+        self.mocap = UdpSender(*mocap_destination)
+        self.log = SitlLog(config.log_path, config.scenario, config.vehicle, config.seed) if config.log_path else None
+        self.sim = Simulator(config.vehicle, config.scenario, config.seed, frozen=config.lockstep, log=self.log)
+        self.mocap_sent = 0
+        self.handler_errors = 0
+        self._stop = threading.Event()
+        self._wake_r, self._wake_w = os.pipe()
+        self._wake_lock = threading.RLock()  # re-entrant: stop() may run in a signal handler
+        self._boot_wall = time.monotonic()
+        self._anchor: tuple[float, int] | None = None  # (wall s, sim us) of real-time pacing
+        self._behind = False  # lockstep: the last answer did not come in time
+        self._link_logged_at = 0.0
+        if self.log is not None:
+            self.log.text(0, mavlink.MAV_SEVERITY_INFO, self.ready_line)
+
+    @property
+    def ready_line(self) -> str:
+        """The line `sitl serve` prints on stdout once it serves."""
+        mode = "lockstep" if self.config.lockstep else "realtime"
+        return (f"sitl ready mavlink={self.link.transport.describe()} mocap={self.mocap.describe()} mode={mode} "
+                f"scenario={self.config.scenario.name} vehicle={self.config.vehicle.name} seed={self.config.seed}")
+
+    def _warm_up(self) -> None:
+        """Load (or compile) every kernel on a throwaway simulator of this configuration, so
+        the first steps are not slow."""
+        sim = Simulator(self.config.vehicle, self.config.scenario, self.config.seed, frozen=False)
+        sim.advance_to(sim.grid_us * 20)
+
+    # -- control ------------------------------------------------------------------------
+
+    def stop(self) -> None:
+        """Ask `serve` to return (thread- and signal-safe)."""
+        self._stop.set()
+        with self._wake_lock:
+            if self._wake_w >= 0:  # not yet closed by serve()
+                os.write(self._wake_w, b"x")
+
+    def serve(self) -> None:
+        """Run until `stop()`; then close the link, the mocap socket and the log."""
+        try:
+            while not self._stop.is_set():
+                if self.sim.frozen:
+                    self._frozen_step()
+                elif self.config.lockstep and self.sim.lockstep_session():
+                    self._lockstep_step()
+                else:
+                    self._realtime_step()
+                self._housekeeping()
+        finally:
+            self._close()
+
+    # -- the three paces --------------------------------------------------------------------
+
+    def _frozen_step(self) -> None:
+        self._anchor = None
+        timeout = (self.sim.frozen_next_us() - self._frozen_clock_us()) * 1e-6
+        _, msgs = self._receive(max(0.0, timeout))
+        for msg in msgs:
+            self._handle(msg)
+        if self.sim.frozen:
+            self.sim.frozen_tick(self._frozen_clock_us())
+        self._send_outputs()
+
+    def _lockstep_step(self) -> None:
+        self._anchor = None
+        t_k = self.sim.next_attitude_us()
+        self.sim.advance_to(t_k)
+        self._send_outputs()
+        if not self.sim.lockstep_session():
+            return
+        period_s = (self.sim.next_attitude_us() - t_k) * 1e-6
+        self._behind = not self._await_answer(t_k, period_s if self._behind else self.config.lockstep_timeout_s)
+
+    def _await_answer(self, t_k: int, wait_s: float) -> bool:
+        """Handle messages at t_k until the MOTOR_COMMAND for t_k (us) arrives (True), the
+        companion session ends (True: nothing to wait for) or `wait_s` passes (False)."""
+        deadline = time.monotonic() + wait_s
+        while not self._stop.is_set():
+            _, msgs = self._receive(max(0.0, deadline - time.monotonic()))
+            answered = False
+            for msg in msgs:
+                self._handle(msg)
+                answered |= msg.get_msgId() == MSG_ID_MOTOR_COMMAND and msg.time_usec == t_k
+            self._send_outputs()
+            if answered or not self.sim.lockstep_session():
+                return True
+            if time.monotonic() >= deadline:
+                return False
+        return True
+
+    def _realtime_step(self) -> None:
+        if self._anchor is None:
+            self._anchor = (time.monotonic(), self.sim.now_us)
+        t_next = self.sim.next_event_us()
+        woke, msgs = self._receive(max(0.0, self._wall_at(t_next) - time.monotonic()))
+        if self._stop.is_set():
+            return
+        if woke:
+            now = self.sim.floor_to_step(self._sim_at(time.monotonic()))
+            self.sim.advance_to(min(max(now, self.sim.now_us), t_next))
+            for msg in msgs:
+                self._handle(msg)
+        else:
+            self.sim.advance_to(t_next)
+        self._send_outputs()
+        lag = time.monotonic() - self._wall_at(self.sim.now_us)
+        if lag > MAX_LAG_S:
+            note = f"{lag:.2f} s behind real time at t = {self.sim.now_s:.3f} s; re-anchoring"
+            print(f"sitl: {note}", file=sys.stderr)
+            if self.log is not None:
+                self.log.text(self.sim.now_us, mavlink.MAV_SEVERITY_WARNING, note)
+            self._anchor = (time.monotonic(), self.sim.now_us)
+
+    # -- clocks -------------------------------------------------------------------------
+
+    def _frozen_clock_us(self) -> int:
+        return round((time.monotonic() - self._boot_wall) * 1e6)
+
+    def _wall_at(self, t_us: int) -> float:
+        wall0, sim0 = self._anchor
+        return wall0 + (t_us - sim0) * 1e-6
+
+    def _sim_at(self, wall: float) -> float:
+        wall0, sim0 = self._anchor
+        return sim0 + (wall - wall0) * 1e6
+
+    # -- I/O ----------------------------------------------------------------------------------
+
+    def _receive(self, timeout_s: float) -> tuple[bool, list]:
+        """Wait up to `timeout_s` for input; (whether anything woke us, the messages received)."""
+        readable, _, _ = select.select([self.link.fileno(), self._wake_r], [], [], timeout_s)
+        if self._wake_r in readable:
+            os.read(self._wake_r, 4096)
+        if self.link.fileno() not in readable:
+            return bool(readable), []
+        return True, self.link.receive()
+
+    def _handle(self, msg: mavlink.MAVLink_message) -> None:
+        """Hand a message to the simulator; a failure there is counted and reported, and
+        the server carries on (one bad message must not take the vehicle down)."""
+        try:
+            self.sim.handle(msg)
+        except Exception as exc:  # flight software: report it and keep flying
+            self.handler_errors += 1
+            note = f"error handling {msg.get_type()}: {exc!r}"
+            print(f"sitl: {note}", file=sys.stderr)
+            if self.log is not None:
+                self.log.text(self.sim.now_us, mavlink.MAV_SEVERITY_ERROR, note)
+
+    def _send_outputs(self) -> None:
+        """Send the simulator's outputs in their order (MAVLink batched between mocap datagrams)."""
+        for channel, payload in self.sim.take_outputs():
+            if channel == MAVLINK:
+                self.link.send(payload)
+            else:
+                self.link.flush()
+                self.mocap.send(payload)
+                self.mocap_sent += 1
+        self.link.flush()
+
+    def counters(self) -> dict[str, int]:
+        """Link, message and mocap counters (also logged on /link)."""
+        c = self.link.counters
+        rx = self.sim.counters
+        return {
+            "rx_msgs": c.rx_msgs, "rx_bytes": c.rx_bytes,
+            "rx_errors": c.rx_bad_data + c.rx_unknown_id + c.rx_truncated,
+            "rx_bad_data": c.rx_bad_data, "rx_unknown_id": c.rx_unknown_id, "rx_truncated": c.rx_truncated,
+            "rx_nonfinite": rx.nonfinite, "rx_not_for_us": rx.not_for_us, "rx_ignored": rx.ignored,
+            "rx_handler_errors": self.handler_errors,
+            "tx_msgs": c.tx_msgs, "tx_bytes": c.tx_bytes, "tx_dropped": self.link.transport.tx_dropped,
+            "mocap_tx": self.mocap_sent, "mocap_tx_dropped": self.mocap.tx_dropped,
+            "mocap_lost": self.sim.mocap.frames_lost, "mocap_dropped_out": self.sim.mocap.frames_dropped_out,
+        }
+
+    def _housekeeping(self) -> None:
+        if self.log is None:
+            return
+        now = time.monotonic()
+        if now - self._link_logged_at >= LINK_LOG_INTERVAL_S:
+            self._link_logged_at = now
+            self.log.link(self.sim.now_us, self.counters())
+        self.log.tick()
+
+    def _close(self) -> None:
+        if self.log is not None:
+            self.log.link(self.sim.now_us, self.counters())
+            self.log.close()
+        self.link.transport.close()
+        self.mocap.close()
+        with self._wake_lock:
+            os.close(self._wake_r)
+            os.close(self._wake_w)
+            self._wake_r = self._wake_w = -1

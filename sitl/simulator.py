@@ -1,0 +1,297 @@
+"""The simulated flight controller and vehicle on the simulation clock: no I/O, no wall clock.
+
+`Simulator` composes the plant (`SimulatedVehicle`), the sensors and the mocap stream,
+the emulated autopilot with its motor-command bridge, the autopilot's own estimator and
+position controller, and routes received MAVLink messages to them. It advances in
+integer microseconds on an event grid (whole plant steps and whole milliseconds); at
+each event instant, in this order:
+
+1. the autopilot's decisions (handback, failsafe, touchdown disarm);
+2. mocap frames due are taken and datagrams due delivered;
+3. telemetry streams due go out (the attitude streams from one attitude sample per
+   instant: noise drawn once, `/truth` logged once);
+4. the autopilot's own controller, when it flies the vehicle, computes new pulses (at
+   `FC_RATE_HZ`) that are held until its next update.
+
+Between instants the plant integrates with the pulses in force: the bridge's outputs
+(companion command, or the disarmed pulse) when it has them, else the autopilot's.
+Outputs (MAVLink messages, mocap datagrams) queue in order for the caller (`take_outputs`).
+
+The clock can start *frozen* (lockstep): time stays at 0 and the caller keeps the
+streams alive with `frozen_tick` on a clock of its own (the wall clock) until the
+vehicle is armed with a flight mode selected by a client; from then on time runs.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+
+from companion.rotation import euler_from_quat
+from companion.scenario import Scenario
+from companion.vehicle import Vehicle
+from firmware_bridge.bridge import BridgeConfig, MotorBridge
+from firmware_bridge.generated import ehgo_bridge as mavlink
+from firmware_bridge.protocol import MSG_ID_BRIDGE_STATUS, MSG_ID_MOTOR_COMMAND, BridgeStatus
+from sitl.autopilot import ATTITUDE_STREAMS, Autopilot, FlightTask, Outputs, RxCounters, VehicleContext
+from sitl.failsafe_control import LAND_SPEED_M_S, FailsafeController, Setpoint
+from sitl.fc_estimator import FcEstimate, FcEstimator
+from sitl.inprocess import start_state
+from sitl.mocap_stream import MocapStream
+from sitl.sensors import Sensors
+from sitl.simulated_vehicle import SimulatedVehicle
+from sitl.sitl_log import SitlLog
+
+MAVLINK, MOCAP = "mavlink", "mocap"  # output channels
+FC_RATE_HZ = 250.0  # the autopilot's own control loop
+
+
+class Simulator:
+    def __init__(self, vehicle: Vehicle, scenario: Scenario, seed: int, *, frozen: bool,
+                 log: SitlLog | None = None) -> None:
+        step_us = 1e6 / scenario.plant_rate_hz
+        if abs(step_us - round(step_us)) > 1e-9:
+            raise ValueError(f"{scenario.source}: plant.rate_hz {scenario.plant_rate_hz:g} is not a whole number of us a step")
+        self.step_us = round(step_us)
+        self.grid_us = math.lcm(self.step_us, 1000)
+        self.fc_period_us = max(1, round(1e6 / FC_RATE_HZ / self.step_us)) * self.step_us
+        self.vehicle, self.scenario, self.seed, self.log = vehicle, scenario, seed, log
+
+        self.plant = SimulatedVehicle(vehicle, scenario)
+        p0, v0, yaw0, on_ground = start_state(scenario)
+        if on_ground:
+            self.plant.reset_landed(p0, yaw0)
+        else:
+            self.plant.reset_hover(p0, v0, yaw0)
+
+        mocap_attitude_seed, loss_seed, fc_seed = np.random.SeedSequence(seed).spawn(3)
+        self.sensors = Sensors(scenario.position_noise_m, scenario.attitude_noise_rad, np.random.default_rng(seed))
+        self.mocap = MocapStream(scenario.mocap, self.sensors,
+                                 Sensors(0.0, scenario.attitude_noise_rad, np.random.default_rng(mocap_attitude_seed)),
+                                 np.random.default_rng(loss_seed), self.grid_us)
+        self.estimator = FcEstimator(np.random.default_rng(fc_seed))
+        esc = vehicle.esc
+        bridge = MotorBridge(BridgeConfig(n_motors=vehicle.n_rotors, pwm_min_us=round(esc.pwm_min_us),
+                                          pwm_max_us=round(esc.pwm_max_us), reversible=esc.reversible))
+        self.counters = RxCounters()
+        self.autopilot = Autopilot(vehicle.n_rotors, bridge, armed=not on_ground,
+                                   land_after_s=scenario.failsafe_land_after_s, stream_grid_us=self.grid_us,
+                                   min_interval_us=self.grid_us, counters=self.counters)
+        # The autopilot's hover-thrust estimate has converged to the plant's (PX4 learns it
+        # in flight); its gains know nothing else of the mismatch.
+        mm = scenario.mismatch
+        self.failsafe = FailsafeController(vehicle.with_changes(
+            mass_kg=vehicle.mass_kg * mm.mass, thrust_coeff_fwd=vehicle.thrust_coeff_fwd * mm.thrust_coeff))
+
+        self.now_us = 0
+        self.frozen = frozen
+        self._outbox: list[tuple[str, object]] = []
+        self._fc_task: FlightTask | None = None
+        self._fc_next_us: int | None = None
+        self._fc_pwm: np.ndarray | None = None
+        self._setpoint: Setpoint | None = None
+        self._attitude_time_us: int | None = None
+        self._attitude: tuple[np.ndarray, np.ndarray] | None = None
+        self._failures = sorted(scenario.failures, key=lambda f: f.time_s)
+        self._was_landed = self.plant.landed
+        self._frozen_mocap_due_us = 0
+        self._commanded = False  # a command arrived since the last event instant was run
+        self._fire_due()  # the samples at t = 0
+
+    # -- clock ------------------------------------------------------------------------
+
+    @property
+    def now_s(self) -> float:
+        return self.now_us / 1e6
+
+    def floor_to_step(self, t_us: float) -> int:
+        """The plant step at or before `t_us`."""
+        return int(t_us // self.step_us) * self.step_us
+
+    def next_event_us(self) -> int:
+        """The next event instant after now (mocap, stream, the autopilot's controller)."""
+        t = self.mocap.next_event_us()
+        s = self.autopilot.streams.next_due_us()
+        if s is not None:
+            t = min(t, s)
+        if self._fc_next_us is not None:
+            t = min(t, self._fc_next_us)
+        return t
+
+    def next_attitude_us(self) -> int | None:
+        """When the next attitude sample is taken; None while both attitude streams are off."""
+        return self.autopilot.streams.next_due_us(ATTITUDE_STREAMS)
+
+    def lockstep_session(self) -> bool:
+        """The companion has (or is about to take) the motors and attitude samples flow:
+        a lockstep SITL waits for its commands."""
+        return self.autopilot.companion_session(self.now_s) and self.next_attitude_us() is not None
+
+    def advance_to(self, t_us: int) -> None:
+        """Integrate to `t_us` (a plant step instant, >= now), running every event on the way
+        and at `t_us` itself."""
+        if t_us < self.now_us or t_us % self.step_us:
+            raise ValueError(f"cannot advance from {self.now_us} us to {t_us} us (plant step {self.step_us} us)")
+        if self._commanded:  # a command since the last instant may have made something due now
+            self._fire_due()
+        while self.now_us < t_us:
+            t_next = min(self.next_event_us(), t_us)
+            self.plant.advance(self._motor_pwm(), (t_next - self.now_us) / 1e6)
+            self.now_us = t_next
+            self._fire_due()
+
+    # -- frozen clock -------------------------------------------------------------------
+
+    def frozen_next_us(self) -> int:
+        """Next frozen-phase event on the caller's clock (us)."""
+        t = self._frozen_mocap_due_us
+        s = self.autopilot.streams.next_due_us()
+        return t if s is None else min(t, s)
+
+    def frozen_tick(self, clock_us: int) -> None:
+        """While frozen: the streams due on the caller's clock `clock_us` (samples of t = 0)
+        and the newest mocap frame again, at the mocap rate."""
+        ctx = self._context()
+        if clock_us >= self._frozen_mocap_due_us:
+            datagram = self.mocap.repeat_newest()
+            if datagram is not None:
+                self._outbox.append((MOCAP, datagram))
+            self._frozen_mocap_due_us = max(self._frozen_mocap_due_us + self.mocap.period_us, clock_us)
+        for msg_id in self.autopilot.streams.pop_due(clock_us):
+            self._outbox.append((MAVLINK, self._stream_message(msg_id, ctx)))
+
+    def _release(self) -> None:
+        self.frozen = False
+        self.autopilot.streams.restart(self.now_us)
+
+    # -- input --------------------------------------------------------------------------
+
+    def handle(self, msg: mavlink.MAVLink_message) -> None:
+        """A received MAVLink message, at the current simulation time."""
+        t = self.now_s
+        msg_id = msg.get_msgId()
+        if msg_id == MSG_ID_MOTOR_COMMAND:
+            self.autopilot.bridge.handle_message(msg, t)
+        elif msg_id in (mavlink.MAVLINK_MSG_ID_COMMAND_LONG, mavlink.MAVLINK_MSG_ID_COMMAND_INT):
+            self._commanded = True
+            self._emit(self.autopilot.command(msg, t, self._context()))
+            if self.autopilot.companion_session(t):
+                self.estimator.end_boot_fix()
+            if self.frozen and self.autopilot.armed and self.autopilot.mode_selected:
+                self._release()
+        elif msg_id == mavlink.MAVLINK_MSG_ID_VISION_POSITION_ESTIMATE:
+            if _finite(msg.x, msg.y, msg.z, msg.roll, msg.pitch, msg.yaw):
+                self.estimator.vision(np.array([msg.x, msg.y, msg.z]), t)
+            else:
+                self.counters.nonfinite += 1
+        elif msg_id == mavlink.MAVLINK_MSG_ID_ATT_POS_MOCAP:
+            # accepted and dropped, as PX4 does: EKF2 does not read ATT_POS_MOCAP
+            if not _finite(msg.x, msg.y, msg.z, *msg.q):
+                self.counters.nonfinite += 1
+        elif msg_id != mavlink.MAVLINK_MSG_ID_HEARTBEAT:
+            self.counters.ignored += 1
+
+    # -- output -------------------------------------------------------------------------
+
+    def take_outputs(self) -> list[tuple[str, object]]:
+        """Everything queued since the last call, in order: (MAVLINK, message) or (MOCAP, datagram)."""
+        out, self._outbox = self._outbox, []
+        return out
+
+    # -- internals ------------------------------------------------------------------------
+
+    def _context(self) -> VehicleContext:
+        return VehicleContext(landed=self.plant.landed, position_valid=self.estimator.position_valid(self.now_s))
+
+    def _emit(self, out: Outputs) -> None:
+        self._outbox += [(MAVLINK, m) for m in out.messages]
+        if self.log is not None:
+            for e in out.events:
+                self.log.event(self.now_us, e.kind, e.detail)
+            for severity, text in out.texts:
+                self.log.text(self.now_us, severity, text)
+
+    def _fire_due(self) -> None:
+        self._commanded = False
+        now, t = self.now_us, self.now_s
+        ctx = self._context()
+        self._emit(self.autopilot.update(t, ctx))
+        self._physical_events()
+        for datagram in self.mocap.take_due(now, self.plant.position, self.plant.quaternion):
+            self._outbox.append((MOCAP, datagram))
+        for msg_id in self.autopilot.streams.pop_due(now):
+            self._outbox.append((MAVLINK, self._stream_message(msg_id, ctx)))
+        self._fc_control(ctx)
+
+    def _stream_message(self, msg_id: int, ctx: VehicleContext) -> mavlink.MAVLink_message:
+        if msg_id in ATTITUDE_STREAMS:
+            q, euler = self._attitude_sample()
+            return self.autopilot.attitude_message(msg_id, self.now_us, q, euler, self.plant.body_rates)
+        msg = self.autopilot.telemetry(msg_id, self.now_s, ctx)
+        if msg_id == MSG_ID_BRIDGE_STATUS and self.log is not None and not self.frozen:
+            self.log.bridge_status(self.now_us, BridgeStatus.from_message(msg))
+        return msg
+
+    def _attitude_sample(self) -> tuple[np.ndarray, np.ndarray]:
+        """The attitude sample of this instant: (quaternion, Euler angles) with noise, drawn once."""
+        if self._attitude_time_us != self.now_us:
+            self._attitude = self.sensors.attitude(self.plant.quaternion)
+            self._attitude_time_us = self.now_us
+            if self.log is not None:
+                self.log.truth(self.now_us, self.plant)
+        return self._attitude
+
+    def _physical_events(self) -> None:
+        landed = self.plant.landed
+        if self.log is not None and landed and not self._was_landed:
+            self.log.event(self.now_us, "touchdown", {"speed_m_s": self.plant.touchdown_speed})
+        self._was_landed = landed
+        while self._failures and round(self._failures[0].time_s * 1e6) <= self.now_us:
+            f = self._failures.pop(0)
+            if self.log is not None:
+                self.log.event(round(f.time_s * 1e6), "rotor_failure_injected", {"rotor": f.rotor})
+
+    def _fc_control(self, ctx: VehicleContext) -> None:
+        """Run the autopilot's own controller if it flies the vehicle and is due."""
+        task = self.autopilot.flight_task(self.now_s, ctx)
+        if task is FlightTask.NONE:
+            self._fc_task = self._fc_next_us = self._fc_pwm = None
+            return
+        if task is self._fc_task and self.now_us < self._fc_next_us:
+            return
+        if task is not self._fc_task:  # it takes over, or its task changed: start afresh
+            self.failsafe.reset()
+            self._setpoint = None
+            self._fc_task = task
+        self._fc_next_us = self.now_us + self.fc_period_us
+        if task is FlightTask.IDLE:
+            self._fc_pwm = self.failsafe.idle()
+            return
+        p = self.plant
+        est = self.estimator.estimate(self.now_s, p.position, p.velocity, p.quaternion, p.body_rates)
+        self._fc_pwm = self.failsafe.update(self.fc_period_us / 1e6, est, self._setpoint_for(task, est))
+
+    def _setpoint_for(self, task: FlightTask, est: FcEstimate) -> Setpoint:
+        """Hold where the task started (heading included); a horizontal position that
+        becomes known later is held from then on."""
+        if self._setpoint is None:
+            self._setpoint = Setpoint(est.position.copy(), float(euler_from_quat(est.quaternion)[2]),
+                                      LAND_SPEED_M_S if task is FlightTask.LAND else None)
+        elif est.horizontal_valid and np.isnan(self._setpoint.position[0]):
+            position = self._setpoint.position.copy()
+            position[:2] = est.position[:2]
+            self._setpoint = replace(self._setpoint, position=position)
+        return self._setpoint
+
+    def _motor_pwm(self) -> np.ndarray:
+        pwm = self.autopilot.bridge.outputs(self.now_s)
+        if pwm is not None:
+            return pwm
+        assert self._fc_pwm is not None, "the autopilot's controller has not run at this instant"
+        return self._fc_pwm
+
+
+def _finite(*values: float) -> bool:
+    return all(math.isfinite(v) for v in values)

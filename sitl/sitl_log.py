@@ -1,0 +1,83 @@
+"""What `sitl serve --log` records: an MCAP flight log on the simulation epoch.
+
+Channels (schemas in `companion.log_schema`):
+
+- `/truth`: the true vehicle state at every attitude sample (the control period), the
+  fields of `sitl.inprocess.log_truth`;
+- `/bridge_status`: the bridge's status at its stream rate, as the companion logs it;
+- `/event`: arming, mode changes, handback, failsafe actions, touchdown, injected rotor
+  failures (`rotor_failure_injected`, detail `{"rotor": n}`);
+- `/log`: the STATUSTEXT lines and the SITL's own notices;
+- `/link`: the link counters (received, rejected by reason, sent), about once a second.
+
+The file is flushed at least once a second of wall time (`tick`) and closed cleanly by
+`close`, so a terminated SITL leaves a readable log.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+
+from companion.flight_log import FlightLog
+from companion.scenario import Scenario
+from companion.vehicle import Vehicle
+from firmware_bridge.generated import ehgo_bridge as mavlink
+from firmware_bridge.protocol import BridgeStatus
+from sitl.inprocess import log_truth, open_sim_log
+from sitl.simulated_vehicle import SimulatedVehicle
+
+FLUSH_INTERVAL_S = 1.0
+LOG_NAME = "sitl"
+
+
+def _level(severity: int) -> int:
+    """MAV_SEVERITY -> `logging` level."""
+    if severity <= mavlink.MAV_SEVERITY_CRITICAL:
+        return logging.CRITICAL
+    if severity == mavlink.MAV_SEVERITY_ERROR:
+        return logging.ERROR
+    if severity == mavlink.MAV_SEVERITY_WARNING:
+        return logging.WARNING
+    return logging.DEBUG if severity == mavlink.MAV_SEVERITY_DEBUG else logging.INFO
+
+
+class SitlLog:
+    def __init__(self, path: str | Path, scenario: Scenario, vehicle: Vehicle, seed: int) -> None:
+        self._log: FlightLog = open_sim_log(path, scenario, vehicle, seed, runner="sitl")
+        self._flushed_at = time.monotonic()
+
+    def truth(self, t_us: int, plant: SimulatedVehicle) -> None:
+        log_truth(self._log, t_us * 1000, plant)
+
+    def bridge_status(self, t_us: int, st: BridgeStatus) -> None:
+        self._log.write("/bridge_status", t_us * 1000, {
+            "t": t_us / 1e6, "state": st.state.name, "armed": st.armed,
+            "applied_pwm": st.applied_pwm[: st.n_motors].astype(float),
+            "last_command_age_ms": float(st.last_command_age_ms), "accepted": st.accepted,
+            "rejected": {"not_armed": st.rejected_not_armed, "not_in_mode": st.rejected_not_in_mode,
+                         "nonfinite": st.rejected_nonfinite, "malformed": st.rejected_malformed,
+                         "out_of_order": st.rejected_out_of_order, "wrong_target": st.rejected_wrong_target},
+            "stale_handbacks": st.stale_handbacks,
+        })
+
+    def event(self, t_us: int, kind: str, detail: dict) -> None:
+        self._log.event(t_us * 1000, kind, **detail)
+
+    def text(self, t_us: int, severity: int, text: str) -> None:
+        """A line on /log; `severity` is a MAV_SEVERITY."""
+        self._log.text(t_us * 1000, _level(severity), text, name=LOG_NAME)
+
+    def link(self, t_us: int, counters: dict[str, int]) -> None:
+        self._log.write("/link", t_us * 1000, {"t": t_us / 1e6, **counters})
+
+    def tick(self) -> None:
+        """Flush if a second of wall time has passed since the last flush."""
+        now = time.monotonic()
+        if now - self._flushed_at >= FLUSH_INTERVAL_S:
+            self._log.flush()
+            self._flushed_at = now
+
+    def close(self) -> None:
+        self._log.close()
