@@ -12,6 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from companion.jit import kernel
+from companion.kernel_record import Record
+
 
 def lyapunov_blocks(beta1: float, beta2: float) -> tuple[float, float, float]:
     """(p11, p12, p22): one axis's 2 x 2 block of P_xi for gains beta1, beta2."""
@@ -58,24 +61,46 @@ class Decision:
     cosines: np.ndarray | None = None
 
 
-class _NoiseLevel:
-    """RMS of a statistic in nominal flight: plain mean until `warm` samples, then EWMA;
-    samples above the current threshold are not learned."""
+STAT_RESIDUAL, STAT_LYAPUNOV = 0, 1
 
-    def __init__(self, tau_samples: float, warm: int) -> None:
-        self.a = 1.0 / tau_samples
-        self.warm = warm
-        self.n = 0
-        self.ms = 0.0
 
-    def learn(self, x: float) -> None:
-        self.n += 1
-        a = 1.0 / self.n if self.n <= self.warm else self.a
-        self.ms += a * (x * x - self.ms)
-
-    @property
-    def rms(self) -> float:
-        return float(np.sqrt(self.ms)) if self.n else 0.0
+@kernel
+def _detector_step(S, P, tau: float, lyapunov: float, sigma_abs: np.ndarray):
+    """The per-tick part of detection (a kernel: it runs every tick on every flight):
+    ring buffer of sigma_abs, the residual, the learned noise levels (plain mean for the
+    first `warm` samples, then EWMA; samples above threshold are not learned), thresholds
+    and whether a statistic fired. Returns (residual, lyapunov threshold, residual
+    threshold, fired, lyapunov exceeded)."""
+    R = S.ring.shape[0]
+    S.head = (S.head + 1) % R
+    S.ring[S.head] = sigma_abs
+    S.filled = min(S.filled + 1, R)
+    if S.count == 0:
+        S.t0 = tau
+    S.count += 1
+    residual = 0.0
+    if S.filled > P.window:
+        old = (S.head - P.window) % R
+        residual = np.sqrt(np.sum((S.ring[S.head] - S.ring[old]) ** 2))
+    if P.adaptive:
+        lyap_thr = max(P.a0, P.lyapunov_k * np.sqrt(S.ms_lyap))
+        resid_thr = max(P.residual_min, P.residual_k * np.sqrt(S.ms_resid))
+    else:
+        lyap_thr, resid_thr = P.a0, P.residual_fixed
+    elapsed = tau - S.t0
+    armed = elapsed >= P.arming_s
+    lyap_exceeded = armed and lyapunov > lyap_thr
+    fired = armed and (residual > resid_thr if P.statistic == STAT_RESIDUAL else lyapunov > lyap_thr)
+    if not fired and elapsed >= 0.5 * P.arming_s:  # learn the noise, past the worst of the start-up
+        if np.isfinite(lyapunov) and (not armed or lyapunov <= lyap_thr):
+            S.n_lyap += 1
+            a = 1.0 / S.n_lyap if S.n_lyap <= P.warm else P.ewma
+            S.ms_lyap += a * (lyapunov * lyapunov - S.ms_lyap)
+        if not armed or residual <= resid_thr:
+            S.n_resid += 1
+            a = 1.0 / S.n_resid if S.n_resid <= P.warm else P.ewma
+            S.ms_resid += a * (residual * residual - S.ms_resid)
+    return residual, lyap_thr, resid_thr, fired, lyap_exceeded
 
 
 class FailureDetector:
@@ -107,62 +132,63 @@ class FailureDetector:
     def __init__(self, config: DetectorConfig, period_s: float) -> None:
         self.config = config
         self.period_s = period_s
-        tau = config.adapt_tau_s / period_s
-        warm = int(0.5 * config.arming_s / period_s)
-        self._lyap = _NoiseLevel(tau, warm)
-        self._resid = _NoiseLevel(tau, warm)
-        self._window = max(1, round(config.residual_window_s / period_s))
-        self._history: list[tuple[float, np.ndarray]] = []  # (tau, sigma_abs)
+        window = max(1, round(config.residual_window_s / period_s))
+        ring = max(window + 1, int(config.baseline_s[0] / period_s) + 2)
+        self._params = Record(
+            window=window, arming_s=config.arming_s, warm=int(0.5 * config.arming_s / period_s),
+            ewma=period_s / config.adapt_tau_s, adaptive=config.adaptive, a0=config.a0,
+            lyapunov_k=config.lyapunov_k, residual_k=config.residual_k, residual_min=config.residual_min,
+            residual_fixed=config.residual_fixed,
+            statistic=STAT_RESIDUAL if config.statistic == "residual" else STAT_LYAPUNOV,
+        )
+        self._state = Record(ring=np.zeros((ring, 3)), head=-1, filled=0, count=0, t0=0.0,
+                             n_lyap=0, ms_lyap=0.0, n_resid=0, ms_resid=0.0)
         self.detected_at: float | None = None
         self.lyapunov_detected_at: float | None = None  # first exceedance of the Lyapunov threshold
         self.isolated_at: float | None = None
         self.isolated_rotor = 0
         self.argmin_at_detection = 0
         self._baseline: np.ndarray | None = None
-        self._t0: float | None = None
 
     def thresholds(self) -> tuple[float, float]:
-        c = self.config
+        c, S = self.config, self._state
         if not c.adaptive:
             return c.a0, c.residual_fixed
-        return max(c.a0, c.lyapunov_k * self._lyap.rms), max(c.residual_min, c.residual_k * self._resid.rms)
+        return (max(c.a0, c.lyapunov_k * float(np.sqrt(S.ms_lyap))),
+                max(c.residual_min, c.residual_k * float(np.sqrt(S.ms_resid))))
+
+    def _ring_window(self, newest_ago: float, oldest_ago: float) -> np.ndarray:
+        """Mean of the stored sigma_abs samples taken between the two ages (s)."""
+        S = self._state
+        R, head, filled = S.ring.shape[0], int(S.head), int(S.filled)
+        picks = [S.ring[(head - i) % R] for i in range(filled) if newest_ago <= i * self.period_s <= oldest_ago]
+        return np.mean(picks, axis=0) if picks else S.ring[(head - filled + 1) % R].copy()
 
     def update(self, tau: float, lyapunov: float, sigma_abs: np.ndarray, signatures: np.ndarray,
                sigma_norms: np.ndarray) -> Decision:
         """One tick at mission time tau (s) while the detector is armed for this phase."""
         c = self.config
-        if self._t0 is None:
-            self._t0 = tau
-        elapsed = tau - self._t0
-        self._history.append((tau, np.array(sigma_abs, float)))
-        keep = max(self._window + 1, int(c.baseline_s[0] / self.period_s) + 2)
-        if len(self._history) > keep:
-            del self._history[0]
-        residual = float(np.linalg.norm(self._history[-1][1] - self._history[-1 - self._window][1])) \
-            if len(self._history) > self._window else 0.0
-        argmin = int(np.argmin(sigma_norms[1:])) + 1 if sigma_norms.shape[0] > 1 else 0
-        lyap_thr, resid_thr = self.thresholds()
-        armed = elapsed >= c.arming_s
         if self.detected_at is None:
-            if armed and lyapunov > lyap_thr and self.lyapunov_detected_at is None:
+            residual, lyap_thr, resid_thr, fired, lyap_exceeded = _detector_step(
+                self._state.array[0], self._params.array[0], tau, lyapunov, sigma_abs)
+            if lyap_exceeded and self.lyapunov_detected_at is None:
                 self.lyapunov_detected_at = tau
-            fired = armed and (residual > resid_thr if c.statistic == "residual" else lyapunov > lyap_thr)
+            argmin = 0
             if fired:
                 self.detected_at = tau
-                self.argmin_at_detection = argmin
-                window = [v for t, v in self._history if c.baseline_s[1] <= tau - t <= c.baseline_s[0]]
-                self._baseline = np.mean(window, axis=0) if window else self._history[0][1]
-            elif elapsed >= 0.5 * c.arming_s:  # learn the noise, past the worst of the start-up
-                if np.isfinite(lyapunov) and (not armed or lyapunov <= lyap_thr):
-                    self._lyap.learn(lyapunov)
-                if not armed or residual <= resid_thr:
-                    self._resid.learn(residual)
+                argmin = self.argmin_at_detection = _argmin(sigma_norms)
+                self._baseline = self._ring_window(c.baseline_s[1], c.baseline_s[0])
+            elif not self.isolated_rotor:
+                return Decision(lyapunov, lyap_thr, residual, resid_thr, False, 0, 0)
+        else:
+            residual, (lyap_thr, resid_thr) = 0.0, self.thresholds()
+            argmin = _argmin(sigma_norms)
         cosines = None
-        if self.detected_at is not None and not self.isolated_rotor:
+        if not self.isolated_rotor:
             if c.isolation == "argmin":
                 self.isolated_rotor, self.isolated_at = argmin, tau
             else:
-                change = self._history[-1][1] - self._baseline
+                change = np.asarray(sigma_abs, float) - self._baseline
                 norms = np.linalg.norm(signatures, axis=1) * max(float(np.linalg.norm(change)), 1e-12)
                 cosines = signatures @ change / np.maximum(norms, 1e-12)
                 order = np.argsort(cosines)[::-1]
@@ -172,3 +198,8 @@ class FailureDetector:
                     self.isolated_rotor, self.isolated_at = int(order[0]) + 1, tau
         return Decision(lyapunov, lyap_thr, residual, resid_thr, self.detected_at is not None,
                         self.isolated_rotor, argmin, cosines)
+
+
+def _argmin(sigma_norms: np.ndarray) -> int:
+    """The seed's isolation (3.16): the failure model with the smallest disturbance estimate."""
+    return int(np.argmin(sigma_norms[1:])) + 1 if sigma_norms.shape[0] > 1 else 0

@@ -15,6 +15,7 @@ Safety rules (checked every tick, before and after the controller):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -122,7 +123,7 @@ class FlightSession:
         mocap sample since the last tick, or None; `mocap_age_s` the age of the newest."""
         if not self.phase.commanding:
             return TickResult(None)
-        if not np.all(np.isfinite(eta)):
+        if not _finite3(eta):
             self.dropped_samples += 1
             return TickResult(None, "attitude sample with a non-finite value dropped")
         if self._t_last is not None and t - self._t_last > ATTITUDE_GAP_PERIODS * self.period_s + 1e-9:
@@ -130,7 +131,7 @@ class FlightSession:
                               f"(limit {ATTITUDE_GAP_PERIODS:g} periods)")
         if mocap_age_s > MOCAP_TIMEOUT_S + 1e-9:
             return self._stop(f"mocap stale: newest sample {1e3 * mocap_age_s:.0f} ms old (limit {1e3 * MOCAP_TIMEOUT_S:.0f} ms)")
-        if position is not None and not np.all(np.isfinite(position)):
+        if position is not None and not _finite3(position):
             position = None  # never fed to the observer
         self._t_last = t
         tau = t - self.t_start
@@ -147,7 +148,7 @@ class FlightSession:
                 self.switched_at = tau
         pwm = out.pwm
         lo, hi = self._pwm_limits
-        if not (np.all(np.isfinite(pwm)) and np.all(pwm >= lo) and np.all(pwm <= hi)):
+        if not (lo <= pwm.min() and pwm.max() <= hi):  # a NaN fails both comparisons
             return self._stop("controller output not finite or outside the pulse limits")
         self._advance_phase(tau)
         if self.phase == Phase.LANDED:
@@ -178,6 +179,10 @@ class FlightSession:
         self.phase = Phase.FAILSAFE
         self.stop_reason = reason
         return TickResult(None, reason)
+
+
+def _finite3(v) -> bool:
+    return math.isfinite(v[0]) and math.isfinite(v[1]) and math.isfinite(v[2])
 
 
 def mission_metrics_mask(t: np.ndarray, t_start: float, plan: MissionPlan | None) -> np.ndarray | None:
