@@ -12,9 +12,8 @@ sample can be judged at every attitude sample, in real time and in lockstep alik
 
 from __future__ import annotations
 
-import asyncio
 import socket
-from collections import Counter, deque
+from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,16 +24,23 @@ from companion.rotation import quat_from_euler
 
 
 class ClockMap:
-    """Offset from a sender's clock to the control clock: min over a window of
-    `(control time at receipt) - (sample time)`."""
+    """Offset from a sender's clock to the control clock: the minimum of
+    `(control time at receipt) - (sample time)` over the last one to two blocks of
+    `block` samples (O(1) per sample; old minima age out, so a drifting clock is followed)."""
 
-    def __init__(self, window: int = 256) -> None:
-        self._offsets: deque[float] = deque(maxlen=window)
+    def __init__(self, block: int = 128) -> None:
+        self._block = block
+        self._n = 0
+        self._current = float("inf")
+        self._previous = float("inf")
         self.offset: float | None = None
 
     def observe(self, sample_time: float, control_time_at_receipt: float) -> None:
-        self._offsets.append(control_time_at_receipt - sample_time)
-        self.offset = min(self._offsets)
+        self._current = min(self._current, control_time_at_receipt - sample_time)
+        self._n += 1
+        if self._n == self._block:
+            self._previous, self._current, self._n = self._current, float("inf"), 0
+        self.offset = min(self._previous, self._current)
 
     def to_control(self, sample_time: float) -> float:
         return sample_time + (self.offset or 0.0)
@@ -74,12 +80,11 @@ class MocapInput:
             self.sock.setblocking(False)
         self.control_clock = lambda: None  # set by the runtime: control time now, or None
 
-    def start(self, loop: asyncio.AbstractEventLoop) -> None:
-        if self.sock is not None:
-            loop.add_reader(self.sock.fileno(), self.poll)
-
     def poll(self) -> None:
-        """Read every pending datagram (called by the loop, and before each tick)."""
+        """Read every pending datagram. The runtime calls this before each tick and from its
+        housekeeping; the socket is deliberately not on the event loop, so a datagram does
+        not wake the process by itself (in lockstep, the mocap datagram of a step arrives
+        just before its attitude sample, and one wake-up per step is enough)."""
         if self.sock is None:
             return
         while True:

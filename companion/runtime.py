@@ -36,13 +36,13 @@ from companion.esc_map import normalized_from_pwm
 from companion.flight_log import FlightLog, LogHandler
 from companion.flight_recorder import FlightRecorder
 from companion.flight_session import FlightSession
-from companion.link import MavlinkLink
+from companion.link import AsyncLink
 from companion.mission import Phase
 from companion.mocap_input import MocapInput
 from companion.rotation import euler_from_quat
 from companion.scenario import Scenario
 from companion.vehicle import Vehicle
-from firmware_bridge.protocol import MSG_ID_BRIDGE_STATUS, BridgeState, BridgeStatus, MotorCommand
+from firmware_bridge.protocol import MAX_MOTORS, MSG_ID_BRIDGE_STATUS, BridgeState, BridgeStatus, MotorCommandFlags
 
 log = logging.getLogger("companion")
 
@@ -55,6 +55,7 @@ RETRY_S = 1.0
 RETRIES = 5
 STREAM_LOST_PERIODS = 3.0
 STREAM_LOST_ABORT_S = 1.0
+HOUSEKEEPING_S = 0.01  # mocap polling (vision forwarding at 40 Hz) and the stream watchdog
 
 
 @dataclass
@@ -73,7 +74,7 @@ class CompanionRuntime:
         self.scenario = scenario
         self.session = FlightSession(vehicle, scenario, options)
         self.period_s = self.session.period_s
-        self.link = MavlinkLink(fc, 1, OWN_COMPID, self._on_message, tlog_path)
+        self.link = AsyncLink(fc, 1, OWN_COMPID, self._on_message, tlog_path)
         self.mocap = MocapInput(mocap)
         self.mocap.control_clock = self._fc_time_now
         self.timeout_s = timeout_s
@@ -99,7 +100,6 @@ class CompanionRuntime:
         self._t_sample: float | None = None  # newest sample time (s, FC clock)
         self._t_sample_wall: float | None = None
         self._t_ticked: float | None = None
-        self._quaternion: np.ndarray | None = None
         # bookkeeping
         self.phase = Phase.PREFLIGHT
         self.reason: str | None = None
@@ -111,6 +111,8 @@ class CompanionRuntime:
         self._logged_phase: Phase | None = None
         self._stream_lost_logged = False
         self._done = asyncio.Event()
+        self._nan_pad = [float("nan")] * MAX_MOTORS
+        self._zero_pad = [0] * MAX_MOTORS
 
     # -- clocks ---------------------------------------------------------------------
     def _fc_time_now(self) -> float | None:
@@ -160,8 +162,6 @@ class CompanionRuntime:
         if kind == "ATTITUDE":
             if msg.get_srcSystem() == FC_SYSID and msg.get_srcComponent() == FC_COMPID:
                 self._on_attitude(msg, rx_wall)
-        elif kind == "ATTITUDE_QUATERNION":
-            self._quaternion = np.array([msg.q1, msg.q2, msg.q3, msg.q4], float)
         elif kind == "HEARTBEAT":
             if msg.get_srcSystem() == FC_SYSID and msg.get_srcComponent() == FC_COMPID:
                 self.fc_heartbeat_wall = rx_wall
@@ -221,22 +221,22 @@ class CompanionRuntime:
         if self.flight_log is not None and res.ref is not None:
             t_ns = round(t * 1e9)
             self.recorder.tick(t_ns, position if position is not None else self.mocap.newest.position, eta,
-                               self._quaternion, res.ref, res.yaw, self.seq, sent=sent, mocap_age_s=age,
-                               attitude_age_s=latency)
+                               None, res.ref, res.yaw, self.seq, sent=sent, mocap_age_s=age, attitude_age_s=latency)
             self.flight_log.write("/timing", t_ns, {"t": t, "period_s": period, "latency_s": latency,
                                                     "compute_s": compute, "overrun": period > 1.5 * self.period_s})
         if self.session.phase != self.phase and self.phase.commanding:
             self._set_phase(self.session.phase)
 
     def _send_command(self, pwm: np.ndarray, time_usec: int) -> None:
+        """MOTOR_COMMAND with the pulses (whole us, checked by the session) and their
+        normalized setpoints; unused channels NaN / 0 (docs/bridge-protocol.md)."""
         self.seq += 1
         esc = self.vehicle.esc
-        cmd = MotorCommand.build(
-            target_system=FC_SYSID, target_component=FC_COMPID, seq=self.seq, time_usec=time_usec,
-            setpoint=normalized_from_pwm(pwm, esc.reversible, esc.pwm_min_us, esc.pwm_max_us), pwm=pwm,
-            flags=0 if self.session.controller.active == 0 else 1,
-        )
-        self.link.send(cmd.encode(self.link.mav))
+        n = pwm.shape[0]
+        setpoint = normalized_from_pwm(pwm, esc.reversible, esc.pwm_min_us, esc.pwm_max_us).tolist() + self._nan_pad[n:]
+        pulses = pwm.astype(np.int64).tolist() + self._zero_pad[n:]
+        flags = 0 if self.session.controller.mode == 0 else int(MotorCommandFlags.FAILURE_RECOVERY)
+        self.link.send(self.link.mav.motor_command_encode(FC_SYSID, FC_COMPID, self.seq, time_usec, setpoint, pulses, n, flags))
         self.commands_sent += 1
 
     # -- sending helpers ---------------------------------------------------------------
@@ -270,9 +270,10 @@ class CompanionRuntime:
             await asyncio.sleep(1.0)
 
     async def _housekeeping(self) -> None:
-        """Vision forwarding, stream-loss watchdog, link statistics (1 Hz)."""
+        """Mocap polling and vision forwarding, stream-loss watchdog, link statistics (1 Hz)."""
         last_stats = 0.0
         while True:
+            self.mocap.poll()
             now = time.time()
             sample = self.mocap.newest
             if sample is not None and now - self._last_vision_wall >= 1.0 / VISION_RATE_HZ and self._t_sample is not None:
@@ -291,15 +292,15 @@ class CompanionRuntime:
             if now - last_stats >= 1.0:
                 last_stats = now
                 self._log_stats()
-            await asyncio.sleep(0.005)
+            await asyncio.sleep(HOUSEKEEPING_S)
 
     def _log_stats(self) -> None:
         if self.flight_log is None:
             return
         s, m = self.link.stats, self.mocap.stats
         self.flight_log.write("/link", self._t_ns(), {
-            "t": self._t_ns() * 1e-9, "rx_msgs": s.rx_msgs, "rx_bytes": s.rx_bytes, "rx_errors": s.rx_errors + s.rx_unknown,
-            "rx_dropped": s.rx_dropped, "tx_msgs": s.tx_msgs, "mocap_rx": m.rx, "mocap_rejected": m.rejected_total,
+            "t": self._t_ns() * 1e-9, "rx_msgs": s.rx_msgs, "rx_bytes": s.rx_bytes, "rx_errors": self.link.rx_errors,
+            "rx_dropped": s.rx_lost, "tx_msgs": s.tx_msgs, "mocap_rx": m.rx, "mocap_rejected": m.rejected_total,
             "commands_sent": self.commands_sent, "watchdog_events": self.watchdog_events,
         })
 
@@ -310,7 +311,8 @@ class CompanionRuntime:
         log.info("waiting for the flight controller on %s", self.link.conn)
         while self.fc_heartbeat_wall is None:
             await asyncio.sleep(0.01)
-        for msg_id, interval in ((30, rate_us), (31, rate_us), (MSG_ID_BRIDGE_STATUS, round(1e6 / BRIDGE_STATUS_RATE_HZ))):
+        # ATTITUDE drives the ticks; ATTITUDE_QUATERNION would only repeat it (-1: off)
+        for msg_id, interval in ((30, rate_us), (31, -1), (MSG_ID_BRIDGE_STATUS, round(1e6 / BRIDGE_STATUS_RATE_HZ))):
             if not await self._command(mavcommon.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval, what=f"stream {msg_id}"):
                 return self._abort(f"the flight controller refused the stream of message {msg_id}")
         log.info("waiting for attitude and mocap")
@@ -354,7 +356,6 @@ class CompanionRuntime:
             handler = LogHandler(self.flight_log, self._t_ns)
             logging.getLogger().addHandler(handler)
         self.link.start(loop)
-        self.mocap.start(loop)
         stop = asyncio.Event()
         for sig in (signal.SIGINT, signal.SIGTERM):
             try:
@@ -382,7 +383,7 @@ class CompanionRuntime:
 
     def stats(self) -> dict:
         s, m = self.link.stats, self.mocap.stats
-        return {"link_rx_msgs": s.rx_msgs, "link_rx_errors": s.rx_errors + s.rx_unknown, "link_rx_dropped": s.rx_dropped,
+        return {"link_rx_msgs": s.rx_msgs, "link_rx_errors": self.link.rx_errors, "link_rx_dropped": s.rx_lost,
                 "commands_sent": self.commands_sent, "watchdog_events": self.watchdog_events,
                 "mocap_rx": m.rx, "mocap_rejected": m.rejected_total, "mocap_lost": m.lost,
                 "handler_errors": self.handler_errors, "attitude_samples_dropped": self.session.dropped_samples}

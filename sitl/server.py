@@ -40,8 +40,9 @@ from companion.scenario import Scenario
 from companion.vehicle import Vehicle
 from firmware_bridge.generated import ehgo_bridge as mavlink
 from firmware_bridge.protocol import MSG_ID_MOTOR_COMMAND
-from sitl.endpoint import UdpSender, open_endpoint, parse_connection, parse_udp_destination
-from sitl.mavlink_link import MavlinkLink
+from companion.mavlink_link import MavlinkLink
+from companion.transport import UdpSender, open_endpoint, parse_connection, parse_udp_destination
+from sitl import px4
 from sitl.simulator import MAVLINK, Simulator
 from sitl.sitl_log import SitlLog
 
@@ -71,7 +72,7 @@ class SitlServer:
         self.config = config
         mavlink_endpoint, mocap_destination = parse_connection(config.mavlink), parse_udp_destination(config.mocap)
         self._warm_up()  # also rejects a configuration the simulator cannot run, before anything is opened
-        self.link = MavlinkLink(open_endpoint(mavlink_endpoint))
+        self.link = MavlinkLink(open_endpoint(mavlink_endpoint), px4.SYSTEM_ID, px4.COMPONENT_ID)
         self.mocap = UdpSender(*mocap_destination)
         self.log = SitlLog(config.log_path, config.scenario, config.vehicle, config.seed) if config.log_path else None
         self.sim = Simulator(config.vehicle, config.scenario, config.seed, frozen=config.lockstep, log=self.log)

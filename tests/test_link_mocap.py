@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from companion import mocap_datagram
-from companion.link import MavlinkLink, parse_connection
+from companion.link import AsyncLink
+from companion.transport import parse_connection
 from companion.mocap_input import MocapInput
 from firmware_bridge.protocol import make_mavlink
 
@@ -18,14 +19,6 @@ def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
-
-
-def test_connection_strings():
-    assert parse_connection("udpin:0.0.0.0:14540") == ("udpin", "0.0.0.0", 14540)
-    assert parse_connection("udpout:127.0.0.1:14550") == ("udpout", "127.0.0.1", 14550)
-    assert parse_connection("/dev/pts/5,921600") == ("serial", "/dev/pts/5", 921600)
-    with pytest.raises(ValueError, match="expected"):
-        parse_connection("tcp:1.2.3.4")
 
 
 def test_mocap_datagram_round_trip_and_rejections():
@@ -68,17 +61,18 @@ def test_mocap_input_counts_rejections_and_lost_samples():
 def test_link_drops_and_counts_corrupt_frames_and_keeps_parsing():
     port = free_port()
     got = []
-    link = MavlinkLink(f"udpin:127.0.0.1:{port}", 1, 191, lambda msg, t: got.append(msg.get_type()))
+    link = AsyncLink(f"udpin:127.0.0.1:{port}", 1, 191, lambda msg, t: got.append(msg.get_type()))
     sender = make_mavlink(srcSystem=1, srcComponent=1)
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     good = sender.attitude_encode(1000, 0.1, 0.2, 0.3, 0, 0, 0).pack(sender)
     corrupt = bytearray(good)
     corrupt[12] ^= 0x55
-    for blob in (good, bytes(corrupt), os.urandom(200), good):
+    truncated = good[:20]
+    for blob in (good, bytes(corrupt), os.urandom(200), truncated, good):
         tx.sendto(blob, ("127.0.0.1", port))
     asyncio.run(asyncio.sleep(0.05))
     link.poll()
-    assert got.count("ATTITUDE") == 2
-    assert link.stats.rx_errors >= 2
+    assert got.count("ATTITUDE") == 2  # a bad or cut datagram never eats the next good one
+    assert link.stats.rx_bad_data >= 2 and link.stats.rx_truncated >= 1 and link.rx_errors >= 3
     link.close()
     tx.close()

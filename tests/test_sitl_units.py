@@ -18,7 +18,7 @@ from firmware_bridge.generated import ehgo_bridge as mavlink
 from firmware_bridge.protocol import BridgeState, make_mavlink
 from sitl import px4
 from sitl.autopilot import Autopilot, FlightTask, RxCounters, VehicleContext
-from sitl.endpoint import Endpoint, parse_connection, parse_udp_destination
+from companion.transport import Endpoint, parse_connection, parse_udp_destination
 from sitl.failsafe_control import FailsafeController, Setpoint
 from sitl.fc_estimator import FcEstimator
 from sitl.mocap_stream import MocapStream

@@ -1,4 +1,4 @@
-"""MAVLink 2 framing over one of the SITL's transports, with counters for what is dropped.
+"""MAVLink 2 framing over a transport (`companion.transport`), with counters for what is dropped.
 
 Received bytes go to pymavlink's `parse_buffer` with robust parsing (a frame that fails
 its prefix, length, flags or CRC checks comes out as BAD_DATA instead of raising), chunk
@@ -6,8 +6,10 @@ by chunk. A well-framed message of an id the dialect does not know comes out as
 UNKNOWN_<id>; both are counted and dropped here, so the caller only ever sees messages it
 can decode. On a datagram link a frame never spans datagrams, so bytes left in the parser
 at the end of a datagram are a truncated frame: counted and discarded, so they cannot eat
-the start of the next datagram. Messages are sent with `msg.pack(mav)` as the FC
-(system 1, component 1), one sequence number each, and go out together at `flush()`:
+the start of the next datagram. Gaps in each sender's sequence numbers count as lost
+frames. Received frames can be written to a pymavlink `.tlog` (8-byte big-endian Unix
+microseconds + the raw frame), which `mavlogdump.py` reads. Messages are sent with
+`msg.pack(mav)` under this end's system and component ids, one sequence number each, and go out together at `flush()`:
 on UDP as one datagram of up to `MAX_BATCH_BYTES` (as PX4's mavlink module batches its
 UDP output), so an instant's telemetry costs one system call.
 """
@@ -16,10 +18,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import struct
+import time
+from typing import BinaryIO
+
+from companion.transport import Transport
 from firmware_bridge.generated import ehgo_bridge as mavlink
 from firmware_bridge.protocol import make_mavlink
-from sitl import px4
-from sitl.endpoint import Transport
 
 MAX_BATCH_BYTES = 1400  # fits an Ethernet MTU with IP and UDP headers
 
@@ -30,16 +35,19 @@ class LinkCounters:
     rx_bad_data: int = 0  # BAD_DATA: bad prefix, length, flags or CRC
     rx_unknown_id: int = 0  # well-framed, but a message id the dialect does not know
     rx_truncated: int = 0  # a datagram ending inside a frame
+    rx_lost: int = 0  # gaps in the senders' sequence numbers
     tx_msgs: int = 0
     tx_bytes: int = 0
 
 
 class MavlinkLink:
-    def __init__(self, transport: Transport) -> None:
+    def __init__(self, transport: Transport, src_system: int, src_component: int, tlog: BinaryIO | None = None) -> None:
         self.transport = transport
-        self.mav = make_mavlink(srcSystem=px4.SYSTEM_ID, srcComponent=px4.COMPONENT_ID)
+        self.mav = make_mavlink(srcSystem=src_system, srcComponent=src_component)
         self.counters = LinkCounters()
         self._batch = bytearray()
+        self._tlog = tlog
+        self._last_seq: dict[tuple[int, int], int] = {}
 
     def fileno(self) -> int:
         return self.transport.fileno()
@@ -58,6 +66,9 @@ class MavlinkLink:
                     c.rx_unknown_id += 1
                 else:
                     c.rx_msgs += 1
+                    self._count_sequence(msg)
+                    if self._tlog is not None:
+                        self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + bytes(msg.get_msgbuf()))
                     out.append(msg)
             if self.transport.packet_oriented and self.mav.buf_len() > 0:
                 c.rx_truncated += 1
@@ -80,6 +91,15 @@ class MavlinkLink:
             self.transport.write(bytes(self._batch))
             self._batch.clear()
         self.transport.flush()
+
+    def _count_sequence(self, msg: mavlink.MAVLink_message) -> None:
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        last = self._last_seq.get(src)
+        if last is not None:
+            gap = (msg.get_seq() - last - 1) % 256
+            if gap < 128:  # a large jump back is the sender restarting, not 200 lost frames
+                self.counters.rx_lost += gap
+        self._last_seq[src] = msg.get_seq()
 
     def _reset_parser(self) -> None:
         """Drop a partial frame (pymavlink keeps it in its buffer awaiting more bytes)."""

@@ -1,4 +1,4 @@
-"""Byte transports for the SITL's links, and the connection strings that name them.
+"""Byte transports for MAVLink links (companion and SITL), and the connection strings that name them.
 
 Connection strings follow pymavlink's style:
 
