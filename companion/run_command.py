@@ -21,6 +21,8 @@ import logging
 import sys
 from pathlib import Path
 
+from companion.scenario import add_override_arguments, with_cli_overrides
+
 DEFAULT_MISSION = "mission-ch3"
 
 
@@ -33,6 +35,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tlog", type=Path, default=None, help="raw MAVLink log of received traffic (default: next to --log)")
     p.add_argument("--metrics", type=Path, help="write run statistics to this JSON file")
     p.add_argument("--timeout", type=float, default=600.0, help="give up after this many seconds (default 600)")
+    p.add_argument("--progress", action="store_true",
+                   help="print 'progress t=... phase=...' lines on stdout twice a second (for companion sim)")
+    add_override_arguments(p)
     p.add_argument("-v", "--verbose", action="store_true")
 
 
@@ -44,11 +49,12 @@ def main(args: argparse.Namespace) -> int:
 
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, stream=sys.stderr,
                         format="%(asctime)s %(levelname)s %(message)s")
-    scenario = load_scenario(args.mission)
+    scenario = with_cli_overrides(load_scenario(args.mission), args.fail_rotor, args.fail_at, args.position_noise, args.seed)
     vehicle = load_vehicle(args.vehicle or scenario.vehicle)
     tlog = args.tlog or args.log.with_suffix(".tlog")
     runtime = CompanionRuntime(args.fc, None if args.mocap == "mavlink" else args.mocap, vehicle, scenario,
-                               controller_options(scenario, vehicle), args.log, tlog, timeout_s=args.timeout)
+                               controller_options(scenario, vehicle), args.log, tlog, timeout_s=args.timeout,
+                               progress=sys.stdout if args.progress else None)
     result = asyncio.run(runtime.run())
     if args.metrics:
         args.metrics.write_text(json.dumps({"phase": result.phase, "reason": result.reason, **result.stats}, indent=2) + "\n")

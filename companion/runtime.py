@@ -69,7 +69,7 @@ class RunResult:
 class CompanionRuntime:
     def __init__(self, fc: str, mocap: str | None, vehicle: Vehicle, scenario: Scenario,
                  options: ControllerOptions, log_path: str | Path | None, tlog_path: str | Path | None,
-                 timeout_s: float = 600.0) -> None:
+                 timeout_s: float = 600.0, progress=None) -> None:
         self.vehicle = vehicle
         self.scenario = scenario
         self.session = FlightSession(vehicle, scenario, options)
@@ -78,6 +78,7 @@ class CompanionRuntime:
         self.mocap = MocapInput(mocap)
         self.mocap.control_clock = self._fc_time_now
         self.timeout_s = timeout_s
+        self.progress = progress  # a text stream for 'progress' lines, or None
         self.flight_log = None
         self.recorder = None
         if log_path is not None:
@@ -111,6 +112,7 @@ class CompanionRuntime:
         self._logged_phase: Phase | None = None
         self._stream_lost_logged = False
         self._done = asyncio.Event()
+        self._control_wall: tuple[float, float] | None = None  # (wall, sample time) when control began
         self._nan_pad = [float("nan")] * MAX_MOTORS
         self._zero_pad = [0] * MAX_MOTORS
 
@@ -271,7 +273,7 @@ class CompanionRuntime:
 
     async def _housekeeping(self) -> None:
         """Mocap polling and vision forwarding, stream-loss watchdog, link statistics (1 Hz)."""
-        last_stats = 0.0
+        last_stats = last_progress = 0.0
         while True:
             self.mocap.poll()
             now = time.time()
@@ -292,6 +294,10 @@ class CompanionRuntime:
             if now - last_stats >= 1.0:
                 last_stats = now
                 self._log_stats()
+            if self.progress is not None and now - last_progress >= 0.5:
+                last_progress = now
+                t = self._t_ticked - self.session.t_start if self._t_ticked is not None and self.session.t_start is not None else 0.0
+                print(f"progress t={t:.2f} phase={self.phase.value} commands={self.commands_sent}", file=self.progress, flush=True)
             await asyncio.sleep(HOUSEKEEPING_S)
 
     def _log_stats(self) -> None:
@@ -329,6 +335,7 @@ class CompanionRuntime:
                                    PX4_MAIN_OFFBOARD, 0, what="companion control (OFFBOARD)"):
             return self._abort("companion control (OFFBOARD) refused")
         self.session.begin(self._t_sample, self.mocap.newest.position, on_ground)
+        self._control_wall = (time.perf_counter(), self._t_sample)
         self._event("control_started", logging.INFO, "companion in control", on_ground=on_ground)
         self._set_phase(self.session.phase)
         while self.phase.commanding and not self.session.ready_to_disarm and not self.session.finished:
@@ -383,10 +390,15 @@ class CompanionRuntime:
 
     def stats(self) -> dict:
         s, m = self.link.stats, self.mocap.stats
+        flight = {}
+        if self._control_wall is not None and self._t_ticked is not None:
+            wall = time.perf_counter() - self._control_wall[0]
+            flown = self._t_ticked - self._control_wall[1]
+            flight = {"flight_s": flown, "flight_wall_s": wall, "realtime_factor": flown / wall if wall > 0 else None}
         return {"link_rx_msgs": s.rx_msgs, "link_rx_errors": self.link.rx_errors, "link_rx_dropped": s.rx_lost,
                 "commands_sent": self.commands_sent, "watchdog_events": self.watchdog_events,
                 "mocap_rx": m.rx, "mocap_rejected": m.rejected_total, "mocap_lost": m.lost,
-                "handler_errors": self.handler_errors, "attitude_samples_dropped": self.session.dropped_samples}
+                "handler_errors": self.handler_errors, "attitude_samples_dropped": self.session.dropped_samples, **flight}
 
 
 def _euler(q: np.ndarray) -> tuple[float, float, float]:

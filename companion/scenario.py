@@ -316,3 +316,32 @@ def check_rates(scenario: Scenario, control_rate_hz: float) -> None:
             f"{scenario.source}: plant.rate_hz ({scenario.plant_rate_hz:g}) must be a whole multiple "
             f"of the control rate ({control_rate_hz:g} Hz)"
         )
+
+
+def with_cli_overrides(scenario: Scenario, fail_rotor: int | None = None, fail_at: float | None = None,
+                       position_noise: float | None = None, seed: int | None = None) -> Scenario:
+    """The scenario with the command line's --fail-rotor/--fail-at/--position-noise/--seed."""
+    changes: dict = {}
+    if (fail_rotor is None) != (fail_at is None):
+        raise ConfigError("--fail-rotor and --fail-at go together")
+    if fail_rotor is not None:
+        if fail_at < 0:
+            raise ConfigError(f"--fail-at must be >= 0, got {fail_at:g}")
+        if fail_rotor < 1:
+            raise ConfigError(f"--fail-rotor must be >= 1, got {fail_rotor}")
+        changes["failures"] = (Failure(fail_rotor, fail_at),)
+    if position_noise is not None:
+        if position_noise < 0:
+            raise ConfigError(f"--position-noise must be >= 0, got {position_noise:g}")
+        changes["position_noise_m"] = position_noise
+    if seed is not None:
+        changes["seed"] = seed
+    return scenario.with_overrides(**changes) if changes else scenario
+
+
+def add_override_arguments(p) -> None:
+    """The scenario overrides every simulated-flight command accepts."""
+    p.add_argument("--seed", type=int, help="random seed (overrides the scenario's)")
+    p.add_argument("--fail-rotor", type=int, metavar="N", help="lose rotor N (1-based) in flight (with --fail-at)")
+    p.add_argument("--fail-at", type=float, metavar="T", help="... at T seconds")
+    p.add_argument("--position-noise", type=float, metavar="M", help="mocap position noise std (m)")

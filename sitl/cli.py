@@ -18,6 +18,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
+from companion.scenario import add_override_arguments, with_cli_overrides
 from companion.validated_toml import ConfigError
 
 DEFAULT_SCENARIO = "hover"
@@ -34,7 +35,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="udpin:HOST:PORT (listen), udpout:HOST:PORT (send to) or a serial device PATH[,BAUD]")
     p.add_argument("--mocap", required=True, help="where mocap datagrams go: [udpout:]HOST:PORT")
     p.add_argument("--vehicle", help="vehicle name or path (default: the scenario's)")
-    p.add_argument("--seed", type=int, help="random seed (default: the scenario's)")
+    add_override_arguments(p)
     pace = p.add_mutually_exclusive_group()
     pace.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
                       help="step with the companion's motor commands (default)")
@@ -70,7 +71,8 @@ def _server(args: argparse.Namespace):
     from companion.vehicle import load_vehicle
     from sitl.server import DEFAULT_LOCKSTEP_TIMEOUT_S, ServerConfig, SitlServer
 
-    scenario = load_scenario(args.scenario)
+    scenario = with_cli_overrides(load_scenario(args.scenario), args.fail_rotor, args.fail_at, args.position_noise,
+                                  args.seed)
     mocap = scenario.mocap
     if args.mocap_rate is not None:
         if args.mocap_rate <= 0:
@@ -87,7 +89,7 @@ def _server(args: argparse.Namespace):
         raise ValueError("--lockstep-timeout must be positive")
     return SitlServer(ServerConfig(
         scenario=scenario, vehicle=vehicle, mavlink=args.mavlink, mocap=args.mocap,
-        seed=scenario.seed if args.seed is None else args.seed, lockstep=args.lockstep,
+        seed=scenario.seed, lockstep=args.lockstep,
         log_path=args.log, lockstep_timeout_s=timeout,
     ))
 
