@@ -48,6 +48,7 @@ class MavlinkLink:
         self._batch = bytearray()
         self._tlog = tlog
         self._last_seq: dict[tuple[int, int], int] = {}
+        self._first = True
 
     def fileno(self) -> int:
         return self.transport.fileno()
@@ -56,8 +57,9 @@ class MavlinkLink:
         """Every decodable message that has arrived, in order."""
         out = []
         c = self.counters
-        for chunk in self.transport.read():
+        for chunk, source in self.transport.read():
             c.rx_bytes += len(chunk)
+            steer = False
             for msg in self.mav.parse_buffer(chunk) or ():
                 msg_id = msg.get_msgId()
                 if msg_id == mavlink.MAVLINK_MSG_ID_BAD_DATA:
@@ -66,6 +68,10 @@ class MavlinkLink:
                     c.rx_unknown_id += 1
                 else:
                     c.rx_msgs += 1
+                    # the reply address follows heartbeats (and the first message of all):
+                    # a stray frame, even a well-formed one, must not steer the telemetry
+                    steer |= msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT or self._first
+                    self._first = False
                     self._count_sequence(msg)
                     if self._tlog is not None:
                         self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + bytes(msg.get_msgbuf()))
@@ -73,6 +79,8 @@ class MavlinkLink:
             if self.transport.packet_oriented and self.mav.buf_len() > 0:
                 c.rx_truncated += 1
                 self._reset_parser()
+            if steer:
+                self.transport.adopt(source)
         return out
 
     def send(self, msg: mavlink.MAVLink_message) -> None:

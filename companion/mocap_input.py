@@ -5,9 +5,11 @@ or as MAVLink VISION_POSITION_ESTIMATE / ATT_POS_MOCAP handed in by the link. In
 datagrams are dropped and counted by reason; sequence gaps count as lost samples.
 
 Sample times live on the sender's clock (Unix time from a relay, simulation time from the
-SITL). `ClockMap` maps them onto the flight controller's clock (the control clock) by
-tracking the smallest observed offset (the one-way delay floor), so the age of the newest
-sample can be judged at every attitude sample, in real time and in lockstep alike.
+SITL). `ClockMap` maps them onto the flight controller's clock (the control clock): each
+sample is paired with the first attitude sample that follows its arrival
+(`note_attitude`), and the smallest such offset (the delay floor) is kept. The age of the
+newest sample is then judged on the control clock at every attitude sample, in real time
+and in lockstep alike; it may read up to one attitude period young, never old.
 """
 
 from __future__ import annotations
@@ -70,6 +72,7 @@ class MocapInput:
         self.fresh = False  # a sample arrived since the last `take()`
         self.clock = ClockMap()
         self._last_seq: int | None = None
+        self._unpaired: list[float] = []  # sample times not yet paired with an attitude sample
         self.sock = None
         if bind:
             host, _, port = bind.rpartition(":")
@@ -78,7 +81,6 @@ class MocapInput:
             self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
             self.sock.bind((host or "0.0.0.0", int(port)))
             self.sock.setblocking(False)
-        self.control_clock = lambda: None  # set by the runtime: control time now, or None
 
     def poll(self) -> None:
         """Read every pending datagram. The runtime calls this before each tick and from its
@@ -109,13 +111,18 @@ class MocapInput:
             self.stats.lost += gap
         self._last_seq = sample.seq
         self.stats.rx += 1
-        t = sample.time_usec * 1e-6
-        now = self.control_clock()
-        if now is not None:
-            self.clock.observe(t, now)
+        self._unpaired.append(sample.time_usec * 1e-6)
         self.newest = sample
-        self.newest_control_time = self.clock.to_control(t)
         self.fresh = True
+
+    def note_attitude(self, control_time: float) -> None:
+        """An attitude sample of `control_time` has just been received: pair it with the
+        samples that arrived before it, and place the newest on the control clock."""
+        for t in self._unpaired:
+            self.clock.observe(t, control_time)
+        self._unpaired.clear()
+        if self.newest is not None:
+            self.newest_control_time = self.clock.to_control(self.newest.time_usec * 1e-6)
 
     def accept_mavlink(self, msg) -> None:
         """VISION_POSITION_ESTIMATE (usec, x, y, z, roll, pitch, yaw) or ATT_POS_MOCAP

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import math
 import signal
 import time
 from dataclasses import dataclass
@@ -53,8 +54,8 @@ VISION_RATE_HZ = 40.0
 BRIDGE_STATUS_RATE_HZ = 20.0
 RETRY_S = 1.0
 RETRIES = 5
-STREAM_LOST_PERIODS = 3.0
-STREAM_LOST_ABORT_S = 1.0
+STREAM_LOST_WARN_S = 0.1  # no attitude sample for this long (wall clock): say so (no command goes out anyway)
+STREAM_LOST_ABORT_S = 1.0  # ... for this long: stop for good
 HOUSEKEEPING_S = 0.01  # mocap polling (vision forwarding at 40 Hz) and the stream watchdog
 
 
@@ -76,7 +77,6 @@ class CompanionRuntime:
         self.period_s = self.session.period_s
         self.link = AsyncLink(fc, 1, OWN_COMPID, self._on_message, tlog_path)
         self.mocap = MocapInput(mocap)
-        self.mocap.control_clock = self._fc_time_now
         self.timeout_s = timeout_s
         self.progress = progress  # a text stream for 'progress' lines, or None
         self.flight_log = None
@@ -108,6 +108,7 @@ class CompanionRuntime:
         self.commands_sent = 0
         self.watchdog_events = 0
         self.handler_errors = 0
+        self.out_of_order_samples = 0
         self._last_vision_wall = 0.0
         self._logged_phase: Phase | None = None
         self._stream_lost_logged = False
@@ -196,11 +197,20 @@ class CompanionRuntime:
     # -- the tick ---------------------------------------------------------------------
     def _on_attitude(self, msg, rx_wall: float) -> None:
         t = msg.time_boot_ms * 1e-3
+        if not (math.isfinite(msg.roll) and math.isfinite(msg.pitch) and math.isfinite(msg.yaw)):
+            self.session.dropped_samples += 1  # never a tick, never the clock
+            return
+        if self._t_sample is not None and t < self._t_sample:
+            self.out_of_order_samples += 1  # older than the newest: a stale or forged frame
+            return
+        # the newest sample anchors the flight controller's clock (a repeat, as a frozen SITL
+        # sends before the flight, re-anchors it: that clock is not running)
         self._t_sample, self._t_sample_wall = t, rx_wall
         self._stream_lost_logged = False
+        self.mocap.poll()  # the datagram sent with this sample is already in the socket
+        self.mocap.note_attitude(t)
         if not self.phase.commanding or (self._t_ticked is not None and t <= self._t_ticked):
             return  # not flying, or a repeat of a sample already used (frozen SITL clock)
-        self.mocap.poll()  # the datagram sent with this sample is already in the socket
         tick_start = time.perf_counter()
         sample = self.mocap.take()
         position = sample.position if sample is not None else None
@@ -285,7 +295,7 @@ class CompanionRuntime:
                 self.link.send(self.link.mav.vision_position_estimate_encode(t_us, *sample.position, *eta))
             if self.phase.commanding and self._t_sample_wall is not None:
                 silent = now - self._t_sample_wall
-                if silent > STREAM_LOST_PERIODS * self.period_s and not self._stream_lost_logged:
+                if silent > max(STREAM_LOST_WARN_S, 3 * self.period_s) and not self._stream_lost_logged:
                     self._stream_lost_logged = True
                     self._event("attitude_stream_lost", logging.WARNING,
                                 f"no attitude sample for {1e3 * silent:.0f} ms: no commands are being sent")
@@ -398,7 +408,8 @@ class CompanionRuntime:
         return {"link_rx_msgs": s.rx_msgs, "link_rx_errors": self.link.rx_errors, "link_rx_dropped": s.rx_lost,
                 "commands_sent": self.commands_sent, "watchdog_events": self.watchdog_events,
                 "mocap_rx": m.rx, "mocap_rejected": m.rejected_total, "mocap_lost": m.lost,
-                "handler_errors": self.handler_errors, "attitude_samples_dropped": self.session.dropped_samples, **flight}
+                "handler_errors": self.handler_errors, "attitude_samples_dropped": self.session.dropped_samples,
+                "attitude_samples_out_of_order": self.out_of_order_samples, **flight}
 
 
 def _euler(q: np.ndarray) -> tuple[float, float, float]:

@@ -3,7 +3,9 @@
 Connection strings follow pymavlink's style:
 
 - `udpin:HOST:PORT` (or `udp:HOST:PORT`): listen on HOST:PORT; replies go to whoever
-  sent the last datagram (nothing is sent before someone has). PORT 0 picks a free port.
+  sent the last HEARTBEAT (or, before any, the first valid message); nothing is sent
+  before someone has. PORT 0 picks a free port. (pymavlink's udpin follows the last
+  sender of any datagram: one stray datagram would steer the telemetry away.)
 - `udpout:HOST:PORT`: send to HOST:PORT from an ephemeral port; replies are received on
   the same socket.
 - `PATH[,BAUD]`, e.g. `/dev/pts/5,921600`: a serial device (default 921600 baud), raw.
@@ -39,7 +41,13 @@ class Transport(Protocol):
 
     def fileno(self) -> int: ...
 
-    def read(self) -> list[bytes]: ...
+    def read(self) -> list[tuple[bytes, object]]:
+        """What has arrived: (chunk, source) pairs; source is the sender's address on UDP."""
+        ...
+
+    def adopt(self, source: object) -> None:
+        """The link found a valid message in a chunk from `source` (udpin replies there)."""
+        ...
 
     def write(self, data: bytes) -> None: ...
 
@@ -120,7 +128,7 @@ class _Udp:
     def local_address(self) -> tuple[str, int]:
         return self._sock.getsockname()
 
-    def read(self) -> list[bytes]:
+    def read(self) -> list[tuple[bytes, object]]:
         chunks = []
         while True:
             try:
@@ -129,11 +137,10 @@ class _Udp:
                 return chunks
             except OSError:  # e.g. ECONNREFUSED reported for an earlier send: nothing to read
                 return chunks
-            self._received_from(addr)
-            chunks.append(data)
+            chunks.append((data, addr))
 
-    def _received_from(self, addr: tuple[str, int]) -> None:
-        """udpin replies to the last sender; udpout keeps its destination."""
+    def adopt(self, source: object) -> None:
+        """udpout keeps its destination."""
 
     def write(self, data: bytes) -> None:
         if self.peer is None:
@@ -152,15 +159,15 @@ class _Udp:
 
 
 class UdpIn(_Udp):
-    """Listen on (host, port); reply to the last sender."""
+    """Listen on (host, port); reply to the peer the link adopts (see the module docstring)."""
 
     def __init__(self, host: str, port: int) -> None:
         sock = _udp_socket()
         sock.bind((host, port))
         super().__init__(sock, None)
 
-    def _received_from(self, addr: tuple[str, int]) -> None:
-        self.peer = addr
+    def adopt(self, source: object) -> None:
+        self.peer = source
 
     def describe(self) -> str:
         host, port = self.local_address
@@ -232,7 +239,10 @@ class SerialPort:
             if not chunk:
                 break
             data += chunk
-        return [bytes(data)] if data else []
+        return [(bytes(data), None)] if data else []
+
+    def adopt(self, source: object) -> None:
+        """A serial line has one peer."""
 
     def write(self, data: bytes) -> None:
         if len(self._backlog) + len(data) > SERIAL_BACKLOG_BYTES:

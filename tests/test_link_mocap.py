@@ -51,7 +51,9 @@ def test_mocap_input_counts_rejections_and_lost_samples():
     tx.sendto(os.urandom(80), ("127.0.0.1", port))
     asyncio.run(asyncio.sleep(0.05))
     m.poll()
+    m.note_attitude(0.06)  # the samples were taken at 0.01, 0.02, 0.05 s of the same clock
     assert m.stats.rx == 3 and m.stats.lost == 2
+    assert m.age(0.06) == pytest.approx(0.0) and m.age(0.36) == pytest.approx(0.3)  # delay floor: 10 ms
     assert m.stats.rejected["size"] == 1 and m.stats.rejected["crc"] == 1
     assert m.take().position[0] == 5.0 and m.take() is None
     m.close()

@@ -1,0 +1,238 @@
+"""Closed loop over real MAVLink (issue 3): `companion sim` with the SITL and the companion
+as two processes, faults injected from outside, logs read back with the real readers."""
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import orjson
+import pytest
+from mcap.reader import make_reader
+
+from companion import mocap_datagram
+from companion.cli import main as companion_main
+from companion.scenario import load_scenario
+from firmware_bridge.protocol import make_mavlink
+from sitl.inprocess import simulate
+
+ROOT = Path(__file__).resolve().parent.parent
+PY = sys.executable
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def messages(path: Path, *topics: str) -> list[tuple[str, int, dict]]:
+    with open(path, "rb") as fh:
+        return [(c.topic, m.log_time, orjson.loads(m.data)) for _, c, m in make_reader(fh).iter_messages(topics=list(topics))]
+
+
+def scenario_with_dropout(tmp_path: Path, seconds: float) -> Path:
+    text = (ROOT / "sitl/scenarios/mission-hover.toml").read_text().replace('name = "mission-hover"', f'name = "drop{seconds}"')
+    path = tmp_path / f"drop{seconds}.toml"
+    path.write_text(text + f"\n[mocap]\nrate_hz = 100\n[[mocap.dropout]]\nstart_s = 6.0\nduration_s = {seconds}\n")
+    return path
+
+
+def test_default_mission_over_udp_lockstep_matches_in_process(tmp_path, capsys):
+    log, out = tmp_path / "flight.mcap", tmp_path / "m.json"
+    assert companion_main(["sim", "--log", str(log), "--metrics", str(out)]) == 0
+    m = json.loads(out.read_text())
+    ref = simulate(load_scenario("mission-ch3")).metrics
+    assert m["landed"] and not m["crashed"] and ref["landed"]
+    assert abs(m["position_rms_m"] / ref["position_rms_m"] - 1) < 0.05
+    for key in ("link_rx_msgs", "link_rx_errors", "commands_sent", "watchdog_events"):
+        assert key in m
+    assert m["commands_sent"] > 3700 and m["watchdog_events"] == 0 and m["link_rx_errors"] == 0
+    # every channel of the merged log has a jsonschema and parses; truth came from the SITL
+    with open(log, "rb") as fh:
+        reader = make_reader(fh)
+        summary = reader.get_summary()
+        assert all(s.encoding == "jsonschema" and s.data for s in summary.schemas.values())
+        topics = {c.topic for c in summary.channels.values()}
+        for _, channel, message in reader.iter_messages():
+            orjson.loads(message.data)
+    assert {"/truth", "/command", "/estimate/rotation", "/timing", "/link", "/sitl/event"} <= topics
+    # pymavlink's own tool reads the raw log of received traffic
+    dump = subprocess.run([PY, str(Path(PY).parent / "mavlogdump.py"), "--types", "ATTITUDE", str(log.with_suffix(".tlog"))],
+                          capture_output=True, text=True, timeout=120)
+    assert dump.returncode == 0 and dump.stdout.count("ATTITUDE") > 3000
+    assert "landed and disarmed" in capsys.readouterr().out
+
+
+def test_short_mocap_dropout_is_flown_through_and_a_long_one_hands_over(tmp_path):
+    short, long_ = tmp_path / "short.json", tmp_path / "long.json"
+    assert companion_main(["sim", str(scenario_with_dropout(tmp_path, 0.3)), "--log", str(tmp_path / "s.mcap"),
+                           "--metrics", str(short), "--quiet"]) == 0
+    m = json.loads(short.read_text())
+    assert m["landed"] and m["watchdog_events"] == 0
+    log = tmp_path / "l.mcap"
+    assert companion_main(["sim", str(scenario_with_dropout(tmp_path, 1.0)), "--log", str(log),
+                           "--metrics", str(long_), "--quiet"]) == 3
+    m = json.loads(long_.read_text())
+    assert m["watchdog_events"] == 1 and "mocap stale" in m["stop_reason"] and not m["crashed"]
+    events = [(topic, t * 1e-9, e["kind"], e["detail"]) for topic, t, e in messages(log, "/event", "/sitl/event")]
+    stop = next(t for topic, t, kind, _ in events if kind == "watchdog")
+    handback = next((t, d) for topic, t, kind, d in events if kind == "handback")
+    assert 6.27 <= stop <= 6.33  # the newest sample got older than 300 ms (ages are good to one period)
+    assert handback[0] - stop <= 0.15 and handback[1]["last_command_age_ms"] <= 150
+    kinds = [kind for _, _, kind, _ in events]
+    assert "failsafe" in kinds and "touchdown" in kinds  # the SITL's own failsafe landed it
+
+
+def _serve(tmp_path, scenario, mavlink, mocap_port, *extra):
+    sitl = subprocess.Popen([PY, "-m", "sitl.cli", "serve", scenario, "--mavlink", mavlink, "--mocap",
+                             f"127.0.0.1:{mocap_port}", "--log", str(tmp_path / "sitl.mcap"), *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
+    ready = sitl.stdout.readline().decode()
+    assert ready.startswith("sitl ready"), ready
+    return sitl, ready
+
+
+def _wait_for(proc, text, timeout=120):
+    deadline = time.monotonic() + timeout
+    for raw in iter(proc.stdout.readline, b""):
+        if text in raw.decode():
+            return
+        assert time.monotonic() < deadline
+    raise AssertionError(f"{text!r} never came")
+
+
+def test_killed_companion_hands_back_within_150ms_and_its_log_recovers(tmp_path):
+    mocap = free_port()
+    sitl, ready = _serve(tmp_path, "mission-hover", "udpin:127.0.0.1:0", mocap, "--realtime")
+    port = ready.split("mavlink=")[1].split()[0].rsplit(":", 1)[1]
+    clog = tmp_path / "companion.mcap"
+    companion = subprocess.Popen([PY, "-m", "companion", "run", "--fc", f"udpout:127.0.0.1:{port}", "--mocap",
+                                  f"127.0.0.1:{mocap}", "--mission", "mission-hover", "--log", str(clog), "--progress"],
+                                 stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
+    try:
+        _wait_for(companion, "phase=track")
+        time.sleep(1.5)
+        companion.send_signal(signal.SIGKILL)
+        killed_wall = time.monotonic()
+        companion.wait(timeout=10)
+        time.sleep(1.0)
+    finally:
+        sitl.send_signal(signal.SIGTERM)
+        sitl.wait(timeout=30)
+    events = [(t * 1e-9, e["kind"], e["detail"]) for _, t, e in messages(tmp_path / "sitl.mcap", "/event")]
+    handback = next((t, d) for t, kind, d in events if kind == "handback")
+    assert handback[1]["last_command_age_ms"] <= 150
+    bridge = messages(tmp_path / "sitl.mcap", "/bridge_status")
+    last_cmd_t = max(t for _, t, b in bridge if b["state"] == "COMPANION_CONTROL") * 1e-9
+    assert handback[0] - last_cmd_t <= 0.15 + 0.05  # status is sampled at 20 Hz
+    # the killed companion's log did not get its footer; the shipped command recovers it
+    fixed = tmp_path / "fixed.mcap"
+    assert companion_main(["log", "recover", str(clog), "-o", str(fixed)]) == 0
+    last_tick = max(t for _, t, _ in messages(fixed, "/command")) * 1e-9
+    last_sent = handback[0] - handback[1]["last_command_age_ms"] * 1e-3  # the last command the bridge accepted
+    assert last_sent - last_tick <= 1.0
+
+
+def _flood(targets, megabytes, over_s):
+    """Random bytes, corrupt, truncated and unknown-id frames and valid frames with NaN
+    fields, round-robin to the targets, `megabytes` spread evenly over `over_s` seconds
+    (a babbling device on the network, not a denial of service)."""
+    rng = np.random.default_rng(5)
+    mav = make_mavlink(srcSystem=1, srcComponent=1)
+    good = [mav.attitude_encode(1, np.nan, 0.0, 0.0, 0.0, 0.0, 0.0).pack(mav),
+            mav.vision_position_estimate_encode(1, np.nan, 0.0, 0.0, 0.0, 0.0, 0.0).pack(mav),
+            mav.motor_command_encode(1, 1, 99, 0, [np.nan] * 12, [1500] * 12, 6, 0).pack(mav),
+            mocap_datagram.encode(7, 0, [np.nan, 0.0, 0.0])]
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sent = 0
+    i = 0
+    start = time.monotonic()
+    rate = megabytes * 1e6 / over_s
+    while sent < megabytes * 1e6:
+        kind = i % 5
+        if kind == 0:
+            blob = rng.bytes(1400)
+        elif kind == 1:
+            frame = bytearray(good[i % 3])
+            frame[-1] ^= 0xFF  # bad CRC
+            blob = bytes(frame) * 10
+        elif kind == 2:
+            blob = good[i % 3][: len(good[i % 3]) // 2]  # truncated
+        elif kind == 3:
+            frame = bytearray(mav.heartbeat_encode(2, 12, 0, 0, 0).pack(mav))
+            frame[7] = 0xEE  # an id nobody knows
+            blob = bytes(frame)
+        else:
+            blob = good[i % 4]  # NaN inside a valid frame
+        try:
+            tx.sendto(blob, targets[i % len(targets)])
+        except OSError:
+            pass
+        sent += len(blob)
+        i += 1
+        ahead = sent / rate - (time.monotonic() - start)
+        if ahead > 0.002:
+            time.sleep(ahead)
+    tx.close()
+    return sent
+
+
+def test_10mb_of_garbage_into_both_ends_is_counted_and_the_flight_continues(tmp_path):
+    mocap, sitl_port = free_port(), free_port()
+    sitl, _ = _serve(tmp_path, "mission-ch3", f"udpin:127.0.0.1:{sitl_port}", mocap, "--realtime")
+    metrics = tmp_path / "run.json"
+    companion = subprocess.Popen([PY, "-m", "companion", "run", "--fc", f"udpout:127.0.0.1:{sitl_port}", "--mocap",
+                                  f"127.0.0.1:{mocap}", "--mission", "mission-ch3", "--log", str(tmp_path / "c.mcap"),
+                                  "--metrics", str(metrics), "--progress"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
+    try:
+        _wait_for(companion, "phase=takeoff")  # flying, in real time: 38 s to go
+        companion_port = _udp_port_of(companion.pid, exclude=mocap)
+        # 10 MB over 30 s: a third of a megabyte a second, about what a 921600-baud line could
+        # carry to each end; faster than that a Python reader is simply out-shouted
+        sent = _flood([("127.0.0.1", sitl_port), ("127.0.0.1", mocap), ("127.0.0.1", companion_port)], 10, 30.0)
+        assert sent >= 10e6
+        assert companion.wait(timeout=300) == 0  # landed and disarmed despite the flood
+    finally:
+        sitl.send_signal(signal.SIGTERM)
+        sitl.wait(timeout=30)
+    run = json.loads(metrics.read_text())
+    assert run["phase"] == "done" and run["link_rx_errors"] > 1000 and run["mocap_rejected"] > 1000
+    assert run["handler_errors"] == 0
+    link = messages(tmp_path / "sitl.mcap", "/link")[-1][2]
+    assert link["rx_errors"] > 1000 and link.get("rx_handler_errors", 0) == 0
+
+
+def _udp_port_of(pid: int, exclude: int) -> int:
+    """The local port of the IPv4 UDP socket process `pid` owns besides the one on `exclude`."""
+    inodes = set()
+    for fd in os.listdir(f"/proc/{pid}/fd"):
+        target = os.readlink(f"/proc/{pid}/fd/{fd}")
+        if target.startswith("socket:["):
+            inodes.add(target[8:-1])
+    ports = []
+    for line in Path("/proc/net/udp").read_text().splitlines()[1:]:
+        fields = line.split()
+        if fields[9] in inodes:
+            ports.append(int(fields[1].split(":")[1], 16))
+    (port,) = [p for p in ports if p != exclude]
+    return port
+
+
+def test_serial_pty_real_time_ticks_at_100hz_with_low_latency(tmp_path):
+    log, out = tmp_path / "flight.mcap", tmp_path / "m.json"
+    assert companion_main(["sim", "mission-hover", "--serial", "--realtime", "--log", str(log), "--metrics", str(out),
+                           "--quiet"]) == 0
+    m = json.loads(out.read_text())
+    assert m["landed"] and m["transport"] == "serial" and m["pacing"] == "real time"
+    timing = [d for _, _, d in messages(log, "/timing")]
+    period = np.array([d["period_s"] for d in timing[10:]])
+    latency = np.array([d["latency_s"] for d in timing])
+    assert abs(np.median(period) - 0.01) < 1e-4
+    assert np.percentile(latency, 99) <= 0.002
