@@ -140,6 +140,7 @@ class FlightSession:
             c = self.controller
             self.baseline.update(tau, eta, force_from_speed(c.state.w_model.copy(), c.params.c_fwd, c.params.c_rev))
         out = self.controller.step(position, eta, ref, yaw, yaw_rate)
+        self.decision = None  # set only on ticks the detector runs
         if self.detector is not None and self.phase == Phase.TRACK:  # take-off and landing touch the ground
             c = self.controller
             self.decision = self.detector.update(tau, out.detector_stat, out.sigma_abs, out.signatures, out.sigma_norms)

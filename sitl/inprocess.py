@@ -124,6 +124,7 @@ def simulate(
         recorder = FlightRecorder(log, session)
     failures = sorted(scenario.failures, key=lambda f: f.time_s)
     phase = None
+    landed = sim.landed
     _warm_up(session, sim)
     X_t, X_r, w_model = controller.state.Xt, controller.state.Xr, controller.state.w_model
     position, quaternion, rotor_speeds = sim.position, sim.quaternion, sim.rotor_speeds  # live views
@@ -162,6 +163,10 @@ def simulate(
             log_truth(log, t_ns, sim)
             while failures and failures[0].time_s <= t:
                 log.event(round(failures[0].time_s * 1e9), "rotor_failure_injected", rotor=failures.pop(0).rotor)
+            if sim.landed != landed:
+                landed = sim.landed
+                if landed:  # as the SITL logs it
+                    log.event(t_ns, "touchdown", speed_m_s=sim.touchdown_speed)
         if stop_on_crash and (tilt > CRASH_TILT_RAD or _distance(position, res.ref[0]) > CRASH_POSITION_ERROR_M):
             stop = "crash"
             break
@@ -173,6 +178,9 @@ def simulate(
             break
     wall = time.perf_counter() - wall0
     if log is not None:
+        t_end = round(ticks * T * 1e9)
+        if session.phase != phase:
+            log.write("/mission", t_end, {"t": t_end * 1e-9, "phase": session.phase.value})
         if stop:
             log.event(round(ticks * T * 1e9), "crash" if stop == "crash" else "stopped", reason=stop)
         log.close()
