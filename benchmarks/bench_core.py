@@ -133,9 +133,14 @@ def main() -> None:
     print(f"constrained allocation (active-set WLS, mode 4) : median {med:6.1f} us   p99 {p99:6.1f} us")
     med, p99 = bench_plant(args.ticks)
     print(f"plant, one 10 ms period (10 RK4 steps at 1 kHz): median {med:6.1f} us   p99 {p99:6.1f} us")
+    import dataclasses
+
     for name in ("hover", "seed-ch2", "seed-ch3"):
-        m = simulate(load_scenario(name)).metrics
-        print(f"in-process simulation {name:9s}: {m['duration_s']:.0f} s flown in {m['wall_s']:.3f} s wall = {m['realtime_factor']:.0f}x real time")
+        s = load_scenario(name)
+        for label, detection in (("single model", False), ("7-model family", True)):
+            m = simulate(s.with_overrides(failure=dataclasses.replace(s.failure, detection=detection))).metrics
+            print(f"in-process simulation {name:9s} {label:15s}: {m['duration_s']:.0f} s flown in {m['wall_s']:.3f} s wall"
+                  f" = {m['realtime_factor']:.0f}x real time")
 
 
 if __name__ == "__main__":
