@@ -22,6 +22,10 @@ Order within a tick k (measurement at t_k):
  4. the companion's ESC model is advanced over the tick and every observer propagated with
     the mean force over the tick (or, with the actuator model off, with the commanded
     speeds as if the rotors followed instantly: Remark 2.1).
+Besides, for failure detection (spec 7, `failure_detector`): the nominal model's Lyapunov
+statistic, an absolute-attitude chain whose disturbance estimate is free of the attitude
+reference, each rotor's loss signature, and `|varsigma^(i)|` per model. Failure modes
+allocate as `recovery` configures them (WLS with bounds, yaw given up in "yaw-free").
 
 Frames and units: positions m NED, angles rad (Z-Y-X Euler), forces N, torques N m FRD,
 rotor speeds rad/s, pulses us.

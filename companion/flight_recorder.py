@@ -75,3 +75,16 @@ class FlightRecorder:
             seen["baseline"] = baseline.failed_rotor
             log.event(t_ns, "baseline_failure_declared", rotor=baseline.failed_rotor)
 
+
+
+def bridge_status_message(t: float, status) -> dict:
+    """The `/bridge_status` message for a `firmware_bridge.protocol.BridgeStatus` at t (s)."""
+    return {
+        "t": t, "state": status.state.name, "armed": status.armed,
+        "applied_pwm": status.applied_pwm[: status.n_motors].astype(float),
+        "last_command_age_ms": float(status.last_command_age_ms), "accepted": status.accepted,
+        "rejected": {"not_armed": status.rejected_not_armed, "not_in_mode": status.rejected_not_in_mode,
+                     "nonfinite": status.rejected_nonfinite, "malformed": status.rejected_malformed,
+                     "out_of_order": status.rejected_out_of_order, "wrong_target": status.rejected_wrong_target},
+        "stale_handbacks": status.stale_handbacks,
+    }

@@ -73,7 +73,6 @@ class FlightSession:
                                        HealthEkfConfig(attitude_std_rad=max(scenario.attitude_noise_rad, 1e-4))) \
             if f.baseline else None
         self.decision: Decision | None = None
-        self.switched_at: float | None = None
         self.period_s = self.controller.period_s
         self.pattern = scenario.trajectory.build()
         self.phase = Phase.PREFLIGHT
@@ -93,18 +92,19 @@ class FlightSession:
         """Take control at sample time t with the vehicle at `position` (mocap)."""
         self.t_start = t
         self._t_last = None
+        yaw0 = self.pattern.sample(0.0)[1]
         if on_ground and self.scenario.mission is not None:
             m = self.scenario.mission
             self.plan = MissionPlan.build(self.pattern, self.scenario.duration_s, position, m.takeoff_s, m.land_s)
-            self.controller.reset(position, np.zeros(3), np.zeros(self.vehicle.n_rotors))
+            self.controller.reset(position, np.zeros(3), np.zeros(self.vehicle.n_rotors), yaw0)
             self._landed = LandedDetector(self.plan.ground_z)
             self.phase = Phase.TAKEOFF
         else:
             start = self.pattern.sample(0.0)[0]
-            self.controller.reset(position, start[1], np.full(self.vehicle.n_rotors, self.vehicle.hover_speed_rad_s))
+            self.controller.reset(position, start[1], np.full(self.vehicle.n_rotors, self.vehicle.hover_speed_rad_s), yaw0)
             self.phase = Phase.TRACK
         if self.baseline is not None:
-            self.baseline.reset(np.array([0.0, 0.0, self.pattern.sample(0.0)[1]]))
+            self.baseline.reset(np.array([0.0, 0.0, yaw0]))
 
     def reference(self, tau: float) -> tuple[np.ndarray, float, float]:
         return (self.plan.reference if self.plan else self.pattern).sample(tau)
@@ -146,7 +146,6 @@ class FlightSession:
             self.decision = self.detector.update(tau, out.detector_stat, out.sigma_abs, out.signatures, out.sigma_norms)
             if self.decision.isolated_rotor and self.recover and c.mode == 0:
                 c.switch_to(self.decision.isolated_rotor)
-                self.switched_at = tau
         pwm = out.pwm
         lo, hi = self._pwm_limits
         if not (lo <= pwm.min() and pwm.max() <= hi):  # a NaN fails both comparisons

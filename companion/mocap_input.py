@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import socket
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -52,11 +52,7 @@ class ClockMap:
 class MocapStats:
     rx: int = 0
     lost: int = 0
-    rejected: Counter = None  # reason -> count
-
-    def __post_init__(self) -> None:
-        if self.rejected is None:
-            self.rejected = Counter()
+    rejected: Counter = field(default_factory=Counter)  # reason -> count
 
     @property
     def rejected_total(self) -> int:

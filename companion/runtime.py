@@ -35,7 +35,7 @@ from pymavlink.dialects.v20 import common as mavcommon
 from companion.controller import ControllerOptions
 from companion.esc_map import normalized_from_pwm
 from companion.flight_log import FlightLog, LogHandler
-from companion.flight_recorder import FlightRecorder
+from companion.flight_recorder import FlightRecorder, bridge_status_message
 from companion.flight_session import FlightSession
 from companion.link import AsyncLink
 from companion.mission import Phase
@@ -112,7 +112,6 @@ class CompanionRuntime:
         self._last_vision_wall = 0.0
         self._logged_phase: Phase | None = None
         self._stream_lost_logged = False
-        self._done = asyncio.Event()
         self._control_wall: tuple[float, float] | None = None  # (wall, sample time) when control began
         self._nan_pad = [float("nan")] * MAX_MOTORS
         self._zero_pad = [0] * MAX_MOTORS
@@ -182,15 +181,8 @@ class CompanionRuntime:
     def _on_bridge_status(self, status: BridgeStatus) -> None:
         self.bridge = status
         if self.flight_log is not None:
-            self.flight_log.write("/bridge_status", self._t_ns(), {
-                "t": self._t_ns() * 1e-9, "state": status.state.name, "armed": status.armed,
-                "applied_pwm": status.applied_pwm[: status.n_motors].astype(float),
-                "last_command_age_ms": float(status.last_command_age_ms), "accepted": status.accepted,
-                "rejected": {"not_armed": status.rejected_not_armed, "not_in_mode": status.rejected_not_in_mode,
-                             "nonfinite": status.rejected_nonfinite, "malformed": status.rejected_malformed,
-                             "out_of_order": status.rejected_out_of_order, "wrong_target": status.rejected_wrong_target},
-                "stale_handbacks": status.stale_handbacks,
-            })
+            t_ns = self._t_ns()
+            self.flight_log.write("/bridge_status", t_ns, bridge_status_message(t_ns * 1e-9, status))
         if self.phase.commanding and status.state == BridgeState.HANDED_BACK_STALE:
             self._stop_commanding("the bridge handed control back (command stream stale at the flight controller)")
 

@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 
 from companion.flight_log import FlightLog
+from companion.flight_recorder import bridge_status_message
 from companion.scenario import Scenario
 from companion.vehicle import Vehicle
 from firmware_bridge.generated import ehgo_bridge as mavlink
@@ -52,15 +53,7 @@ class SitlLog:
         log_truth(self._log, t_us * 1000, plant)
 
     def bridge_status(self, t_us: int, st: BridgeStatus) -> None:
-        self._log.write("/bridge_status", t_us * 1000, {
-            "t": t_us / 1e6, "state": st.state.name, "armed": st.armed,
-            "applied_pwm": st.applied_pwm[: st.n_motors].astype(float),
-            "last_command_age_ms": float(st.last_command_age_ms), "accepted": st.accepted,
-            "rejected": {"not_armed": st.rejected_not_armed, "not_in_mode": st.rejected_not_in_mode,
-                         "nonfinite": st.rejected_nonfinite, "malformed": st.rejected_malformed,
-                         "out_of_order": st.rejected_out_of_order, "wrong_target": st.rejected_wrong_target},
-            "stale_handbacks": st.stale_handbacks,
-        })
+        self._log.write("/bridge_status", t_us * 1000, bridge_status_message(t_us / 1e6, st))
 
     def event(self, t_us: int, kind: str, detail: dict) -> None:
         self._log.event(t_us * 1000, kind, **detail)
