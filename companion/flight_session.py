@@ -15,12 +15,15 @@ Safety rules (checked every tick, before and after the controller):
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from companion.controller import ControllerOptions, FlightController
+from companion.esc_map import normalized_from_pwm
+from companion.rotation import euler_from_quat, quat_from_euler
 from companion.failure_detector import Decision, DetectorConfig, FailureDetector
 from companion.health_ekf import HealthEkfConfig, RotorHealthEKF
 from companion.rotor import force_from_speed
@@ -88,6 +91,25 @@ class FlightSession:
         self._pwm_limits = (esc.pwm_min_us, esc.pwm_max_us)
 
     # -- start ------------------------------------------------------------------------
+    def warm_up(self) -> None:
+        """Compile (first run) or load every kernel a flight uses, on throwaway copies, so
+        the first real tick is not seconds late. Call before taking control."""
+        for t in np.linspace(0.0, self.scenario.duration_s, 25):
+            self.pattern.sample(t)  # every kind of segment the trajectory has
+        start = self.pattern.sample(0.0)[0][0]
+        for on_ground in (False, True):
+            trial = copy.deepcopy(self)
+            trial.begin(0.0, start, on_ground=on_ground)
+            for k in range(3):
+                res = trial.tick(k * trial.period_s, start, np.zeros(3), 0.0)
+            if trial.plan is not None:
+                for t in np.linspace(0.0, trial.plan.land_end_s, 25):
+                    trial.reference(t)
+        if res.pwm is not None:
+            esc = self.vehicle.esc
+            normalized_from_pwm(res.pwm, esc.reversible, esc.pwm_min_us, esc.pwm_max_us)
+        euler_from_quat(quat_from_euler(0.0, 0.0, 0.0))  # attitude conversions at the edge
+
     def begin(self, t: float, position: np.ndarray, on_ground: bool) -> None:
         """Take control at sample time t with the vehicle at `position` (mocap)."""
         self.t_start = t

@@ -361,6 +361,8 @@ class CompanionRuntime:
 
     async def run(self) -> RunResult:
         loop = asyncio.get_running_loop()
+        log.info("loading the flight kernels")
+        self.session.warm_up()  # before any link traffic: the first tick must be on time
         if self.flight_log is not None:
             handler = LogHandler(self.flight_log, self._t_ns)
             logging.getLogger().addHandler(handler)

@@ -73,10 +73,10 @@ def _distance(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def _warm_up(session: FlightSession, sim: SimulatedVehicle) -> None:
-    """Load (or compile) the kernels on throwaway copies, so `wall_s` measures flying."""
-    s, v = copy.deepcopy(session), copy.deepcopy(sim)
-    res = s.tick(0.0, v.position.copy(), v.euler, 0.0)
-    v.advance(res.pwm if res.pwm is not None else np.full(v.vehicle.n_rotors, v.vehicle.esc.pwm_min_us), s.period_s)
+    """Load (or compile) the kernels first, so `wall_s` measures flying."""
+    session.warm_up()
+    v = copy.deepcopy(sim)
+    v.advance(np.full(v.vehicle.n_rotors, v.vehicle.esc.pwm_min_us), session.period_s)
 
 
 def simulate(
