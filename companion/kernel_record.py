@@ -48,10 +48,6 @@ class Record:
     def set(self, name: str, value: Any) -> None:
         self.array[name][0] = value
 
-    @property
-    def fields(self) -> tuple[str, ...]:
-        return self.array.dtype.names
-
     def __deepcopy__(self, memo) -> "Record":
         new = object.__new__(Record)
         new._bind(self.array.copy())

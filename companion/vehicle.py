@@ -11,6 +11,7 @@ Errors name the file, the field and the reason (`ConfigError`).
 from __future__ import annotations
 
 import math
+import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -146,8 +147,22 @@ def load_vehicle(name_or_path: str | Path) -> Vehicle:
     return parse_vehicle(_load_with_base(path, ()), source=path.name).with_changes(path=path.resolve())
 
 
+def load_vehicle_text(text: str, path: str | Path) -> Vehicle:
+    """Load vehicle-file text as `load_vehicle` would if it were the file at `path` (an
+    `extends` base resolves relative to it). For checking a file before it is written."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path.name}: not valid TOML: {exc}") from None
+    return parse_vehicle(_with_base(data, path, ()), source=path.name)
+
+
 def _load_with_base(path: Path, chain: tuple[Path, ...]) -> dict:
-    data = load_toml(path)
+    return _with_base(load_toml(path), path, chain)
+
+
+def _with_base(data: dict, path: Path, chain: tuple[Path, ...]) -> dict:
     base_name = data.pop("extends", None)
     if base_name is None:
         return data

@@ -5,10 +5,9 @@ every value not being updated stay byte for byte; an updated value keeps its tra
 comment (moved so the comment stays in its column where it fits). Numbers are written with
 five significant digits, in the shipped files' style (`1.8182e-5`, `0.059`, `1528.3`).
 
-Nothing is written unless the updated text loads with `companion.vehicle.load_vehicle` (a
-file that `extends` another is merged over its base exactly as at run time; one that does
-not is checked with `parse_vehicle`): a calibration never leaves a vehicle file that would
-not load. Writes are atomic (a temporary file in the same directory, then rename), so a
+Nothing is written unless the updated text loads with `companion.vehicle.load_vehicle_text`
+(a file that `extends` another is merged over its base exactly as at run time): a
+calibration never leaves a vehicle file that would not load. Writes are atomic (a temporary file in the same directory, then rename), so a
 failure leaves the old file intact. A value a file inherits (`extends`) is written into the
 file as an override, adding its table when the file has none.
 
@@ -21,7 +20,6 @@ from __future__ import annotations
 import math
 import os
 import tempfile
-import tomllib
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -30,7 +28,7 @@ from tomlkit.exceptions import TOMLKitError
 
 from companion.calibration import CalibrationError
 from companion.validated_toml import ConfigError
-from companion.vehicle import Vehicle, load_vehicle, parse_vehicle
+from companion.vehicle import Vehicle, load_vehicle, load_vehicle_text
 
 DIGITS = 5
 
@@ -153,32 +151,8 @@ def updated_text(text: str, updates: Mapping[str, Update], source: str = "<vehic
 
 def validate_text(text: str, path: str | Path) -> Vehicle:
     """Load vehicle-file text as `load_vehicle` would load it from `path` (ConfigError if it
-    would not load). A file with `extends` is written to a temporary file beside `path` (so a
-    relative base resolves as it will for the real file), loaded and removed."""
-    path = Path(path)
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path.name}: not valid TOML: {exc}") from None
-    if "extends" not in data:
-        return parse_vehicle(data, source=path.name)
-    directory = path.parent if str(path.parent) else Path(".")
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".check.toml", dir=directory)
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot check the file (extends): {exc.strerror}") from None
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
-        try:
-            return load_vehicle(tmp)
-        except ConfigError as exc:
-            raise ConfigError(str(exc).replace(Path(tmp).name, path.name).replace(tmp, str(path))) from None
-    finally:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
+    would not load); a relative `extends` base resolves as it will for the real file."""
+    return load_vehicle_text(text, path)
 
 
 def write_updated_vehicle(source: str | Path, updates: Mapping[str, Update], dest: str | Path | None = None) -> Vehicle:
