@@ -29,7 +29,7 @@ from matplotlib.patches import Patch  # noqa: E402
 from companion.flight_metrics import SETTLE_S  # noqa: E402
 from companion.review.decimate import envelope, stride  # noqa: E402
 from companion.review.metrics import (  # noqa: E402
-    FailureTimeline, Tracking, events, failure_timeline, match, time_origin, tracking,
+    FailureTimeline, Tracking, events, failure_timeline, match, phases, scored_samples, time_origin, tracking,
 )
 from companion.review.reader import Channel, FlightData  # noqa: E402
 
@@ -90,6 +90,7 @@ class FlightView:
     index: int
     t0: float
     tracking: Tracking | None
+    scoring: tuple[np.ndarray, str] | None  # tracking samples whose errors count, and that window in words
     timeline: FailureTimeline | None
     events: list[tuple[float, str, dict]]
     phases: list[tuple[float, float, str]]
@@ -119,16 +120,15 @@ def make_views(flights: list[FlightData]) -> list[FlightView]:
         t0 = time_origin(f)
         ends = [float(ch.t[-1]) - t0 for ch in f.channels.values() if len(ch) and ch.t.dtype != object]
         end = max(ends) if ends else 0.0
-        phases = []
-        mission = f.get("/mission")
-        if mission is not None:
-            ts = mission.t - t0
-            names = [str(p) for p in mission.text("phase")]
-            for j, (a, name) in enumerate(zip(ts, names)):
-                b = ts[j + 1] if j + 1 < len(ts) else end
-                if b > a or j + 1 == len(ts):
-                    phases.append((float(a), float(max(b, a)), name))
-        views.append(FlightView(f, label, i, t0, tracking(f), failure_timeline(f), events(f), phases, end))
+        ph = phases(f)
+        bands = []
+        for j, (a, name) in enumerate(ph):
+            b = ph[j + 1][0] if j + 1 < len(ph) else end
+            if b > a or j + 1 == len(ph):
+                bands.append((a, max(b, a), name))
+        tr = tracking(f)
+        scoring = scored_samples(ph, tr.t) if tr is not None else None
+        views.append(FlightView(f, label, i, t0, tr, scoring, failure_timeline(f), events(f), bands, end))
     return views
 
 
@@ -193,8 +193,7 @@ def _event_legend(ax, views: list[FlightView]) -> None:
     kinds = dict.fromkeys(k for v in views for _, k, _ in v.events)
     for kind in kinds:
         handles.append(Line2D([], [], color=EVENT_COLORS.get(kind, "gray"), lw=1, label=kind.replace("_", " ")))
-    phases = dict.fromkeys(n for _, _, n in views[0].phases)
-    for name in phases:
+    for name in dict.fromkeys(n for _, _, n in views[0].phases):
         color = PHASE_COLORS.get(name, "#f0e6ff")
         if color != "#ffffff":
             handles.append(Patch(color=color, alpha=0.6, label=f"phase: {name}"))
@@ -351,12 +350,16 @@ def section_trajectory(views: list[FlightView]) -> Section:
             ax[i, 0].set_ylabel(("N", "E", "up")[i] + " (m)", fontsize=9)
         _line(ax[3, 0], tr.t, 100 * tr.error, color=v.color, lw=1, label=f"|p - p_ref|{_suffix(views, v)}")
     ax[3, 0].set_ylabel("3-D error (cm)", fontsize=9)
-    ax[3, 0].axvline(have[0].tracking.t[0] + SETTLE_S, color="gray", ls=":", lw=1)
+    scored, scored_over = have[0].scoring
+    if scored.any():
+        t_scored = have[0].tracking.t[scored]
+        for edge in (t_scored[0], t_scored[-1]):
+            ax[3, 0].axvline(edge, color="gray", ls=":", lw=1)
     _legend(ax[1, 0])
     _legend(ax[3, 0])
     _decorate_time(ax, views)
     s.figures.append(Figure("position", "Position against reference, and the 3-D error", _png(fig),
-                            f"Error scored after the dotted line ({SETTLE_S:g} s, the start-up transient)."))
+                            f"Error scored between the dotted lines ({scored_over})."))
     return s
 
 

@@ -168,7 +168,7 @@ def render(views: list[FlightView], metrics: list[dict], sections: list[Section]
         f"<nav><ol>{nav}</ol></nav>",
         '<section id="metrics"><h2>Metrics</h2>',
         '<div class="sub">The simulator\'s metric keys, computed from the log alone (companion.flight_metrics). '
-        "Position from /truth when present, else /measurement; errors scored after the first second.</div>",
+        "Position from /truth when present, else /measurement; errors scored over a mission's track phase, else after the first second.</div>",
         metrics_table(views, metrics),
         "</section>",
     ]

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from companion.failure_detector import DetectorConfig
-from companion.flight_metrics import failure_metrics, tracking_metrics
+from companion.flight_metrics import SETTLE_S, failure_metrics, tracking_metrics
 from companion.review.reader import Channel, FlightData
 
 TRACKING_KEYS = ("position_rms_m", "position_max_m", "attitude_rms_rad", "crashed", "crash_time_s", "duration_s", "ticks")
@@ -234,16 +234,17 @@ def phases(flight: FlightData) -> list[tuple[float, str]]:
     return [(float(t) - t0, str(p)) for t, p in zip(ch.t, ch.text("phase"))]
 
 
-def mission_scored(ph: list[tuple[float, str]], t: np.ndarray) -> np.ndarray | None:
-    """For a mission (it has a take-off), the track phase's samples; else None (the
-    default: everything after the first second)."""
+def scored_samples(ph: list[tuple[float, str]], t: np.ndarray) -> tuple[np.ndarray, str]:
+    """The samples at times `t` whose tracking errors count, and that window in words: for a
+    mission (it has a take-off) its track phase; for any other flight everything after the
+    first SETTLE_S (the start-up transient)."""
     if not any(p == "takeoff" for _, p in ph):
-        return None
+        return t >= t[0] + SETTLE_S if len(t) else np.zeros(0, bool), f"after the first {SETTLE_S:g} s"
     start = next((i for i, (_, p) in enumerate(ph) if p == "track"), None)
     if start is None:
-        return np.zeros(len(t), bool)
+        return np.zeros(len(t), bool), "over the track phase (this mission has none)"
     end = ph[start + 1][0] if start + 1 < len(ph) else math.inf
-    return (t >= ph[start][0] - 1e-9) & (t < end - 1e-9)
+    return (t >= ph[start][0] - 1e-9) & (t < end - 1e-9), "over the track phase"
 
 
 def _first_event(ev: list[tuple[float, str, dict]], kind: str) -> tuple[float, dict] | None:
@@ -346,7 +347,7 @@ def review_metrics(flight: FlightData) -> dict:
     m: dict = {}
     if tr is not None and len(tr.t):
         m.update(tracking_metrics(tr.t, tr.position, tr.position_ref, tr.euler, tr.euler_ref, tr.tilt,
-                                  scored=mission_scored(ph, tr.t)))
+                                  scored=scored_samples(ph, tr.t)[0]))
     else:
         m.update(dict.fromkeys(TRACKING_KEYS[:5]))
     meta = flight.flight

@@ -30,7 +30,7 @@ def summary_lines(v: FlightView, m: dict) -> list[str]:
         crash = f"   CRASHED at {m['crash_time_s']:.2f} s" if m.get("crashed") else ""
         lines.append(f"  flown          {m['duration_s']:.1f} s, {m['ticks']} ticks{rate}{crash}")
         lines.append(f"  position error {100 * m['position_rms_m']:.1f} cm RMS, {100 * m['position_max_m']:.1f} cm max "
-                     f"(3-D, after 1 s; from {v.tracking.position_source})")
+                     f"(3-D, {v.scoring[1]}; from {v.tracking.position_source})")
         lines.append(f"  attitude error {math.degrees(m['attitude_rms_rad']):.2f} deg RMS (from {v.tracking.attitude_source})")
     else:
         lines.append("  tracking       not computable (needs position and attitude with their /reference)")
