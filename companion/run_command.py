@@ -37,6 +37,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--timeout", type=float, default=600.0, help="give up after this many seconds (default 600)")
     p.add_argument("--progress", action="store_true",
                    help="print 'progress t=... phase=...' lines on stdout twice a second (for companion sim)")
+    p.add_argument("--busy-wait", action="store_true",
+                   help="lockstep simulation: poll the link for each sample instead of sleeping (burns a core; "
+                        "never for a real flight)")
     add_override_arguments(p)
     p.add_argument("-v", "--verbose", action="store_true")
 
@@ -54,7 +57,7 @@ def main(args: argparse.Namespace) -> int:
     tlog = args.tlog or args.log.with_suffix(".tlog")
     runtime = CompanionRuntime(args.fc, None if args.mocap == "mavlink" else args.mocap, vehicle, scenario,
                                controller_options(scenario, vehicle), args.log, tlog, timeout_s=args.timeout,
-                               progress=sys.stdout if args.progress else None)
+                               progress=sys.stdout if args.progress else None, busy_wait=args.busy_wait)
     result = asyncio.run(runtime.run())
     if args.metrics:
         args.metrics.write_text(json.dumps({"phase": result.phase, "reason": result.reason, **result.stats}, indent=2) + "\n")

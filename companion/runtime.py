@@ -10,6 +10,11 @@ command. Around it: the handshake (request streams, wait for the flight controll
 mocap, arm, select companion control = PX4 OFFBOARD), the mission (`FlightSession`),
 disarm after landing, heartbeat, vision forwarding, link statistics and the flight log.
 
+With `busy_wait` (`companion run --busy-wait`, which `companion sim` uses in lockstep) the
+runtime polls the link between event-loop iterations while it commands, instead of
+sleeping until the next sample arrives (`companion.busy_wait`: for lockstep simulation,
+never for a real flight).
+
 When the session stops commanding (watchdog) or the bridge hands control back, the
 companion sends nothing more to the motors, says why (log, STATUSTEXT-free: it is the
 flight controller that announces its failsafe), and keeps logging until the flight
@@ -32,6 +37,7 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import common as mavcommon
 
+from companion.busy_wait import SPIN_WINDOW_S, busy_wait_possible
 from companion.controller import ControllerOptions
 from companion.esc_map import normalized_from_pwm
 from companion.flight_log import FlightLog, LogHandler
@@ -70,7 +76,7 @@ class RunResult:
 class CompanionRuntime:
     def __init__(self, fc: str, mocap: str | None, vehicle: Vehicle, scenario: Scenario,
                  options: ControllerOptions, log_path: str | Path | None, tlog_path: str | Path | None,
-                 timeout_s: float = 600.0, progress=None) -> None:
+                 timeout_s: float = 600.0, progress=None, busy_wait: bool = False) -> None:
         self.vehicle = vehicle
         self.scenario = scenario
         self.session = FlightSession(vehicle, scenario, options)
@@ -78,6 +84,7 @@ class CompanionRuntime:
         self.link = AsyncLink(fc, 1, OWN_COMPID, self._on_message, tlog_path)
         self.mocap = MocapInput(mocap)
         self.timeout_s = timeout_s
+        self.busy_wait = busy_wait and busy_wait_possible()
         self.progress = progress  # a text stream for 'progress' lines, or None
         self.flight_log = None
         self.recorder = None
@@ -302,6 +309,17 @@ class CompanionRuntime:
                 print(f"progress t={t:.2f} phase={self.phase.value} commands={self.commands_sent}", file=self.progress, flush=True)
             await asyncio.sleep(HOUSEKEEPING_S)
 
+    async def _busy_poll(self) -> None:
+        """Poll the link at every loop iteration while commanding, until no sample has
+        come for SPIN_WINDOW_S (then the reader callback serves it as usual)."""
+        while True:
+            if (self.phase.commanding and self._t_sample_wall is not None
+                    and time.time() - self._t_sample_wall < SPIN_WINDOW_S):
+                self.link.poll()
+                await asyncio.sleep(0)
+            else:
+                await asyncio.sleep(0.001)
+
     def _log_stats(self) -> None:
         if self.flight_log is None:
             return
@@ -374,6 +392,8 @@ class CompanionRuntime:
             except (NotImplementedError, RuntimeError):
                 pass
         tasks = [asyncio.create_task(self._heartbeat()), asyncio.create_task(self._housekeeping())]
+        if self.busy_wait:
+            tasks.append(asyncio.create_task(self._busy_poll()))
         fly = asyncio.create_task(self._fly())
         stopper = asyncio.create_task(stop.wait())
         done, _ = await asyncio.wait({fly, stopper}, timeout=self.timeout_s, return_when=asyncio.FIRST_COMPLETED)

@@ -45,6 +45,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--log", type=Path, default=Path("flight.mcap"), help="flight log to write (default flight.mcap)")
     p.add_argument("--no-log", action="store_true", help="in-process only: do not write a flight log")
     p.add_argument("--metrics", type=Path, help="write the flight metrics to this JSON file")
+    p.add_argument("--no-busy-wait", action="store_true",
+                   help="lockstep: both processes sleep between messages instead of polling (slower; frees the cores)")
     p.add_argument("--timeout", type=float, default=600.0, help="give up after this many seconds of wall time")
     p.add_argument("--quiet", action="store_true", help="no progress and no summary on stdout")
 
@@ -119,8 +121,8 @@ def _two_process(scenario, vehicle, args):
             sitl_mavlink, companion_fc = "udpin:127.0.0.1:0", None
         sitl_cmd = [sys.executable, "-m", "sitl.cli", "serve", scenario_arg, "--vehicle", vehicle_arg,
                     "--mavlink", sitl_mavlink, "--mocap", f"127.0.0.1:{mocap_port}", "--log", str(sitl_log), *overrides]
-        if args.realtime:
-            sitl_cmd.append("--realtime")
+        busy_wait = [] if args.realtime or args.no_busy_wait else ["--busy-wait"]
+        sitl_cmd += ["--realtime"] if args.realtime else busy_wait
         sitl = stack.enter_context(_process(sitl_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE))
         ready = _ready_line(sitl)
         if companion_fc is None:
@@ -130,7 +132,7 @@ def _two_process(scenario, vehicle, args):
         companion_cmd = [sys.executable, "-m", "companion", "run", "--fc", companion_fc, "--mocap", f"127.0.0.1:{mocap_port}",
                          "--mission", scenario_arg, "--vehicle", vehicle_arg, "--log", str(companion_log),
                          "--tlog", str(tlog_path), "--metrics", str(run_json), "--timeout", str(args.timeout),
-                         "--progress", *overrides]
+                         "--progress", *busy_wait, *overrides]
         companion = stack.enter_context(_process(companion_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE))
         errors = _drain(companion.stderr)
         _show_progress(companion, quiet=args.quiet, label="lockstep" if not args.realtime else "real time")

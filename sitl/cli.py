@@ -2,7 +2,7 @@
 
     sitl serve [SCENARIO] --mavlink CONN --mocap CONN [--vehicle NAME|PATH] [--seed N]
                [--lockstep | --realtime] [--log sitl.mcap] [--mocap-rate HZ] [--mocap-latency S]
-               [--lockstep-timeout S]
+               [--lockstep-timeout S] [--busy-wait]
 
 Serves a simulated PX4 flight controller and vehicle (docs/sitl.md). Prints one line,
 `sitl ready mavlink=... mocap=... mode=...`, on stdout when it serves, and nothing else
@@ -45,6 +45,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mocap-latency", type=float, metavar="S", help="mocap latency (overrides the scenario's)")
     p.add_argument("--lockstep-timeout", type=float, metavar="S", default=None,
                    help="wall time to wait for a motor command in lockstep before stepping on (default 0.25)")
+    p.add_argument("--busy-wait", action="store_true",
+                   help="lockstep: poll for each motor command instead of sleeping (faster; burns a core while "
+                        "it waits; only with two or more CPUs)")
     return parser
 
 
@@ -90,7 +93,7 @@ def _server(args: argparse.Namespace):
     return SitlServer(ServerConfig(
         scenario=scenario, vehicle=vehicle, mavlink=args.mavlink, mocap=args.mocap,
         seed=scenario.seed, lockstep=args.lockstep,
-        log_path=args.log, lockstep_timeout_s=timeout,
+        log_path=args.log, lockstep_timeout_s=timeout, busy_wait=args.busy_wait,
     ))
 
 

@@ -26,6 +26,7 @@ from companion.flight_session import FlightSession, controller_options, mission_
 from companion.scenario import Scenario, check_rates
 from companion.vehicle import Vehicle, load_vehicle
 from sitl.sensors import Sensors
+from sitl import plant
 from sitl.simulated_vehicle import SimulatedVehicle
 
 MISSION_SLACK_S = 10.0  # a mission that has not landed this long after its plan ends stops
@@ -49,13 +50,18 @@ def open_sim_log(path: str | Path, scenario: Scenario, vehicle: Vehicle, seed: i
     return log
 
 
-def log_truth(log: FlightLog, t_ns: int, sim: SimulatedVehicle) -> None:
-    t = t_ns * 1e-9
+def truth_message(sim: SimulatedVehicle, t: float, x: np.ndarray, rotor_speeds: np.ndarray, failed_rotor: int) -> dict:
+    """The `/truth` message of `sim`'s plant at t (s), from its state vector `x` (13,) and
+    rotor speeds (rad/s) then (the plant's own arrays, or a copy taken at t)."""
     rot, tr = sim.true_disturbances(t)
-    euler, _ = sim.attitude_truth()
-    log.write("/truth", t_ns, {"t": t, "position": sim.position, "velocity": sim.velocity, "quaternion": sim.quaternion,
-                               "euler": euler, "body_rates": sim.body_rates, "rotor_speeds": sim.rotor_speeds,
-                               "disturbance_rotation": rot, "disturbance_translation": tr, "failed_rotor": sim.failed_rotor})
+    euler, _ = plant.euler_and_tilt(x)
+    return {"t": t, "position": x[0:3], "velocity": x[3:6], "quaternion": x[6:10], "euler": euler,
+            "body_rates": x[10:13], "rotor_speeds": rotor_speeds, "disturbance_rotation": rot,
+            "disturbance_translation": tr, "failed_rotor": failed_rotor}
+
+
+def log_truth(log: FlightLog, t_ns: int, sim: SimulatedVehicle) -> None:
+    log.write("/truth", t_ns, truth_message(sim, t_ns * 1e-9, sim.state.x, sim.rotor_speeds, sim.failed_rotor))
 
 
 def start_state(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, float, bool]:

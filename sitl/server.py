@@ -11,7 +11,11 @@ timing. One thread, one `select` on the link and a wake-up pipe:
   for the MOTOR_COMMAND with `time_usec == t_k` (everything else that arrives is handled
   at t_k). If it does not come within `lockstep_timeout_s` of wall time the loop steps on
   without it, and keeps stepping at real-time pace (waiting at most one period for each
-  next answer) until an answer comes in time again or the bridge hands back.
+  next answer) until an answer comes in time again or the bridge hands back. With
+  `busy_wait` (`sitl serve --busy-wait`, which `companion sim` uses in lockstep) the wait
+  polls the link without sleeping for up to `SPIN_WINDOW_S` first
+  (`companion.busy_wait`). Log records of the step are written after its outputs went
+  out, while the companion works on them.
 - **Real time** (`--realtime`, or lockstep while nobody is in companion control):
   simulation time follows the wall clock from an anchor set on entry; the loop sleeps
   until the next event or until a message arrives, which is handled at the current plant
@@ -40,6 +44,7 @@ from companion.scenario import Scenario
 from companion.vehicle import Vehicle
 from firmware_bridge.generated import ehgo_bridge as mavlink
 from firmware_bridge.protocol import MSG_ID_MOTOR_COMMAND
+from companion.busy_wait import SPIN_WINDOW_S, busy_wait_possible
 from companion.mavlink_link import MavlinkLink
 from companion.transport import UdpSender, open_endpoint, parse_connection, parse_udp_destination
 from sitl import px4
@@ -65,6 +70,7 @@ class ServerConfig:
     lockstep: bool = True
     log_path: Path | None = None
     lockstep_timeout_s: float = DEFAULT_LOCKSTEP_TIMEOUT_S
+    busy_wait: bool = False  # lockstep: poll for the motor command instead of sleeping (companion.busy_wait)
 
 
 class SitlServer:
@@ -85,6 +91,7 @@ class SitlServer:
         self._anchor: tuple[float, int] | None = None  # (wall s, sim us) of real-time pacing
         self._behind = False  # lockstep: the last answer did not come in time
         self._link_logged_at = 0.0
+        self._spin = config.busy_wait and config.lockstep and busy_wait_possible()
         if self.log is not None:
             self.log.text(0, mavlink.MAV_SEVERITY_INFO, self.ready_line)
 
@@ -141,6 +148,8 @@ class SitlServer:
         t_k = self.sim.next_attitude_us()
         self.sim.advance_to(t_k)
         self._send_outputs()
+        if self.log is not None:
+            self.log.write_pending()  # while the companion works on this step
         if not self.sim.lockstep_session():
             return
         period_s = (self.sim.next_attitude_us() - t_k) * 1e-6
@@ -150,8 +159,14 @@ class SitlServer:
         """Handle messages at t_k until the MOTOR_COMMAND for t_k (us) arrives (True), the
         companion session ends (True: nothing to wait for) or `wait_s` passes (False)."""
         deadline = time.monotonic() + wait_s
+        spin_until = min(deadline, time.monotonic() + SPIN_WINDOW_S) if self._spin else 0.0
         while not self._stop.is_set():
-            _, msgs = self._receive(max(0.0, deadline - time.monotonic()))
+            if time.monotonic() < spin_until:
+                msgs = self.link.receive()
+                if not msgs:
+                    continue
+            else:
+                _, msgs = self._receive(max(0.0, deadline - time.monotonic()))
             answered = False
             for msg in msgs:
                 self._handle(msg)
@@ -251,6 +266,7 @@ class SitlServer:
     def _housekeeping(self) -> None:
         if self.log is None:
             return
+        self.log.write_pending()
         now = time.monotonic()
         if now - self._link_logged_at >= LINK_LOG_INTERVAL_S:
             self._link_logged_at = now

@@ -34,7 +34,7 @@ from companion.scenario import Scenario
 from companion.vehicle import Vehicle
 from firmware_bridge.bridge import BridgeConfig, MotorBridge
 from firmware_bridge.generated import ehgo_bridge as mavlink
-from firmware_bridge.protocol import MSG_ID_BRIDGE_STATUS, MSG_ID_MOTOR_COMMAND, BridgeStatus
+from firmware_bridge.protocol import MSG_ID_BRIDGE_STATUS, MSG_ID_MOTOR_COMMAND
 from sitl.autopilot import ATTITUDE_STREAMS, Autopilot, FlightTask, Outputs, RxCounters, VehicleContext
 from sitl.failsafe_control import LAND_SPEED_M_S, FailsafeController, Setpoint
 from sitl.fc_estimator import FcEstimate, FcEstimator
@@ -231,7 +231,7 @@ class Simulator:
             return self.autopilot.attitude_message(msg_id, self.now_us, q, euler, self.plant.body_rates)
         msg = self.autopilot.telemetry(msg_id, self.now_s, ctx)
         if msg_id == MSG_ID_BRIDGE_STATUS and self.log is not None and not self.frozen:
-            self.log.bridge_status(self.now_us, BridgeStatus.from_message(msg))
+            self.log.bridge_status(self.now_us, msg)
         return msg
 
     def _attitude_sample(self) -> tuple[np.ndarray, np.ndarray]:

@@ -10,8 +10,11 @@ Channels (schemas in `companion.log_schema`):
 - `/log`: the STATUSTEXT lines and the SITL's own notices;
 - `/link`: the link counters (received, rejected by reason, sent), about once a second.
 
+`/truth` and `/bridge_status` records are taken when they happen (a copy of the state)
+and written by `write_pending`, which the server calls once a step's outputs have gone
+out: in lockstep that work then overlaps the companion's instead of delaying the step.
 The file is flushed at least once a second of wall time (`tick`) and closed cleanly by
-`close`, so a terminated SITL leaves a readable log.
+`close` (pending records first), so a terminated SITL leaves a readable log.
 """
 
 from __future__ import annotations
@@ -20,13 +23,15 @@ import logging
 import time
 from pathlib import Path
 
+import numpy as np
+
 from companion.flight_log import FlightLog
 from companion.flight_recorder import bridge_status_message
 from companion.scenario import Scenario
 from companion.vehicle import Vehicle
 from firmware_bridge.generated import ehgo_bridge as mavlink
 from firmware_bridge.protocol import BridgeStatus
-from sitl.inprocess import log_truth, open_sim_log
+from sitl.inprocess import open_sim_log, truth_message
 from sitl.simulated_vehicle import SimulatedVehicle
 
 FLUSH_INTERVAL_S = 1.0
@@ -48,12 +53,25 @@ class SitlLog:
     def __init__(self, path: str | Path, scenario: Scenario, vehicle: Vehicle, seed: int) -> None:
         self._log: FlightLog = open_sim_log(path, scenario, vehicle, seed, runner="sitl")
         self._flushed_at = time.monotonic()
+        self._truth: list[tuple[int, SimulatedVehicle, np.ndarray, np.ndarray, int]] = []
+        self._status: list[tuple[int, mavlink.MAVLink_bridge_status_message]] = []
 
     def truth(self, t_us: int, plant: SimulatedVehicle) -> None:
-        log_truth(self._log, t_us * 1000, plant)
+        """The true state of `plant` now (t_us), written at the next `write_pending`."""
+        self._truth.append((t_us, plant, plant.state.x.copy(), plant.rotor_speeds.copy(), plant.failed_rotor))
 
-    def bridge_status(self, t_us: int, st: BridgeStatus) -> None:
-        self._log.write("/bridge_status", t_us * 1000, bridge_status_message(t_us / 1e6, st))
+    def bridge_status(self, t_us: int, msg: mavlink.MAVLink_bridge_status_message) -> None:
+        """A BRIDGE_STATUS sent at t_us, written at the next `write_pending`."""
+        self._status.append((t_us, msg))
+
+    def write_pending(self) -> None:
+        """Write the `/truth` and `/bridge_status` records taken since the last call."""
+        for t_us, plant, x, w, failed in self._truth:
+            self._log.write("/truth", t_us * 1000, truth_message(plant, t_us / 1e6, x, w, failed))
+        for t_us, msg in self._status:
+            self._log.write("/bridge_status", t_us * 1000, bridge_status_message(t_us / 1e6, BridgeStatus.from_message(msg)))
+        self._truth.clear()
+        self._status.clear()
 
     def event(self, t_us: int, kind: str, detail: dict) -> None:
         self._log.event(t_us * 1000, kind, **detail)
@@ -73,4 +91,5 @@ class SitlLog:
             self._flushed_at = now
 
     def close(self) -> None:
+        self.write_pending()
         self._log.close()
