@@ -9,10 +9,13 @@ start is recorded too) or "unix". The writer flushes
 the chunk in progress at least once a second, so a crash loses at most about a second
 (`companion log recover` rewrites a cut-off file).
 
-Writing is synchronous (~10-20 us a message) and done right after a tick's command has
-gone out, so it overlaps the flight controller's work instead of delaying the command.
-(A writer thread was tried: its GIL slices delayed ticks by up to the 5 ms switch
-interval, and lockstep runs got slower.)
+Writing is synchronous (~5 us a message) and done right after a tick's command has gone
+out, so it overlaps the flight controller's work instead of delaying the command. (A
+writer thread was tried: its GIL slices delayed ticks by up to the 5 ms switch interval,
+and lockstep runs got slower.) mcap's own `Writer.add_message` costs ~15 us a message in
+Python, more than the rest of a log write together, so `_Writer` adds messages to the
+chunk in one `struct.pack`, producing the same bytes (a test compares the files); chunks,
+compression, indexes and the summary stay mcap's.
 
 This is I/O at the edge: the controller never sees it.
 """
@@ -20,12 +23,15 @@ This is I/O at the edge: the controller never sees it.
 from __future__ import annotations
 
 import logging
+import struct
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import orjson
+from mcap.opcode import Opcode
+from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
 from companion.log_schema import CHANNELS, FOXGLOVE_LOG_SCHEMA, LOG_TOPIC, SCHEMA_VERSION
@@ -41,6 +47,56 @@ def _default(obj: Any) -> Any:
         return obj.item()
     raise TypeError(f"cannot log a {type(obj).__name__}")
 
+_MESSAGE_HEADER = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log time, publish time
+_MESSAGE_FIELDS_BYTES = 22  # the record length without the data
+
+
+class _Writer(Writer):
+    """mcap's chunked `Writer` with a faster `add_message`: the same bookkeeping (file
+    statistics, the chunk's time range and message index) and the same record bytes as
+    `Writer.add_message` + `ChunkBuilder.add_message` + `Message.write` of mcap 1.6,
+    without their dozen Python calls a message. Should a later mcap rename the state it
+    reaches into, the writer falls back to the library's own method."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        try:
+            self._stats = self._Writer__statistics
+            self._chunk = self._Writer__chunk_builder
+            self._chunk_size = self._Writer__chunk_size
+            self._finalize = self._Writer__finalize_chunk
+            self._chunk.record_writer._buffer.tell
+        except AttributeError:
+            self._chunk = None
+
+    def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0) -> None:
+        cb = self._chunk
+        if cb is None:
+            return super().add_message(channel_id, log_time, data, publish_time, sequence)
+        st = self._stats
+        if st.message_count == 0 or log_time < st.message_start_time:
+            st.message_start_time = log_time
+        if log_time > st.message_end_time:
+            st.message_end_time = log_time
+        st.channel_message_counts[channel_id] += 1
+        st.message_count += 1
+        if cb.num_messages == 0 or log_time < cb.message_start_time:
+            cb.message_start_time = log_time
+        if log_time > cb.message_end_time:
+            cb.message_end_time = log_time
+        buf = cb.record_writer._buffer
+        index = cb.message_indices.get(channel_id)
+        if index is None:
+            index = cb.message_indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
+        index.records.append((log_time, buf.tell()))
+        cb.num_messages += 1
+        buf.write(_MESSAGE_HEADER.pack(Opcode.MESSAGE, _MESSAGE_FIELDS_BYTES + len(data), channel_id, sequence,
+                                       log_time, publish_time))
+        buf.write(data)
+        if buf.tell() > self._chunk_size:
+            self._finalize()
+
+
 EPOCHS = ("sim", "fc-boot", "unix")
 LEVELS = {logging.DEBUG: 1, logging.INFO: 2, logging.WARNING: 3, logging.ERROR: 4, logging.CRITICAL: 5}
 
@@ -52,7 +108,7 @@ class FlightLog:
             raise ValueError(f"epoch must be one of {EPOCHS}")
         self.path = Path(path)
         self._fh = open(self.path, "wb")
-        self._writer = Writer(self._fh, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._writer = _Writer(self._fh, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library="ehgo-companion")
         self._channels: dict[str, int] = {}
         self._seq: dict[int, int] = {}

@@ -52,9 +52,9 @@ class MocapSample:
 
 
 def encode(seq: int, time_usec: int, position, quaternion=None) -> bytes:
-    q = (0.0, 0.0, 0.0, 0.0) if quaternion is None else tuple(float(v) for v in quaternion)
+    q = (0.0, 0.0, 0.0, 0.0) if quaternion is None else np.asarray(quaternion, float).tolist()
     flags = 0 if quaternion is None else FLAG_QUATERNION
-    body = _BODY.pack(MAGIC, VERSION, flags, 0, seq & 0xFFFFFFFF, time_usec, *(float(v) for v in position), *q)
+    body = _BODY.pack(MAGIC, VERSION, flags, 0, seq & 0xFFFFFFFF, time_usec, *np.asarray(position, float).tolist(), *q)
     return body + struct.pack("<I", zlib.crc32(body))
 
 

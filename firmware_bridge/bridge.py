@@ -35,8 +35,9 @@ then clamped to [pwm_min_us, pwm_max_us], each clamped channel counted.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from numbers import Real
+from typing import NamedTuple
 
 import numpy as np
 
@@ -50,7 +51,6 @@ from firmware_bridge.protocol import (
     BridgeState,
     BridgeStatus,
     MotorCommand,
-    pwm_from_setpoint,
     setpoint_from_pwm,
 )
 
@@ -144,16 +144,14 @@ class _Counters:
     stale_handbacks: int = 0
 
 
-@dataclass(frozen=True)
-class _Accepted:
+class _Accepted(NamedTuple):  # a NamedTuple: one is built per accepted command
     """The last accepted command of the session, as applied."""
 
     seq: int
     time_usec: int  # the command's own timestamp (companion clock)
     flags: int
     received_us: int  # bridge time at acceptance
-    pwm: np.ndarray  # (n_motors,) float64, whole us, clamped
-    setpoint: np.ndarray  # (n_motors,) float32, normalized form of pwm
+    pwm: np.ndarray  # (n_motors,) float64, whole us, clamped, read-only
 
 
 class MotorBridge:
@@ -168,6 +166,11 @@ class MotorBridge:
         self._session_start_us: int | None = None  # None: no session
         self._handed_back = False
         self._last: _Accepted | None = None
+        self._last_now_s: float | None = None  # the last time passed in, already checked
+        # pwm = offset + scale * setpoint, as protocol.pwm_from_setpoint computes it
+        lo, hi = config.pwm_min_us, config.pwm_max_us
+        self._pwm_offset, self._pwm_scale = ((0.5 * (lo + hi), 0.5 * (hi - lo)) if config.reversible
+                                             else (float(lo), float(hi - lo)))
 
     @property
     def config(self) -> BridgeConfig:
@@ -197,16 +200,24 @@ class MotorBridge:
         """
         if msg.get_msgId() != MSG_ID_MOTOR_COMMAND:
             raise ValueError(f"MotorBridge.handle_message takes MOTOR_COMMAND, got {msg.get_type()}")
-        return self.handle_command(MotorCommand.from_message(msg), now_s)
+        # straight from the parsed fields (lists of Python numbers): at a few channels,
+        # building MotorCommand's arrays would cost more than the checks themselves
+        return self._handle(msg.target_system, msg.target_component, msg.seq, msg.time_usec, msg.setpoint,
+                            msg.pwm, msg.count, msg.flags, now_s)
 
     def handle_command(self, cmd: MotorCommand, now_s: float) -> bool:
         """Process one command received at `now_s`; True if accepted (and applied from now on)."""
+        return self._handle(cmd.target_system, cmd.target_component, cmd.seq, cmd.time_usec, cmd.setpoint.tolist(),
+                            cmd.pwm.tolist(), cmd.count, cmd.flags, now_s)
+
+    def _handle(self, target_system: int, target_component: int, seq: int, time_usec: int, setpoint: list[float],
+                pwm: list[int], count: int, flags: int, now_s: float) -> bool:
         self._advance(now_s)
-        reason = self._rejection(cmd)
+        reason = self._rejection(target_system, target_component, seq, setpoint, pwm, count, flags)
         if reason is not None:
             setattr(self._counters, reason, getattr(self._counters, reason) + 1)
             return False
-        self._apply(cmd)
+        self._apply(seq, time_usec, flags, setpoint, pwm)
         return True
 
     # -- outputs ------------------------------------------------------------------
@@ -250,13 +261,13 @@ class MotorBridge:
         elif state is BridgeState.COMPANION_CONTROL:
             assert self._last is not None
             applied_pwm[:n] = self._last.pwm
-            applied_setpoint[:n] = self._last.setpoint
+            applied_setpoint[:n] = setpoint_from_pwm(self._last.pwm, cfg.pwm_min_us, cfg.pwm_max_us, cfg.reversible)
         last = self._last
         if last is None:
             age_ms = AGE_NONE_MS
         else:
             age_ms = min((self._now_us - last.received_us) // 1000, UINT32_MAX - 1)
-        counters = {name: min(value, UINT32_MAX) for name, value in asdict(self._counters).items()}
+        counters = {name: min(value, UINT32_MAX) for name, value in vars(self._counters).items()}
         applied_pwm.setflags(write=False)
         applied_setpoint.setflags(write=False)
         return BridgeStatus(
@@ -291,12 +302,15 @@ class MotorBridge:
 
     def _advance(self, now_s: float) -> None:
         """Move the bridge's time to `now_s` and detect a stale stream."""
+        if now_s == self._last_now_s and type(now_s) is float:
+            return  # the same instant again (every call of a simulation step): nothing can change
         if not (isinstance(now_s, Real) and math.isfinite(now_s) and now_s >= 0.0):
             raise ValueError(f"now_s must be finite, non-negative seconds, got {now_s!r}")
         now_us = round(now_s * 1e6)
         if self._now_us is not None and now_us < self._now_us:
             raise ValueError(f"time went backwards: now_s {now_s} s after {self._now_us / 1e6} s")
         self._now_us = now_us
+        self._last_now_s = float(now_s)
         if self._session_start_us is None or self._handed_back:
             return
         since_us = self._session_start_us if self._last is None else self._last.received_us
@@ -312,36 +326,41 @@ class MotorBridge:
         self._handed_back = False
         self._last = None
 
-    def _rejection(self, cmd: MotorCommand) -> str | None:
-        """The counter of the first check `cmd` fails, or None if it is acceptable."""
+    def _rejection(self, target_system: int, target_component: int, seq: int, setpoint: list[float],
+                   pwm: list[int], count: int, flags: int) -> str | None:
+        """The counter of the first check a command fails, or None if it is acceptable
+        (`setpoint`, `pwm`: all MAX_MOTORS channels as Python numbers)."""
         cfg = self._config
-        if cmd.target_system != cfg.system_id or cmd.target_component != cfg.component_id:
+        if target_system != cfg.system_id or target_component != cfg.component_id:
             return "rejected_wrong_target"
         n = cfg.n_motors
-        if (cmd.count != n or cmd.flags & ~DEFINED_COMMAND_FLAGS
-                or not np.all(np.isnan(cmd.setpoint[n:])) or np.any(cmd.pwm[n:] != 0)):
+        if (count != n or flags & ~DEFINED_COMMAND_FLAGS
+                or not all(math.isnan(v) for v in setpoint[n:]) or any(pwm[n:])):
             return "rejected_malformed"
-        if not np.all(np.isfinite(cmd.setpoint[:n])):
+        if not all(math.isfinite(v) for v in setpoint[:n]):
             return "rejected_nonfinite"
         if not self._armed:
             return "rejected_not_armed"
         if not self._selected or self._handed_back:
             return "rejected_not_in_mode"
-        if self._last is not None and cmd.seq <= self._last.seq:
+        if self._last is not None and seq <= self._last.seq:
             return "rejected_out_of_order"
         return None
 
-    def _apply(self, cmd: MotorCommand) -> None:
+    def _apply(self, seq: int, time_usec: int, flags: int, setpoint: list[float], pwm: list[int]) -> None:
         cfg = self._config
-        n = cfg.n_motors
-        given = cmd.pwm[:n].astype(np.float64)
-        derived = np.rint(pwm_from_setpoint(cmd.setpoint[:n], cfg.pwm_min_us, cfg.pwm_max_us, cfg.reversible))
-        wanted = np.where(given != 0.0, given, derived)
-        pwm = np.clip(wanted, cfg.pwm_min_us, cfg.pwm_max_us)
-        self._counters.clamped += int(np.count_nonzero(pwm != wanted))
+        lo, hi = float(cfg.pwm_min_us), float(cfg.pwm_max_us)
+        applied = []
+        clamped = 0
+        for u, given in zip(setpoint[:cfg.n_motors], pwm):
+            # round() is round-half-even, as np.rint
+            wanted = float(given) if given else float(round(self._pwm_offset + u * self._pwm_scale))
+            v = min(max(wanted, lo), hi)
+            clamped += v != wanted
+            applied.append(v)
+        self._counters.clamped += clamped
         self._counters.accepted += 1
-        pwm.setflags(write=False)
-        setpoint = setpoint_from_pwm(pwm, cfg.pwm_min_us, cfg.pwm_max_us, cfg.reversible).astype(np.float32)
-        setpoint.setflags(write=False)
+        out = np.array(applied)
+        out.setflags(write=False)
         assert self._now_us is not None
-        self._last = _Accepted(cmd.seq, cmd.time_usec, cmd.flags, self._now_us, pwm, setpoint)
+        self._last = _Accepted(seq, time_usec, flags, self._now_us, out)

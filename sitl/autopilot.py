@@ -29,6 +29,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from enum import Enum
+from typing import NamedTuple
 
 import numpy as np
 
@@ -81,8 +82,7 @@ class FlightTask(Enum):
     LAND = "land"  # descend to touchdown
 
 
-@dataclass(frozen=True)
-class VehicleContext:
+class VehicleContext(NamedTuple):  # a NamedTuple: one is built per simulation instant
     """What the autopilot knows about the vehicle when it decides (land detector, EKF)."""
 
     landed: bool  # on the ground
@@ -226,10 +226,10 @@ class Autopilot:
 
         `quaternion` w, x, y, z body -> NED; `euler` Z-Y-X roll, pitch, yaw (rad);
         `body_rates` FRD (rad/s)."""
-        p, q, r = (float(v) for v in body_rates)
+        rates = body_rates.tolist()
         if msg_id == MSG_ID_ATTITUDE:
-            return self._mav.attitude_encode(t_us // 1000, float(euler[0]), float(euler[1]), float(euler[2]), p, q, r)
-        return self._mav.attitude_quaternion_encode(t_us // 1000, *(float(v) for v in quaternion), p, q, r)
+            return self._mav.attitude_encode(t_us // 1000, *euler.tolist(), *rates)
+        return self._mav.attitude_quaternion_encode(t_us // 1000, *quaternion.tolist(), *rates)
 
     # -- commands -------------------------------------------------------------------------
 

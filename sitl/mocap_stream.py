@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -31,8 +31,7 @@ from companion.scenario import MocapConfig
 from sitl.sensors import Sensors
 
 
-@dataclass(frozen=True)
-class _Frame:
+class _Frame(NamedTuple):  # a NamedTuple: one is built per frame
     seq: int
     time_us: int
     position: np.ndarray  # NED (m), with noise

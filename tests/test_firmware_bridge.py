@@ -24,6 +24,7 @@ from firmware_bridge.protocol import (
     MotorCommand,
     MotorCommandFlags,
     make_mavlink,
+    pwm_from_setpoint,
 )
 
 FC_SYS, FC_COMP = 1, 1
@@ -507,3 +508,23 @@ def test_build_refuses_what_the_wire_cannot_carry():
         MotorCommand.build(**base, setpoint=[0.5] * 4, pwm=[1500.5] * 4)
     with pytest.raises(ValueError, match="seq"):
         MotorCommand.build(**{**base, "seq": 2**32}, setpoint=[0.5] * 4)
+
+
+@pytest.mark.parametrize("reversible", [True, False])
+def test_derived_pulses_equal_the_protocol_mapping_rounded_and_clamped(reversible):
+    # the bridge maps setpoints with scalar arithmetic; it must agree with protocol.pwm_from_setpoint
+    # to the microsecond, rounding half to even, on both sides of the limits
+    rng = np.random.default_rng(7)
+    lo, hi = 1100, 1941
+    bridge = MotorBridge(BridgeConfig(n_motors=8, pwm_min_us=lo, pwm_max_us=hi, reversible=reversible))
+    bridge.set_armed(True, 0.0)
+    bridge.set_companion_mode(True, 0.0)
+    for k in range(400):
+        sp = rng.uniform(-1.2, 1.2, 8)
+        if k % 2:  # land on half microseconds
+            sp = (np.round(rng.uniform(lo, hi, 8)) + 0.5 - (0.5 * (lo + hi) if reversible else lo)) / (
+                0.5 * (hi - lo) if reversible else hi - lo)
+        cmd = MotorCommand.build(target_system=1, target_component=1, seq=k + 1, time_usec=k, setpoint=sp)
+        assert bridge.handle_command(cmd, k * 1e-3)
+        want = np.clip(np.rint(pwm_from_setpoint(cmd.setpoint[:8], lo, hi, reversible)), lo, hi)
+        np.testing.assert_array_equal(bridge.outputs(k * 1e-3), want)
