@@ -65,12 +65,13 @@ STAT_RESIDUAL, STAT_LYAPUNOV = 0, 1
 
 
 @kernel
-def _detector_step(S, P, tau: float, lyapunov: float, sigma_abs: np.ndarray):
+def _detector_step(state: np.ndarray, params: np.ndarray, tau: float, lyapunov: float, sigma_abs: np.ndarray):
     """The per-tick part of detection (a kernel: it runs every tick on every flight):
     ring buffer of sigma_abs, the residual, the learned noise levels (plain mean for the
     first `warm` samples, then EWMA; samples above threshold are not learned), thresholds
     and whether a statistic fired. Returns (residual, lyapunov threshold, residual
-    threshold, fired, lyapunov exceeded)."""
+    threshold, fired, lyapunov exceeded). `state`, `params`: the length-1 records."""
+    S, P = state[0], params[0]
     R = S.ring.shape[0]
     S.head = (S.head + 1) % R
     S.ring[S.head] = sigma_abs
@@ -170,7 +171,7 @@ class FailureDetector:
         c = self.config
         if self.detected_at is None:
             residual, lyap_thr, resid_thr, fired, lyap_exceeded = _detector_step(
-                self._state.array[0], self._params.array[0], tau, lyapunov, sigma_abs)
+                self._state.array, self._params.array, tau, lyapunov, sigma_abs)
             if lyap_exceeded and self.lyapunov_detected_at is None:
                 self.lyapunov_detected_at = tau
             argmin = 0

@@ -170,7 +170,7 @@ class FlightSession:
                 c.switch_to(self.decision.isolated_rotor)
         pwm = out.pwm
         lo, hi = self._pwm_limits
-        if not (lo <= pwm.min() and pwm.max() <= hi):  # a NaN fails both comparisons
+        if not all(lo <= v <= hi for v in pwm.tolist()):  # a NaN fails both comparisons
             return self._stop("controller output not finite or outside the pulse limits")
         self._advance_phase(tau)
         if self.phase == Phase.LANDED:

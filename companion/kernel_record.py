@@ -12,14 +12,13 @@ and numpy scalars for scalar fields (set those with `record.set(name, value)`).
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import numpy as np
 
 
 class Record:
-    __slots__ = ("array", "_views")
-
     def __init__(self, **fields: Any) -> None:
         dtype = [(name, np.asarray(value).dtype, np.shape(value)) for name, value in fields.items()]
         array = np.zeros(1, dtype=dtype)
@@ -28,19 +27,18 @@ class Record:
         self._bind(array)
 
     def _bind(self, array: np.ndarray) -> None:
-        object.__setattr__(self, "array", array)
-        # array fields: views made once (field access on a structured array is slow)
-        views = {name: array[name][0] for name in array.dtype.names if array.dtype[name].shape}
-        object.__setattr__(self, "_views", views)
-
-    def __getattr__(self, name: str) -> Any:
-        view = self._views.get(name)
-        if view is not None:
-            return view
-        try:
-            return self.array[name][0]
-        except ValueError:
-            raise AttributeError(name) from None
+        # array fields: views made once and kept as plain instance attributes (field access
+        # on a structured array, or a __getattr__ fallback, costs about a microsecond)
+        d = self.__dict__
+        d["array"] = array
+        for name in array.dtype.names:
+            if array.dtype[name].shape:
+                d[name] = array[name][0]
+        # scalar fields: their (1,) views, read with [0] (a scalar is a copy, so no view of
+        # it) by properties of a subclass made once per set of scalar names
+        scalars = tuple(name for name in array.dtype.names if not array.dtype[name].shape)
+        d["_scalars"] = {name: array[name] for name in scalars}
+        object.__setattr__(self, "__class__", _with_scalars(scalars))
 
     def __setattr__(self, name: str, value: Any) -> None:
         raise AttributeError(f"use .set('{name}', value) or write into the array field in place")
@@ -49,6 +47,21 @@ class Record:
         self.array[name][0] = value
 
     def __deepcopy__(self, memo) -> "Record":
-        new = object.__new__(Record)
-        new._bind(self.array.copy())
-        return new
+        return _from_array(self.array.copy())
+
+    def __reduce__(self):
+        # pickled as its array: the views are rebuilt on the other side, not copied apart
+        return _from_array, (self.array,)
+
+
+@functools.cache
+def _with_scalars(names: tuple[str, ...]) -> type:
+    def getter(name: str):
+        return property(lambda self: self._scalars[name][0])
+    return type("Record", (Record,), {"__slots__": (), **{name: getter(name) for name in names}})
+
+
+def _from_array(array: np.ndarray) -> Record:
+    record = object.__new__(Record)
+    record._bind(array)
+    return record

@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 import struct
 import zlib
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -43,8 +43,7 @@ class MocapDecodeError(ValueError):
         self.reason = reason
 
 
-@dataclass(frozen=True)
-class MocapSample:
+class MocapSample(NamedTuple):  # a NamedTuple: one is built per datagram
     seq: int
     time_usec: int
     position: np.ndarray  # (3,) NED, m

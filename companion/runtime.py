@@ -310,12 +310,12 @@ class CompanionRuntime:
             await asyncio.sleep(HOUSEKEEPING_S)
 
     async def _busy_poll(self) -> None:
-        """Poll the link at every loop iteration while commanding, until no sample has
-        come for SPIN_WINDOW_S (then the reader callback serves it as usual)."""
+        """Keep the event loop iterating without sleeping while commanding, until no
+        sample has come for SPIN_WINDOW_S: each iteration's zero-timeout poll of the
+        selector runs the link's reader callback as soon as a sample is there."""
         while True:
             if (self.phase.commanding and self._t_sample_wall is not None
                     and time.time() - self._t_sample_wall < SPIN_WINDOW_S):
-                self.link.poll()
                 await asyncio.sleep(0)
             else:
                 await asyncio.sleep(0.001)

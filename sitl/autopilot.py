@@ -178,6 +178,8 @@ class Autopilot:
     def update(self, now_s: float, ctx: VehicleContext) -> Outputs:
         """Failsafe decisions at `now_s`; call at every simulation step boundary."""
         out = Outputs()
+        if self.armed and self.mode is px4.OFFBOARD and self.bridge.state(now_s) is not BridgeState.HANDED_BACK_STALE:
+            return out  # the companion flies and its stream is fresh: nothing to decide (every lockstep step)
         before = (self.armed, self.mode)
         if self.armed and self.mode is px4.OFFBOARD and self.bridge.state(now_s) is BridgeState.HANDED_BACK_STALE:
             st = self.bridge.status(now_s)

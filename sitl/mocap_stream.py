@@ -56,6 +56,7 @@ class MocapStream:
         # dropout windows [start, end) in whole us (float sums like 0.1 + 0.2 would blur the ends)
         self._dropouts_us = [(round(start * 1e6), round((start + duration) * 1e6)) for start, duration in config.dropouts]
         self._frame = 0  # next frame number (sampling instant)
+        self._frame_due_us = 0  # when frame `_frame` is taken (us, on the grid)
         self._seq = 0  # next seq
         self._in_flight: deque[tuple[int, _Frame]] = deque()  # (delivery time us, frame)
         self._newest: _Frame | None = None  # the newest frame taken and not lost
@@ -71,13 +72,13 @@ class MocapStream:
 
     def next_event_us(self) -> int:
         """When the next frame is taken or the next datagram is delivered (us)."""
-        t = self._on_grid(self._frame * self._period_us)
+        t = self._frame_due_us
         return min(t, self._in_flight[0][0]) if self._in_flight else t
 
     def take_due(self, now_us: int, position: np.ndarray, quaternion: np.ndarray) -> list[bytes]:
         """Take the frames due at `now_us` from the true `position` (NED, m) and
         `quaternion` (body -> NED), and return the datagrams due for delivery, in order."""
-        while self._on_grid(self._frame * self._period_us) <= now_us:
+        while self._frame_due_us <= now_us:
             self._take(now_us, position, quaternion)
         out = []
         while self._in_flight and self._in_flight[0][0] <= now_us:
@@ -97,6 +98,7 @@ class MocapStream:
 
     def _take(self, now_us: int, position: np.ndarray, quaternion: np.ndarray) -> None:
         self._frame += 1
+        self._frame_due_us = self._on_grid(self._frame * self._period_us)
         if any(start <= now_us < end for start, end in self._dropouts_us):
             self.frames_dropped_out += 1
             return

@@ -14,8 +14,8 @@ timing. One thread, one `select` on the link and a wake-up pipe:
   next answer) until an answer comes in time again or the bridge hands back. With
   `busy_wait` (`sitl serve --busy-wait`, which `companion sim` uses in lockstep) the wait
   polls the link without sleeping for up to `SPIN_WINDOW_S` first
-  (`companion.busy_wait`). Log records of the step are written after its outputs went
-  out, while the companion works on them.
+  (`companion.busy_wait`). The step's log records, link counters and flushes are written
+  after its outputs went out, while the companion works on them.
 - **Real time** (`--realtime`, or lockstep while nobody is in companion control):
   simulation time follows the wall clock from an anchor set on entry; the loop sleeps
   until the next event or until a message arrives, which is handled at the current plant
@@ -123,11 +123,12 @@ class SitlServer:
             while not self._stop.is_set():
                 if self.sim.frozen:
                     self._frozen_step()
+                    self._housekeeping()
                 elif self.config.lockstep and self.sim.lockstep_session():
-                    self._lockstep_step()
+                    self._lockstep_step()  # does its housekeeping while the companion works
                 else:
                     self._realtime_step()
-                self._housekeeping()
+                    self._housekeeping()
         finally:
             self._close()
 
@@ -148,8 +149,7 @@ class SitlServer:
         t_k = self.sim.next_attitude_us()
         self.sim.advance_to(t_k)
         self._send_outputs()
-        if self.log is not None:
-            self.log.write_pending()  # while the companion works on this step
+        self._housekeeping()  # log records and flushes while the companion works on this step
         if not self.sim.lockstep_session():
             return
         period_s = (self.sim.next_attitude_us() - t_k) * 1e-6

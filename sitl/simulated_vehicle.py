@@ -5,6 +5,7 @@ pulses the flight controller outputs.
 
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
@@ -54,12 +55,31 @@ class SimulatedVehicle:
             x=np.zeros(13), w=np.zeros(n), phase=np.zeros(n, dtype=np.int64), timer=np.zeros(n),
             health=np.ones(n), time=0.0, landed=False, touchdown_speed=0.0,
         )
+        self._bind_views()
         self.step_s = 1.0 / scenario.plant_rate_hz
         self._pending_failures = sorted(scenario.failures, key=lambda f: f.time_s)
         for f in self._pending_failures:
             if f.rotor > n:
                 raise ValueError(f"{scenario.source}: failure.rotor {f.rotor} but {vehicle.name} has {n} rotors")
         self.failed_rotor = 0
+
+    _VIEWS = ("_x", "_w", "_time", "_landed", "_touchdown_speed")
+
+    def _bind_views(self) -> None:
+        """Views into the state record, made once: the simulator reads them at every
+        instant, and a record's field access costs a microsecond."""
+        a = self.state.array
+        self._x, self._w = self.state.x, self.state.w
+        self._time, self._landed, self._touchdown_speed = a["time"], a["landed"], a["touchdown_speed"]
+
+    def __deepcopy__(self, memo: dict) -> "SimulatedVehicle":
+        new = object.__new__(SimulatedVehicle)
+        memo[id(self)] = new
+        for name, value in self.__dict__.items():
+            if name not in self._VIEWS:
+                new.__dict__[name] = copy.deepcopy(value, memo)
+        new._bind_views()  # views of the copy's record, not copies of this one's
+        return new
 
     # -- set-up -------------------------------------------------------------------
     def reset_hover(self, position: np.ndarray, velocity: np.ndarray | None = None, yaw: float = 0.0) -> np.ndarray:
@@ -110,31 +130,31 @@ class SimulatedVehicle:
     # -- truth ----------------------------------------------------------------------
     @property
     def time(self) -> float:
-        return float(self.state.time)
+        return float(self._time[0])
 
     @property
     def position(self) -> np.ndarray:
-        return self.state.x[0:3]
+        return self._x[0:3]
 
     @property
     def velocity(self) -> np.ndarray:
-        return self.state.x[3:6]
+        return self._x[3:6]
 
     @property
     def quaternion(self) -> np.ndarray:
-        return self.state.x[6:10]
+        return self._x[6:10]
 
     @property
     def euler(self) -> np.ndarray:
-        return euler_from_quat(self.state.x[6:10])
+        return euler_from_quat(self._x[6:10])
 
     @property
     def body_rates(self) -> np.ndarray:
-        return self.state.x[10:13]
+        return self._x[10:13]
 
     @property
     def rotor_speeds(self) -> np.ndarray:
-        return self.state.w
+        return self._w
 
     def attitude_truth(self) -> tuple[np.ndarray, float]:
         """(Euler angles, tilt) of the true attitude, in one kernel call."""
@@ -146,11 +166,11 @@ class SimulatedVehicle:
 
     @property
     def landed(self) -> bool:
-        return bool(self.state.landed)
+        return bool(self._landed[0])
 
     @property
     def touchdown_speed(self) -> float:
-        return float(self.state.touchdown_speed)
+        return float(self._touchdown_speed[0])
 
     def true_disturbances(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """(rotational, translational) disturbance the plant applies at t."""

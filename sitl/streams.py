@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 INTERVAL_DEFAULT = 0  # SET_MESSAGE_INTERVAL param2 values with a special meaning
 INTERVAL_OFF = -1
+_UNKNOWN = object()
 
 
 @dataclass
@@ -36,6 +37,7 @@ class StreamSchedule:
         self._grid = grid_us
         self._min = min_interval_us
         self._streams = {mid: _Stream(us, us, 0) for mid, us in default_intervals_us.items()}
+        self._next_due: dict[tuple[int, ...] | None, int | None] = {}  # next_due_us answers until a stream changes
 
     def __contains__(self, msg_id: int) -> bool:
         return msg_id in self._streams
@@ -46,6 +48,7 @@ class StreamSchedule:
         instant already sent is not sent again). KeyError for a message this schedule has
         no stream for."""
         s = self._streams[msg_id]
+        self._next_due.clear()
         if interval_us == INTERVAL_OFF:
             s.interval_us = None
             return
@@ -58,11 +61,15 @@ class StreamSchedule:
 
     def restart(self, now_us: int) -> None:
         """Every stream that is on fires next at `now_us` (a new clock origin)."""
+        self._next_due.clear()
         for s in self._streams.values():
             s.nominal_us = now_us
 
     def next_due_us(self, msg_ids: tuple[int, ...] | None = None) -> int | None:
         """The earliest firing instant of the given streams (all when None) that are on; None if none is."""
+        best = self._next_due.get(msg_ids, _UNKNOWN)
+        if best is not _UNKNOWN:
+            return best
         best = None
         for mid, s in self._streams.items():
             if s.interval_us is None or (msg_ids is not None and mid not in msg_ids):
@@ -70,14 +77,19 @@ class StreamSchedule:
             t = self._fire_time(s)
             if best is None or t < best:
                 best = t
+        self._next_due[msg_ids] = best
         return best
 
     def pop_due(self, now_us: int) -> list[int]:
         """The streams due at or before `now_us`, in priority order; each is advanced to its
         next nominal instant."""
+        first = self.next_due_us()
+        if first is None or first > now_us:
+            return []
         due = []
         for mid, s in self._streams.items():
             if s.interval_us is not None and self._fire_time(s) <= now_us:
+                self._next_due.clear()
                 due.append(mid)
                 s.nominal_us += s.interval_us
                 if self._fire_time(s) <= now_us:  # fell behind a jumped clock: no burst
