@@ -63,6 +63,7 @@ RETRIES = 5
 STREAM_LOST_WARN_S = 0.1  # no attitude sample for this long (wall clock): say so (no command goes out anyway)
 STREAM_LOST_ABORT_S = 1.0  # ... for this long: stop for good
 HOUSEKEEPING_S = 0.01  # mocap polling (vision forwarding at 40 Hz) and the stream watchdog
+BUSY_SLICE_S = 0.001  # --busy-wait: longest stretch the link is polled without yielding to the event loop
 
 
 @dataclass
@@ -310,12 +311,15 @@ class CompanionRuntime:
             await asyncio.sleep(HOUSEKEEPING_S)
 
     async def _busy_poll(self) -> None:
-        """Keep the event loop iterating without sleeping while commanding, until no
-        sample has come for SPIN_WINDOW_S: each iteration's zero-timeout poll of the
-        selector runs the link's reader callback as soon as a sample is there."""
+        """While commanding, and until no sample has come for SPIN_WINDOW_S, poll the link
+        in a tight loop until a command has gone out or BUSY_SLICE_S has passed, then let
+        the event loop run its other tasks once (they are late by at most the slice)."""
         while True:
             if (self.phase.commanding and self._t_sample_wall is not None
                     and time.time() - self._t_sample_wall < SPIN_WINDOW_S):
+                until, sent = time.perf_counter() + BUSY_SLICE_S, self.commands_sent
+                while self.commands_sent == sent and time.perf_counter() < until:
+                    self.link.poll()
                 await asyncio.sleep(0)
             else:
                 await asyncio.sleep(0.001)
