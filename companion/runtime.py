@@ -109,6 +109,9 @@ class CompanionRuntime:
         self._t_sample: float | None = None  # newest sample time (s, FC clock)
         self._t_sample_wall: float | None = None
         self._t_ticked: float | None = None
+        self._newest_attitude: tuple[object, float] | None = None  # (message, rx wall time) of _t_sample
+        self._stamp_ns: int | None = None  # see _t_ns
+        self._fc_clock_running = False  # the last sample was newer than the one before
         # bookkeeping
         self.phase = Phase.PREFLIGHT
         self.reason: str | None = None
@@ -129,9 +132,16 @@ class CompanionRuntime:
         """Best estimate of the flight controller's clock now (s)."""
         if self._t_sample is None:
             return None
+        if not self._fc_clock_running:  # a frozen lockstep SITL repeats its t = 0 sample
+            return self._t_sample
         return self._t_sample + (time.time() - self._t_sample_wall)
 
     def _t_ns(self) -> int:
+        """The log time of what happens now: the sample time while a sample is handled
+        (so a phase change or event of a tick is stamped with its tick, whatever the wall
+        clock did), else the extrapolated flight-controller clock."""
+        if self._stamp_ns is not None:
+            return self._stamp_ns
         t = self._fc_time_now()
         return 0 if t is None else round(t * 1e9)
 
@@ -197,6 +207,13 @@ class CompanionRuntime:
     # -- the tick ---------------------------------------------------------------------
     def _on_attitude(self, msg, rx_wall: float) -> None:
         t = msg.time_boot_ms * 1e-3
+        self._stamp_ns = round(t * 1e9)
+        try:
+            self._attitude_sample(msg, t, rx_wall)
+        finally:
+            self._stamp_ns = None
+
+    def _attitude_sample(self, msg, t: float, rx_wall: float) -> None:
         if not (math.isfinite(msg.roll) and math.isfinite(msg.pitch) and math.isfinite(msg.yaw)):
             self.session.dropped_samples += 1  # never a tick, never the clock
             return
@@ -205,7 +222,9 @@ class CompanionRuntime:
             return
         # the newest sample anchors the flight controller's clock (a repeat, as a frozen SITL
         # sends before the flight, re-anchors it: that clock is not running)
+        self._fc_clock_running = self._t_sample is not None and t > self._t_sample
         self._t_sample, self._t_sample_wall = t, rx_wall
+        self._newest_attitude = (msg, rx_wall)
         self._stream_lost_logged = False
         self.mocap.poll()  # the datagram sent with this sample is already in the socket
         self.mocap.note_attitude(t)
@@ -360,8 +379,14 @@ class CompanionRuntime:
             return self._abort("companion control (OFFBOARD) refused")
         self.session.begin(self._t_sample, self.mocap.newest.position, on_ground)
         self._control_wall = (time.perf_counter(), self._t_sample)
+        self._stamp_ns = round(self._t_sample * 1e9)
         self._event("control_started", logging.INFO, "companion in control", on_ground=on_ground)
         self._set_phase(self.session.phase)
+        self._stamp_ns = None
+        # Control begins at the newest sample: answer it now, as the first tick (tau = 0),
+        # rather than wait for the next. A lockstep flight controller is waiting for the
+        # command of exactly that sample.
+        self._on_message(*self._newest_attitude)
         while self.phase.commanding and not self.session.ready_to_disarm and not self.session.finished:
             await asyncio.sleep(0.005)
         if self.session.ready_to_disarm:

@@ -92,6 +92,7 @@ class SitlServer:
         self._behind = False  # lockstep: the last answer did not come in time
         self._link_logged_at = 0.0
         self._spin = config.busy_wait and config.lockstep and busy_wait_possible()
+        self.sim.on_attitude = self._send_outputs  # an attitude sample goes out as soon as it exists
         if self.log is not None:
             self.log.text(0, mavlink.MAV_SEVERITY_INFO, self.ready_line)
 
