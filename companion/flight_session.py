@@ -75,7 +75,8 @@ class FlightSession:
         self.baseline = RotorHealthEKF(vehicle, self.controller.period_s,
                                        HealthEkfConfig(attitude_std_rad=max(scenario.attitude_noise_rad, 1e-4))) \
             if f.baseline else None
-        self.decision: Decision | None = None
+        self._decision: Decision | None = None
+        self._detect_at: float | None = None  # tau of a tick whose detection has not run yet
         self.period_s = self.controller.period_s
         self.pattern = scenario.trajectory.build()
         self.phase = Phase.PREFLIGHT
@@ -142,7 +143,9 @@ class FlightSession:
     # -- the tick ---------------------------------------------------------------------
     def tick(self, t: float, position: np.ndarray | None, eta: np.ndarray, mocap_age_s: float) -> TickResult:
         """One attitude sample at time t (s, flight-controller clock). `position` is a new
-        mocap sample since the last tick, or None; `mocap_age_s` the age of the newest."""
+        mocap sample since the last tick, or None; `mocap_age_s` the age of the newest.
+        Failure detection of the tick runs in `finish_tick`."""
+        self.finish_tick()
         if not self.phase.commanding:
             return TickResult(None)
         if not _finite3(eta):
@@ -162,12 +165,9 @@ class FlightSession:
             c = self.controller
             self.baseline.update(tau, eta, force_from_speed(c.state.w_model.copy(), c.params.c_fwd, c.params.c_rev))
         out = self.controller.step(position, eta, ref, yaw, yaw_rate)
-        self.decision = None  # set only on ticks the detector runs
+        self._decision = None  # set only on ticks the detector runs
         if self.detector is not None and self.phase == Phase.TRACK:  # take-off and landing touch the ground
-            c = self.controller
-            self.decision = self.detector.update(tau, out.detector_stat, out.sigma_abs, out.signatures, out.sigma_norms)
-            if self.decision.isolated_rotor and self.recover and c.mode == 0:
-                c.switch_to(self.decision.isolated_rotor)
+            self._detect_at = tau  # see finish_tick
         pwm = out.pwm
         lo, hi = self._pwm_limits
         if not all(lo <= v <= hi for v in pwm.tolist()):  # a NaN fails both comparisons
@@ -178,6 +178,26 @@ class FlightSession:
             if self._landed_at is None:
                 self._landed_at = tau
         return TickResult(pwm.copy(), None, ref, yaw)
+
+    def finish_tick(self) -> None:
+        """The part of the last tick that does not shape its command: failure detection and
+        isolation on the controller's signals of that tick (a switch to the isolated
+        rotor's controller acts from the next tick on). Call it once the command is out,
+        so it does not delay the command; the next tick, and reading `decision`, call it
+        otherwise."""
+        tau, self._detect_at = self._detect_at, None
+        if tau is None:
+            return
+        c, out = self.controller, self.controller.output
+        self._decision = self.detector.update(tau, out.detector_stat, out.sigma_abs, out.signatures, out.sigma_norms)
+        if self._decision.isolated_rotor and self.recover and c.mode == 0:
+            c.switch_to(self._decision.isolated_rotor)
+
+    @property
+    def decision(self) -> Decision | None:
+        """The detector's decision of the last tick (None on ticks it does not run)."""
+        self.finish_tick()
+        return self._decision
 
     def _advance_phase(self, tau: float) -> None:
         if self.plan is None:

@@ -242,6 +242,7 @@ class CompanionRuntime:
         if res.pwm is not None:
             self._send_command(res.pwm, round(t * 1e6))
             sent = True
+        self.session.finish_tick()
         latency = time.time() - rx_wall
         compute = time.perf_counter() - tick_start
         if res.reason is not None:

@@ -142,6 +142,7 @@ def simulate(
         p_meas = sensors.position(position)
         _, eta_meas = sensors.attitude(quaternion)
         res = session.tick(t, p_meas, eta_meas, 0.0)
+        session.finish_tick()
         if res.pwm is None:
             stop = res.reason or session.phase.value
             break
