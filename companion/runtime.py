@@ -57,6 +57,7 @@ FC_SYSID, FC_COMPID = 1, 1
 OWN_COMPID = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
 PX4_MAIN_OFFBOARD = 6
 VISION_RATE_HZ = 40.0
+VISION_IDLE_S = 0.05  # no tick for this long (wall clock): vision is forwarded from housekeeping
 BRIDGE_STATUS_RATE_HZ = 20.0
 RETRY_S = 1.0
 RETRIES = 5
@@ -121,6 +122,8 @@ class CompanionRuntime:
         self.handler_errors = 0
         self.out_of_order_samples = 0
         self._last_vision_wall = 0.0
+        self._vision_t: float | None = None  # sample time of the last vision forwarded from a tick
+        self._last_tick_wall: float | None = None
         self._logged_phase: Phase | None = None
         self._stream_lost_logged = False
         self._control_wall: tuple[float, float] | None = None  # (wall, sample time) when control began
@@ -243,6 +246,10 @@ class CompanionRuntime:
             self._send_command(res.pwm, round(t * 1e6))
             sent = True
         self.session.finish_tick()
+        self._last_tick_wall = time.time()
+        if self._vision_t is None or t - self._vision_t >= 1.0 / VISION_RATE_HZ - 1e-9:
+            self._vision_t = t  # at VISION_RATE_HZ of the sample clock, in lockstep as in real time
+            self._forward_vision(self._last_tick_wall)
         latency = time.time() - rx_wall
         compute = time.perf_counter() - tick_start
         if res.reason is not None:
@@ -307,12 +314,11 @@ class CompanionRuntime:
         while True:
             self.mocap.poll()
             now = time.time()
-            sample = self.mocap.newest
-            if sample is not None and now - self._last_vision_wall >= 1.0 / VISION_RATE_HZ and self._t_sample is not None:
-                self._last_vision_wall = now
-                eta = _euler(sample.quaternion) if sample.quaternion is not None else (0.0, 0.0, 0.0)
-                t_us = round(self.mocap.newest_control_time * 1e6) if self.mocap.newest_control_time else 0
-                self.link.send(self.link.mav.vision_position_estimate_encode(t_us, *sample.position, *eta))
+            # while ticking, vision goes out from the tick on the sample clock; otherwise
+            # (before control, in failsafe, with the attitude stream stalled) from here
+            ticking = self._last_tick_wall is not None and now - self._last_tick_wall < VISION_IDLE_S
+            if not ticking and now - self._last_vision_wall >= 1.0 / VISION_RATE_HZ and self._t_sample is not None:
+                self._forward_vision(now)
             if self.phase.commanding and self._t_sample_wall is not None:
                 silent = now - self._t_sample_wall
                 if silent > max(STREAM_LOST_WARN_S, 3 * self.period_s) and not self._stream_lost_logged:
@@ -343,6 +349,16 @@ class CompanionRuntime:
                 await asyncio.sleep(0)
             else:
                 await asyncio.sleep(0.001)
+
+    def _forward_vision(self, wall: float) -> None:
+        """The newest mocap sample as VISION_POSITION_ESTIMATE, for PX4's own estimator."""
+        sample = self.mocap.newest
+        if sample is None:
+            return
+        self._last_vision_wall = wall
+        eta = _euler(sample.quaternion) if sample.quaternion is not None else (0.0, 0.0, 0.0)
+        t_us = round(self.mocap.newest_control_time * 1e6) if self.mocap.newest_control_time else 0
+        self.link.send(self.link.mav.vision_position_estimate_encode(t_us, *sample.position, *eta))
 
     def _log_stats(self) -> None:
         if self.flight_log is None:
