@@ -32,6 +32,7 @@ from companion.scenario import Scenario
 from companion.vehicle import Vehicle
 
 ATTITUDE_GAP_PERIODS = 3.0
+REFERENCE_REUSE_S = 1e-9  # a precomputed reference is used for a tau this close (float rounding of sample times)
 MOCAP_TIMEOUT_S = 0.3
 IDLE_BEFORE_DISARM_S = 0.3
 
@@ -77,6 +78,7 @@ class FlightSession:
             if f.baseline else None
         self._decision: Decision | None = None
         self._detect_at: float | None = None  # tau of a tick whose detection has not run yet
+        self._next_reference: tuple[float, tuple] | None = None  # (tau, reference) expected next (finish_tick)
         self.period_s = self.controller.period_s
         self.pattern = scenario.trajectory.build()
         self.phase = Phase.PREFLIGHT
@@ -115,6 +117,7 @@ class FlightSession:
         """Take control at sample time t with the vehicle at `position` (mocap)."""
         self.t_start = t
         self._t_last = None
+        self._next_reference = None
         yaw0 = self.pattern.sample(0.0)[1]
         if on_ground and self.scenario.mission is not None:
             m = self.scenario.mission
@@ -160,7 +163,11 @@ class FlightSession:
             position = None  # never fed to the observer
         self._t_last = t
         tau = t - self.t_start
-        ref, yaw, yaw_rate = self.reference(tau)
+        cached = self._next_reference
+        if cached is not None and abs(cached[0] - tau) <= REFERENCE_REUSE_S:
+            ref, yaw, yaw_rate = cached[1]
+        else:
+            ref, yaw, yaw_rate = self.reference(tau)
         if self.baseline is not None:
             c = self.controller
             self.baseline.update(tau, eta, force_from_speed(c.state.w_model.copy(), c.params.c_fwd, c.params.c_rev))
@@ -182,9 +189,15 @@ class FlightSession:
     def finish_tick(self) -> None:
         """The part of the last tick that does not shape its command: failure detection and
         isolation on the controller's signals of that tick (a switch to the isolated
-        rotor's controller acts from the next tick on). Call it once the command is out,
-        so it does not delay the command; the next tick, and reading `decision`, call it
-        otherwise."""
+        rotor's controller acts from the next tick on), and the reference one period on
+        for the next tick. Call it once the command is out, so it does not delay the
+        command; the next tick, and reading `decision`, call it otherwise."""
+        if self._t_last is not None and self.t_start is not None:
+            # the reference one period on, where the next sample will most likely be (used
+            # if the next tick's tau is within REFERENCE_REUSE_S of it)
+            tau_next = (self._t_last + self.period_s) - self.t_start
+            if self._next_reference is None or self._next_reference[0] != tau_next:
+                self._next_reference = (tau_next, self.reference(tau_next))
         tau, self._detect_at = self._detect_at, None
         if tau is None:
             return
