@@ -5,13 +5,18 @@ processes, over UDP and over a PTY pair, in lockstep and in real time.
 
 Prints, per configuration, the real-time factor of the flight (from control start to
 disarm, start-up excluded) and the companion's attitude-sample-to-command latency
-percentiles and tick periods read back from the flight log's `/timing` channel.
+percentiles and tick periods read back from the flight log's `/timing` channel, and the
+CPU time the hypervisor stole from this machine meanwhile (Linux `/proc/stat`): on a
+shared VM the lockstep speed falls with it, and a figure taken under heavy steal says
+more about the neighbours than about the code. `--repeat N` flies each configuration N
+times.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import tempfile
 from pathlib import Path
@@ -33,20 +38,37 @@ def run(scenario: str, extra: list[str], out: Path) -> tuple[dict, np.ndarray, n
     return m, np.array([t["latency_s"] for t in timing]), np.array([t["period_s"] for t in timing])
 
 
+def cpu_times() -> tuple[float, float] | None:
+    """(total, stolen) CPU seconds of this machine so far, None off Linux."""
+    try:
+        fields = [float(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    except (OSError, ValueError):
+        return None
+    hz = os.sysconf("SC_CLK_TCK")
+    return sum(fields[:8]) / hz, fields[7] / hz
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", default="mission-ch3")
+    parser.add_argument("--repeat", type=int, default=1, help="flights per configuration")
     args = parser.parse_args()
-    print(f"machine: {platform.machine()} python {platform.python_version()}  scenario {args.scenario}")
+    print(f"machine: {platform.machine()} python {platform.python_version()}, {os.cpu_count()} CPUs, "
+          f"scenario {args.scenario}")
     for label, extra in (("UDP, lockstep", []), ("PTY 921600, lockstep", ["--serial"]),
                          ("UDP, real time", ["--realtime"]), ("PTY 921600, real time", ["--serial", "--realtime"])):
-        with tempfile.TemporaryDirectory() as tmp:
-            m, lat, period = run(args.scenario, extra, Path(tmp))
-        lat_ms = 1e3 * lat
-        print(f"{label:22s}: {m['realtime_factor']:5.1f}x real time, RMS {100 * m['position_rms_m']:.1f} cm, "
-              f"latency p50 {np.percentile(lat_ms, 50):.2f} ms p99 {np.percentile(lat_ms, 99):.2f} ms max {lat_ms.max():.2f} ms, "
-              f"period p50 {1e3 * np.median(period):.2f} ms p99 {1e3 * np.percentile(period, 99):.2f} ms, "
-              f"{m['commands_sent']} commands, exit {m['exit']}")
+        for _ in range(args.repeat):
+            before = cpu_times()
+            with tempfile.TemporaryDirectory() as tmp:
+                m, lat, period = run(args.scenario, extra, Path(tmp))
+            after = cpu_times()
+            steal = "" if before is None or after is None else \
+                f", {100 * (after[1] - before[1]) / max(after[0] - before[0], 1e-9):.0f} % of CPU time stolen"
+            lat_ms = 1e3 * lat
+            print(f"{label:22s}: {m['realtime_factor']:5.1f}x real time, RMS {100 * m['position_rms_m']:.1f} cm, "
+                  f"latency p50 {np.percentile(lat_ms, 50):.2f} ms p99 {np.percentile(lat_ms, 99):.2f} ms "
+                  f"max {lat_ms.max():.2f} ms, period p50 {1e3 * np.median(period):.2f} ms "
+                  f"p99 {1e3 * np.percentile(period, 99):.2f} ms, {m['commands_sent']} commands, exit {m['exit']}{steal}")
 
 
 if __name__ == "__main__":

@@ -11,9 +11,11 @@ mocap, arm, select companion control = PX4 OFFBOARD), the mission (`FlightSessio
 disarm after landing, heartbeat, vision forwarding, link statistics and the flight log.
 
 With `busy_wait` (`companion run --busy-wait`, which `companion sim` uses in lockstep) the
-runtime polls the link between event-loop iterations while it commands, instead of
-sleeping until the next sample arrives (`companion.busy_wait`: for lockstep simulation,
-never for a real flight).
+runtime polls the link in a tight loop while it commands, yielding to the event loop after
+each command and at least every millisecond, instead of sleeping until the next sample
+arrives (`companion.busy_wait`: for lockstep simulation, never for a real flight). The
+work of a tick that does not shape its command (failure detection, the next reference,
+vision forwarding, the flight log) is done after the command has gone out.
 
 When the session stops commanding (watchdog) or the bridge hands control back, the
 companion sends nothing more to the motors, says why (log, STATUSTEXT-free: it is the
@@ -42,7 +44,7 @@ from companion.controller import ControllerOptions
 from companion.esc_map import normalized_from_pwm
 from companion.flight_log import FlightLog, LogHandler
 from companion.flight_recorder import FlightRecorder, bridge_status_message
-from companion.flight_session import FlightSession
+from companion.flight_session import ATTITUDE_GAP_PERIODS, FlightSession
 from companion.link import AsyncLink
 from companion.mission import Phase
 from companion.mocap_input import MocapInput
@@ -401,9 +403,10 @@ class CompanionRuntime:
         self._set_phase(self.session.phase)
         self._stamp_ns = None
         # Control begins at the newest sample: answer it now, as the first tick (tau = 0),
-        # rather than wait for the next. A lockstep flight controller is waiting for the
-        # command of exactly that sample.
-        self._on_message(*self._newest_attitude)
+        # rather than wait for the next (a lockstep flight controller is waiting for the
+        # command of exactly that sample), unless it is already stale on the FC clock.
+        if self._fc_time_now() - self._t_sample <= ATTITUDE_GAP_PERIODS * self.period_s:
+            self._on_message(*self._newest_attitude)
         while self.phase.commanding and not self.session.ready_to_disarm and not self.session.finished:
             await asyncio.sleep(0.005)
         if self.session.ready_to_disarm:
