@@ -341,12 +341,18 @@ class CompanionRuntime:
     async def _busy_poll(self) -> None:
         """While commanding, and until no sample has come for SPIN_WINDOW_S, poll the link
         in a tight loop until a command has gone out or BUSY_SLICE_S has passed, then let
-        the event loop run its other tasks once (they are late by at most the slice)."""
+        the event loop run its other tasks once (they are late by at most the slice).
+
+        The mocap socket is polled in the same loop: a lockstep SITL sends the step's mocap
+        frame just before its attitude sample, and decoding it while that sample is on its
+        way takes the decode off the sample-to-command path (the tick pairs it with the
+        sample exactly as if it had been read then: it arrived before the sample)."""
         while True:
             if (self.phase.commanding and self._t_sample_wall is not None
                     and time.time() - self._t_sample_wall < SPIN_WINDOW_S):
                 until, sent = time.perf_counter() + BUSY_SLICE_S, self.commands_sent
                 while self.commands_sent == sent and time.perf_counter() < until:
+                    self.mocap.poll()
                     self.link.poll()
                 await asyncio.sleep(0)
             else:
