@@ -8,8 +8,11 @@ disarm, start-up excluded) and the companion's attitude-sample-to-command latenc
 percentiles and tick periods read back from the flight log's `/timing` channel, and the
 CPU time the hypervisor stole from this machine meanwhile (Linux `/proc/stat`): on a
 shared VM the lockstep speed falls with it, and a figure taken under heavy steal says
-more about the neighbours than about the code. `--repeat N` flies each configuration N
-times.
+more about the neighbours than about the code. It also times a fixed pure-Python loop
+before and after each flight (`probe`): the VM this was developed on alternates, on its
+own and with no steal to show for it, between two speeds about 2x apart for seconds at a
+time, and the lockstep speed follows. `--repeat N` flies each configuration N times;
+`--lockstep-only` skips the two real-time flights (38 s each).
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ import json
 import os
 import platform
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -48,27 +52,41 @@ def cpu_times() -> tuple[float, float] | None:
     return sum(fields[:8]) / hz, fields[7] / hz
 
 
+def probe_ms() -> float:
+    """Best of five timings of a fixed pure-Python loop (ms): the machine's speed now."""
+    def once() -> float:
+        t, acc = time.perf_counter(), 0
+        for i in range(100_000):
+            acc += i * i
+        return time.perf_counter() - t
+    return 1e3 * min(once() for _ in range(5))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", default="mission-ch3")
     parser.add_argument("--repeat", type=int, default=1, help="flights per configuration")
+    parser.add_argument("--lockstep-only", action="store_true", help="skip the real-time flights")
     args = parser.parse_args()
     print(f"machine: {platform.machine()} python {platform.python_version()}, {os.cpu_count()} CPUs, "
           f"scenario {args.scenario}")
-    for label, extra in (("UDP, lockstep", []), ("PTY 921600, lockstep", ["--serial"]),
-                         ("UDP, real time", ["--realtime"]), ("PTY 921600, real time", ["--serial", "--realtime"])):
+    configs = [("UDP, lockstep", []), ("PTY 921600, lockstep", ["--serial"]),
+               ("UDP, real time", ["--realtime"]), ("PTY 921600, real time", ["--serial", "--realtime"])]
+    for label, extra in configs[:2] if args.lockstep_only else configs:
         for _ in range(args.repeat):
+            probe_before = probe_ms()
             before = cpu_times()
             with tempfile.TemporaryDirectory() as tmp:
                 m, lat, period = run(args.scenario, extra, Path(tmp))
             after = cpu_times()
+            probe = f", probe {probe_before:.1f}/{probe_ms():.1f} ms"
             steal = "" if before is None or after is None else \
                 f", {100 * (after[1] - before[1]) / max(after[0] - before[0], 1e-9):.0f} % of CPU time stolen"
             lat_ms = 1e3 * lat
             print(f"{label:22s}: {m['realtime_factor']:5.1f}x real time, RMS {100 * m['position_rms_m']:.1f} cm, "
                   f"latency p50 {np.percentile(lat_ms, 50):.2f} ms p99 {np.percentile(lat_ms, 99):.2f} ms "
                   f"max {lat_ms.max():.2f} ms, period p50 {1e3 * np.median(period):.2f} ms "
-                  f"p99 {1e3 * np.percentile(period, 99):.2f} ms, {m['commands_sent']} commands, exit {m['exit']}{steal}")
+                  f"p99 {1e3 * np.percentile(period, 99):.2f} ms, {m['commands_sent']} commands, exit {m['exit']}{steal}{probe}")
 
 
 if __name__ == "__main__":
