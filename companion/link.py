@@ -3,7 +3,8 @@
 The transport (`companion.transport`: UDP `udpin:`/`udpout:` or a serial device) and the
 framing with its counters (`companion.mavlink_link`) are shared with the SITL; this
 module puts them on the event loop: the loop's reader callback drains the transport,
-every decodable message goes to `on_message(msg, rx_wall_s)` in arrival order, and
+every decodable message goes to `on_message(msg, arrival_s)` in arrival order (its
+arrival time, Unix seconds: the kernel's receive stamp on UDP), and
 `send` writes at once (a motor command must not wait for a batch). It never blocks the
 loop. Received frames go to a pymavlink `.tlog` when one is given.
 """
@@ -11,7 +12,6 @@ loop. Received frames go to a pymavlink `.tlog` when one is given.
 from __future__ import annotations
 
 import asyncio
-import time
 from pathlib import Path
 from typing import Callable
 
@@ -46,11 +46,8 @@ class AsyncLink:
 
     def poll(self) -> None:
         """Dispatch everything that has arrived."""
-        now = time.time()  # when the loop saw the bytes: latency is measured from here
-        msgs = self._link.receive()
-        if msgs:
-            for msg in msgs:
-                self._on_message(msg, now)
+        for msg in self._link.receive():
+            self._on_message(msg, msg._timestamp)
 
     def send(self, msg) -> None:
         self._link.send(msg)

@@ -7,8 +7,10 @@ UNKNOWN_<id>; both are counted and dropped here, so the caller only ever sees me
 can decode. On a datagram link a frame never spans datagrams, so bytes left in the parser
 at the end of a datagram are a truncated frame: counted and discarded, so they cannot eat
 the start of the next datagram. Gaps in each sender's sequence numbers count as lost
-frames. Received frames can be written to a pymavlink `.tlog` (8-byte big-endian Unix
-microseconds + the raw frame), which `mavlogdump.py` reads. Messages are sent with
+frames. Each message carries its arrival time (Unix seconds, from the transport) in
+`_timestamp`, where pymavlink's `mavutil` keeps its receive time. Received frames can
+be written to a pymavlink `.tlog` (8-byte big-endian Unix microseconds of arrival + the
+raw frame), which `mavlogdump.py` reads. Messages are sent with
 `msg.pack(mav)` under this end's system and component ids, one sequence number each, and go out together at `flush()`:
 on UDP as one datagram of up to `MAX_BATCH_BYTES` (as PX4's mavlink module batches its
 UDP output), so an instant's telemetry costs one system call.
@@ -19,7 +21,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import struct
-import time
 from typing import BinaryIO
 
 from companion.transport import Transport
@@ -57,7 +58,7 @@ class MavlinkLink:
         """Every decodable message that has arrived, in order."""
         out = []
         c = self.counters
-        for chunk, source in self.transport.read():
+        for chunk, source, arrival in self.transport.read():
             c.rx_bytes += len(chunk)
             steer = False
             for msg in self.mav.parse_buffer(chunk) or ():
@@ -73,8 +74,9 @@ class MavlinkLink:
                     steer |= msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT or self._first
                     self._first = False
                     self._count_sequence(msg)
+                    msg._timestamp = arrival
                     if self._tlog is not None:
-                        self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + bytes(msg.get_msgbuf()))
+                        self._tlog.write(struct.pack(">Q", int(arrival * 1e6)) + bytes(msg.get_msgbuf()))
                     out.append(msg)
             if self.transport.packet_oriented and self.mav.buf_len() > 0:
                 c.rx_truncated += 1

@@ -10,12 +10,23 @@ sample is paired with the first attitude sample that follows its arrival
 (`note_attitude`), and the smallest such offset (the delay floor) is kept. The age of the
 newest sample is then judged on the control clock at every attitude sample, in real time
 and in lockstep alike; it may read up to one attitude period young, never old.
+
+Arrival is the kernel's receive stamp of the datagram (`companion.transport`), compared
+with the attitude sample's own: a sample is released to the controller, and paired, only
+at the first attitude sample that arrived after it. A process that stalls (preempted,
+stopped) and then reads a backlog of attitude samples and mocap frames together
+therefore still gives each tick the frame that had arrived before its sample, not one
+from a later instant: fed to a high-gain observer, a frame 30 ms ahead of its tick made
+the rotor-failure detector isolate a healthy rotor, and it pulled the delay floor below
+zero (docs/design-notes.md). On a serial MAVLink line the attitude's arrival is when it
+was read, so there a stall longer than a period can still pair a frame early.
 """
 
 from __future__ import annotations
 
 import socket
-from collections import Counter
+import time
+from collections import Counter, deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -23,6 +34,9 @@ import numpy as np
 from companion import mocap_datagram
 from companion.mocap_datagram import MocapDecodeError, MocapSample
 from companion.rotation import quat_from_euler
+from companion.transport import receive_stamped, stamp_arrivals
+
+MAX_PENDING = 256  # samples kept while no attitude sample comes to release them (the oldest go)
 
 
 class ClockMap:
@@ -68,8 +82,10 @@ class MocapInput:
         self.fresh = False  # a sample arrived since the last `take()`
         self.clock = ClockMap()
         self._last_seq: int | None = None
-        self._unpaired: list[float] = []  # sample times not yet paired with an attitude sample
+        # (arrival time, sample) accepted and not yet released by an attitude sample
+        self._pending: deque[tuple[float, MocapSample]] = deque(maxlen=MAX_PENDING)
         self.sock = None
+        self._stamped = False
         if bind:
             host, _, port = bind.rpartition(":")
             self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -77,6 +93,7 @@ class MocapInput:
             self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
             self.sock.bind((host or "0.0.0.0", int(port)))
             self.sock.setblocking(False)
+            self._stamped = stamp_arrivals(self.sock)
 
     def poll(self) -> None:
         """Read every pending datagram. The runtime calls this before each tick and from its
@@ -87,18 +104,20 @@ class MocapInput:
             return
         while True:
             try:
-                data = self.sock.recv(4096)
+                data, _, arrival = receive_stamped(self.sock, self._stamped)
             except (BlockingIOError, InterruptedError):
                 return
             except OSError:
                 self.stats.rejected["socket"] += 1
                 return
             try:
-                self.accept(mocap_datagram.decode(data))
+                self.accept(mocap_datagram.decode(data), arrival)
             except MocapDecodeError as err:
                 self.stats.rejected[err.reason] += 1
 
-    def accept(self, sample: MocapSample) -> None:
+    def accept(self, sample: MocapSample, arrival: float) -> None:
+        """A decoded sample that arrived at `arrival` (Unix s); released at the first
+        attitude sample that arrives after it."""
         if self._last_seq is not None:
             gap = (sample.seq - self._last_seq - 1) & 0xFFFFFFFF
             if gap >= 0x80000000:  # older than the newest: out of order, ignore
@@ -107,16 +126,19 @@ class MocapInput:
             self.stats.lost += gap
         self._last_seq = sample.seq
         self.stats.rx += 1
-        self._unpaired.append(sample.time_usec * 1e-6)
-        self.newest = sample
-        self.fresh = True
+        self._pending.append((arrival, sample))
 
-    def note_attitude(self, control_time: float) -> None:
-        """An attitude sample of `control_time` has just been received: pair it with the
-        samples that arrived before it, and place the newest on the control clock."""
-        for t in self._unpaired:
-            self.clock.observe(t, control_time)
-        self._unpaired.clear()
+    def note_attitude(self, control_time: float, arrival: float) -> None:
+        """An attitude sample of `control_time` arrived at `arrival` (Unix s): pair it
+        with the samples that arrived before it, release the newest of them to `take`,
+        and place that on the control clock."""
+        pending = self._pending
+        released = None
+        while pending and pending[0][0] <= arrival:
+            released = pending.popleft()[1]
+            self.clock.observe(released.time_usec * 1e-6, control_time)
+        if released is not None:
+            self.newest, self.fresh = released, True
         if self.newest is not None:
             self.newest_control_time = self.clock.to_control(self.newest.time_usec * 1e-6)
 
@@ -138,7 +160,8 @@ class MocapInput:
         else:
             q = np.array(msg.q, float)
         seq = 0 if self._last_seq is None else (self._last_seq + 1) & 0xFFFFFFFF
-        self.accept(MocapSample(seq, int(t_us), np.array([msg.x, msg.y, msg.z], float), q))
+        arrival = getattr(msg, "_timestamp", None) or time.time()  # set by companion.mavlink_link
+        self.accept(MocapSample(seq, int(t_us), np.array([msg.x, msg.y, msg.z], float), q), arrival)
 
     def take(self) -> MocapSample | None:
         """The newest sample if it is new since the last call, else None."""

@@ -232,7 +232,7 @@ class CompanionRuntime:
         self._newest_attitude = (msg, rx_wall)
         self._stream_lost_logged = False
         self.mocap.poll()  # the datagram sent with this sample is already in the socket
-        self.mocap.note_attitude(t)
+        self.mocap.note_attitude(t, rx_wall)  # releases the frames that arrived before the sample
         if not self.phase.commanding or (self._t_ticked is not None and t <= self._t_ticked):
             return  # not flying, or a repeat of a sample already used (frozen SITL clock)
         tick_start = time.perf_counter()

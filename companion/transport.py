@@ -14,6 +14,12 @@ All transports are non-blocking: `read()` returns what has arrived (a list of ch
 one per UDP datagram, since a MAVLink frame never spans datagrams, or one chunk of serial
 bytes) and `write()` never waits; what cannot be sent at once is dropped and counted
 (a serial port keeps a bounded backlog first, as a UART's FIFO would).
+
+Each chunk comes with its arrival time (Unix seconds, the clock of `time.time()`). On
+Linux a UDP datagram carries the kernel's receive stamp (`SO_TIMESTAMPNS`), so the order
+in which an attitude sample and a mocap frame arrived is known even when a stalled
+process reads both at once (`companion.mocap_input` pairs them by it); elsewhere, and on
+a serial line, the arrival time is when the bytes were read.
 """
 
 from __future__ import annotations
@@ -22,6 +28,9 @@ import errno
 import fcntl
 import os
 import socket
+import struct
+import sys
+import time
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -31,6 +40,11 @@ DEFAULT_BAUD = 921600
 SERIAL_BACKLOG_BYTES = 64 * 1024  # bytes queued for a serial port before new writes are dropped
 SOCKET_BUFFER_BYTES = 1 << 20
 _MAX_DATAGRAM = 65535
+# SO_TIMESTAMPNS (= SCM_TIMESTAMPNS) of asm-generic/socket.h, which x86-64 and arm use;
+# Python's socket module does not export it
+_SO_TIMESTAMPNS = 35 if sys.platform.startswith("linux") else None
+_TIMESPEC = {16: struct.Struct("=qq"), 8: struct.Struct("=ii")}  # 64-bit and 32-bit time_t
+_ANCILLARY_BYTES = 64
 
 
 class Transport(Protocol):
@@ -41,8 +55,9 @@ class Transport(Protocol):
 
     def fileno(self) -> int: ...
 
-    def read(self) -> list[tuple[bytes, object]]:
-        """What has arrived: (chunk, source) pairs; source is the sender's address on UDP."""
+    def read(self) -> list[tuple[bytes, object, float]]:
+        """What has arrived: (chunk, source, arrival time) triples; source is the
+        sender's address on UDP, the arrival time Unix seconds (module docstring)."""
         ...
 
     def adopt(self, source: object) -> None:
@@ -113,11 +128,39 @@ def _udp_socket() -> socket.socket:
     return sock
 
 
+def stamp_arrivals(sock: socket.socket) -> bool:
+    """Ask the kernel to stamp each datagram `sock` receives with its arrival time;
+    False where it cannot (then `receive_stamped` uses the time of reading)."""
+    if _SO_TIMESTAMPNS is None or not hasattr(sock, "recvmsg"):
+        return False
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+    except OSError:
+        return False
+    return True
+
+
+def receive_stamped(sock: socket.socket, stamped: bool) -> tuple[bytes, object, float]:
+    """One datagram from a non-blocking `sock`: (data, sender, arrival time in Unix
+    seconds). Raises BlockingIOError when there is none."""
+    if not stamped:
+        data, addr = sock.recvfrom(_MAX_DATAGRAM)
+        return data, addr, time.time()
+    data, ancillary, _, addr = sock.recvmsg(_MAX_DATAGRAM, _ANCILLARY_BYTES)
+    for level, kind, payload in ancillary:
+        timespec = _TIMESPEC.get(len(payload))
+        if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS and timespec is not None:
+            sec, nsec = timespec.unpack(payload)
+            return data, addr, sec + 1e-9 * nsec
+    return data, addr, time.time()
+
+
 class _Udp:
     packet_oriented = True
 
     def __init__(self, sock: socket.socket, peer: tuple[str, int] | None) -> None:
         self._sock = sock
+        self._stamped = stamp_arrivals(sock)
         self.peer = peer
         self.tx_dropped = 0
 
@@ -128,16 +171,15 @@ class _Udp:
     def local_address(self) -> tuple[str, int]:
         return self._sock.getsockname()
 
-    def read(self) -> list[tuple[bytes, object]]:
+    def read(self) -> list[tuple[bytes, object, float]]:
         chunks = []
         while True:
             try:
-                data, addr = self._sock.recvfrom(_MAX_DATAGRAM)
+                chunks.append(receive_stamped(self._sock, self._stamped))
             except (BlockingIOError, InterruptedError):
                 return chunks
             except OSError:  # e.g. ECONNREFUSED reported for an earlier send: nothing to read
                 return chunks
-            chunks.append((data, addr))
 
     def adopt(self, source: object) -> None:
         """udpout keeps its destination."""
@@ -225,7 +267,7 @@ class SerialPort:
     def fileno(self) -> int:
         return self._fd
 
-    def read(self) -> list[bytes]:
+    def read(self) -> list[tuple[bytes, None, float]]:
         data = bytearray()
         while True:
             try:
@@ -239,7 +281,7 @@ class SerialPort:
             if not chunk:
                 break
             data += chunk
-        return [(bytes(data), None)] if data else []
+        return [(bytes(data), None, time.time())] if data else []
 
     def adopt(self, source: object) -> None:
         """A serial line has one peer."""

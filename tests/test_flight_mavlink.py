@@ -24,7 +24,6 @@ from sitl.inprocess import simulate
 
 ROOT = Path(__file__).resolve().parent.parent
 PY = sys.executable
-SCENARIOS = ROOT / "sitl" / "scenarios"
 
 
 def free_port() -> int:
@@ -189,14 +188,8 @@ def test_10mb_of_garbage_into_both_ends_is_counted_and_the_flight_continues(tmp_
     mocap, sitl_port = free_port(), free_port()
     sitl, _ = _serve(tmp_path, "mission-ch3", f"udpin:127.0.0.1:{sitl_port}", mocap, "--realtime")
     metrics = tmp_path / "run.json"
-    # Detection stays on, recovery off: on a VM short of CPU (the hypervisor stealing ~15 %)
-    # parsing the flood delays real-time ticks enough for the rotor-failure detector to
-    # fire a false alarm, and a switch to five rotors would end the mission; that is a
-    # finding about detection under starvation (docs/design-notes.md), not about garbage.
-    mission = tmp_path / "mission.toml"
-    mission.write_text((SCENARIOS / "mission-ch3.toml").read_text() + '\n[failure_handling]\nrecovery = "none"\n')
     companion = subprocess.Popen([PY, "-m", "companion", "run", "--fc", f"udpout:127.0.0.1:{sitl_port}", "--mocap",
-                                  f"127.0.0.1:{mocap}", "--mission", str(mission), "--log", str(tmp_path / "c.mcap"),
+                                  f"127.0.0.1:{mocap}", "--mission", "mission-ch3", "--log", str(tmp_path / "c.mcap"),
                                   "--metrics", str(metrics), "--progress"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
     try:
         _wait_for(companion, "phase=takeoff")  # flying, in real time: 38 s to go
@@ -214,6 +207,42 @@ def test_10mb_of_garbage_into_both_ends_is_counted_and_the_flight_continues(tmp_
     assert run["handler_errors"] == 0
     link = messages(tmp_path / "sitl.mcap", "/link")[-1][2]
     assert link["rx_errors"] > 1000 and link.get("rx_handler_errors", 0) == 0
+
+
+def test_a_companion_stalled_in_flight_pairs_its_backlog_right_and_raises_no_false_alarm(tmp_path):
+    # The companion stopped (SIGSTOP) for 40 ms, six times, while it tracks the chapter 3
+    # trajectory in real time: on resuming it reads four attitude samples and four mocap
+    # frames at once. Paired by read time, a tick got a frame from 30 ms later, the
+    # observer's kick tripped the rotor-failure detector (a healthy rotor isolated, the
+    # mission lost) and the mocap clock offset went 30 ms negative; paired by the kernel's
+    # arrival stamps, each tick gets the frame that arrived before its sample.
+    mocap = free_port()
+    sitl, ready = _serve(tmp_path, "mission-ch3", "udpin:127.0.0.1:0", mocap, "--realtime")
+    port = ready.split("mavlink=")[1].split()[0].rsplit(":", 1)[1]
+    log, metrics = tmp_path / "c.mcap", tmp_path / "run.json"
+    companion = subprocess.Popen([PY, "-m", "companion", "run", "--fc", f"udpout:127.0.0.1:{port}", "--mocap",
+                                  f"127.0.0.1:{mocap}", "--mission", "mission-ch3", "--log", str(log),
+                                  "--metrics", str(metrics), "--progress"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
+    try:
+        _wait_for(companion, "phase=track")
+        for _ in range(6):
+            time.sleep(1.5)
+            companion.send_signal(signal.SIGSTOP)
+            time.sleep(0.04)
+            companion.send_signal(signal.SIGCONT)
+        companion.stdout.read()
+        assert companion.wait(timeout=120) == 0  # landed and disarmed
+    finally:
+        if companion.poll() is None:
+            companion.kill()
+        sitl.send_signal(signal.SIGTERM)
+        sitl.wait(timeout=30)
+    kinds = [e["kind"] for _, _, e in messages(log, "/event")]
+    assert "failure_detected" not in kinds and "rotor_isolated" not in kinds
+    ages = np.array([d["mocap_age_s"] for _, _, d in messages(log, "/measurement")])
+    assert ages.max() <= 0.011  # the frame of the tick's own instant, at worst one period old
+    timing = [d for _, _, d in messages(log, "/timing")]
+    assert max(d["latency_s"] for d in timing) >= 0.03  # the stalls did happen
 
 
 def _udp_port_of(pid: int, exclude: int) -> int:

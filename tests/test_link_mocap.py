@@ -4,13 +4,14 @@ import asyncio
 import math
 import os
 import socket
+import time
 
 import numpy as np
 import pytest
 
 from companion import mocap_datagram
 from companion.link import AsyncLink
-from companion.transport import parse_connection
+from companion.transport import UdpIn, parse_connection
 from companion.mocap_input import MocapInput
 from firmware_bridge.protocol import make_mavlink
 
@@ -41,6 +42,33 @@ def test_mocap_datagram_round_trip_and_rejections():
         mocap_datagram.decode(nan)
 
 
+def test_a_stalled_reader_pairs_each_attitude_sample_with_the_frame_that_arrived_before_it():
+    # A process stopped for a few periods finds, when it resumes, attitude samples and mocap
+    # frames waiting in both sockets. The kernel's arrival stamps keep them in order: the
+    # tick of sample k must get frame k, not frame k+2 (a frame from the future), and the
+    # clock offset must stay what it is (here 0: frame k is sent just before sample k).
+    port = free_port()
+    m = MocapInput(f"127.0.0.1:{port}")
+    attitude = UdpIn("127.0.0.1", 0)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    for k in range(1, 4):
+        tx.sendto(mocap_datagram.encode(k, k * 10_000, [float(k), 0.0, -1.0]), ("127.0.0.1", port))
+        tx.sendto(b"attitude %d" % k, attitude.local_address)
+        time.sleep(0.002)
+    time.sleep(0.05)  # the reader was stalled through all of it
+    arrivals = [arrival for _, _, arrival in attitude.read()]
+    assert len(arrivals) == 3 and arrivals == sorted(arrivals)
+    m.poll()  # reads all three frames at once
+    for k, arrival in enumerate(arrivals, start=1):
+        m.note_attitude(k * 0.01, arrival)
+        assert m.take().position[0] == float(k)
+        assert m.age(k * 0.01) == pytest.approx(0.0, abs=1e-9)
+    assert m.clock.offset == pytest.approx(0.0, abs=1e-9)
+    m.close()
+    attitude.close()
+    tx.close()
+
+
 def test_mocap_input_counts_rejections_and_lost_samples():
     port = free_port()
     m = MocapInput(f"127.0.0.1:{port}")
@@ -51,7 +79,7 @@ def test_mocap_input_counts_rejections_and_lost_samples():
     tx.sendto(os.urandom(80), ("127.0.0.1", port))
     asyncio.run(asyncio.sleep(0.05))
     m.poll()
-    m.note_attitude(0.06)  # the samples were taken at 0.01, 0.02, 0.05 s of the same clock
+    m.note_attitude(0.06, time.time())  # the samples were taken at 0.01, 0.02, 0.05 s of the same clock
     assert m.stats.rx == 3 and m.stats.lost == 2
     assert m.age(0.06) == pytest.approx(0.0) and m.age(0.36) == pytest.approx(0.3)  # delay floor: 10 ms
     assert m.stats.rejected["size"] == 1 and m.stats.rejected["crc"] == 1
