@@ -76,7 +76,7 @@ CHANNELS: dict[str, dict] = {
     }),
     "/timing": _obj("ehgo.Timing", {
         "period_s": {"type": "number", "description": "time since the previous tick's sample"},
-        "latency_s": {"type": "number", "description": "attitude sample received -> command sent (wall clock)"},
+        "latency_s": {"type": "number", "description": "attitude sample arrived (kernel receive stamp on UDP, read time on serial) -> command sent (wall clock)"},
         "compute_s": NUM, "overrun": BOOL,
     }),
     "/link": _obj("ehgo.LinkStats", {

@@ -77,9 +77,9 @@ class MocapInput:
     def __init__(self, bind: str | None) -> None:
         """`bind` is "HOST:PORT" for the UDP datagrams (None: MAVLink input only)."""
         self.stats = MocapStats()
-        self.newest: MocapSample | None = None
+        self.newest: MocapSample | None = None  # the newest sample released by an attitude sample
         self.newest_control_time: float | None = None  # newest sample's time on the control clock
-        self.fresh = False  # a sample arrived since the last `take()`
+        self.fresh = False  # a sample was released since the last `take()`
         self.clock = ClockMap()
         self._last_seq: int | None = None
         # (arrival time, sample) accepted and not yet released by an attitude sample

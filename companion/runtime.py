@@ -247,13 +247,13 @@ class CompanionRuntime:
         if res.pwm is not None:
             self._send_command(res.pwm, round(t * 1e6))
             sent = True
+        latency = time.time() - rx_wall  # from the sample's arrival to the command's sending
+        compute = time.perf_counter() - tick_start
         self.session.finish_tick()
         self._last_tick_wall = time.time()
         if self._vision_t is None or t - self._vision_t >= 1.0 / VISION_RATE_HZ - 1e-9:
             self._vision_t = t  # at VISION_RATE_HZ of the sample clock, in lockstep as in real time
             self._forward_vision(self._last_tick_wall)
-        latency = time.time() - rx_wall
-        compute = time.perf_counter() - tick_start
         if res.reason is not None:
             if self.session.phase == Phase.FAILSAFE:
                 self._stop_commanding(res.reason)
