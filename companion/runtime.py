@@ -107,6 +107,9 @@ class CompanionRuntime:
         self.fc_armed = False
         self.fc_custom_mode = 0
         self.bridge: BridgeStatus | None = None
+        self._bridge_took_commands = False  # BRIDGE_STATUS has said COMPANION_CONTROL this flight
+        self._fc_offboard_seen = False  # a HEARTBEAT has shown OFFBOARD this flight
+        self._disarming = False  # we asked for the disarm: leaving companion control is expected
         self.acks: dict[int, int] = {}
         # attitude samples
         self._t_sample: float | None = None  # newest sample time (s, FC clock)
@@ -192,6 +195,7 @@ class CompanionRuntime:
                 self.fc_heartbeat_wall = rx_wall
                 self.fc_armed = bool(msg.base_mode & mavcommon.MAV_MODE_FLAG_SAFETY_ARMED)
                 self.fc_custom_mode = msg.custom_mode
+                self._on_fc_mode()
         elif kind == "COMMAND_ACK":
             self.acks[msg.command] = msg.result
         elif msg.get_msgId() == MSG_ID_BRIDGE_STATUS:
@@ -202,12 +206,30 @@ class CompanionRuntime:
             self._event("fc_statustext", logging.INFO, f"FC: {msg.text}", text=msg.text, severity=msg.severity)
 
     def _on_bridge_status(self, status: BridgeStatus) -> None:
+        """Stop commanding once the bridge no longer applies our commands: it handed back
+        (stale stream), or the flight controller left companion control (its failsafe,
+        a pilot, a disarm), which it reports as ARMED_FC_CONTROL or DISARMED at once, so
+        HANDED_BACK_STALE alone may never be seen. Before the first command is taken the
+        state is ARMED_FC_CONTROL too; that is not a departure."""
         self.bridge = status
         if self.flight_log is not None:
             t_ns = self._t_ns()
             self.flight_log.write("/bridge_status", t_ns, bridge_status_message(t_ns * 1e-9, status))
-        if self.phase.commanding and status.state == BridgeState.HANDED_BACK_STALE:
-            self._stop_commanding("the bridge handed control back (command stream stale at the flight controller)")
+        if status.state == BridgeState.COMPANION_CONTROL:
+            self._bridge_took_commands = self.phase.commanding
+        elif self.phase.commanding and not self._disarming and \
+                (status.state == BridgeState.HANDED_BACK_STALE or self._bridge_took_commands):
+            self._stop_commanding(f"the flight controller left companion control (bridge state {status.state.name})")
+
+    def _on_fc_mode(self) -> None:
+        """The same from HEARTBEAT (1 Hz; for a flight controller that does not stream
+        BRIDGE_STATUS): disarmed, or out of OFFBOARD after it had been in it."""
+        offboard = (self.fc_custom_mode >> 16) & 0xFF == PX4_MAIN_OFFBOARD
+        if offboard:
+            self._fc_offboard_seen = self.phase.commanding
+        elif self.phase.commanding and not self._disarming and (not self.fc_armed or self._fc_offboard_seen):
+            self._stop_commanding("the flight controller left companion control (HEARTBEAT: "
+                                  + ("disarmed" if not self.fc_armed else f"custom mode 0x{self.fc_custom_mode:08x}") + ")")
 
     # -- the tick ---------------------------------------------------------------------
     def _on_attitude(self, msg, rx_wall: float) -> None:
@@ -416,6 +438,7 @@ class CompanionRuntime:
         while self.phase.commanding and not self.session.ready_to_disarm and not self.session.finished:
             await asyncio.sleep(0.005)
         if self.session.ready_to_disarm:
+            self._disarming = True
             if await self._command(mavcommon.MAV_CMD_COMPONENT_ARM_DISARM, 0, what="disarm"):
                 self.session.disarmed()
                 self._set_phase(Phase.DONE)

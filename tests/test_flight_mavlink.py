@@ -245,6 +245,44 @@ def test_a_companion_stalled_in_flight_pairs_its_backlog_right_and_raises_no_fal
     assert max(d["latency_s"] for d in timing) >= 0.03  # the stalls did happen
 
 
+def test_a_companion_stalled_past_the_handback_stops_commanding_and_says_why(tmp_path):
+    # Stopped for 200 ms, the companion misses the bridge's 100 ms staleness limit: the
+    # flight controller's failsafe takes the vehicle (loiter, then land) and its bridge
+    # reports ARMED_FC_CONTROL at once. The companion must notice on resuming, stop
+    # commanding and say why, not fly on and call the mission complete.
+    mocap = free_port()
+    sitl, ready = _serve(tmp_path, "mission-hover", "udpin:127.0.0.1:0", mocap, "--realtime")
+    port = ready.split("mavlink=")[1].split()[0].rsplit(":", 1)[1]
+    log, metrics = tmp_path / "c.mcap", tmp_path / "run.json"
+    companion = subprocess.Popen([PY, "-m", "companion", "run", "--fc", f"udpout:127.0.0.1:{port}", "--mocap",
+                                  f"127.0.0.1:{mocap}", "--mission", "mission-hover", "--log", str(log),
+                                  "--metrics", str(metrics), "--progress"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
+    try:
+        _wait_for(companion, "phase=track")
+        time.sleep(1.0)
+        companion.send_signal(signal.SIGSTOP)
+        time.sleep(0.2)
+        companion.send_signal(signal.SIGCONT)
+        companion.stdout.read()
+        assert companion.wait(timeout=120) == 3  # the flight controller flew the rest and disarmed
+    finally:
+        if companion.poll() is None:
+            companion.kill()
+        sitl.send_signal(signal.SIGTERM)
+        sitl.wait(timeout=30)
+    run = json.loads(metrics.read_text())
+    assert run["phase"] == "failsafe" and "left companion control" in run["reason"]  # bridge or heartbeat
+    events = [(t * 1e-9, e["kind"], e["detail"]) for _, t, e in messages(log, "/event")]
+    stop = next(t for t, kind, _ in events if kind == "watchdog")
+    handback = next(t for t, kind, _ in messages_kinds(tmp_path / "sitl.mcap") if kind == "handback")
+    assert 0.0 <= stop - handback <= 0.15  # noticed from the first BRIDGE_STATUS after resuming
+    assert "mission_complete" not in [kind for _, kind, _ in events]
+
+
+def messages_kinds(path: Path) -> list[tuple[float, str, dict]]:
+    return [(t * 1e-9, e["kind"], e["detail"]) for _, t, e in messages(path, "/event")]
+
+
 def _udp_port_of(pid: int, exclude: int) -> int:
     """The local port of the IPv4 UDP socket process `pid` owns besides the one on `exclude`."""
     inodes = set()
