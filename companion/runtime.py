@@ -17,7 +17,8 @@ arrives (`companion.busy_wait`: for lockstep simulation, never for a real flight
 work of a tick that does not shape its command (failure detection, the next reference,
 vision forwarding, the flight log) is done after the command has gone out.
 
-When the session stops commanding (watchdog) or the bridge hands control back, the
+When the session stops commanding (watchdog) or the flight controller leaves companion
+control (BRIDGE_STATUS or HEARTBEAT says so: a handback, its failsafe, a pilot), the
 companion sends nothing more to the motors, says why (log, STATUSTEXT-free: it is the
 flight controller that announces its failsafe), and keeps logging until the flight
 controller disarms.
