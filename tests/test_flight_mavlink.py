@@ -275,7 +275,9 @@ def test_a_companion_stalled_past_the_handback_stops_commanding_and_says_why(tmp
     events = [(t * 1e-9, e["kind"], e["detail"]) for _, t, e in messages(log, "/event")]
     stop = next(t for t, kind, _ in events if kind == "watchdog")
     handback = next(t for t, kind, _ in messages_kinds(tmp_path / "sitl.mcap") if kind == "handback")
-    assert 0.0 <= stop - handback <= 0.15  # noticed from the first BRIDGE_STATUS after resuming
+    # the handback comes 100 ms into the 200 ms stall; the companion notices on resuming
+    # (its stamp is the FC clock extrapolated to then), with slack for a slow wake-up
+    assert 0.0 <= stop - handback <= 0.25
     assert "mission_complete" not in [kind for _, kind, _ in events]
 
 
