@@ -37,6 +37,11 @@ def messages(path: Path, *topics: str) -> list[tuple[str, int, dict]]:
         return [(c.topic, m.log_time, orjson.loads(m.data)) for _, c, m in make_reader(fh).iter_messages(topics=list(topics))]
 
 
+def events(path: Path) -> list[tuple[float, str, dict]]:
+    """(time s, kind, detail) of every /event record of a log."""
+    return [(t * 1e-9, e["kind"], e["detail"]) for _, t, e in messages(path, "/event")]
+
+
 def scenario_with_dropout(tmp_path: Path, seconds: float) -> Path:
     text = (ROOT / "sitl/scenarios/mission-hover.toml").read_text().replace('name = "mission-hover"', f'name = "drop{seconds}"')
     path = tmp_path / f"drop{seconds}.toml"
@@ -81,12 +86,12 @@ def test_short_mocap_dropout_is_flown_through_and_a_long_one_hands_over(tmp_path
                            "--metrics", str(long_), "--quiet"]) == 3
     m = json.loads(long_.read_text())
     assert m["watchdog_events"] == 1 and "mocap stale" in m["stop_reason"] and not m["crashed"]
-    events = [(topic, t * 1e-9, e["kind"], e["detail"]) for topic, t, e in messages(log, "/event", "/sitl/event")]
-    stop = next(t for topic, t, kind, _ in events if kind == "watchdog")
-    handback = next((t, d) for topic, t, kind, d in events if kind == "handback")
+    log_events = [(topic, t * 1e-9, e["kind"], e["detail"]) for topic, t, e in messages(log, "/event", "/sitl/event")]
+    stop = next(t for topic, t, kind, _ in log_events if kind == "watchdog")
+    handback = next((t, d) for topic, t, kind, d in log_events if kind == "handback")
     assert 6.27 <= stop <= 6.33  # the newest sample got older than 300 ms (ages are good to one period)
     assert handback[0] - stop <= 0.15 and handback[1]["last_command_age_ms"] <= 150
-    kinds = [kind for _, _, kind, _ in events]
+    kinds = [kind for _, _, kind, _ in log_events]
     assert "failsafe" in kinds and "touchdown" in kinds  # the SITL's own failsafe landed it
 
 
@@ -126,8 +131,7 @@ def test_killed_companion_hands_back_within_150ms_and_its_log_recovers(tmp_path)
     finally:
         sitl.send_signal(signal.SIGTERM)
         sitl.wait(timeout=30)
-    events = [(t * 1e-9, e["kind"], e["detail"]) for _, t, e in messages(tmp_path / "sitl.mcap", "/event")]
-    handback = next((t, d) for t, kind, d in events if kind == "handback")
+    handback = next((t, d) for t, kind, d in events(tmp_path / "sitl.mcap") if kind == "handback")
     assert handback[1]["last_command_age_ms"] <= 150
     bridge = messages(tmp_path / "sitl.mcap", "/bridge_status")
     last_cmd_t = max(t for _, t, b in bridge if b["state"] == "COMPANION_CONTROL") * 1e-9
@@ -216,28 +220,9 @@ def test_a_companion_stalled_in_flight_pairs_its_backlog_right_and_raises_no_fal
     # observer's kick tripped the rotor-failure detector (a healthy rotor isolated, the
     # mission lost) and the mocap clock offset went 30 ms negative; paired by the kernel's
     # arrival stamps, each tick gets the frame that arrived before its sample.
-    mocap = free_port()
-    sitl, ready = _serve(tmp_path, "mission-ch3", "udpin:127.0.0.1:0", mocap, "--realtime")
-    port = ready.split("mavlink=")[1].split()[0].rsplit(":", 1)[1]
-    log, metrics = tmp_path / "c.mcap", tmp_path / "run.json"
-    companion = subprocess.Popen([PY, "-m", "companion", "run", "--fc", f"udpout:127.0.0.1:{port}", "--mocap",
-                                  f"127.0.0.1:{mocap}", "--mission", "mission-ch3", "--log", str(log),
-                                  "--metrics", str(metrics), "--progress"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
-    try:
-        _wait_for(companion, "phase=track")
-        for _ in range(6):
-            time.sleep(1.5)
-            companion.send_signal(signal.SIGSTOP)
-            time.sleep(0.04)
-            companion.send_signal(signal.SIGCONT)
-        companion.stdout.read()
-        assert companion.wait(timeout=120) == 0  # landed and disarmed
-    finally:
-        if companion.poll() is None:
-            companion.kill()
-        sitl.send_signal(signal.SIGTERM)
-        sitl.wait(timeout=30)
-    kinds = [e["kind"] for _, _, e in messages(log, "/event")]
+    code, log = _fly_with_stalls(tmp_path, "mission-ch3", count=6, stall_s=0.04)
+    assert code == 0  # landed and disarmed
+    kinds = [kind for _, kind, _ in events(log)]
     assert "failure_detected" not in kinds and "rotor_isolated" not in kinds
     ages = np.array([d["mocap_age_s"] for _, _, d in messages(log, "/measurement")])
     assert ages.max() <= 0.011  # the frame of the tick's own instant, at worst one period old
@@ -250,39 +235,45 @@ def test_a_companion_stalled_past_the_handback_stops_commanding_and_says_why(tmp
     # flight controller's failsafe takes the vehicle (loiter, then land) and its bridge
     # reports ARMED_FC_CONTROL at once. The companion must notice on resuming, stop
     # commanding and say why, not fly on and call the mission complete.
+    code, log = _fly_with_stalls(tmp_path, "mission-hover", count=1, stall_s=0.2, first_after_s=1.0)
+    assert code == 3  # the flight controller flew the rest and disarmed
+    run = json.loads((tmp_path / "run.json").read_text())
+    assert run["phase"] == "failsafe" and "left companion control" in run["reason"]  # bridge or heartbeat
+    companion_events = events(log)
+    stop = next(t for t, kind, _ in companion_events if kind == "watchdog")
+    handback = next(t for t, kind, _ in events(tmp_path / "sitl.mcap") if kind == "handback")
+    # the handback comes 100 ms into the 200 ms stall; the companion notices on resuming
+    # (its stamp is the FC clock extrapolated to then), with slack for a slow wake-up
+    assert 0.0 <= stop - handback <= 0.25
+    assert "mission_complete" not in [kind for _, kind, _ in companion_events]
+
+
+def _fly_with_stalls(tmp_path: Path, mission: str, count: int, stall_s: float,
+                     first_after_s: float = 1.5, every_s: float = 1.5) -> tuple[int, Path]:
+    """Fly `mission` in real time with the companion stopped (SIGSTOP) for `stall_s`,
+    `count` times, the first `first_after_s` into the track phase; (exit code, its log)."""
     mocap = free_port()
-    sitl, ready = _serve(tmp_path, "mission-hover", "udpin:127.0.0.1:0", mocap, "--realtime")
+    sitl, ready = _serve(tmp_path, mission, "udpin:127.0.0.1:0", mocap, "--realtime")
     port = ready.split("mavlink=")[1].split()[0].rsplit(":", 1)[1]
-    log, metrics = tmp_path / "c.mcap", tmp_path / "run.json"
+    log = tmp_path / "c.mcap"
     companion = subprocess.Popen([PY, "-m", "companion", "run", "--fc", f"udpout:127.0.0.1:{port}", "--mocap",
-                                  f"127.0.0.1:{mocap}", "--mission", "mission-hover", "--log", str(log),
-                                  "--metrics", str(metrics), "--progress"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
+                                  f"127.0.0.1:{mocap}", "--mission", mission, "--log", str(log),
+                                  "--metrics", str(tmp_path / "run.json"), "--progress"],
+                                 stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
     try:
         _wait_for(companion, "phase=track")
-        time.sleep(1.0)
-        companion.send_signal(signal.SIGSTOP)
-        time.sleep(0.2)
-        companion.send_signal(signal.SIGCONT)
+        for i in range(count):
+            time.sleep(first_after_s if i == 0 else every_s)
+            companion.send_signal(signal.SIGSTOP)
+            time.sleep(stall_s)
+            companion.send_signal(signal.SIGCONT)
         companion.stdout.read()
-        assert companion.wait(timeout=120) == 3  # the flight controller flew the rest and disarmed
+        return companion.wait(timeout=120), log
     finally:
         if companion.poll() is None:
             companion.kill()
         sitl.send_signal(signal.SIGTERM)
         sitl.wait(timeout=30)
-    run = json.loads(metrics.read_text())
-    assert run["phase"] == "failsafe" and "left companion control" in run["reason"]  # bridge or heartbeat
-    events = [(t * 1e-9, e["kind"], e["detail"]) for _, t, e in messages(log, "/event")]
-    stop = next(t for t, kind, _ in events if kind == "watchdog")
-    handback = next(t for t, kind, _ in messages_kinds(tmp_path / "sitl.mcap") if kind == "handback")
-    # the handback comes 100 ms into the 200 ms stall; the companion notices on resuming
-    # (its stamp is the FC clock extrapolated to then), with slack for a slow wake-up
-    assert 0.0 <= stop - handback <= 0.25
-    assert "mission_complete" not in [kind for _, kind, _ in events]
-
-
-def messages_kinds(path: Path) -> list[tuple[float, str, dict]]:
-    return [(t * 1e-9, e["kind"], e["detail"]) for _, t, e in messages(path, "/event")]
 
 
 def _udp_port_of(pid: int, exclude: int) -> int:
