@@ -22,6 +22,7 @@ This is I/O at the edge: the controller never sees it.
 
 from __future__ import annotations
 
+import itertools
 import logging
 import struct
 import time
@@ -37,6 +38,7 @@ from mcap.writer import CompressionType, Writer
 from companion.log_schema import CHANNELS, FOXGLOVE_LOG_SCHEMA, LOG_TOPIC, SCHEMA_VERSION
 
 _OPTS = orjson.OPT_SERIALIZE_NUMPY
+_F64 = np.dtype(np.float64)  # compared with, not np.float64 (a type: each comparison would build a dtype)
 
 
 def _default(obj: Any) -> Any:
@@ -49,6 +51,19 @@ def _default(obj: Any) -> Any:
 
 _MESSAGE_HEADER = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log time, publish time
 _MESSAGE_FIELDS_BYTES = 22  # the record length without the data
+
+
+class _MessageIndex(MessageIndex):
+    """mcap's MessageIndex, its entries written in one `struct.pack` instead of two
+    library calls each (the same bytes; a chunk of a flight log indexes thousands)."""
+
+    def write(self, stream) -> None:
+        stream.start_record(Opcode.MESSAGE_INDEX)
+        stream.write2(self.channel_id)
+        n = len(self.records)
+        stream.write4(n * 16)
+        stream.write(struct.pack(f"<{2 * n}Q", *itertools.chain.from_iterable(self.records)))
+        stream.finish_record()
 
 
 class _Writer(Writer):
@@ -87,7 +102,7 @@ class _Writer(Writer):
         buf = cb.record_writer._buffer
         index = cb.message_indices.get(channel_id)
         if index is None:
-            index = cb.message_indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
+            index = cb.message_indices[channel_id] = _MessageIndex(channel_id=channel_id, records=[])
         index.records.append((log_time, buf.tell()))
         cb.num_messages += 1
         buf.write(_MESSAGE_HEADER.pack(Opcode.MESSAGE, _MESSAGE_FIELDS_BYTES + len(data), channel_id, sequence,
@@ -135,18 +150,18 @@ class FlightLog:
     def write(self, topic: str, t_ns: int, message: dict[str, Any]) -> None:
         """Write one message on a channel of `log_schema.CHANNELS` (registered on first use).
         float64 arrays in `message` are replaced by float32 copies (in the dict itself)."""
-        ch = self._channel(topic)
-        self._seq[ch] += 1
+        ch = self._channels.get(topic)
+        if ch is None:
+            ch = self._channel(topic)
+        seq = self._seq[ch] = self._seq[ch] + 1
         for key, value in message.items():
             # float32 keeps 7 significant digits (0.1 um at 1 m, 1e-7 rad): ample for a
             # flight log, and the log is a third the size of float64's 17 digits
-            if isinstance(value, np.ndarray) and value.dtype == np.float64:
+            if type(value) is np.ndarray and value.dtype == _F64:
                 message[key] = value.astype(np.float32)
-        self._writer.add_message(channel_id=ch, log_time=t_ns, publish_time=t_ns, sequence=self._seq[ch],
-                                 data=orjson.dumps(message, default=_default, option=_OPTS))
+        self._writer.add_message(ch, t_ns, orjson.dumps(message, default=_default, option=_OPTS), t_ns, seq)
         self.messages += 1
-        now = time.monotonic()
-        if now - self._last_flush >= self._flush_interval:
+        if time.monotonic() - self._last_flush >= self._flush_interval:
             self.flush()
 
     def text(self, t_ns: int, level: int, message: str, name: str = "companion") -> None:

@@ -50,8 +50,7 @@ class AsyncLink:
             self._on_message(msg, msg._timestamp)
 
     def send(self, msg) -> None:
-        self._link.send(msg)
-        self._link.flush()
+        self._link.send(msg, now=True)
 
     def close(self) -> None:
         if self._loop is not None:

@@ -85,15 +85,22 @@ class MavlinkLink:
                 self.transport.adopt(source)
         return out
 
-    def send(self, msg: mavlink.MAVLink_message) -> None:
-        """Queue `msg` for the next `flush()` (which happens first if the batch is full)."""
+    def send(self, msg: mavlink.MAVLink_message, now: bool = False) -> None:
+        """Queue `msg` for the next `flush()` (which happens first if the batch is full);
+        with `now`, send it and whatever is queued at once."""
         data = msg.pack(self.mav)
         self.mav.seq = (self.mav.seq + 1) % 256
+        self.counters.tx_msgs += 1
+        self.counters.tx_bytes += len(data)
+        if now and not self._batch:  # the common case of a command: no copy into the batch
+            self.transport.write(data)
+            self.transport.flush()
+            return
         if len(self._batch) + len(data) > MAX_BATCH_BYTES:
             self.flush()
         self._batch += data
-        self.counters.tx_msgs += 1
-        self.counters.tx_bytes += len(data)
+        if now:
+            self.flush()
 
     def flush(self) -> None:
         """Write what `send` queued, and whatever the transport still holds."""

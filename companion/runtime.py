@@ -42,7 +42,7 @@ from pymavlink.dialects.v20 import common as mavcommon
 
 from companion.busy_wait import SPIN_WINDOW_S, busy_wait_possible
 from companion.controller import ControllerOptions
-from companion.esc_map import normalized_from_pwm
+from companion.esc_map import normalized_scale
 from companion.flight_log import FlightLog, LogHandler
 from companion.flight_recorder import FlightRecorder, bridge_status_message
 from companion.flight_session import ATTITUDE_GAP_PERIODS, FlightSession
@@ -129,12 +129,15 @@ class CompanionRuntime:
         self.out_of_order_samples = 0
         self._last_vision_wall = 0.0
         self._vision_t: float | None = None  # sample time of the last vision forwarded from a tick
+        self._vision_pending: tuple | None = None  # --busy-wait: _forward_vision's arguments, for the busy loop
         self._last_tick_wall: float | None = None
         self._logged_phase: Phase | None = None
         self._stream_lost_logged = False
         self._control_wall: tuple[float, float] | None = None  # (wall, sample time) when control began
         self._nan_pad = [float("nan")] * MAX_MOTORS
         self._zero_pad = [0] * MAX_MOTORS
+        esc = vehicle.esc
+        self._setpoint_scale = normalized_scale(esc.reversible, esc.pwm_min_us, esc.pwm_max_us)
 
     # -- clocks ---------------------------------------------------------------------
     def _fc_time_now(self) -> float | None:
@@ -276,7 +279,10 @@ class CompanionRuntime:
         self._last_tick_wall = time.time()
         if self._vision_t is None or t - self._vision_t >= 1.0 / VISION_RATE_HZ - 1e-9:
             self._vision_t = t  # at VISION_RATE_HZ of the sample clock, in lockstep as in real time
-            self._forward_vision(self._last_tick_wall)
+            if self.busy_wait:  # sent from the busy loop, before it polls again
+                self._vision_pending = (self._last_tick_wall, self.mocap.newest, self.mocap.newest_control_time)
+            else:
+                self._forward_vision(self._last_tick_wall)
         if res.reason is not None:
             if self.session.phase == Phase.FAILSAFE:
                 self._stop_commanding(res.reason)
@@ -295,12 +301,13 @@ class CompanionRuntime:
         """MOTOR_COMMAND with the pulses (whole us, checked by the session) and their
         normalized setpoints; unused channels NaN / 0 (docs/bridge-protocol.md)."""
         self.seq += 1
-        esc = self.vehicle.esc
-        n = pwm.shape[0]
-        setpoint = normalized_from_pwm(pwm, esc.reversible, esc.pwm_min_us, esc.pwm_max_us).tolist() + self._nan_pad[n:]
-        pulses = pwm.astype(np.int64).tolist() + self._zero_pad[n:]
+        pulses = pwm.tolist()
+        offset, scale = self._setpoint_scale
+        setpoint = [(p - offset) / scale for p in pulses] + self._nan_pad[len(pulses):]  # = normalized_from_pwm
+        pulses = [int(p) for p in pulses] + self._zero_pad[len(pulses):]
         flags = 0 if self.session.controller.mode == 0 else int(MotorCommandFlags.FAILURE_RECOVERY)
-        self.link.send(self.link.mav.motor_command_encode(FC_SYSID, FC_COMPID, self.seq, time_usec, setpoint, pulses, n, flags))
+        self.link.send(self.link.mav.motor_command_encode(FC_SYSID, FC_COMPID, self.seq, time_usec, setpoint, pulses,
+                                                          pwm.shape[0], flags))
         self.commands_sent += 1
 
     # -- sending helpers ---------------------------------------------------------------
@@ -369,26 +376,37 @@ class CompanionRuntime:
         The mocap socket is polled in the same loop: a lockstep SITL sends the step's mocap
         frame just before its attitude sample, and decoding it while that sample is on its
         way takes the decode off the sample-to-command path (the tick pairs it with the
-        sample exactly as if it had been read then: it arrived before the sample)."""
+        sample exactly as if it had been read then: it arrived before the sample). The
+        vision forwarding a tick has due goes out from here too, before the next poll, so
+        the tick's own work after its command is shorter."""
         while True:
             if (self.phase.commanding and self._t_sample_wall is not None
                     and time.time() - self._t_sample_wall < SPIN_WINDOW_S):
                 until, sent = time.perf_counter() + BUSY_SLICE_S, self.commands_sent
                 while self.commands_sent == sent and time.perf_counter() < until:
+                    self._send_pending_vision()
                     self.mocap.poll()
                     self.link.poll()
                 await asyncio.sleep(0)
             else:
+                self._send_pending_vision()
                 await asyncio.sleep(0.001)
 
-    def _forward_vision(self, wall: float) -> None:
-        """The newest mocap sample as VISION_POSITION_ESTIMATE, for PX4's own estimator."""
-        sample = self.mocap.newest
+    def _send_pending_vision(self) -> None:
+        if self._vision_pending is not None:
+            pending, self._vision_pending = self._vision_pending, None
+            self._forward_vision(*pending)
+
+    def _forward_vision(self, wall: float, sample=None, control_time: float | None = None) -> None:
+        """A mocap sample (default: the newest, at its control time) as
+        VISION_POSITION_ESTIMATE, for PX4's own estimator."""
+        if sample is None:
+            sample, control_time = self.mocap.newest, self.mocap.newest_control_time
         if sample is None:
             return
         self._last_vision_wall = wall
         eta = _euler(sample.quaternion) if sample.quaternion is not None else (0.0, 0.0, 0.0)
-        t_us = round(self.mocap.newest_control_time * 1e6) if self.mocap.newest_control_time else 0
+        t_us = round(control_time * 1e6) if control_time else 0
         self.link.send(self.link.mav.vision_position_estimate_encode(t_us, *sample.position, *eta))
 
     def _log_stats(self) -> None:

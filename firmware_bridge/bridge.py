@@ -335,9 +335,9 @@ class MotorBridge:
             return "rejected_wrong_target"
         n = cfg.n_motors
         if (count != n or flags & ~DEFINED_COMMAND_FLAGS
-                or not all(math.isnan(v) for v in setpoint[n:]) or any(pwm[n:])):
+                or not all(map(math.isnan, setpoint[n:])) or any(pwm[n:])):
             return "rejected_malformed"
-        if not all(math.isfinite(v) for v in setpoint[:n]):
+        if not all(map(math.isfinite, setpoint[:n])):
             return "rejected_nonfinite"
         if not self._armed:
             return "rejected_not_armed"

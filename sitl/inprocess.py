@@ -83,6 +83,7 @@ def _warm_up(session: FlightSession, sim: SimulatedVehicle) -> None:
     session.warm_up()
     v = copy.deepcopy(sim)
     v.advance(np.full(v.vehicle.n_rotors, v.vehicle.esc.pwm_min_us), session.period_s)
+    v.true_disturbances(0.0)  # what a /truth record adds
 
 
 def simulate(

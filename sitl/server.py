@@ -14,8 +14,11 @@ timing. One thread, one `select` on the link and a wake-up pipe:
   next answer) until an answer comes in time again or the bridge hands back. With
   `busy_wait` (`sitl serve --busy-wait`, which `companion sim` uses in lockstep) the wait
   polls the link without sleeping for up to `SPIN_WINDOW_S` first
-  (`companion.busy_wait`). The step's log records, link counters and flushes are written
-  after its outputs went out, while the companion works on them.
+  (`companion.busy_wait`). The step's link counters and flushes are written after its
+  outputs went out, while the companion works on them; its `/truth` and `/bridge_status`
+  records one at a time while the wait polls, so that writing them never delays the
+  handling of a command that has arrived (a backlog of more than `MAX_DEFERRED_RECORDS`
+  is written at once).
 - **Real time** (`--realtime`, or lockstep while nobody is in companion control):
   simulation time follows the wall clock from an anchor set on entry; the loop sleeps
   until the next event or until a message arrives, which is handled at the current plant
@@ -54,6 +57,7 @@ from sitl.sitl_log import SitlLog
 DEFAULT_LOCKSTEP_TIMEOUT_S = 0.25
 MAX_LAG_S = 0.5  # real-time pacing re-anchors when this far behind the wall clock
 LINK_LOG_INTERVAL_S = 1.0
+MAX_DEFERRED_RECORDS = 8  # lockstep: log records left for the waits before they are written at once
 
 
 @dataclass(frozen=True)
@@ -92,7 +96,7 @@ class SitlServer:
         self._behind = False  # lockstep: the last answer did not come in time
         self._link_logged_at = 0.0
         self._spin = config.busy_wait and config.lockstep and busy_wait_possible()
-        self.sim.on_attitude = self._send_outputs  # an attitude sample goes out as soon as it exists
+        self.sim.on_sample = self._send_outputs  # a mocap frame or attitude sample goes out as soon as it exists
         if self.log is not None:
             self.log.text(0, mavlink.MAV_SEVERITY_INFO, self.ready_line)
 
@@ -108,6 +112,7 @@ class SitlServer:
         the first steps are not slow."""
         sim = Simulator(self.config.vehicle, self.config.scenario, self.config.seed, frozen=False)
         sim.advance_to(sim.grid_us * 20)
+        sim.plant.true_disturbances(0.0)  # what a /truth record adds
 
     # -- control ------------------------------------------------------------------------
 
@@ -150,7 +155,8 @@ class SitlServer:
         t_k = self.sim.next_attitude_us()
         self.sim.advance_to(t_k)
         self._send_outputs()
-        self._housekeeping()  # log records and flushes while the companion works on this step
+        # counters and flushes while the companion works on this step; the log records in the wait
+        self._housekeeping(records=self.log is not None and self.log.pending > MAX_DEFERRED_RECORDS)
         if not self.sim.lockstep_session():
             return
         period_s = (self.sim.next_attitude_us() - t_k) * 1e-6
@@ -165,8 +171,12 @@ class SitlServer:
             if time.monotonic() < spin_until:
                 msgs = self.link.receive()
                 if not msgs:
+                    if self.log is not None and self.log.pending:
+                        self.log.write_pending(limit=1)
                     continue
             else:
+                if self.log is not None:
+                    self.log.write_pending()  # before sleeping
                 _, msgs = self._receive(max(0.0, deadline - time.monotonic()))
             answered = False
             for msg in msgs:
@@ -264,10 +274,13 @@ class SitlServer:
             "mocap_lost": self.sim.mocap.frames_lost, "mocap_dropped_out": self.sim.mocap.frames_dropped_out,
         }
 
-    def _housekeeping(self) -> None:
+    def _housekeeping(self, records: bool = True) -> None:
+        """Log the pending records (unless `records` is False), the link counters once a
+        `LINK_LOG_INTERVAL_S`, and flush the log when due."""
         if self.log is None:
             return
-        self.log.write_pending()
+        if records:
+            self.log.write_pending()
         now = time.monotonic()
         if now - self._link_logged_at >= LINK_LOG_INTERVAL_S:
             self._link_logged_at = now

@@ -173,5 +173,8 @@ class SimulatedVehicle:
         return float(self._touchdown_speed[0])
 
     def true_disturbances(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """(rotational, translational) disturbance the plant applies at t."""
-        return self.scenario.rotation_disturbance(t), self.scenario.translation_disturbance(t)
+        """(rotational, translational) disturbance the plant applies at t (its own kernel's
+        sums: the SITL logs them every step)."""
+        P = self.params
+        return (plant.disturbance(t, P.rot_amp, P.rot_freq, P.rot_phase, P.rot_const),
+                plant.disturbance(t, P.tr_amp, P.tr_freq, P.tr_phase, P.tr_const))

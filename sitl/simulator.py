@@ -16,9 +16,10 @@ each event instant, in this order:
 Between instants the plant integrates with the pulses in force: the bridge's outputs
 (companion command, or the disarmed pulse) when it has them, else the autopilot's.
 Outputs (MAVLink messages, mocap datagrams) queue in order for the caller (`take_outputs`);
-a caller that sets `on_attitude` is called as soon as an attitude message is queued, so
-it can send what is queued at once (in lockstep the companion waits for that sample, not
-for the rest of the instant's work).
+a caller that sets `on_sample` is called as soon as a mocap datagram or an attitude
+message is queued, so it can send what is queued at once (in lockstep the companion
+waits for that sample, not for the rest of the instant's work, and it decodes the mocap
+datagram while the attitude message is being built).
 
 The clock can start *frozen* (lockstep): time stays at 0 and the caller keeps the
 streams alive with `frozen_tick` on a clock of its own (the wall clock) until the
@@ -92,7 +93,7 @@ class Simulator:
         self.now_us = 0
         self.frozen = frozen
         self._outbox: list[tuple[str, object]] = []
-        self.on_attitude: Callable[[], None] | None = None  # see the module docstring
+        self.on_sample: Callable[[], None] | None = None  # see the module docstring
         self._fc_task: FlightTask | None = None
         self._fc_next_us: int | None = None
         self._fc_pwm: np.ndarray | None = None
@@ -224,12 +225,15 @@ class Simulator:
         ctx = self._context()
         self._emit(self.autopilot.update(t, ctx))
         self._physical_events()
-        for datagram in self.mocap.take_due(now, self.plant.position, self.plant.quaternion):
-            self._outbox.append((MOCAP, datagram))
+        datagrams = self.mocap.take_due(now, self.plant.position, self.plant.quaternion)
+        if datagrams:
+            self._outbox += [(MOCAP, d) for d in datagrams]
+            if self.on_sample is not None:
+                self.on_sample()
         for msg_id in self.autopilot.streams.pop_due(now):
             self._outbox.append((MAVLINK, self._stream_message(msg_id, ctx)))
-            if msg_id in ATTITUDE_STREAMS and self.on_attitude is not None:
-                self.on_attitude()
+            if msg_id in ATTITUDE_STREAMS and self.on_sample is not None:
+                self.on_sample()
         self._fc_control(ctx)
 
     def _stream_message(self, msg_id: int, ctx: VehicleContext) -> mavlink.MAVLink_message:

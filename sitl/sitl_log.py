@@ -11,8 +11,10 @@ Channels (schemas in `companion.log_schema`):
 - `/link`: the link counters (received, rejected by reason, sent), about once a second.
 
 `/truth` and `/bridge_status` records are taken when they happen (a copy of the state)
-and written by `write_pending`, which the server calls once a step's outputs have gone
-out: in lockstep that work then overlaps the companion's instead of delaying the step.
+and written later by `write_pending`, in the order taken: in real time once a step's
+outputs have gone out; in lockstep one record at a time while the server waits for the
+companion's command, so the writing fills the wait instead of delaying the command's
+handling (`sitl.server`).
 The file is flushed at least once a second of wall time (`tick`) and closed cleanly by
 `close` (pending records first), so a terminated SITL leaves a readable log.
 """
@@ -21,6 +23,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections import deque
 from pathlib import Path
 
 import numpy as np
@@ -53,25 +56,34 @@ class SitlLog:
     def __init__(self, path: str | Path, scenario: Scenario, vehicle: Vehicle, seed: int) -> None:
         self._log: FlightLog = open_sim_log(path, scenario, vehicle, seed, runner="sitl")
         self._flushed_at = time.monotonic()
-        self._truth: list[tuple[int, SimulatedVehicle, np.ndarray, np.ndarray, int]] = []
-        self._status: list[tuple[int, mavlink.MAVLink_bridge_status_message]] = []
+        # (t_us, plant, x, w, failed rotor) of a /truth record, (t_us, message) of a /bridge_status one
+        self._pending: deque[tuple] = deque()
 
     def truth(self, t_us: int, plant: SimulatedVehicle) -> None:
-        """The true state of `plant` now (t_us), written at the next `write_pending`."""
-        self._truth.append((t_us, plant, plant.state.x.copy(), plant.rotor_speeds.copy(), plant.failed_rotor))
+        """The true state of `plant` now (t_us), written by a later `write_pending`."""
+        self._pending.append((t_us, plant, plant.state.x.copy(), plant.rotor_speeds.copy(), plant.failed_rotor))
 
     def bridge_status(self, t_us: int, msg: mavlink.MAVLink_bridge_status_message) -> None:
-        """A BRIDGE_STATUS sent at t_us, written at the next `write_pending`."""
-        self._status.append((t_us, msg))
+        """A BRIDGE_STATUS sent at t_us, written by a later `write_pending`."""
+        self._pending.append((t_us, msg))
 
-    def write_pending(self) -> None:
-        """Write the `/truth` and `/bridge_status` records taken since the last call."""
-        for t_us, plant, x, w, failed in self._truth:
-            self._log.write("/truth", t_us * 1000, truth_message(plant, t_us / 1e6, x, w, failed))
-        for t_us, msg in self._status:
-            self._log.write("/bridge_status", t_us * 1000, bridge_status_message(t_us / 1e6, BridgeStatus.from_message(msg)))
-        self._truth.clear()
-        self._status.clear()
+    @property
+    def pending(self) -> int:
+        """Records taken and not yet written."""
+        return len(self._pending)
+
+    def write_pending(self, limit: int | None = None) -> None:
+        """Write the records taken and not yet written, oldest first (at most `limit`)."""
+        pending = self._pending
+        for _ in range(len(pending) if limit is None else min(limit, len(pending))):
+            record = pending.popleft()
+            if len(record) == 2:
+                t_us, msg = record
+                self._log.write("/bridge_status", t_us * 1000,
+                                bridge_status_message(t_us / 1e6, BridgeStatus.from_message(msg)))
+            else:
+                t_us, plant, x, w, failed = record
+                self._log.write("/truth", t_us * 1000, truth_message(plant, t_us / 1e6, x, w, failed))
 
     def event(self, t_us: int, kind: str, detail: dict) -> None:
         self._log.event(t_us * 1000, kind, **detail)
