@@ -51,7 +51,6 @@ from firmware_bridge.protocol import (
     BridgeState,
     BridgeStatus,
     MotorCommand,
-    setpoint_from_pwm,
 )
 
 PWM_LIMIT_RANGE_US = (500, 2500)  # sane range for every configured pulse width (us)
@@ -171,6 +170,7 @@ class MotorBridge:
         lo, hi = config.pwm_min_us, config.pwm_max_us
         self._pwm_offset, self._pwm_scale = ((0.5 * (lo + hi), 0.5 * (hi - lo)) if config.reversible
                                              else (float(lo), float(hi - lo)))
+        self._stale_timeout_ms = round(config.stale_timeout_s * 1000)
 
     @property
     def config(self) -> BridgeConfig:
@@ -254,22 +254,27 @@ class MotorBridge:
         state = self.state(now_s)
         assert self._now_us is not None
         n = cfg.n_motors
-        applied_pwm = np.zeros(MAX_MOTORS, dtype=np.uint16)
-        applied_setpoint = np.full(MAX_MOTORS, np.nan, dtype=np.float32)
+        # built as lists (20 Hz in every simulated flight: numpy calls on 12 channels cost more)
+        pwm, setpoint = [0] * MAX_MOTORS, [math.nan] * MAX_MOTORS
         if state is BridgeState.DISARMED:
-            applied_pwm[:n] = cfg.disarmed_us
+            pwm[:n] = [cfg.disarmed_us] * n
         elif state is BridgeState.COMPANION_CONTROL:
             assert self._last is not None
-            applied_pwm[:n] = self._last.pwm
-            applied_setpoint[:n] = setpoint_from_pwm(self._last.pwm, cfg.pwm_min_us, cfg.pwm_max_us, cfg.reversible)
+            applied = self._last.pwm.tolist()
+            offset, scale = self._pwm_offset, self._pwm_scale
+            pwm[:n] = applied
+            setpoint[:n] = [(p - offset) / scale for p in applied]  # = protocol.setpoint_from_pwm
         last = self._last
         if last is None:
             age_ms = AGE_NONE_MS
         else:
             age_ms = min((self._now_us - last.received_us) // 1000, UINT32_MAX - 1)
-        counters = {name: min(value, UINT32_MAX) for name, value in vars(self._counters).items()}
+        applied_pwm, applied_setpoint = np.array(pwm, dtype=np.uint16), np.array(setpoint, dtype=np.float32)
         applied_pwm.setflags(write=False)
         applied_setpoint.setflags(write=False)
+        counters = vars(self._counters)
+        if max(counters.values()) > UINT32_MAX:
+            counters = {name: min(value, UINT32_MAX) for name, value in counters.items()}
         return BridgeStatus(
             time_usec=self._now_us,
             state=state,
@@ -282,7 +287,7 @@ class MotorBridge:
             last_command_age_ms=age_ms,
             last_command_flags=0 if last is None else last.flags,
             **counters,
-            stale_timeout_ms=round(cfg.stale_timeout_s * 1000),
+            stale_timeout_ms=self._stale_timeout_ms,
             n_motors=n,
             reversible=cfg.reversible,
             pwm_min_us=int(cfg.pwm_min_us),
