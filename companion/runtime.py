@@ -34,8 +34,10 @@ import logging
 import math
 import signal
 import time
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavcommon
@@ -107,7 +109,6 @@ class CompanionRuntime:
         self.fc_heartbeat_wall: float | None = None
         self.fc_armed = False
         self.fc_custom_mode = 0
-        self.bridge: BridgeStatus | None = None
         self._bridge_took_commands = False  # BRIDGE_STATUS has said COMPANION_CONTROL this flight
         self._fc_offboard_seen = False  # a HEARTBEAT has shown OFFBOARD this flight
         self._disarming = False  # we asked for the disarm: leaving companion control is expected
@@ -129,7 +130,7 @@ class CompanionRuntime:
         self.out_of_order_samples = 0
         self._last_vision_wall = 0.0
         self._vision_t: float | None = None  # sample time of the last vision forwarded from a tick
-        self._vision_pending: tuple | None = None  # --busy-wait: _forward_vision's arguments, for the busy loop
+        self._deferred: deque[tuple[Callable, tuple]] = deque()  # see _later
         self._last_tick_wall: float | None = None
         self._logged_phase: Phase | None = None
         self._stream_lost_logged = False
@@ -203,27 +204,29 @@ class CompanionRuntime:
         elif kind == "COMMAND_ACK":
             self.acks[msg.command] = msg.result
         elif msg.get_msgId() == MSG_ID_BRIDGE_STATUS:
-            self._on_bridge_status(BridgeStatus.from_message(msg))
+            self._on_bridge_status(msg)
         elif kind in ("VISION_POSITION_ESTIMATE", "ATT_POS_MOCAP") and msg.get_srcComponent() != OWN_COMPID:
             self.mocap.accept_mavlink(msg)
         elif kind == "STATUSTEXT":
             self._event("fc_statustext", logging.INFO, f"FC: {msg.text}", text=msg.text, severity=msg.severity)
 
-    def _on_bridge_status(self, status: BridgeStatus) -> None:
+    def _on_bridge_status(self, msg) -> None:
         """Stop commanding once the bridge no longer applies our commands: it handed back
         (stale stream), or the flight controller left companion control (its failsafe,
         a pilot, a disarm), which it reports as ARMED_FC_CONTROL or DISARMED at once, so
         HANDED_BACK_STALE alone may never be seen. Before the first command is taken the
-        state is ARMED_FC_CONTROL too; that is not a departure."""
-        self.bridge = status
+        state is ARMED_FC_CONTROL too; that is not a departure. (Logging the status can wait.)"""
+        state = BridgeState(msg.state)
         if self.flight_log is not None:
-            t_ns = self._t_ns()
-            self.flight_log.write("/bridge_status", t_ns, bridge_status_message(t_ns * 1e-9, status))
-        if status.state == BridgeState.COMPANION_CONTROL:
+            self._later(self._log_bridge_status, msg, self._t_ns())
+        if state == BridgeState.COMPANION_CONTROL:
             self._bridge_took_commands = self.phase.commanding
         elif self.phase.commanding and not self._disarming and \
-                (status.state == BridgeState.HANDED_BACK_STALE or self._bridge_took_commands):
-            self._stop_commanding(f"the flight controller left companion control (bridge state {status.state.name})")
+                (state == BridgeState.HANDED_BACK_STALE or self._bridge_took_commands):
+            self._stop_commanding(f"the flight controller left companion control (bridge state {state.name})")
+
+    def _log_bridge_status(self, msg, t_ns: int) -> None:
+        self.flight_log.write("/bridge_status", t_ns, bridge_status_message(t_ns * 1e-9, BridgeStatus.from_message(msg)))
 
     def _on_fc_mode(self) -> None:
         """The same from HEARTBEAT (1 Hz; for a flight controller that does not stream
@@ -279,10 +282,7 @@ class CompanionRuntime:
         self._last_tick_wall = time.time()
         if self._vision_t is None or t - self._vision_t >= 1.0 / VISION_RATE_HZ - 1e-9:
             self._vision_t = t  # at VISION_RATE_HZ of the sample clock, in lockstep as in real time
-            if self.busy_wait:  # sent from the busy loop, before it polls again
-                self._vision_pending = (self._last_tick_wall, self.mocap.newest, self.mocap.newest_control_time)
-            else:
-                self._forward_vision(self._last_tick_wall)
+            self._later(self._forward_vision, self._last_tick_wall, self.mocap.newest, self.mocap.newest_control_time)
         if res.reason is not None:
             if self.session.phase == Phase.FAILSAFE:
                 self._stop_commanding(res.reason)
@@ -377,25 +377,38 @@ class CompanionRuntime:
         frame just before its attitude sample, and decoding it while that sample is on its
         way takes the decode off the sample-to-command path (the tick pairs it with the
         sample exactly as if it had been read then: it arrived before the sample). The
-        vision forwarding a tick has due goes out from here too, before the next poll, so
-        the tick's own work after its command is shorter."""
+        work `_later` deferred is done here too, an item before each poll."""
         while True:
             if (self.phase.commanding and self._t_sample_wall is not None
                     and time.time() - self._t_sample_wall < SPIN_WINDOW_S):
                 until, sent = time.perf_counter() + BUSY_SLICE_S, self.commands_sent
                 while self.commands_sent == sent and time.perf_counter() < until:
-                    self._send_pending_vision()
+                    if self._deferred:
+                        self._run_deferred(1)
                     self.mocap.poll()
                     self.link.poll()
                 await asyncio.sleep(0)
             else:
-                self._send_pending_vision()
+                self._run_deferred()
                 await asyncio.sleep(0.001)
 
-    def _send_pending_vision(self) -> None:
-        if self._vision_pending is not None:
-            pending, self._vision_pending = self._vision_pending, None
-            self._forward_vision(*pending)
+    def _later(self, fn: Callable, *args) -> None:
+        """Work that does not shape a command (vision forwarding, logging a status): with
+        busy_wait, the busy loop does it before its next poll, one item a poll, so it never
+        sits between a sample that has arrived and its tick; otherwise it is done now."""
+        if self.busy_wait:
+            self._deferred.append((fn, args))
+        else:
+            fn(*args)
+
+    def _run_deferred(self, limit: int | None = None) -> None:
+        for _ in range(len(self._deferred) if limit is None else min(limit, len(self._deferred))):
+            fn, args = self._deferred.popleft()
+            try:
+                fn(*args)
+            except Exception:  # as a message handler's: counted, reported, and the flight goes on
+                self.handler_errors += 1
+                log.exception("error in %s", fn.__name__)
 
     def _forward_vision(self, wall: float, sample=None, control_time: float | None = None) -> None:
         """A mocap sample (default: the newest, at its control time) as
@@ -499,6 +512,7 @@ class CompanionRuntime:
             self._stop_commanding("interrupted" if stopper in done else f"timeout after {self.timeout_s:.0f} s")
         for task in tasks + [stopper]:
             task.cancel()
+        self._run_deferred()
         self._log_stats()
         if self.flight_log is not None:
             logging.getLogger().removeHandler(handler)
