@@ -301,10 +301,10 @@ class CompanionRuntime:
         """MOTOR_COMMAND with the pulses (whole us, checked by the session) and their
         normalized setpoints; unused channels NaN / 0 (docs/bridge-protocol.md)."""
         self.seq += 1
-        pulses = pwm.tolist()
+        applied = pwm.tolist()
         offset, scale = self._setpoint_scale
-        setpoint = [(p - offset) / scale for p in pulses] + self._nan_pad[len(pulses):]  # = normalized_from_pwm
-        pulses = [int(p) for p in pulses] + self._zero_pad[len(pulses):]
+        setpoint = [(p - offset) / scale for p in applied] + self._nan_pad[len(applied):]  # = normalized_from_pwm
+        pulses = [int(p) for p in applied] + self._zero_pad[len(applied):]
         flags = 0 if self.session.controller.mode == 0 else int(MotorCommandFlags.FAILURE_RECOVERY)
         self.link.send(self.link.mav.motor_command_encode(FC_SYSID, FC_COMPID, self.seq, time_usec, setpoint, pulses,
                                                           pwm.shape[0], flags))
@@ -394,8 +394,8 @@ class CompanionRuntime:
 
     def _later(self, fn: Callable, *args) -> None:
         """Work that does not shape a command (vision forwarding, logging a status): with
-        busy_wait, the busy loop does it before its next poll, one item a poll, so it never
-        sits between a sample that has arrived and its tick; otherwise it is done now."""
+        busy_wait, the busy loop does it, an item before each poll, so a sample that arrives
+        meanwhile waits for one item at most instead of all of it; otherwise it is done now."""
         if self.busy_wait:
             self._deferred.append((fn, args))
         else:

@@ -16,9 +16,9 @@ timing. One thread, one `select` on the link and a wake-up pipe:
   polls the link without sleeping for up to `SPIN_WINDOW_S` first
   (`companion.busy_wait`). The step's link counters and flushes are written after its
   outputs went out, while the companion works on them; its `/truth` and `/bridge_status`
-  records one at a time while the wait polls, so that writing them never delays the
-  handling of a command that has arrived (a backlog of more than `MAX_DEFERRED_RECORDS`
-  is written at once).
+  records one at a time while the wait polls, so a command that arrives meanwhile waits
+  for one record at most (a backlog of more than `MAX_DEFERRED_RECORDS` is written at
+  once).
 - **Real time** (`--realtime`, or lockstep while nobody is in companion control):
   simulation time follows the wall clock from an anchor set on entry; the loop sleeps
   until the next event or until a message arrives, which is handled at the current plant

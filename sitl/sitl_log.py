@@ -13,8 +13,8 @@ Channels (schemas in `companion.log_schema`):
 `/truth` and `/bridge_status` records are taken when they happen (a copy of the state)
 and written later by `write_pending`, in the order taken: in real time once a step's
 outputs have gone out; in lockstep one record at a time while the server waits for the
-companion's command, so the writing fills the wait instead of delaying the command's
-handling (`sitl.server`).
+companion's command, so the writing fills the wait instead of sitting between the
+command's arrival and its handling (`sitl.server`).
 The file is flushed at least once a second of wall time (`tick`) and closed cleanly by
 `close` (pending records first), so a terminated SITL leaves a readable log.
 """
@@ -26,7 +26,6 @@ import time
 from collections import deque
 from pathlib import Path
 
-import numpy as np
 
 from companion.flight_log import FlightLog
 from companion.flight_recorder import bridge_status_message
@@ -56,16 +55,15 @@ class SitlLog:
     def __init__(self, path: str | Path, scenario: Scenario, vehicle: Vehicle, seed: int) -> None:
         self._log: FlightLog = open_sim_log(path, scenario, vehicle, seed, runner="sitl")
         self._flushed_at = time.monotonic()
-        # (t_us, plant, x, w, failed rotor) of a /truth record, (t_us, message) of a /bridge_status one
-        self._pending: deque[tuple] = deque()
+        self._pending: deque[tuple] = deque()  # (topic, t_us, what to write it from)
 
     def truth(self, t_us: int, plant: SimulatedVehicle) -> None:
         """The true state of `plant` now (t_us), written by a later `write_pending`."""
-        self._pending.append((t_us, plant, plant.state.x.copy(), plant.rotor_speeds.copy(), plant.failed_rotor))
+        self._pending.append(("/truth", t_us, (plant, plant.state.x.copy(), plant.rotor_speeds.copy(), plant.failed_rotor)))
 
     def bridge_status(self, t_us: int, msg: mavlink.MAVLink_bridge_status_message) -> None:
         """A BRIDGE_STATUS sent at t_us, written by a later `write_pending`."""
-        self._pending.append((t_us, msg))
+        self._pending.append(("/bridge_status", t_us, msg))
 
     @property
     def pending(self) -> int:
@@ -76,14 +74,12 @@ class SitlLog:
         """Write the records taken and not yet written, oldest first (at most `limit`)."""
         pending = self._pending
         for _ in range(len(pending) if limit is None else min(limit, len(pending))):
-            record = pending.popleft()
-            if len(record) == 2:
-                t_us, msg = record
-                self._log.write("/bridge_status", t_us * 1000,
-                                bridge_status_message(t_us / 1e6, BridgeStatus.from_message(msg)))
+            topic, t_us, source = pending.popleft()
+            if topic == "/truth":
+                message = truth_message(source[0], t_us / 1e6, *source[1:])
             else:
-                t_us, plant, x, w, failed = record
-                self._log.write("/truth", t_us * 1000, truth_message(plant, t_us / 1e6, x, w, failed))
+                message = bridge_status_message(t_us / 1e6, BridgeStatus.from_message(source))
+            self._log.write(topic, t_us * 1000, message)
 
     def event(self, t_us: int, kind: str, detail: dict) -> None:
         self._log.event(t_us * 1000, kind, **detail)
