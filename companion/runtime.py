@@ -350,7 +350,7 @@ class CompanionRuntime:
             # (before control, in failsafe, with the attitude stream stalled) from here
             ticking = self._last_tick_wall is not None and now - self._last_tick_wall < VISION_IDLE_S
             if not ticking and now - self._last_vision_wall >= 1.0 / VISION_RATE_HZ and self._t_sample is not None:
-                self._forward_vision(now)
+                self._forward_vision(now, self.mocap.newest, self.mocap.newest_control_time)
             if self.phase.commanding and self._t_sample_wall is not None:
                 silent = now - self._t_sample_wall
                 if silent > max(STREAM_LOST_WARN_S, 3 * self.period_s) and not self._stream_lost_logged:
@@ -410,11 +410,9 @@ class CompanionRuntime:
                 self.handler_errors += 1
                 log.exception("error in %s", fn.__name__)
 
-    def _forward_vision(self, wall: float, sample=None, control_time: float | None = None) -> None:
-        """A mocap sample (default: the newest, at its control time) as
-        VISION_POSITION_ESTIMATE, for PX4's own estimator."""
-        if sample is None:
-            sample, control_time = self.mocap.newest, self.mocap.newest_control_time
+    def _forward_vision(self, wall: float, sample, control_time: float | None) -> None:
+        """A mocap sample, taken at `control_time` on the control clock, as
+        VISION_POSITION_ESTIMATE, for PX4's own estimator (nothing while there is none)."""
         if sample is None:
             return
         self._last_vision_wall = wall
