@@ -22,9 +22,9 @@ import time
 
 import numpy as np
 
-from companion.controller import ControllerOptions, FlightController
-from companion.scenario import load_scenario
-from companion.vehicle import load_vehicle
+from companion.control.controller import ControllerOptions, FlightController
+from companion.config.scenario import load_scenario
+from companion.config.vehicle import load_vehicle
 from sitl.inprocess import simulate
 from sitl.sensors import Sensors
 from sitl.simulated_vehicle import SimulatedVehicle
@@ -59,8 +59,8 @@ def bench_session(ticks: int) -> tuple[tuple[float, float], tuple[float, float]]
     """7-model flight-session tick before and after rotor 4 fails at half time."""
     import dataclasses
 
-    from companion.flight_session import FlightSession, controller_options
-    from companion.scenario import Failure
+    from companion.flight.session import FlightSession, controller_options
+    from companion.config.scenario import Failure
 
     vehicle = load_vehicle("hex550")
     scenario = load_scenario("seed-ch2")
@@ -85,8 +85,8 @@ def bench_session(ticks: int) -> tuple[tuple[float, float], tuple[float, float]]
 
 
 def bench_wls(calls: int) -> tuple[float, float]:
-    from companion import allocation
-    from companion.recovery import mode_config
+    from companion.control import allocation
+    from companion.fault.recovery import mode_config
 
     vehicle = load_vehicle("hex550")
     cfg = mode_config(vehicle, 4, "yaw-free")

@@ -3,8 +3,8 @@
     .venv/bin/python benchmarks/bench_review.py [--minutes 60] [--rate-hz 200] [--log F.mcap] [--keep]
 
 Generates (or reuses, with `--log` naming an existing file) a flight log of the given
-length written by `companion.flight_log.FlightLog` with the messages
-`companion.flight_recorder` and the runtime write (measurement, estimates, reference,
+length written by `companion.flightlog.writer.FlightLog` with the messages
+`companion.flightlog.recorder` and the runtime write (measurement, estimates, reference,
 command, modelled rotor speeds, truth, timing, detector at the control rate; bridge status
 at 20 Hz, link statistics at 1 Hz; mission phases, events, text log). The signals are
 synthesised (this measures the reader, not the controller): a figure-eight with take-off
@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.flight_log import FlightLog
+from companion.flightlog.writer import FlightLog
 
 N_ROTORS = 6
 BLOCK_S = 10.0

@@ -8,7 +8,7 @@ A campaign file (`sitl/campaigns/*.toml`) names base scenarios and the axes to s
     failure_times_s = [8.0, 14.0, 20.0]
     seeds = [1, 2, 3]
     position_noise_m = [1.0e-4]
-    recovery = ["yaw-free"]                  # companion.recovery strategies
+    recovery = ["yaw-free"]                  # companion.fault.recovery strategies
     duration_s = 30.0                        # optional: override the scenarios' duration
     reversal = "realistic"                   # optional: plant ESC reversal ("ideal" for the seed's idealised runs)
     baseline = true                          # optional: run the EKF rotor-health baseline too
@@ -31,9 +31,9 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
-from companion.scenario import Failure, load_scenario
-from companion.validated_toml import Table, load_toml, resolve_named_file
-from companion.vehicle import ChainParams, load_vehicle
+from companion.config.scenario import Failure, load_scenario
+from companion.config.validated_toml import Table, load_toml, resolve_named_file
+from companion.config.vehicle import ChainParams, load_vehicle
 
 CAMPAIGN_DIR = Path(__file__).resolve().parent / "campaigns"
 
@@ -105,7 +105,7 @@ def _round_rate(rate: float) -> float:
 
 def run_one(run: Run) -> dict:
     """One flight (in a worker process)."""
-    from companion.flight_session import controller_options
+    from companion.flight.session import controller_options
     from sitl.inprocess import simulate
 
     scenario = load_scenario(run.scenario)

@@ -18,8 +18,8 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from companion.scenario import add_override_arguments, with_cli_overrides
-from companion.validated_toml import ConfigError
+from companion.config.scenario import add_override_arguments, with_cli_overrides
+from companion.config.validated_toml import ConfigError
 
 DEFAULT_SCENARIO = "hover"
 
@@ -70,8 +70,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _server(args: argparse.Namespace):
-    from companion.scenario import load_scenario
-    from companion.vehicle import load_vehicle
+    from companion.config.scenario import load_scenario
+    from companion.config.vehicle import load_vehicle
     from sitl.server import DEFAULT_LOCKSTEP_TIMEOUT_S, ServerConfig, SitlServer
 
     scenario = with_cli_overrides(load_scenario(args.scenario), args.fail_rotor, args.fail_at, args.position_noise,

@@ -11,7 +11,7 @@ attitude is held level. In a landing the vertical loop tracks a descent speed in
 of the hold altitude.
 
 Its mixer is its own: the minimum-energy pseudo-inverse of the vehicle's effectiveness
-matrix M (`companion.mixer`), rotor forces clipped to forward thrust between an idle
+matrix M (`companion.models.mixer`), rotor forces clipped to forward thrust between an idle
 force and the rotor's maximum, then rotor speed and ESC pulse from the vehicle file's
 maps. Gains scale with the vehicle's mass, inertia and ESC time constant (`for_vehicle`),
 so one design flies the shipped quad, hex and octo.
@@ -26,9 +26,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.mixer import min_energy_inverse
-from companion.rotation import cross, rotation_from_quat
-from companion.vehicle import GRAVITY, Vehicle
+from companion.models.mixer import min_energy_inverse
+from companion.models.rotation import cross, rotation_from_quat
+from companion.config.vehicle import GRAVITY, Vehicle
 from sitl.fc_estimator import FcEstimate
 
 IDLE_FORCE_FRACTION = 0.05  # idle rotor force, as a fraction of the hover force per rotor

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.rotation import quat_from_rotvec, quat_multiply
+from companion.models.rotation import quat_from_rotvec, quat_multiply
 
 VISION_TIMEOUT_S = 0.5
 ATTITUDE_STD_RAD = 1.0e-3

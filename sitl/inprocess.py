@@ -18,13 +18,13 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.controller import ControllerOptions
-from companion.flight_log import FlightLog
-from companion.flight_metrics import CRASH_POSITION_ERROR_M, CRASH_TILT_RAD, failure_metrics, tracking_metrics
-from companion.flight_recorder import FlightRecorder
-from companion.flight_session import FlightSession, controller_options, mission_metrics_mask
-from companion.scenario import Scenario, check_rates
-from companion.vehicle import Vehicle, load_vehicle
+from companion.control.controller import ControllerOptions
+from companion.flightlog.writer import FlightLog
+from companion.flight.metrics import CRASH_POSITION_ERROR_M, CRASH_TILT_RAD, failure_metrics, tracking_metrics
+from companion.flightlog.recorder import FlightRecorder
+from companion.flight.session import FlightSession, controller_options, mission_metrics_mask
+from companion.config.scenario import Scenario, check_rates
+from companion.config.vehicle import Vehicle, load_vehicle
 from sitl.sensors import Sensors
 from sitl import plant
 from sitl.simulated_vehicle import SimulatedVehicle

@@ -8,7 +8,7 @@ the quaternion does not consume the attitude stream's noise). A frame inside a s
 dropout window is not taken at all; a taken frame is lost with `loss_probability` (from
 its own generator, so losses do not shift the noise either). Frames that survive are
 delivered `latency_s` after they were taken, in order, as 80-byte datagrams
-(`companion.mocap_datagram`) stamped with the frame's sample time. `seq` numbers the
+(`companion.links.mocap_datagram`) stamped with the frame's sample time. `seq` numbers the
 frames taken: a lost frame leaves a gap, a dropout none (no frame is taken; the time
 stamps show the hole).
 
@@ -26,8 +26,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from companion import mocap_datagram
-from companion.scenario import MocapConfig
+from companion.links import mocap_datagram
+from companion.config.scenario import MocapConfig
 from sitl.sensors import Sensors
 
 

@@ -31,14 +31,14 @@ from __future__ import annotations
 import math
 import numpy as np
 
-from companion.esc_map import speed_from_pwm
-from companion.jit import kernel
-from companion.rotation import euler_from_quat, quat_from_euler, tilt_angle
+from companion.models.esc_map import speed_from_pwm
+from companion._kernels.jit import kernel
+from companion.models.rotation import euler_from_quat, quat_from_euler, tilt_angle
 
 RUN, BRAKE, DWELL = 0, 1, 2
 
 
-# Kernels take two records (see `companion.kernel_record`):
+# Kernels take two records (see `companion._kernels.record`):
 #  params - mass, inertia (3,), gravity, mixer (4, n), c_fwd, c_rev, tau_m, the ESC's own
 #           map_fwd/map_rev/reversible/pwm_min/pwm_max, ideal_reversal, w_stop (below it a
 #           braking motor has stopped, rad/s), dwell_s, has_ground, ground_z, and the

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from companion.jit import kernel
-from companion.rotation import euler_from_quat, quat_from_rotvec, quat_multiply
+from companion._kernels.jit import kernel
+from companion.models.rotation import euler_from_quat, quat_from_rotvec, quat_multiply
 
 
 @kernel

@@ -14,7 +14,7 @@ timing. One thread, one `select` on the link and a wake-up pipe:
   next answer) until an answer comes in time again or the bridge hands back. With
   `busy_wait` (`sitl serve --busy-wait`, which `companion sim` uses in lockstep) the wait
   polls the link without sleeping for up to `SPIN_WINDOW_S` first
-  (`companion.busy_wait`). The step's link counters and flushes are written after its
+  (`companion.runtime.busy_wait`). The step's link counters and flushes are written after its
   outputs went out, while the companion works on them; its `/truth` and `/bridge_status`
   records one at a time while the wait polls, so a command that arrives meanwhile waits
   for one record at most (a backlog of more than `MAX_DEFERRED_RECORDS` is written at
@@ -43,13 +43,13 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from companion.scenario import Scenario
-from companion.vehicle import Vehicle
+from companion.config.scenario import Scenario
+from companion.config.vehicle import Vehicle
 from firmware_bridge.generated import ehgo_bridge as mavlink
 from firmware_bridge.protocol import MSG_ID_MOTOR_COMMAND
-from companion.busy_wait import SPIN_WINDOW_S, busy_wait_possible
-from companion.mavlink_link import MavlinkLink
-from companion.transport import UdpSender, open_endpoint, parse_connection, parse_udp_destination
+from companion.runtime.busy_wait import SPIN_WINDOW_S, busy_wait_possible
+from companion.links.mavlink import MavlinkLink
+from companion.links.transport import UdpSender, open_endpoint, parse_connection, parse_udp_destination
 from sitl import px4
 from sitl.simulator import MAVLINK, Simulator
 from sitl.sitl_log import SitlLog
@@ -74,7 +74,7 @@ class ServerConfig:
     lockstep: bool = True
     log_path: Path | None = None
     lockstep_timeout_s: float = DEFAULT_LOCKSTEP_TIMEOUT_S
-    busy_wait: bool = False  # lockstep: poll for the motor command instead of sleeping (companion.busy_wait)
+    busy_wait: bool = False  # lockstep: poll for the motor command instead of sleeping (companion.runtime.busy_wait)
 
 
 class SitlServer:

@@ -10,10 +10,10 @@ import math
 
 import numpy as np
 
-from companion.kernel_record import Record
-from companion.rotation import euler_from_quat, quat_from_euler, tilt_angle
-from companion.scenario import Scenario
-from companion.vehicle import GRAVITY, Vehicle
+from companion._kernels.record import Record
+from companion.models.rotation import euler_from_quat, quat_from_euler, tilt_angle
+from companion.config.scenario import Scenario
+from companion.config.vehicle import GRAVITY, Vehicle
 from sitl import plant
 
 STALL_SPEED_FRACTION = 0.08  # a braking motor has stopped below 8 % of hover speed

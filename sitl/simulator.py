@@ -34,9 +34,9 @@ from typing import Callable
 
 import numpy as np
 
-from companion.rotation import euler_from_quat
-from companion.scenario import Scenario
-from companion.vehicle import Vehicle
+from companion.models.rotation import euler_from_quat
+from companion.config.scenario import Scenario
+from companion.config.vehicle import Vehicle
 from firmware_bridge.bridge import BridgeConfig, MotorBridge
 from firmware_bridge.generated import ehgo_bridge as mavlink
 from firmware_bridge.protocol import MSG_ID_BRIDGE_STATUS, MSG_ID_MOTOR_COMMAND

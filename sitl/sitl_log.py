@@ -1,6 +1,6 @@
 """What `sitl serve --log` records: an MCAP flight log on the simulation epoch.
 
-Channels (schemas in `companion.log_schema`):
+Channels (schemas in `companion.flightlog.schema`):
 
 - `/truth`: the true vehicle state at every attitude sample (the control period), the
   fields of `sitl.inprocess.log_truth`;
@@ -27,10 +27,10 @@ from collections import deque
 from pathlib import Path
 
 
-from companion.flight_log import FlightLog
-from companion.flight_recorder import bridge_status_message
-from companion.scenario import Scenario
-from companion.vehicle import Vehicle
+from companion.flightlog.writer import FlightLog
+from companion.flightlog.recorder import bridge_status_message
+from companion.config.scenario import Scenario
+from companion.config.vehicle import Vehicle
 from firmware_bridge.generated import ehgo_bridge as mavlink
 from firmware_bridge.protocol import BridgeStatus
 from sitl.inprocess import open_sim_log, truth_message

@@ -18,13 +18,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from companion import cli, esc_map
+from companion import cli
+from companion.models import esc_map
 from companion.calibration import CalibrationError, synthetic as S
 from companion.calibration.esc_map_fit import fit_esc_map, speed_on_branch
 from companion.calibration.pendulum import inertia_from_period, period_from_inertia
 from companion.calibration.robust import robust_linear_fit, robust_mean
 from companion.calibration.vehicle_update import format_number, updated_text, write_updated_vehicle
-from companion.vehicle import VEHICLE_DIR, load_vehicle, parse_vehicle
+from companion.config.vehicle import VEHICLE_DIR, load_vehicle, parse_vehicle
 
 TRUE_J = np.array(S.HEX550_INERTIA)
 REVERSAL_TRUE = S.reversal_time_of_model(**S.REVERSAL_DEFAULTS)

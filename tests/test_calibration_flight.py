@@ -7,8 +7,8 @@ import numpy as np
 
 from companion.calibration.synthetic import write_example_set
 from companion.cli import main as companion_main
-from companion.scenario import load_scenario
-from companion.vehicle import VEHICLE_DIR, load_vehicle
+from companion.config.scenario import load_scenario
+from companion.config.vehicle import VEHICLE_DIR, load_vehicle
 from sitl.inprocess import simulate
 
 

@@ -11,8 +11,8 @@ import pytest
 from mcap.reader import make_reader
 
 from companion.cli import main as companion_main
-from companion.scenario import ObserverOptions, Mismatch, load_scenario, parse_scenario
-from companion.vehicle import load_vehicle
+from companion.config.scenario import ObserverOptions, Mismatch, load_scenario, parse_scenario
+from companion.config.vehicle import load_vehicle
 from sitl.inprocess import simulate
 
 

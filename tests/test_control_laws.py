@@ -5,15 +5,15 @@ import math
 import numpy as np
 import pytest
 
-from companion.attitude_control import torque_command
-from companion.dynamics import rotational_known_part, translational_known_part
-from companion.position_control import (
+from companion.control.attitude_control import torque_command
+from companion.models.dynamics import rotational_known_part, translational_known_part
+from companion.control.position_control import (
     acceleration_command,
     attitude_reference,
     attitude_reference_rate,
     limit_tilt,
 )
-from companion.rotation import (
+from companion.models.rotation import (
     body_rate_matrix,
     euler_from_quat,
     euler_rate_matrix,

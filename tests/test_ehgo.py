@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.linalg import expm, solve_continuous_lyapunov
 
-from companion import ehgo
-from companion.failure_detector import lyapunov_matrix
+from companion.estimation import ehgo
+from companion.fault.detector import lyapunov_matrix
 
 SEED_ALPHA = (3.0, 3.0, 0.6)
 

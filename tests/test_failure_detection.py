@@ -4,8 +4,8 @@ the acceptance matrix (the full matrix is `companion campaign failure-matrix`)."
 import numpy as np
 import pytest
 
-from companion.failure_detector import DetectorConfig, FailureDetector
-from companion.scenario import Failure, load_scenario
+from companion.fault.detector import DetectorConfig, FailureDetector
+from companion.config.scenario import Failure, load_scenario
 from sitl.inprocess import simulate
 
 

@@ -8,7 +8,7 @@ import numpy as np
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
-from companion.flight_log import _Writer
+from companion.flightlog.writer import _Writer
 
 
 def _write(writer_class) -> bytes:

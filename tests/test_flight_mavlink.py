@@ -16,9 +16,9 @@ import orjson
 import pytest
 from mcap.reader import make_reader
 
-from companion import mocap_datagram
+from companion.links import mocap_datagram
 from companion.cli import main as companion_main
-from companion.scenario import load_scenario
+from companion.config.scenario import load_scenario
 from firmware_bridge.protocol import make_mavlink
 from sitl.inprocess import simulate
 

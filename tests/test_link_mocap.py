@@ -9,10 +9,10 @@ import time
 import numpy as np
 import pytest
 
-from companion import mocap_datagram
-from companion.link import AsyncLink
-from companion.transport import UdpIn, parse_connection
-from companion.mocap_input import MocapInput
+from companion.links import mocap_datagram
+from companion.links.mavlink import AsyncLink
+from companion.links.transport import UdpIn, parse_connection
+from companion.links.mocap_input import MocapInput
 from firmware_bridge.protocol import make_mavlink
 
 

@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from companion.scenario import parse_scenario
-from companion.vehicle import load_vehicle
+from companion.config.scenario import parse_scenario
+from companion.config.vehicle import load_vehicle
 from sitl import plant
 from sitl.inprocess import simulate
 from sitl.simulated_vehicle import SimulatedVehicle

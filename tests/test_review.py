@@ -24,12 +24,12 @@ from mcap.reader import NonSeekingReader, make_reader
 from mcap.writer import CompressionType, Writer
 
 from companion.cli import main as cli
-from companion.flight_log import FlightLog
-from companion.log_schema import CHANNELS, LOG_TOPIC
+from companion.flightlog.writer import FlightLog
+from companion.flightlog.schema import CHANNELS, LOG_TOPIC
 from companion.review.decimate import envelope
 from companion.review.reader import read_flight
 from companion.review.recover import recover
-from companion.scenario import SCENARIO_DIR, load_scenario, parse_scenario
+from companion.config.scenario import SCENARIO_DIR, load_scenario, parse_scenario
 from sitl.inprocess import simulate
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from companion import esc_map, esc_model
-from companion.rotor import force_from_speed, speed_from_force
-from companion.vehicle import load_vehicle
+from companion.models import esc_map, esc_model
+from companion.models.rotor import force_from_speed, speed_from_force
+from companion.config.vehicle import load_vehicle
 
 HEX = load_vehicle("hex550")
 QUAD = load_vehicle("quad-x")

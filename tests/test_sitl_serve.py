@@ -16,7 +16,7 @@ import orjson
 import pytest
 import serial
 
-from companion.vehicle import load_vehicle
+from companion.config.vehicle import load_vehicle
 from firmware_bridge.generated import ehgo_bridge as mavlink
 from firmware_bridge.protocol import BridgeState
 from sitl import px4

@@ -11,14 +11,14 @@ import select
 import numpy as np
 import pytest
 
-from companion.scenario import MocapConfig, load_scenario
-from companion.vehicle import load_vehicle
+from companion.config.scenario import MocapConfig, load_scenario
+from companion.config.vehicle import load_vehicle
 from firmware_bridge.bridge import BridgeConfig, MotorBridge
 from firmware_bridge.generated import ehgo_bridge as mavlink
 from firmware_bridge.protocol import BridgeState, make_mavlink
 from sitl import px4
 from sitl.autopilot import Autopilot, FlightTask, RxCounters, VehicleContext
-from companion.transport import Endpoint, parse_connection, parse_udp_destination
+from companion.links.transport import Endpoint, parse_connection, parse_udp_destination
 from sitl.failsafe_control import FailsafeController, Setpoint
 from sitl.fc_estimator import FcEstimator
 from sitl.mocap_stream import MocapStream
@@ -227,7 +227,7 @@ def _mocap(config: MocapConfig, seed: int = 3) -> MocapStream:
 
 
 def _run(stream: MocapStream, until_us: int) -> list[tuple[int, object]]:
-    from companion import mocap_datagram
+    from companion.links import mocap_datagram
 
     out = []
     q = np.array([1.0, 0.0, 0.0, 0.0])

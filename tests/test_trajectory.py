@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from companion.trajectory import Circle, FigureEight, Hold, RestToRest, Sequence
+from companion.flight.trajectory import Circle, FigureEight, Hold, RestToRest, Sequence
 
 TRAJECTORIES = [
     RestToRest(np.array([0.0, 0.0, -1.0]), np.array([2.0, 1.0, -1.4]), 8.0, 0.0, 1.0),

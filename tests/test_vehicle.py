@@ -6,8 +6,8 @@ import tomllib
 import numpy as np
 import pytest
 
-from companion.validated_toml import ConfigError
-from companion.vehicle import VEHICLE_DIR, load_vehicle, parse_vehicle, shipped_vehicles
+from companion.config.validated_toml import ConfigError
+from companion.config.vehicle import VEHICLE_DIR, load_vehicle, parse_vehicle, shipped_vehicles
 
 
 def seed_data() -> dict:

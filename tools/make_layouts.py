@@ -7,7 +7,7 @@ disturbance estimates against the applied ones, rotor speeds and PWM (six rotors
 series of absent rotors stay empty), the failure detector, and loop timing with link
 counters; the Foxglove one adds the text log (/log) and the event stream (/event).
 Series names follow each tool's JSON conventions: PlotJuggler `/topic/field[i]`,
-Foxglove `/topic.field[i]`. Only topics of `companion.log_schema` are used (a test
+Foxglove `/topic.field[i]`. Only topics of `companion.flightlog.schema` are used (a test
 checks it), so regenerate after changing the schema.
 """
 

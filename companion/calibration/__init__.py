@@ -14,7 +14,7 @@ fitting and the vehicle-file editing, one module per job:
 - `esc_dynamics`: tau_m of tau_m w' = w_des - w (A.10) from step responses, and the
   direction-reversal time (fig. A.8);
 - `vehicle_update`: edits a vehicle file in place with tomlkit (comments, order and
-  formatting kept) and validates the result with `companion.vehicle.parse_vehicle` before
+  formatting kept) and validates the result with `companion.config.vehicle.parse_vehicle` before
   anything is written;
 - `plots`: PNG figures (data, fit, residuals) with matplotlib's Agg canvas;
 - `cli`: `companion calibrate inertia | esc-map | thrust | esc-dynamics`.
@@ -24,7 +24,7 @@ The procedures and file formats are in docs/calibration.md.
 
 from __future__ import annotations
 
-from companion.validated_toml import ConfigError
+from companion.config.validated_toml import ConfigError
 
 
 class CalibrationError(ConfigError):

@@ -8,7 +8,7 @@
 Each prints the fitted values with standard errors and 95 % confidence intervals, the fit
 quality (RMS residual, R^2, outliers rejected), writes PNG plots with --png DIR and, with
 --vehicle FILE, shows the change to the vehicle file; --write updates FILE in place, -o writes
-a new file. The result is validated (it must load with companion.vehicle.parse_vehicle)
+a new file. The result is validated (it must load with companion.config.vehicle.parse_vehicle)
 before anything is written. Bad input or a fit failing its quality check is one line on
 stderr and a non-zero exit (2: bad input, 3: quality check), with no vehicle file written.
 File formats and procedures: docs/calibration.md.
@@ -33,8 +33,8 @@ from companion.calibration.vehicle_update import (
     effective_value, format_value, get_value, parse_document, read_text, updated_text, validate_text,
     write_updated_vehicle,
 )
-from companion.validated_toml import ConfigError, resolve_named_file
-from companion.vehicle import VEHICLE_DIR, Vehicle, load_vehicle
+from companion.config.validated_toml import ConfigError, resolve_named_file
+from companion.config.vehicle import VEHICLE_DIR, Vehicle, load_vehicle
 
 EXIT_BAD_INPUT = 2
 EXIT_QUALITY = 3

@@ -3,7 +3,7 @@
     PWM = a w^2 + b w + c      (w >= 0, forward; w < 0, reverse)                (A.15)
 
 with w the rotor speed (rad/s, negative in reverse) and PWM the pulse width (us): the format
-of `esc.map_fwd` / `esc.map_rev` (`companion.esc_map`). c is each direction's start pulse;
+of `esc.map_fwd` / `esc.map_rev` (`companion.models.esc_map`). c is each direction's start pulse;
 between the reverse map's c and the forward map's c lies the dead band where the motor
 stands still.
 
@@ -202,7 +202,7 @@ def _fit_branch(p: np.ndarray, w: np.ndarray, sel: np.ndarray, stopped: np.ndarr
 
 def _monotonic_to(coeffs: np.ndarray, forward: bool, limit: float) -> bool:
     """Does the branch's PWM move monotonically away from c until it reaches `limit`?
-    (The same test as `companion.vehicle._check_esc_maps`.)"""
+    (The same test as `companion.config.vehicle._check_esc_maps`.)"""
     a, b, c = coeffs
     if not forward:  # mirror w -> -w: PWM' = -PWM rises with -w
         a, c, limit = -a, -c, -limit

@@ -6,7 +6,7 @@ axis. For small swings the period tau (s) gives
 
     J = m g r^2 tau^2 / (4 pi^2 L)                                           (A.1)
 
-with m the suspended mass (kg) and g = 9.81 m/s^2 (`companion.vehicle.GRAVITY`). The period
+with m the suspended mass (kg) and g = 9.81 m/s^2 (`companion.config.vehicle.GRAVITY`). The period
 comes either from timed swings (a list of periods) or from a timestamped angle or rate trace
 (an IMU log of the swing). A trace is fitted with a damped sinusoid
 
@@ -28,7 +28,7 @@ import numpy as np
 
 from companion.calibration import CalibrationError
 from companion.calibration.robust import DEFAULT_K, Fit, Location, robust_fit, robust_mean, running_median
-from companion.vehicle import GRAVITY
+from companion.config.vehicle import GRAVITY
 
 AXES = ("x", "y", "z")
 REJECT_FLOOR = 0.02  # relative: J_i closer than this to the median are never rejected

@@ -5,7 +5,7 @@ every value not being updated stay byte for byte; an updated value keeps its tra
 comment (moved so the comment stays in its column where it fits). Numbers are written with
 five significant digits, in the shipped files' style (`1.8182e-5`, `0.059`, `1528.3`).
 
-Nothing is written unless the updated text loads with `companion.vehicle.load_vehicle_text`
+Nothing is written unless the updated text loads with `companion.config.vehicle.load_vehicle_text`
 (a file that `extends` another is merged over its base exactly as at run time): a
 calibration never leaves a vehicle file that would not load. Writes are atomic (a temporary file in the same directory, then rename), so a
 failure leaves the old file intact. A value a file inherits (`extends`) is written into the
@@ -27,8 +27,8 @@ import tomlkit
 from tomlkit.exceptions import TOMLKitError
 
 from companion.calibration import CalibrationError
-from companion.validated_toml import ConfigError
-from companion.vehicle import Vehicle, load_vehicle, load_vehicle_text
+from companion.config.validated_toml import ConfigError
+from companion.config.vehicle import Vehicle, load_vehicle, load_vehicle_text
 
 DIGITS = 5
 

@@ -4,7 +4,7 @@ One concept per module:
 - `records`: MCAP records straight from the file's bytes, tolerant of a cut-off file;
 - `decode`: one channel's JSON messages -> numpy columns (template-matching kernel);
 - `reader`: a log -> `FlightData` (per-channel columns, metadata, attachments);
-- `metrics`: the simulator's metrics from a log (`companion.flight_metrics`);
+- `metrics`: the simulator's metrics from a log (`companion.flight.metrics`);
 - `decimate`: long series reduced for display;
 - `figures`: the report's sections (matplotlib figures, tables, notes);
 - `summary`: the short text summary;

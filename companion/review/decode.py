@@ -26,7 +26,7 @@ from typing import Any, Iterable
 import numpy as np
 import orjson
 
-import companion.jit  # noqa: F401  (configures numba's cache directory)
+import companion._kernels.jit  # noqa: F401  (configures numba's cache directory)
 import numba
 
 from companion.review.records import LogError

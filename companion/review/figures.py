@@ -26,7 +26,7 @@ from matplotlib.figure import Figure as MplFigure  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
-from companion.flight_metrics import SETTLE_S  # noqa: E402
+from companion.flight.metrics import SETTLE_S  # noqa: E402
 from companion.review.decimate import envelope, stride  # noqa: E402
 from companion.review.metrics import (  # noqa: E402
     FailureTimeline, Tracking, events, failure_timeline, match, phases, scored_samples, time_origin, tracking,

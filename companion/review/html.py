@@ -167,7 +167,7 @@ def render(views: list[FlightView], metrics: list[dict], sections: list[Section]
         '<pre class="summary">' + _e("\n\n".join("\n".join(lines) for lines in summary)) + "</pre>",
         f"<nav><ol>{nav}</ol></nav>",
         '<section id="metrics"><h2>Metrics</h2>',
-        '<div class="sub">The simulator\'s metric keys, computed from the log alone (companion.flight_metrics). '
+        '<div class="sub">The simulator\'s metric keys, computed from the log alone (companion.flight.metrics). '
         "Position from /truth when present, else /measurement; errors scored over a mission's track phase, else after the first second.</div>",
         metrics_table(views, metrics),
         "</section>",

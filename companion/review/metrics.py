@@ -1,6 +1,6 @@
 """Flight metrics from a log alone: the simulator's keys, by the simulator's definitions.
 
-`review_metrics(flight)` calls `companion.flight_metrics.tracking_metrics` and
+`review_metrics(flight)` calls `companion.flight.metrics.tracking_metrics` and
 `failure_metrics` (the functions `sitl.inprocess.simulate` calls) on what the log holds,
 so a real flight gets the same numbers a simulated one does:
 - position: `/truth` when the log has it (simulation), else `/measurement`;
@@ -31,8 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.failure_detector import DetectorConfig
-from companion.flight_metrics import SETTLE_S, failure_metrics, tracking_metrics
+from companion.fault.detector import DetectorConfig
+from companion.flight.metrics import SETTLE_S, failure_metrics, tracking_metrics
 from companion.review.reader import Channel, FlightData
 
 TRACKING_KEYS = ("position_rms_m", "position_max_m", "attitude_rms_rad", "crashed", "crash_time_s", "duration_s", "ticks")
@@ -208,7 +208,7 @@ def _int(v) -> int | None:
 
 def attached_scenario(flight: FlightData):
     """The scenario file attached to the log, parsed (None if absent or unreadable)."""
-    from companion.scenario import parse_scenario
+    from companion.config.scenario import parse_scenario
 
     name = flight.flight.get("scenario")
     candidates = sorted(flight.attachments, key=lambda a: Path(a.name).stem != name)
@@ -290,7 +290,7 @@ def lyapunov_exceeded_at(flight: FlightData, detected_at: float | None) -> float
 def _landed(ph: list[tuple[float, str]], ev, tr: Tracking | None) -> bool:
     """The mission ended by disarming on the ground (phase "done", or "landed" held for
     the idle time before disarm)."""
-    from companion.flight_session import IDLE_BEFORE_DISARM_S
+    from companion.flight.session import IDLE_BEFORE_DISARM_S
 
     if any(p == "done" for _, p in ph):
         return True

@@ -19,7 +19,7 @@ from typing import Iterable, Mapping
 
 import numpy as np
 
-from companion.log_schema import CHANNELS, LOG_TOPIC, SCHEMA_VERSION
+from companion.flightlog.schema import CHANNELS, LOG_TOPIC, SCHEMA_VERSION
 from companion.review.decode import ChannelDecoder
 from companion.review.records import (
     Chunk, LogError, McapScan, Op, indexed_messages, map_file, read_attachment, read_channel,
@@ -324,7 +324,7 @@ def _kind(spec: dict) -> str:
 
 def _checked(ch: Channel, path: Path) -> Channel:
     """Check each decoded field of a contract channel against its JSON schema type
-    (`companion.log_schema`); raise `LogError` naming the first that does not fit."""
+    (`companion.flightlog.schema`); raise `LogError` naming the first that does not fit."""
     props = (CHANNELS.get(ch.topic) or {}).get("properties", {})
     for name, col in ch.columns.items():
         spec = props.get(name)

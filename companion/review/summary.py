@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from companion.flight_metrics import RECOVERY_BOUND_M
+from companion.flight.metrics import RECOVERY_BOUND_M
 from companion.review.figures import FlightView
 
 

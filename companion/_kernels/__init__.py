@@ -1,0 +1,1 @@
+"""Performance helpers (internal): numba set-up and the structured records kernels take."""

@@ -1,0 +1,265 @@
+"""`companion sim`: fly a scenario in simulation and summarise it.
+
+    companion sim [SCENARIO] [--in-process] [--realtime] [--serial] [--vehicle NAME|PATH]
+                  [--seed N] [--fail-rotor N --fail-at T] [--position-noise M]
+                  [--log flight.mcap] [--metrics out.json]
+
+By default it starts the SITL (`sitl serve`) and the companion (`companion run`) as two
+processes talking MAVLink over UDP (`--serial`: over a pseudo-terminal pair at 921600
+baud) in lockstep (`--realtime`: on the wall clock), flies SCENARIO (default
+`mission-ch3`: take off, the chapter 3 trajectory with its disturbances, land), merges
+both flight logs into `flight.mcap` (the SITL's ground truth included) next to
+`flight.tlog` (the raw MAVLink the companion received), computes the metrics from that
+log, and prints a one-screen summary. `--in-process` flies the same scenario with the
+controller and the plant in one loop (no MAVLink).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+from companion.config.scenario import add_override_arguments, with_cli_overrides
+from companion.config.validated_toml import ConfigError
+
+DEFAULT_SCENARIO = "mission-ch3"
+READY_TIMEOUT_S = 120.0
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO, help=f"scenario name or path (default {DEFAULT_SCENARIO})")
+    p.add_argument("--in-process", action="store_true", help="controller and plant in one process, no MAVLink")
+    p.add_argument("--realtime", action="store_true", help="SITL on the wall clock instead of lockstep")
+    p.add_argument("--serial", action="store_true", help="MAVLink over a pseudo-terminal pair (921600 baud) instead of UDP")
+    p.add_argument("--vehicle", help="vehicle name or path (overrides the scenario's)")
+    add_override_arguments(p)
+    p.add_argument("--log", type=Path, default=Path("flight.mcap"), help="flight log to write (default flight.mcap)")
+    p.add_argument("--no-log", action="store_true", help="in-process only: do not write a flight log")
+    p.add_argument("--metrics", type=Path, help="write the flight metrics to this JSON file")
+    p.add_argument("--no-busy-wait", action="store_true",
+                   help="lockstep: both processes sleep between messages instead of polling (slower; frees the cores)")
+    p.add_argument("--timeout", type=float, default=600.0, help="give up after this many seconds of wall time")
+    p.add_argument("--quiet", action="store_true", help="no progress and no summary on stdout")
+
+
+def main(args: argparse.Namespace) -> int:
+    from companion.config.scenario import load_scenario
+    from companion.config.vehicle import load_vehicle
+
+    scenario = with_cli_overrides(load_scenario(args.scenario), args.fail_rotor, args.fail_at, args.position_noise, args.seed)
+    vehicle = load_vehicle(args.vehicle or scenario.vehicle)
+    if args.in_process:
+        metrics, log_path = _in_process(scenario, vehicle, args)
+    else:
+        if args.no_log:
+            raise ConfigError("--no-log is for --in-process: a two-process flight is always logged")
+        metrics, log_path = _two_process(scenario, vehicle, args)
+    if args.metrics:
+        args.metrics.write_text(json.dumps(metrics, indent=2, default=str) + "\n")
+    if not args.quiet:
+        print(summary(metrics, args.metrics, log_path))
+    if metrics.get("stop_reason") and metrics.get("runner") == "two-process":
+        return 3
+    return 0
+
+
+def _in_process(scenario, vehicle, args):
+    from sitl.inprocess import simulate
+
+    log_path = None if args.no_log else args.log
+    metrics = simulate(scenario, vehicle=vehicle, log_path=log_path).metrics
+    metrics["runner"] = "in-process"
+    return metrics, log_path
+
+
+# -- two processes ---------------------------------------------------------------------
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _override_args(args: argparse.Namespace) -> list[str]:
+    out: list[str] = []
+    for flag, value in (("--seed", args.seed), ("--fail-rotor", args.fail_rotor), ("--fail-at", args.fail_at),
+                        ("--position-noise", args.position_noise)):
+        if value is not None:
+            out += [flag, str(value)]
+    return out
+
+
+def _two_process(scenario, vehicle, args):
+    from companion.flightlog.merge import merge_logs
+    from companion.review.metrics import review_metrics
+    from companion.review.reader import read_flight
+
+    scenario_arg = str(scenario.path) if scenario.path else args.scenario
+    vehicle_arg = str(vehicle.path) if vehicle.path else vehicle.name
+    log_path: Path = args.log
+    tlog_path = log_path.with_suffix(".tlog")
+    parts = Path(tempfile.mkdtemp(prefix="companion-sim-", dir=log_path.parent if log_path.parent.exists() else None))
+    sitl_log, companion_log, run_json = parts / "sitl.mcap", parts / "companion.mcap", parts / "run.json"
+    mocap_port = _free_udp_port()
+    overrides = _override_args(args)
+    with contextlib.ExitStack() as stack:
+        if args.serial:
+            from sitl.pty_pair import PtyPair
+
+            fc_end, companion_end = stack.enter_context(PtyPair()).paths
+            sitl_mavlink, companion_fc = f"{fc_end},921600", f"{companion_end},921600"
+        else:
+            sitl_mavlink, companion_fc = "udpin:127.0.0.1:0", None
+        sitl_cmd = [sys.executable, "-m", "sitl.cli", "serve", scenario_arg, "--vehicle", vehicle_arg,
+                    "--mavlink", sitl_mavlink, "--mocap", f"127.0.0.1:{mocap_port}", "--log", str(sitl_log), *overrides]
+        busy_wait = [] if args.realtime or args.no_busy_wait else ["--busy-wait"]
+        sitl_cmd += ["--realtime"] if args.realtime else busy_wait
+        sitl = stack.enter_context(_process(sitl_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE))
+        ready = _ready_line(sitl)
+        if companion_fc is None:
+            bound = dict(kv.split("=", 1) for kv in ready.split()[2:] if "=" in kv)["mavlink"]
+            companion_fc = "udpout:127.0.0.1:" + bound.rsplit(":", 1)[1]
+        started = time.perf_counter()
+        companion_cmd = [sys.executable, "-m", "companion", "run", "--fc", companion_fc, "--mocap", f"127.0.0.1:{mocap_port}",
+                         "--mission", scenario_arg, "--vehicle", vehicle_arg, "--log", str(companion_log),
+                         "--tlog", str(tlog_path), "--metrics", str(run_json), "--timeout", str(args.timeout),
+                         "--progress", *busy_wait, *overrides]
+        companion = stack.enter_context(_process(companion_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE))
+        errors = _drain(companion.stderr)
+        _show_progress(companion, quiet=args.quiet, label="lockstep" if not args.realtime else "real time")
+        code = companion.wait()
+        wall = time.perf_counter() - started
+        sitl.terminate()
+        sitl_errors = sitl.communicate(timeout=30)[1] or b""
+        if code not in (0, 3) or not companion_log.exists():
+            tail = "".join(errors[-15:]) + sitl_errors.decode(errors="replace")[-2000:]
+            raise ConfigError(f"the companion failed (exit {code}):\n{tail}")
+    merge_logs(companion_log, sitl_log, log_path)
+    run = json.loads(run_json.read_text())
+    metrics = review_metrics(read_flight(log_path))
+    metrics.update({
+        "scenario": scenario.name, "vehicle": vehicle.name, "seed": scenario.seed, "runner": "two-process",
+        "transport": "serial" if args.serial else "udp", "pacing": "real time" if args.realtime else "lockstep",
+        "wall_s": wall, "flight_wall_s": run.get("flight_wall_s"), "realtime_factor": run.get("realtime_factor"),
+        "link_rx_msgs": run["link_rx_msgs"], "link_rx_errors": run["link_rx_errors"],
+        "commands_sent": run["commands_sent"], "watchdog_events": run["watchdog_events"],
+        "tlog": str(tlog_path),
+    })
+    if run.get("phase") != "done":
+        metrics["stop_reason"] = run.get("reason") or run.get("phase")
+    for f in (sitl_log, companion_log, run_json):
+        f.unlink(missing_ok=True)
+    parts.rmdir()
+    return metrics, log_path
+
+
+@contextlib.contextmanager
+def _process(cmd: list[str], **kw):
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen(cmd, env=env, **kw)
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+
+
+def _ready_line(sitl: subprocess.Popen) -> str:
+    line: list[bytes] = []
+    reader = threading.Thread(target=lambda: line.append(sitl.stdout.readline()), daemon=True)
+    reader.start()
+    reader.join(READY_TIMEOUT_S)
+    text = line[0].decode().strip() if line else ""
+    if not text.startswith("sitl ready"):
+        err = sitl.stderr.read().decode(errors="replace") if sitl.poll() is not None else "no ready line"
+        raise ConfigError(f"the SITL did not start: {err.strip()[-2000:]}")
+    return text
+
+
+def _drain(stream) -> list[str]:
+    """Collect a child's stderr in the background (it must never block on a full pipe)."""
+    lines: list[str] = []
+
+    def run():
+        for raw in iter(stream.readline, b""):
+            lines.append(raw.decode(errors="replace"))
+
+    threading.Thread(target=run, daemon=True).start()
+    return lines
+
+
+def _show_progress(companion: subprocess.Popen, quiet: bool, label: str) -> None:
+    tty = sys.stderr.isatty()
+    last_print = 0.0
+    started = time.monotonic()
+    for raw in iter(companion.stdout.readline, b""):
+        text = raw.decode(errors="replace").strip()
+        if quiet or not text.startswith("progress"):
+            continue
+        fields = dict(kv.split("=", 1) for kv in text.split()[1:] if "=" in kv)
+        t = float(fields.get("t", 0.0))
+        elapsed = time.monotonic() - started
+        line = f"  {label}: t = {t:6.1f} s  phase {fields.get('phase', '?'):16s} ({elapsed:5.1f} s wall)"
+        if tty:
+            sys.stderr.write("\r" + line)
+            sys.stderr.flush()
+        elif elapsed - last_print >= 5.0:
+            last_print = elapsed
+            print(line, file=sys.stderr)
+    if tty and not quiet:
+        sys.stderr.write("\n")
+
+
+# -- the summary --------------------------------------------------------------------------
+
+def summary(m: dict, metrics_path: Path | None = None, log_path: Path | None = None) -> str:
+    how = m.get("runner", "")
+    if how == "two-process":
+        how = f"two processes over {m['transport'].upper()}, {m['pacing']}"
+    lines = [f"scenario {m['scenario']}  vehicle {m['vehicle']}  seed {m['seed']}  ({how})"]
+    crash = f"   CRASHED at {m['crash_time_s']:.2f} s" if m.get("crashed") else ""
+    lines.append(f"  flown          {m['duration_s']:.1f} s, {m['ticks']} ticks" + crash)
+    if m.get("landed") is not None:
+        lines.append(f"  mission        {'landed and disarmed' if m['landed'] else 'NOT landed'}"
+                     + (f", touchdown {m['touchdown_speed_m_s']:.2f} m/s" if m.get("touchdown_speed_m_s") is not None else ""))
+    scored = "track phase" if m.get("landed") is not None else "after 1 s"
+    lines.append(f"  position error {100 * m['position_rms_m']:.1f} cm RMS, {100 * m['position_max_m']:.1f} cm max (3-D, {scored})")
+    lines.append(f"  attitude error {m['attitude_rms_rad'] * 57.29578:.2f} deg RMS")
+    if m.get("failure_time_s") is not None:
+        delay = m.get("detection_delay_s")
+        lines.append(f"  rotor failure  at {m['failure_time_s']:.2f} s: " + (
+            f"detected after {1e3 * delay:.0f} ms, rotor {m['isolated_rotor']} isolated after "
+            f"{1e3 * m['isolation_delay_s']:.0f} ms" if delay is not None else "NOT detected"))
+        if m.get("recovered") is not None:
+            lines.append(f"  recovery       {'recovered' if m['recovered'] else 'NOT recovered'}, peak deviation "
+                         f"{m['max_deviation_after_failure_m']:.2f} m")
+    if m.get("false_alarms"):
+        lines.append(f"  FALSE ALARM    failure declared at {m['failure_detected_at_s']:.2f} s")
+    if m.get("stop_reason"):
+        lines.append(f"  STOPPED        {m['stop_reason']}")
+    if m.get("commands_sent") is not None:
+        lines.append(f"  link           {m['link_rx_msgs']} messages in, {m['link_rx_errors']} errors, "
+                     f"{m['commands_sent']} commands out, {m['watchdog_events']} watchdog events")
+    rtf = m.get("realtime_factor")
+    if rtf:
+        lines.append(f"  speed          {rtf:.0f}x real time" + (f" ({m['wall_s']:.1f} s wall in all)" if m.get("wall_s") else ""))
+    if log_path:
+        lines.append(f"  flight log     {log_path}   (companion review {log_path})")
+    if m.get("tlog"):
+        lines.append(f"  raw MAVLink    {m['tlog']}   (mavlogdump.py {m['tlog']})")
+    if metrics_path:
+        lines.append(f"  metrics        {metrics_path}")
+    return "\n".join(lines)

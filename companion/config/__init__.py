@@ -1,0 +1,1 @@
+"""Configuration files on disk -> validated objects: vehicle files, mission files, the TOML reader."""

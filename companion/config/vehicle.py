@@ -1,0 +1,348 @@
+"""Vehicle files: an airframe and its tuning, loaded from TOML and validated.
+
+The file format is documented by the shipped files (`companion/vehicles/*.toml`, with
+comments) and in `docs/vehicle-file.md`. Every number the observer, controller and plant
+use comes from here; nothing airframe-specific is a literal in code.
+
+`load_vehicle("hex550")` finds a shipped file by name; any other argument is a path.
+Errors name the file, the field and the reason (`ConfigError`).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from companion.models import esc_map, mixer
+from companion.config.validated_toml import ConfigError, Table, load_toml, resolve_named_file
+
+VEHICLE_DIR = Path(__file__).resolve().parents[1] / "vehicles"
+GRAVITY = 9.81  # m/s^2, spec section 1
+
+
+@dataclass(frozen=True)
+class EscParams:
+    reversible: bool
+    time_constant_s: float  # tau_m
+    reversal_time_s: float  # full reversal from hover speed (brake, dwell, rise), spec 2.3
+    pwm_min_us: float
+    pwm_max_us: float
+    map_fwd: np.ndarray  # (a, b, c): PWM = a w^2 + b w + c for w >= 0
+    map_rev: np.ndarray  # same for w < 0 (unused, zeros, when not reversible)
+    min_speed_rad_s: float  # slowest forward speed the allocator may command (idle)
+
+    def pwm(self, w: np.ndarray) -> np.ndarray:
+        return esc_map.pwm_from_speed(np.asarray(w, float), self.map_fwd, self.map_rev, self.reversible,
+                                      self.pwm_min_us, self.pwm_max_us)
+
+    def speed(self, pwm: np.ndarray) -> np.ndarray:
+        return esc_map.speed_from_pwm(np.asarray(pwm, float), self.map_fwd, self.map_rev, self.reversible,
+                                      self.pwm_min_us, self.pwm_max_us)
+
+    @property
+    def max_speed(self) -> float:
+        """Forward speed at the upper PWM limit (rad/s)."""
+        return float(self.speed(np.array([self.pwm_max_us]))[0])
+
+    @property
+    def max_reverse_speed(self) -> float:
+        """Reverse speed (negative) at the lower PWM limit; 0 when not reversible."""
+        return float(self.speed(np.array([self.pwm_min_us]))[0]) if self.reversible else 0.0
+
+
+@dataclass(frozen=True)
+class ChainParams:
+    eps: float
+    alpha: tuple[float, ...]  # chain gains; len(alpha) is the chain order (3: constant disturbance model)
+
+
+@dataclass(frozen=True)
+class ObserverParams:
+    translation: ChainParams  # position block (chi1)
+    rotation: ChainParams  # attitude-error block (chi2)
+    reference_alpha: tuple[float, ...]  # order-4 reference-system block (spec 5.2, chi3)
+    position_bound_m: float  # delta_rho of the tanh bound (spec 5.3)
+    sat_velocity: float  # m/s
+    sat_translational_disturbance: float  # m/s^2
+    sat_attitude_error: float  # rad
+    sat_attitude_rate: float  # rad/s
+    sat_rotational_disturbance: float  # rad/s^2
+
+
+@dataclass(frozen=True)
+class ControlParams:
+    rate_hz: float
+    beta: tuple[float, float]  # rotation gains (spec 4), roll and pitch
+    beta_yaw: tuple[float, float]  # rotation gains for yaw (default: beta)
+    gamma: tuple[float, float]  # translation gains (spec 4)
+    max_tilt_rad: float  # reference roll/pitch limit
+    thrust_trim_s: float  # time constant of the collective-thrust trim; 0 = off
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    name: str
+    source: str
+    description: str
+    mass_kg: float
+    inertia: np.ndarray  # (3,) principal moments, FRD (kg m^2)
+    layout: str
+    angles_rad: np.ndarray  # (n,) clockwise from the nose
+    yaw_signs: np.ndarray  # (n,) +-1
+    arm_length_m: float
+    drag_ratio_m: float  # b
+    thrust_coeff_fwd: float  # c+ (N s^2)
+    thrust_coeff_rev: float  # c- (N s^2), 0 when not reversible
+    esc: EscParams
+    control: ControlParams
+    observer: ObserverParams
+    mixer: np.ndarray = field(repr=False)  # (4, n), spec 2.1
+    path: Path | None = None  # the file it was loaded from (logged with every flight)
+
+    @property
+    def n_rotors(self) -> int:
+        return int(self.angles_rad.shape[0])
+
+    @property
+    def hover_force_n(self) -> float:
+        return self.mass_kg * GRAVITY / self.n_rotors
+
+    @property
+    def hover_speed_rad_s(self) -> float:
+        return math.sqrt(self.hover_force_n / self.thrust_coeff_fwd)
+
+    @property
+    def max_force_n(self) -> float:
+        return self.thrust_coeff_fwd * self.esc.max_speed ** 2
+
+    @property
+    def max_reverse_force_n(self) -> float:
+        """Most negative force a reversed rotor gives (N, <= 0)."""
+        return -self.thrust_coeff_rev * self.esc.max_reverse_speed ** 2
+
+    @property
+    def min_force_n(self) -> float:
+        """Smallest forward force the nominal allocation may command (idle)."""
+        return self.thrust_coeff_fwd * self.esc.min_speed_rad_s ** 2
+
+    def with_changes(self, **changes) -> "Vehicle":
+        """A copy with some fields replaced (mismatch studies, calibration)."""
+        from dataclasses import replace
+
+        return replace(self, **changes)
+
+
+def load_vehicle(name_or_path: str | Path) -> Vehicle:
+    """Load and validate a vehicle by shipped name or by path.
+
+    A file may start from another with `extends = "NAME"` (or a path relative to it) and
+    give only what differs: its tables are merged key by key over the base's (a tuning of
+    an airframe without copying the airframe).
+    """
+    path = resolve_named_file(str(name_or_path), VEHICLE_DIR, "vehicle")
+    return parse_vehicle(_load_with_base(path, ()), source=path.name).with_changes(path=path.resolve())
+
+
+def load_vehicle_text(text: str, path: str | Path) -> Vehicle:
+    """Load vehicle-file text as `load_vehicle` would if it were the file at `path` (an
+    `extends` base resolves relative to it). For checking a file before it is written."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path.name}: not valid TOML: {exc}") from None
+    return parse_vehicle(_with_base(data, path, ()), source=path.name)
+
+
+def _load_with_base(path: Path, chain: tuple[Path, ...]) -> dict:
+    return _with_base(load_toml(path), path, chain)
+
+
+def _with_base(data: dict, path: Path, chain: tuple[Path, ...]) -> dict:
+    base_name = data.pop("extends", None)
+    if base_name is None:
+        return data
+    if not isinstance(base_name, str):
+        raise ConfigError(f"{path.name}: extends: expected a vehicle name or path, got {base_name!r}")
+    relative = path.parent / base_name
+    base_path = relative if relative.suffix == ".toml" and relative.exists() else resolve_named_file(base_name, VEHICLE_DIR, "vehicle")
+    if base_path.resolve() in chain or base_path.resolve() == path.resolve():
+        raise ConfigError(f"{path.name}: extends: '{base_name}' extends itself (cycle)")
+    return _merge(_load_with_base(base_path, chain + (path.resolve(),)), data)
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for key, value in over.items():
+        out[key] = _merge(base[key], value) if isinstance(value, dict) and isinstance(base.get(key), dict) else value
+    return out
+
+
+def shipped_vehicles() -> list[str]:
+    return sorted(p.stem for p in VEHICLE_DIR.glob("*.toml"))
+
+
+def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
+    top = Table(data, source)
+    name = top.string("name")
+    description = top.string("description", "")
+
+    body = top.table("body")
+    mass = body.number("mass_kg", positive=True)
+    inertia = np.array(body.vector("inertia_kg_m2", 3, positive=True))
+    body.finish()
+    jx, jy, jz = inertia
+    if jx + jy < jz or jy + jz < jx or jx + jz < jy:
+        raise body.error("inertia_kg_m2", "violates the triangle inequality of a rigid body's principal moments")
+
+    rotors = top.table("rotors")
+    layout = rotors.string("layout", choices=[*mixer.LAYOUTS, "custom"])
+    if layout == "custom":
+        angles_deg = rotors.vector("angles_deg", min_length=4)
+        signs = rotors.vector("yaw_signs", len(angles_deg))
+        if any(s not in (-1.0, 1.0) for s in signs):
+            raise rotors.error("yaw_signs", "each yaw sign must be +1 or -1")
+    else:
+        angles_deg, signs = mixer.LAYOUTS[layout]
+        for key in ("angles_deg", "yaw_signs"):
+            if rotors.has(key):
+                raise rotors.error(key, f"only for layout = 'custom' (layout '{layout}' fixes it)")
+    arm = rotors.number("arm_length_m", positive=True)
+    drag = rotors.number("drag_ratio_m", positive=True)
+    c_fwd = rotors.number("thrust_coeff_fwd", positive=True)
+    c_rev_given = rotors.has("thrust_coeff_rev")
+    c_rev = rotors.number("thrust_coeff_rev", 0.0, positive=c_rev_given)
+    rotors.finish()
+
+    esc_t = top.table("esc")
+    reversible = esc_t.boolean("reversible")
+    tau_m = esc_t.number("time_constant_s", positive=True)
+    pwm_min = esc_t.number("pwm_min_us", lo=500.0, hi=2500.0)
+    pwm_max = esc_t.number("pwm_max_us", lo=500.0, hi=2500.0)
+    if pwm_max <= pwm_min:
+        raise esc_t.error("pwm_max_us", f"must exceed pwm_min_us ({pwm_min:g}), got {pwm_max:g}")
+    map_fwd = np.array(esc_t.vector("map_fwd", 3))
+    if reversible:
+        map_rev = np.array(esc_t.vector("map_rev", 3))
+        reversal = esc_t.number("reversal_time_s", positive=True)
+        if not c_rev_given:
+            raise rotors.error("thrust_coeff_rev", "missing (required when esc.reversible = true)")
+    else:
+        for key in ("map_rev",):
+            if esc_t.has(key):
+                raise esc_t.error(key, "only for a reversible ESC (esc.reversible = true)")
+        map_rev = np.zeros(3)
+        reversal = esc_t.number("reversal_time_s", 0.0, nonnegative=True)
+    min_speed = esc_t.number("min_speed_rad_s", 0.0, nonnegative=True)
+    esc_t.finish()
+    _check_esc_maps(esc_t, map_fwd, map_rev, reversible, pwm_min, pwm_max)
+    esc = EscParams(reversible, tau_m, reversal, pwm_min, pwm_max, map_fwd, map_rev, min_speed)
+
+    ctl = top.table("control")
+    rate = ctl.number("rate_hz", positive=True)
+    beta = ctl.vector("beta", 2, positive=True)
+    beta_yaw = ctl.vector("beta_yaw", 2, beta, positive=True)
+    gamma = ctl.vector("gamma", 2, positive=True)
+    max_tilt = math.radians(ctl.number("max_tilt_deg", 45.0, lo=5.0, hi=80.0))
+    thrust_trim = ctl.number("thrust_trim_s", 0.0, nonnegative=True)
+    ctl.finish()
+
+    obs = top.table("observer")
+    eps = obs.number("eps", positive=True)
+    alpha = obs.vector("alpha", min_length=3, positive=True)
+    _check_hurwitz(obs, "alpha", alpha)
+    blocks = {}
+    for block in ("translation", "rotation"):
+        bt = obs.table(block, optional=True)
+        b_alpha = bt.vector("alpha", None, alpha, min_length=3, positive=True)
+        _check_hurwitz(bt, "alpha", b_alpha)
+        blocks[block] = ChainParams(bt.number("eps", eps, positive=True), b_alpha)
+        bt.finish()
+    ref_alpha = obs.vector("reference_alpha", 4, (4.0, 6.0, 4.0, 1.0), positive=True)
+    _check_hurwitz(obs, "reference_alpha", ref_alpha)
+    bound = obs.number("position_bound_m", positive=True)
+    sat = obs.table("saturation")
+    observer = ObserverParams(
+        translation=blocks["translation"],
+        rotation=blocks["rotation"],
+        reference_alpha=ref_alpha,
+        position_bound_m=bound,
+        sat_velocity=sat.number("velocity_m_s", positive=True),
+        sat_translational_disturbance=sat.number("translational_disturbance_m_s2", positive=True),
+        sat_attitude_error=sat.number("attitude_error_rad", positive=True),
+        sat_attitude_rate=sat.number("attitude_rate_rad_s", positive=True),
+        sat_rotational_disturbance=sat.number("rotational_disturbance_rad_s2", positive=True),
+    )
+    sat.finish()
+    obs.finish()
+    top.finish()
+
+    angles = np.radians(np.array(angles_deg, float))
+    yaw_signs = np.array(signs, float)
+    M = mixer.mixer_matrix(angles, arm, yaw_signs, drag)
+    if np.linalg.matrix_rank(M) < 4:
+        raise rotors.error("layout", "rotor geometry cannot produce thrust, roll, pitch and yaw independently (rank < 4)")
+
+    vehicle = Vehicle(
+        name=name,
+        source=source,
+        description=description,
+        mass_kg=mass,
+        inertia=inertia,
+        layout=layout,
+        angles_rad=angles,
+        yaw_signs=yaw_signs,
+        arm_length_m=arm,
+        drag_ratio_m=drag,
+        thrust_coeff_fwd=c_fwd,
+        thrust_coeff_rev=c_rev if reversible else 0.0,
+        esc=esc,
+        control=ControlParams(rate, beta, beta_yaw, gamma, max_tilt, thrust_trim),
+        observer=observer,
+        mixer=M,
+    )
+    if vehicle.hover_force_n >= vehicle.max_force_n:
+        raise ConfigError(
+            f"{source}: cannot hover: {vehicle.hover_force_n:.2f} N a rotor needed, "
+            f"{vehicle.max_force_n:.2f} N at esc.pwm_max_us (check body.mass_kg, rotors.thrust_coeff_fwd, esc.map_fwd)"
+        )
+    return vehicle
+
+
+def _check_hurwitz(table: Table, key: str, coeffs: tuple[float, ...]) -> None:
+    roots = np.roots([1.0, *coeffs])
+    if np.any(roots.real >= 0.0):
+        raise table.error(
+            key,
+            f"s^{len(coeffs)} + ... with coefficients {list(coeffs)} is not Hurwitz "
+            f"(roots {np.array2string(roots, precision=3)})",
+        )
+
+
+def _check_esc_maps(table: Table, fwd, rev, reversible, pwm_min, pwm_max) -> None:
+    """Each direction's map must be monotonic from its start pulse to its PWM limit."""
+    a, b, c = fwd
+    if not pwm_min <= c < pwm_max:
+        raise table.error("map_fwd", f"start pulse c = {c:g} us lies outside [pwm_min_us, pwm_max_us)")
+    if not _monotonic_to(a, b, c, pwm_max):
+        raise table.error("map_fwd", f"pulse width must increase with speed from {c:g} us up to pwm_max_us")
+    if reversible:
+        ar, br, cr = rev
+        if not pwm_min < cr <= c:
+            raise table.error("map_rev", f"reverse start pulse c = {cr:g} us must lie in (pwm_min_us, {c:g}]")
+        # mirror the reverse branch (w -> -w) so the same test applies: PWM falls to pwm_min
+        if not _monotonic_to(-ar, br, -cr, -pwm_min):
+            raise table.error("map_rev", f"pulse width must fall with reverse speed from {cr:g} us down to pwm_min_us")
+
+
+def _monotonic_to(a: float, b: float, c: float, target: float) -> bool:
+    """Does `a w^2 + b w + c` rise monotonically over w >= 0 until it reaches `target`?"""
+    if b <= 0.0:
+        return False
+    if a >= 0.0:
+        return True
+    return c - b * b / (4.0 * a) >= target  # the vertex lies at or above the target

@@ -1,0 +1,374 @@
+"""One control tick: EHGO family -> feedback linearization -> allocation -> ESC map.
+
+This module only composes the pure pieces (`ehgo`, `dynamics`, `position_control`,
+`attitude_control`, `allocation`, `rotor`, `esc_model`, `esc_map`) into the per-tick
+computation of spec 5.2-5.5 and 7; it owns no maths of its own and does no I/O.
+
+The observers form a family of K models (K = 1 for the plain controller; K = n + 1 for
+failure detection, spec 7). Model k assumes failure mode `modes[k]` (0 nominal, j = rotor j
+produces no force): its known parts use `M F(i) f(w^)`. Every model runs its observer and
+translational law every tick (its rotational observer measures `eta - eta_r^(k)`, so it
+needs its own attitude reference); only the active model's attitude law and allocation
+produce the command. All models are updated with the input actually applied.
+
+Order within a tick k (measurement at t_k):
+ 1. translational observers corrected with the measured position (if a new mocap sample
+    came since the last tick; otherwise they only predict);
+ 2. per model: acceleration command f_t, attitude reference eta_r and thrust u_fd, the
+    analytic reference rate eta_r'bar, then the rotational observer corrected with
+    `wrap(eta - eta_r)`;
+ 3. active model: torque, allocation, rotor speeds, PWM (rounded to whole microseconds, as
+    the ESC receives it) and the speed the ESC will settle at for that pulse;
+ 4. the companion's ESC model is advanced over the tick and every observer propagated with
+    the mean force over the tick (or, with the actuator model off, with the commanded
+    speeds as if the rotors followed instantly: Remark 2.1).
+Besides, for failure detection (spec 7, `failure_detector`): the nominal model's Lyapunov
+statistic, an absolute-attitude chain whose disturbance estimate is free of the attitude
+reference, each rotor's loss signature, and `|varsigma^(i)|` per model. Failure modes
+allocate as `recovery` configures them (WLS with bounds, yaw given up in "yaw-free").
+
+Frames and units: positions m NED, angles rad (Z-Y-X Euler), forces N, torques N m FRD,
+rotor speeds rad/s, pulses us.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import numpy as np
+
+from companion.control import allocation
+from companion.estimation import ehgo
+from companion.control.attitude_control import torque_command
+from companion.models.dynamics import rotational_known_part, translational_known_part
+from companion.models.esc_map import pwm_from_speed, speed_from_pwm
+from companion.models.esc_model import EscDiscretisation, advance, mean_force
+from companion._kernels.jit import kernel
+from companion._kernels.record import Record
+from companion.control.position_control import (
+    acceleration_command,
+    acceleration_command_rate,
+    attitude_reference,
+    attitude_reference_rate,
+    limit_tilt,
+)
+from companion.models.rotation import euler_rate_matrix, matvec3, wrap_angle
+from companion.fault.detector import lyapunov_blocks
+from companion.fault.recovery import mode_config
+from companion.models.rotor import force_from_speed, speed_from_force
+from companion.config.vehicle import GRAVITY, Vehicle
+
+ALLOC_CLIP, ALLOC_WLS = 0, 1  # as in companion.fault.recovery
+
+
+# The tick's arguments are three records (see `kernel_record`):
+#  params  - everything fixed between ticks: mass, gravity, inertia (3,), beta1/beta2 (3,)
+#            per axis, gamma1/gamma2, max_tilt; chain matrices Phi_t, Gamma_t, Lc_t and
+#            Phi_r, Gamma_r, Lc_r; saturation bounds sat_t (rho_t,), sat_r (rho_r,) and
+#            position_bound; per model k: effectiveness (K, 4, n) = M F(mode_k), pinv
+#            (K, n, 4), hessian (K, n, n) of the WLS problem, f_min/f_max (K, n),
+#            alloc_method (K,); wls_weights (4,), wls_lambda; rotor and ESC constants
+#            c_fwd, c_rev, esc_decay, esc_k1, esc_k2, map_fwd, map_rev, reversible,
+#            pwm_min, pwm_max; switches actuator_model (observers fed modelled speeds, not
+#            commands: Remark 2.1) and use_disturbance (estimates enter the laws);
+#            trim_gain (T / tau of the collective-thrust trim, 0 = off), trim_limit (N).
+#  state   - what a tick updates: Xt (K, 3, rho_t) translational chains on position
+#            [p, p', sigma_rho, ...]; Xr (K, 3, rho_r) rotational chains on
+#            xi1 = eta - eta_r [xi1, xi2, varsigma_xi, ...]; w_model (n,) modelled rotor
+#            speeds; f_alloc (n,) and working (n,) the WLS warm start; trim (N).
+#  output  - what a tick produced: eta_r, eta_r_dot (K, 3) and thrust_ref (K,) per model;
+#            torque (3,), forces (n,), w_cmd (n,), pwm (n,) whole microseconds, w_applied
+#            (n,) the speeds the ESC settles at for those pulses; wls_iterations.
+
+
+@kernel
+def _saturated_block(X: np.ndarray, bounds: np.ndarray, position_bound: float, use_position_bound: bool):
+    """Saturated copies of the first three states of a (3, rho) block (spec 5.3)."""
+    s0 = np.empty(3)
+    s1 = np.empty(3)
+    s2 = np.empty(3)
+    s3 = np.zeros(3)
+    for a in range(3):
+        if use_position_bound:
+            s0[a] = ehgo.position_bound(X[a, 0], position_bound)
+        else:
+            s0[a] = ehgo.saturate(X[a, 0], bounds[0])
+        s1[a] = ehgo.saturate(X[a, 1], bounds[1])
+        s2[a] = ehgo.saturate(X[a, 2], bounds[2])
+        if X.shape[1] > 3:
+            s3[a] = ehgo.saturate(X[a, 3], bounds[3])
+    return s0, s1, s2, s3
+
+
+@kernel
+def _detector_signals(P, S, O, eta: np.ndarray, f_now: np.ndarray, T: float) -> None:
+    """Failure-detection signals of the nominal model (spec 7, [3.14, 3.15]):
+    `s = Vdot^ + |xi^|^2` with `Vdot^ = 2 xi^T P_xi xi^'` (xi^' by finite difference of
+    the corrected estimates), and each rotor's loss signature `-G tau_j = -Psi J^-1 M_j f_j`,
+    the change its failure would make to the nominal disturbance estimate."""
+    X = S.Xr[0]
+    s = 0.0
+    sq = 0.0
+    for a in range(3):
+        x1, x2 = X[a, 0], X[a, 1]
+        d1, d2 = (x1 - S.xi_prev[a, 0]) / T, (x2 - S.xi_prev[a, 1]) / T
+        s += 2.0 * (x1 * (P.p11[a] * d1 + P.p12[a] * d2) + x2 * (P.p12[a] * d1 + P.p22[a] * d2))
+        sq += x1 * x1 + x2 * x2
+        S.xi_prev[a, 0], S.xi_prev[a, 1] = x1, x2
+    O.vdot = s
+    O.xi_norm_sq = sq
+    O.detector_stat = s + sq
+    Psi = euler_rate_matrix(eta[0], eta[1])
+    for j in range(f_now.shape[0]):
+        body = np.empty(3)
+        for a in range(3):
+            body[a] = -P.effectiveness[0, 1 + a, j] * f_now[j] / P.inertia[a]
+        O.signatures[j] = matvec3(Psi, body)
+
+
+@kernel
+def control_tick(
+    params: np.ndarray, state: np.ndarray, output: np.ndarray, active: int,
+    p_meas: np.ndarray, has_position: bool, eta: np.ndarray, ref: np.ndarray, psi_r: float, psi_r_dot: float,
+) -> None:
+    P, S, O = params[0], state[0], output[0]
+    K = S.Xt.shape[0]
+    n = S.w_model.shape[0]
+    f_now = force_from_speed(S.w_model, P.c_fwd, P.c_rev)
+    dist = 1.0 if P.use_disturbance else 0.0
+    T = P.period
+
+    # 1-2: every model's translational observer, law and rotational observer
+    for k in range(K):
+        if has_position:  # no new mocap sample this tick: the observer only predicts
+            ehgo.correct(S.Xt[k], p_meas, P.Lc_t)
+        rel = S.Xt[k].copy()
+        for a in range(3):
+            rel[a, 0] -= ref[0, a]
+            rel[a, 1] -= ref[1, a]
+        rho1, rho2, sig, sig_rate = _saturated_block(rel, P.sat_t, P.position_bound, True)
+        f_t = acceleration_command(rho1, rho2, dist * sig, ref[2], P.gamma1, P.gamma2, P.gravity)
+        f_t = limit_tilt(f_t, P.max_tilt, P.gravity)
+        if P.yaw_free[k]:
+            # Yaw is given up (recovery): the attitude reference is built around the actual
+            # heading, and the yaw "reference" only follows the measured yaw smoothly (second
+            # order, yaw_track_w) so the yaw chain keeps estimating the yaw rate.
+            psi_k, psi_dot_k = S.yaw_track[k, 0], S.yaw_track[k, 1]
+            heading, heading_rate = eta[2], S.Xr[k, 2, 1] + psi_dot_k
+        else:
+            psi_k, psi_dot_k = psi_r, psi_r_dot
+            heading, heading_rate = psi_r, psi_r_dot
+        att = attitude_reference(f_t, heading, P.mass)
+        thrust_now = 0.0
+        for j in range(n):
+            thrust_now += P.effectiveness[k, 0, j] * f_now[j]
+        acc_model = translational_known_part(thrust_now, P.mass, eta, P.gravity) + dist * sig
+        f_t_dot = acceleration_command_rate(rho2, acc_model, ref[2], ref[3], dist * sig_rate, P.gamma1, P.gamma2)
+        rates = attitude_reference_rate(f_t, f_t_dot, heading, heading_rate)
+        rates[2] = psi_dot_k
+        O.eta_r[k, 0] = att[0]
+        O.eta_r[k, 1] = att[1]
+        O.eta_r[k, 2] = psi_k
+        O.thrust_ref[k] = att[2]
+        O.eta_r_dot[k] = rates
+        xi_meas = np.empty(3)
+        for a in range(3):
+            xi_meas[a] = wrap_angle(eta[a] - O.eta_r[k, a])
+        ehgo.correct(S.Xr[k], xi_meas, P.Lc_r)
+        O.sigma_norms[k] = np.sqrt(np.sum(S.Xr[k, :, 2] ** 2))
+        if P.yaw_free[k]:
+            w = P.yaw_track_w
+            e = wrap_angle(eta[2] - S.yaw_track[k, 0])
+            S.yaw_track[k, 1] += T * (w * w * e - 2.0 * w * S.yaw_track[k, 1])
+            S.yaw_track[k, 0] = wrap_angle(S.yaw_track[k, 0] + T * S.yaw_track[k, 1])
+
+    # absolute-attitude chain of the nominal model (failure detection): measures eta itself,
+    # so its disturbance estimate is free of the attitude reference and of position noise
+    innov = np.empty(3)
+    for a in range(3):
+        innov[a] = S.Xa[a, 0] + wrap_angle(eta[a] - S.Xa[a, 0])
+    ehgo.correct(S.Xa, innov, P.Lc_r)
+    S.Xa[2, 0] = wrap_angle(S.Xa[2, 0])
+    O.sigma_abs[:] = S.Xa[:, 2]
+    _detector_signals(P, S, O, eta, f_now, T)
+
+    # 3: the active model's attitude law and allocation
+    xi1, xi2, vs, _ = _saturated_block(S.Xr[active], P.sat_r, 0.0, False)
+    if P.yaw_free[active]:
+        # No yaw demand: the yaw acceleration is whatever the tied yaw torque makes it, and
+        # a fictitious demand would leak into roll and pitch through W (by sin(theta) ...).
+        xi1[2] = xi2[2] = vs[2] = 0.0
+    tau = torque_command(xi1, xi2, dist * vs, eta, O.eta_r_dot[active], P.inertia, P.beta1, P.beta2)
+    O.torque[:] = tau
+    u = np.empty(4)
+    u[0] = O.thrust_ref[active] + S.trim
+    u[1:] = tau
+    iterations = 0
+    if P.alloc_method[active] == ALLOC_WLS:
+        iterations = allocation.wls_allocate(
+            P.hessian[active], P.effectiveness[active], P.wls_weights[active], P.wls_lambda, u,
+            np.zeros(n), P.f_min[active], P.f_max[active], S.f_alloc, S.working, 50,
+        )
+        O.forces[:] = S.f_alloc
+    else:
+        O.forces[:] = allocation.clip_allocate(P.pinv[active], u, P.f_min[active], P.f_max[active])
+        S.f_alloc[:] = O.forces
+    O.wls_iterations = iterations
+    O.w_cmd[:] = speed_from_force(O.forces, P.c_fwd, P.c_rev)
+    pwm = np.round(pwm_from_speed(O.w_cmd, P.map_fwd, P.map_rev, P.reversible, P.pwm_min, P.pwm_max))
+    O.pwm[:] = pwm
+    O.w_applied[:] = speed_from_pwm(pwm, P.map_fwd, P.map_rev, P.reversible, P.pwm_min, P.pwm_max)
+
+    # 4: ESC model and observer propagation with the input the vehicle receives
+    if P.actuator_model:
+        f_bar = mean_force(S.w_model, O.w_applied, P.esc_k1, P.esc_k2, P.c_fwd, P.c_rev)
+    else:
+        f_bar = force_from_speed(O.w_applied, P.c_fwd, P.c_rev)
+    S.w_model[:] = advance(S.w_model, O.w_applied, P.esc_decay)
+    if P.trim_gain > 0.0:
+        # The ESC low-passes rotor speed while force goes with its square, so a noisy
+        # command delivers less mean thrust than it asks for (the hover "sags"). The model
+        # knows what it delivers: integrate the shortfall slowly and ask for it back.
+        delivered = 0.0
+        for j in range(n):
+            delivered += P.effectiveness[active, 0, j] * f_bar[j]
+        trim = S.trim + P.trim_gain * (O.thrust_ref[active] - delivered)
+        S.trim = min(P.trim_limit, max(-P.trim_limit, trim))
+    for k in range(K):
+        u_bar = np.zeros(4)
+        for i in range(4):
+            for j in range(n):
+                u_bar[i] += P.effectiveness[k, i, j] * f_bar[j]
+        phi_t = translational_known_part(u_bar[0], P.mass, eta, P.gravity)
+        eta2 = S.Xr[k, :, 1] + O.eta_r_dot[k]
+        phi_r = rotational_known_part(eta, eta2, u_bar[1:], P.inertia)
+        ehgo.propagate(S.Xt[k], phi_t, P.Phi_t, P.Gamma_t)
+        ehgo.propagate(S.Xr[k], phi_r, P.Phi_r, P.Gamma_r)
+        if k == 0:
+            phi_a = rotational_known_part(eta, S.Xa[:, 1].copy(), u_bar[1:], P.inertia)
+            ehgo.propagate(S.Xa, phi_a, P.Phi_r, P.Gamma_r)
+
+
+@dataclass(frozen=True)
+class ControllerOptions:
+    """Choices a scenario or a user makes on top of the vehicle file."""
+
+    discretisation: ehgo.Discretisation = "exact"
+    actuator_model: bool = True  # Remark 2.1 switch
+    use_disturbance_estimates: bool = True
+    rate_hz: float | None = None  # default: the vehicle's control rate
+    modes: tuple[int, ...] = (0,)  # failure modes of the family; (0,) = single model
+    recovery: str = "yaw-free"  # reconfiguration of the failure modes (companion.fault.recovery)
+    wls_lambda: float = 1.0e4
+    yaw_track_w: float = 4.0  # rad/s: how fast a yaw-free mode's yaw reference follows the yaw
+
+
+class FlightController:
+    """The pure controller with its state: arrays in, arrays out, no clock, no I/O.
+
+    `step()` runs one tick; the caller supplies the measurement, the reference sample
+    and (implicitly, by calling once a period) the clock.
+    """
+
+    def __init__(self, vehicle: Vehicle, options: ControllerOptions = ControllerOptions()) -> None:
+        self.vehicle = vehicle
+        self.options = options
+        rate = options.rate_hz or vehicle.control.rate_hz
+        self.period_s = 1.0 / rate
+        obs = vehicle.observer
+        tr, rt = obs.translation, obs.rotation
+        self.trans_design = ehgo.design_chain(tr.alpha, tr.eps, self.period_s, 2, options.discretisation)
+        self.rot_design = ehgo.design_chain(rt.alpha, rt.eps, self.period_s, 2, options.discretisation)
+        rho_t, rho_r = len(tr.alpha), len(rt.alpha)
+        n = vehicle.n_rotors
+        modes = tuple(options.modes)
+        K = len(modes)
+        effectiveness = np.array([allocation.mode_effectiveness(vehicle.mixer, m) for m in modes])
+        pinv = np.array([allocation.mode_inverse(vehicle.mixer, m) for m in modes])
+        configs = [mode_config(vehicle, m, options.recovery) for m in modes]
+        w_v = np.array([c.weights for c in configs])
+        hessian = np.array([allocation.wls_problem(B, w, options.wls_lambda) for B, w in zip(effectiveness, w_v)])
+        P_xi = [lyapunov_blocks(b1, b2) for b1, b2 in ((vehicle.control.beta[0], vehicle.control.beta[1]),) * 2
+                + ((vehicle.control.beta_yaw[0], vehicle.control.beta_yaw[1]),)]
+        esc = EscDiscretisation(self.period_s, vehicle.esc.time_constant_s)
+        sat_t = np.full(rho_t, 1e9)
+        sat_t[1] = obs.sat_velocity
+        sat_t[2:] = obs.sat_translational_disturbance
+        sat_r = np.full(rho_r, 1e9)
+        sat_r[0] = obs.sat_attitude_error
+        sat_r[1] = obs.sat_attitude_rate
+        sat_r[2:] = obs.sat_rotational_disturbance
+        c = vehicle.control
+        self.modes = modes
+        self.params = Record(
+            mass=vehicle.mass_kg, gravity=GRAVITY, inertia=vehicle.inertia.astype(float),
+            beta1=np.array([c.beta[0], c.beta[0], c.beta_yaw[0]]), beta2=np.array([c.beta[1], c.beta[1], c.beta_yaw[1]]),
+            gamma1=c.gamma[0], gamma2=c.gamma[1], max_tilt=c.max_tilt_rad,
+            Phi_t=self.trans_design.Phi, Gamma_t=self.trans_design.Gamma, Lc_t=self.trans_design.Lc,
+            Phi_r=self.rot_design.Phi, Gamma_r=self.rot_design.Gamma, Lc_r=self.rot_design.Lc,
+            sat_t=sat_t, sat_r=sat_r, position_bound=obs.position_bound_m,
+            effectiveness=effectiveness, pinv=pinv, hessian=hessian,
+            f_min=np.array([c.f_min for c in configs]), f_max=np.array([c.f_max for c in configs]),
+            alloc_method=np.array([c.method for c in configs], dtype=np.int64), wls_weights=w_v,
+            # (numba records cannot hold boolean arrays: 0/1 integers)
+            wls_lambda=options.wls_lambda, yaw_free=np.array([c.yaw_free for c in configs], dtype=np.int64),
+            yaw_track_w=options.yaw_track_w, period=self.period_s,
+            p11=np.array([p[0] for p in P_xi]), p12=np.array([p[1] for p in P_xi]), p22=np.array([p[2] for p in P_xi]),
+            c_fwd=vehicle.thrust_coeff_fwd, c_rev=max(vehicle.thrust_coeff_rev, 1e-12),
+            esc_decay=esc.decay, esc_k1=esc.k1, esc_k2=esc.k2,
+            map_fwd=vehicle.esc.map_fwd, map_rev=vehicle.esc.map_rev, reversible=vehicle.esc.reversible,
+            pwm_min=vehicle.esc.pwm_min_us, pwm_max=vehicle.esc.pwm_max_us,
+            actuator_model=options.actuator_model, use_disturbance=options.use_disturbance_estimates,
+            trim_gain=self.period_s / c.thrust_trim_s if c.thrust_trim_s > 0 else 0.0,
+            trim_limit=0.1 * vehicle.mass_kg * GRAVITY,
+        )
+        self.state = Record(
+            Xt=np.zeros((K, 3, rho_t)), Xr=np.zeros((K, 3, rho_r)), w_model=np.zeros(n),
+            f_alloc=np.zeros(n), working=np.zeros(n, dtype=np.int64), trim=0.0,
+            yaw_track=np.zeros((K, 2)), xi_prev=np.zeros((3, 2)), Xa=np.zeros((3, rho_r)),
+        )
+        self.output = Record(
+            eta_r=np.zeros((K, 3)), eta_r_dot=np.zeros((K, 3)), thrust_ref=np.zeros(K), torque=np.zeros(3),
+            forces=np.zeros(n), w_cmd=np.zeros(n), pwm=np.zeros(n), w_applied=np.zeros(n), wls_iterations=0,
+            detector_stat=0.0, vdot=0.0, xi_norm_sq=0.0, sigma_abs=np.zeros(3), sigma_norms=np.zeros(K), signatures=np.zeros((n, 3)),
+        )
+        self.active = 0
+        self._no_position = np.zeros(3)
+
+    def reset(self, position: np.ndarray, velocity: np.ndarray, rotor_speeds: np.ndarray, yaw: float = 0.0) -> None:
+        """Start the observers at a known state (e.g. hover) and the ESC model at the speeds
+        the rotors actually have (spec 5.4: not at 0 when starting in flight)."""
+        S = self.state
+        self.active = 0
+        S.yaw_track[:, 0] = yaw
+        S.yaw_track[:, 1] = 0.0
+        S.xi_prev[:] = 0.0
+        S.Xa[:] = 0.0
+        S.Xa[2, 0] = yaw
+        S.Xt[:] = 0.0
+        S.Xt[:, :, 0] = position
+        S.Xt[:, :, 1] = velocity
+        S.Xr[:] = 0.0
+        S.w_model[:] = rotor_speeds
+        S.f_alloc[:] = force_from_speed(np.asarray(rotor_speeds, float), self.params.c_fwd, self.params.c_rev)
+        S.working[:] = 0
+        self.state.set("trim", 0.0)
+
+    def switch_to(self, mode: int) -> None:
+        """Make the controller of failure mode `mode` the active one (no switching back:
+        assumption 3.2). Its observers have run on the applied input all along."""
+        self.active = self.modes.index(mode)
+        self.state.working[:] = 0
+        self.state.f_alloc[:] = np.clip(self.output.forces, self.params.f_min[self.active], self.params.f_max[self.active])
+
+    @property
+    def mode(self) -> int:
+        return self.modes[self.active]
+
+    def step(self, position: np.ndarray | None, eta: np.ndarray, ref: np.ndarray, psi_r: float, psi_r_dot: float) -> Record:
+        """One tick. `position` is this tick's new mocap sample, or None when there is none
+        (the translational observers then only predict); `ref` is the (5, 3) reference
+        sample. Returns the (reused) output record."""
+        has_position = position is not None
+        control_tick(self.params.array, self.state.array, self.output.array, self.active,
+                     position if has_position else self._no_position, has_position, eta, ref, psi_r, psi_r_dot)
+        return self.output

@@ -1,0 +1,1 @@
+"""Extended high-gain observers and their discretisation (spec 5)."""

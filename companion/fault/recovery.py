@@ -1,0 +1,71 @@
+"""Reconfiguration after a rotor failure: how each failure mode's controller allocates
+(spec 6 and 7).
+
+A mode's configuration is the allocation problem its controller solves: force bounds per
+rotor, WLS weights `w_v` on (thrust, roll, pitch, yaw), and whether yaw is controlled.
+Mode 0 (nominal) is the pseudo-inverse with clipping to [idle, max]. For failure mode i
+(rotor i lost; j its opposite) the strategies are:
+
+- "yaw-free" (default; works with real ESCs): rotor i and its opposite j both at 0 N, the
+  other four span thrust, roll and pitch (rank 3) and the yaw torque is whatever they
+  make, `tau_z = (b/r)(tau_x - sqrt3 tau_y)` for the hexrotor; yaw weight 0 and the yaw
+  reference follows the measured yaw. The vehicle holds position while it turns slowly
+  under the yaw disturbance; no rotor reverses.
+- "yaw-free-reversed": as "yaw-free", but j may reverse once and then stays reversed
+  (bounds [max reverse force, 0]): one sign of yaw torque comes back, weighted lightly.
+- "seed": the dissertation's reconfiguration (3.6): j negative only, yaw weighted low but
+  controlled. With level hover it leaves one sign of yaw torque (spec 7) and yaws away.
+- "bidirectional": every rotor reverses freely, in the nominal mode too (the seed's
+  idealised simulation, fig. 3.2, and its eps study, remark 3.2); only meaningful with
+  the plant's ideal reversal.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion.models.mixer import opposite_rotor
+from companion.config.vehicle import Vehicle
+
+STRATEGIES = ("yaw-free", "yaw-free-reversed", "seed", "bidirectional")
+ALLOC_CLIP, ALLOC_WLS = 0, 1
+YAW_WEIGHT = 0.1  # w_v on yaw where yaw is kept: below thrust, roll and pitch [3.6]
+
+
+@dataclass(frozen=True)
+class ModeConfig:
+    f_min: np.ndarray  # (n,) N
+    f_max: np.ndarray  # (n,) N
+    method: int  # ALLOC_CLIP or ALLOC_WLS
+    weights: np.ndarray  # (4,) w_v on thrust, roll, pitch, yaw
+    yaw_free: bool
+
+
+def mode_config(vehicle: Vehicle, mode: int, strategy: str) -> ModeConfig:
+    if strategy not in STRATEGIES:
+        raise ValueError(f"unknown recovery strategy '{strategy}'; expected one of {', '.join(STRATEGIES)}")
+    n = vehicle.n_rotors
+    f_min = np.full(n, vehicle.min_force_n)
+    f_max = np.full(n, vehicle.max_force_n)
+    reverse = vehicle.max_reverse_force_n  # <= 0; 0 for unidirectional ESCs
+    if mode == 0:
+        if strategy == "bidirectional":  # every rotor reverses freely, in every mode
+            f_min[:] = reverse
+        return ModeConfig(f_min, f_max, ALLOC_CLIP, np.array([1.0, 1.0, 1.0, 1.0]), False)
+    failed = mode - 1
+    f_min[failed] = f_max[failed] = 0.0
+    opp = opposite_rotor(mode, n) - 1
+    if strategy == "yaw-free":
+        f_min[opp] = f_max[opp] = 0.0
+        return ModeConfig(f_min, f_max, ALLOC_WLS, np.array([1.0, 1.0, 1.0, 0.0]), True)
+    if strategy == "yaw-free-reversed":
+        f_min[opp], f_max[opp] = reverse, 0.0
+        return ModeConfig(f_min, f_max, ALLOC_WLS, np.array([1.0, 1.0, 1.0, 0.01]), True)
+    if strategy == "seed":
+        f_min[opp], f_max[opp] = reverse, 0.0
+        return ModeConfig(f_min, f_max, ALLOC_WLS, np.array([1.0, 1.0, 1.0, YAW_WEIGHT]), False)
+    others = np.arange(n) != failed
+    f_min[others] = reverse
+    return ModeConfig(f_min, f_max, ALLOC_WLS, np.array([1.0, 1.0, 1.0, YAW_WEIGHT]), False)

@@ -1,0 +1,88 @@
+"""The mission a flight flies: take off, the scenario's trajectory, land (pure logic).
+
+`MissionPlan` builds the whole reference in mission time tau (0 when the companion takes
+control on the ground): a rest-to-rest climb from where the vehicle stands to the
+trajectory's start, the trajectory for the scenario's duration, a rest-to-rest descent to
+a point just below the ground under the trajectory's end (so the vehicle settles on its
+feet instead of hovering a centimetre up), and a hold there.
+
+`LandedDetector` says when the vehicle is down: during the descent's last part, the
+estimated height is within `z_tol` of the ground and the vertical speed below `v_tol`
+for `hold_s`. Then the runner commands idle and disarms.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+
+from companion.flight import trajectory as traj
+
+
+class Phase(str, Enum):
+    PREFLIGHT = "preflight"  # waiting for the flight controller and mocap
+    ARMING = "arming"
+    ENTERING_CONTROL = "entering_control"
+    TAKEOFF = "takeoff"
+    TRACK = "track"
+    LAND = "land"
+    LANDED = "landed"  # down: idle and disarm
+    DONE = "done"
+    FAILSAFE = "failsafe"  # the companion stopped commanding; the flight controller flies
+
+    @property
+    def commanding(self) -> bool:
+        return self in (Phase.TAKEOFF, Phase.TRACK, Phase.LAND, Phase.LANDED)
+
+
+LAND_BELOW_GROUND_M = 0.05
+
+
+@dataclass(frozen=True)
+class MissionPlan:
+    reference: traj.Sequence
+    takeoff_end_s: float
+    track_end_s: float
+    land_end_s: float
+    ground_z: float
+
+    @staticmethod
+    def build(pattern: traj.Trajectory, duration_s: float, ground_position: np.ndarray,
+              takeoff_s: float = 4.0, land_s: float = 4.0) -> "MissionPlan":
+        start, yaw0, _ = pattern.sample(0.0)
+        end, yaw1, _ = pattern.sample(duration_s)
+        ground = np.asarray(ground_position, float)
+        touchdown = np.array([end[0][0], end[0][1], ground[2] + LAND_BELOW_GROUND_M])
+        segments = [
+            traj.RestToRest(ground, start[0], takeoff_s, yaw0, yaw0),
+            traj.Clip(pattern, duration_s),
+            traj.RestToRest(end[0], touchdown, land_s, yaw1, yaw1),
+            traj.Hold(touchdown, yaw1),
+        ]
+        return MissionPlan(traj.Sequence(segments), takeoff_s, takeoff_s + duration_s,
+                           takeoff_s + duration_s + land_s, float(ground[2]))
+
+    def phase_at(self, tau: float) -> Phase:
+        if tau < self.takeoff_end_s:
+            return Phase.TAKEOFF
+        if tau < self.track_end_s:
+            return Phase.TRACK
+        return Phase.LAND
+
+
+class LandedDetector:
+    def __init__(self, ground_z: float, z_tol: float = 0.03, v_tol: float = 0.1, hold_s: float = 0.5) -> None:
+        self.ground_z, self.z_tol, self.v_tol, self.hold_s = ground_z, z_tol, v_tol, hold_s
+        self._since: float | None = None
+
+    def update(self, tau: float, z: float, vz: float) -> bool:
+        """Feed the estimated height z (m, NED, down positive) and vertical speed at tau."""
+        down = z > self.ground_z - self.z_tol and abs(vz) < self.v_tol
+        if not down:
+            self._since = None
+            return False
+        if self._since is None:
+            self._since = tau
+        return tau - self._since >= self.hold_s

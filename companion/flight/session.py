@@ -1,0 +1,248 @@
+"""One flight, tick by tick: mission phases, watchdogs, controller (pure; no I/O, no clock).
+
+Both the companion runtime (over MAVLink) and the in-process simulator drive a flight
+through `FlightSession.tick()`, once per attitude sample, so what is flown and when the
+companion refuses to command are the same code in both.
+
+Safety rules (checked every tick, before and after the controller):
+- an attitude sample with a non-finite value is dropped (no tick, no command) and counted;
+- a gap of more than `ATTITUDE_GAP_PERIODS` control periods between attitude samples,
+  or a mocap sample older than `MOCAP_TIMEOUT_S` on the flight controller's clock, or a
+  controller output that is not finite or outside the pulse limits, makes the session
+  stop commanding for good (phase FAILSAFE) with the reason; the flight controller's own
+  failsafe then flies (the bridge hands back when the command stream stops).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion.control.controller import ControllerOptions, FlightController
+from companion.models.esc_map import normalized_from_pwm
+from companion.models.rotation import euler_from_quat, quat_from_euler
+from companion.fault.detector import Decision, DetectorConfig, FailureDetector
+from companion.fault.health_ekf import HealthEkfConfig, RotorHealthEKF
+from companion.models.rotor import force_from_speed
+from companion.flight.plan import LandedDetector, MissionPlan, Phase
+from companion.config.scenario import Scenario
+from companion.config.vehicle import Vehicle
+
+ATTITUDE_GAP_PERIODS = 3.0
+REFERENCE_REUSE_S = 1e-9  # a precomputed reference is used for a tau this close (float rounding of sample times)
+MOCAP_TIMEOUT_S = 0.3
+IDLE_BEFORE_DISARM_S = 0.3
+
+
+def controller_options(scenario: Scenario, vehicle: Vehicle, **overrides) -> ControllerOptions:
+    """The controller options a scenario asks for (observer switches, control rate, the
+    failure-mode family when detection is on)."""
+    o, f = scenario.observer, scenario.failure
+    base = dict(
+        discretisation=o.discretisation,
+        actuator_model=o.actuator_model,
+        use_disturbance_estimates=o.estimates_in_control,
+        rate_hz=scenario.control_rate_hz or vehicle.control.rate_hz,
+        modes=tuple(range(vehicle.n_rotors + 1)) if f.detection else (0,),
+        recovery=f.recovery if f.recovery != "none" else "yaw-free",
+    )
+    base.update(overrides)
+    return ControllerOptions(**base)
+
+
+@dataclass
+class TickResult:
+    pwm: np.ndarray | None  # pulses to send now, or None: send nothing
+    reason: str | None = None  # why nothing is sent, when that is new this tick
+    ref: np.ndarray | None = None  # (5, 3) reference used
+    yaw: float = 0.0
+
+
+class FlightSession:
+    def __init__(self, vehicle: Vehicle, scenario: Scenario, options: ControllerOptions) -> None:
+        self.vehicle = vehicle
+        self.scenario = scenario
+        self.controller = FlightController(vehicle, options)
+        f = scenario.failure
+        self.detector = None
+        if len(self.controller.modes) > 1:
+            self.detector = FailureDetector(
+                DetectorConfig(statistic=f.statistic, a0=f.a0, adaptive=f.adaptive_threshold, isolation=f.isolation),
+                self.controller.period_s)
+        self.recover = f.recovery != "none"
+        self.baseline = RotorHealthEKF(vehicle, self.controller.period_s,
+                                       HealthEkfConfig(attitude_std_rad=max(scenario.attitude_noise_rad, 1e-4))) \
+            if f.baseline else None
+        self._decision: Decision | None = None
+        self._detect_at: float | None = None  # tau of a tick whose detection has not run yet
+        self._next_reference: tuple[float, tuple] | None = None  # (tau, reference) expected next (finish_tick)
+        self.period_s = self.controller.period_s
+        self.pattern = scenario.trajectory.build()
+        self.phase = Phase.PREFLIGHT
+        self.plan: MissionPlan | None = None
+        self.t_start: float | None = None  # sample time at which control began
+        self._t_last: float | None = None
+        self._landed: LandedDetector | None = None
+        self._landed_at: float | None = None
+        self.dropped_samples = 0
+        self.stop_reason: str | None = None
+        esc = vehicle.esc
+        self._idle = esc.pwm(np.zeros(vehicle.n_rotors))
+        self._pwm_limits = (esc.pwm_min_us, esc.pwm_max_us)
+
+    # -- start ------------------------------------------------------------------------
+    def warm_up(self) -> None:
+        """Compile (first run) or load every kernel a flight uses, on throwaway copies, so
+        the first real tick is not seconds late. Call before taking control."""
+        for t in np.linspace(0.0, self.scenario.duration_s, 25):
+            self.pattern.sample(t)  # every kind of segment the trajectory has
+        start = self.pattern.sample(0.0)[0][0]
+        for on_ground in (False, True):
+            trial = copy.deepcopy(self)
+            trial.begin(0.0, start, on_ground=on_ground)
+            for k in range(3):
+                res = trial.tick(k * trial.period_s, start, np.zeros(3), 0.0)
+            if trial.plan is not None:
+                for t in np.linspace(0.0, trial.plan.land_end_s, 25):
+                    trial.reference(t)
+        if res.pwm is not None:
+            esc = self.vehicle.esc
+            normalized_from_pwm(res.pwm, esc.reversible, esc.pwm_min_us, esc.pwm_max_us)
+        euler_from_quat(quat_from_euler(0.0, 0.0, 0.0))  # attitude conversions at the edge
+
+    def begin(self, t: float, position: np.ndarray, on_ground: bool) -> None:
+        """Take control at sample time t with the vehicle at `position` (mocap)."""
+        self.t_start = t
+        self._t_last = None
+        self._next_reference = None
+        yaw0 = self.pattern.sample(0.0)[1]
+        if on_ground and self.scenario.mission is not None:
+            m = self.scenario.mission
+            self.plan = MissionPlan.build(self.pattern, self.scenario.duration_s, position, m.takeoff_s, m.land_s)
+            self.controller.reset(position, np.zeros(3), np.zeros(self.vehicle.n_rotors), yaw0)
+            self._landed = LandedDetector(self.plan.ground_z)
+            self.phase = Phase.TAKEOFF
+        else:
+            start = self.pattern.sample(0.0)[0]
+            self.controller.reset(position, start[1], np.full(self.vehicle.n_rotors, self.vehicle.hover_speed_rad_s), yaw0)
+            self.phase = Phase.TRACK
+        if self.baseline is not None:
+            self.baseline.reset(np.array([0.0, 0.0, yaw0]))
+
+    def reference(self, tau: float) -> tuple[np.ndarray, float, float]:
+        return (self.plan.reference if self.plan else self.pattern).sample(tau)
+
+    @property
+    def finished(self) -> bool:
+        """The flight is over: landed (mission) or the scenario's duration flown."""
+        if self.phase in (Phase.DONE, Phase.FAILSAFE):
+            return True
+        return self.plan is None and self.t_start is not None and self._t_last is not None \
+            and self._t_last - self.t_start >= self.scenario.duration_s - 1e-9
+
+    # -- the tick ---------------------------------------------------------------------
+    def tick(self, t: float, position: np.ndarray | None, eta: np.ndarray, mocap_age_s: float) -> TickResult:
+        """One attitude sample at time t (s, flight-controller clock). `position` is a new
+        mocap sample since the last tick, or None; `mocap_age_s` the age of the newest.
+        Failure detection of the tick runs in `finish_tick`."""
+        self.finish_tick()
+        if not self.phase.commanding:
+            return TickResult(None)
+        if not _finite3(eta):
+            self.dropped_samples += 1
+            return TickResult(None, "attitude sample with a non-finite value dropped")
+        if self._t_last is not None and t - self._t_last > ATTITUDE_GAP_PERIODS * self.period_s + 1e-9:
+            return self._stop(f"attitude stale: {1e3 * (t - self._t_last):.0f} ms since the last sample "
+                              f"(limit {ATTITUDE_GAP_PERIODS:g} periods)")
+        if mocap_age_s > MOCAP_TIMEOUT_S + 1e-9:
+            return self._stop(f"mocap stale: newest sample {1e3 * mocap_age_s:.0f} ms old (limit {1e3 * MOCAP_TIMEOUT_S:.0f} ms)")
+        if position is not None and not _finite3(position):
+            position = None  # never fed to the observer
+        self._t_last = t
+        tau = t - self.t_start
+        cached = self._next_reference
+        if cached is not None and abs(cached[0] - tau) <= REFERENCE_REUSE_S:
+            ref, yaw, yaw_rate = cached[1]
+        else:
+            ref, yaw, yaw_rate = self.reference(tau)
+        if self.baseline is not None:
+            c = self.controller
+            self.baseline.update(tau, eta, force_from_speed(c.state.w_model.copy(), c.params.c_fwd, c.params.c_rev))
+        out = self.controller.step(position, eta, ref, yaw, yaw_rate)
+        self._decision = None  # set only on ticks the detector runs
+        if self.detector is not None and self.phase == Phase.TRACK:  # take-off and landing touch the ground
+            self._detect_at = tau  # see finish_tick
+        pwm = out.pwm
+        lo, hi = self._pwm_limits
+        if not all(lo <= v <= hi for v in pwm.tolist()):  # a NaN fails both comparisons
+            return self._stop("controller output not finite or outside the pulse limits")
+        self._advance_phase(tau)
+        if self.phase == Phase.LANDED:
+            pwm = self._idle
+            if self._landed_at is None:
+                self._landed_at = tau
+        return TickResult(pwm.copy(), None, ref, yaw)
+
+    def finish_tick(self) -> None:
+        """The part of the last tick that does not shape its command: failure detection and
+        isolation on the controller's signals of that tick (a switch to the isolated
+        rotor's controller acts from the next tick on), and the reference one period on
+        for the next tick. Call it once the command is out, so it does not delay the
+        command; the next tick, and reading `decision`, call it otherwise."""
+        if self._t_last is not None and self.t_start is not None:
+            # the reference one period on, where the next sample will most likely be (used
+            # if the next tick's tau is within REFERENCE_REUSE_S of it)
+            tau_next = (self._t_last + self.period_s) - self.t_start
+            if self._next_reference is None or self._next_reference[0] != tau_next:
+                self._next_reference = (tau_next, self.reference(tau_next))
+        tau, self._detect_at = self._detect_at, None
+        if tau is None:
+            return
+        c, out = self.controller, self.controller.output
+        self._decision = self.detector.update(tau, out.detector_stat, out.sigma_abs, out.signatures, out.sigma_norms)
+        if self._decision.isolated_rotor and self.recover and c.mode == 0:
+            c.switch_to(self._decision.isolated_rotor)
+
+    @property
+    def decision(self) -> Decision | None:
+        """The detector's decision of the last tick (None on ticks it does not run)."""
+        self.finish_tick()
+        return self._decision
+
+    def _advance_phase(self, tau: float) -> None:
+        if self.plan is None:
+            return
+        if self.phase in (Phase.TAKEOFF, Phase.TRACK):
+            self.phase = self.plan.phase_at(tau)
+        if self.phase == Phase.LAND and tau > self.plan.track_end_s + 0.5 * (self.plan.land_end_s - self.plan.track_end_s):
+            X = self.controller.state.Xt[self.controller.active]
+            if self._landed.update(tau, X[2, 0], X[2, 1]):
+                self.phase = Phase.LANDED
+
+    @property
+    def ready_to_disarm(self) -> bool:
+        return self.phase == Phase.LANDED and self._landed_at is not None and \
+            self._t_last - self.t_start - self._landed_at >= IDLE_BEFORE_DISARM_S
+
+    def disarmed(self) -> None:
+        self.phase = Phase.DONE
+
+    def _stop(self, reason: str) -> TickResult:
+        self.phase = Phase.FAILSAFE
+        self.stop_reason = reason
+        return TickResult(None, reason)
+
+
+def _finite3(v) -> bool:
+    return math.isfinite(v[0]) and math.isfinite(v[1]) and math.isfinite(v[2])
+
+
+def mission_metrics_mask(t: np.ndarray, t_start: float, plan: MissionPlan | None) -> np.ndarray | None:
+    """Samples scored by the tracking metrics of a mission: the track phase only."""
+    if plan is None:
+        return None
+    tau = t - t_start
+    return (tau >= plan.takeoff_end_s) & (tau < plan.track_end_s)

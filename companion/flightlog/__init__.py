@@ -1,0 +1,1 @@
+"""The MCAP flight log: channel schemas, the writer, the per-tick recorder, merging logs."""

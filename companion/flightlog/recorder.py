@@ -1,0 +1,90 @@
+"""What every control tick writes to the flight log, in one place for all runners.
+
+`FlightRecorder.tick()` takes the measurement, the reference and the flight session after
+its tick, and writes `/measurement`, `/estimate/translation`, `/estimate/rotation` (active
+model), `/reference`, `/command`, `/rotor_speed/model` and, with the failure family,
+`/detector` plus the `failure_detected`, `rotor_isolated`, `mode_switch` and
+`baseline_failure_declared` events. Runners add their own channels (`/truth` from a
+simulator, `/timing` and `/link` from the runtime).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from companion.flight.session import FlightSession
+from companion.models.esc_map import normalized_from_pwm
+from companion.flightlog.writer import FlightLog
+
+
+class FlightRecorder:
+    def __init__(self, log: FlightLog, session: FlightSession) -> None:
+        self.log = log
+        self.session = session
+        self.controller = session.controller
+        v = self.controller.vehicle
+        self._esc = (v.esc.reversible, v.esc.pwm_min_us, v.esc.pwm_max_us)
+        self._seen = {"detected": False, "isolated": 0, "mode": 0, "baseline": 0}
+
+    def tick(self, t_ns: int, position: np.ndarray, euler: np.ndarray, quaternion: np.ndarray | None,
+             ref: np.ndarray, yaw: float, seq: int, sent: bool = True,
+             mocap_age_s: float = 0.0, attitude_age_s: float = 0.0) -> None:
+        c, log = self.controller, self.log
+        t = t_ns * 1e-9
+        a = c.active
+        S, O = c.state, c.output
+        log.write("/measurement", t_ns, {"t": t, "position": position, "euler": euler,
+                                         "quaternion": quaternion if quaternion is not None else [],
+                                         "mocap_age_s": mocap_age_s, "attitude_age_s": attitude_age_s})
+        log.write("/estimate/translation", t_ns, {"t": t, "model": c.modes[a], "states": S.Xt[a], "sigma_rho": S.Xt[a, :, 2]})
+        log.write("/estimate/rotation", t_ns, {"t": t, "model": c.modes[a], "states": S.Xr[a], "varsigma_xi": S.Xr[a, :, 2]})
+        log.write("/reference", t_ns, {"t": t, "position": ref[0], "velocity": ref[1], "acceleration": ref[2],
+                                       "jerk": ref[3], "yaw": yaw, "euler": O.eta_r[a], "euler_rate": O.eta_r_dot[a],
+                                       "thrust_n": float(O.thrust_ref[a])})
+        log.write("/command", t_ns, {"t": t, "seq": seq, "mode": c.modes[a], "thrust_n": float(O.thrust_ref[a] + S.trim),
+                                     "torque_nm": O.torque, "forces_n": O.forces, "rotor_speed_cmd": O.w_cmd,
+                                     "pwm_us": O.pwm, "normalized": normalized_from_pwm(O.pwm, *self._esc), "sent": sent})
+        log.write("/rotor_speed/model", t_ns, {"t": t, "rad_s": S.w_model})
+        d = self.session.decision
+        if d is not None:
+            self._detector(t_ns, t, d)
+
+    def _detector(self, t_ns: int, t: float, d) -> None:
+        log, c, O, seen = self.log, self.controller, self.controller.output, self._seen
+        baseline = self.session.baseline
+        log.write("/detector", t_ns, {
+            "t": t, "vdot": float(O.vdot), "threshold": d.lyapunov_threshold - float(O.xi_norm_sq),
+            "lyapunov": d.lyapunov, "lyapunov_threshold": d.lyapunov_threshold,
+            "residual": d.residual, "residual_threshold": d.residual_threshold, "sigma_abs": O.sigma_abs,
+            "sigma_norms": O.sigma_norms, "mode": c.mode, "detected": d.detected,
+            "isolated_rotor": d.isolated_rotor, "argmin_rotor": d.argmin_rotor,
+            "health": baseline.health if baseline is not None else [],
+        })
+        if d.detected and not seen["detected"]:
+            seen["detected"] = True
+            log.event(t_ns, "failure_detected", residual=d.residual, residual_threshold=d.residual_threshold,
+                      lyapunov=d.lyapunov, lyapunov_threshold=d.lyapunov_threshold, argmin_rotor=d.argmin_rotor)
+        if d.isolated_rotor and not seen["isolated"]:
+            seen["isolated"] = d.isolated_rotor
+            log.event(t_ns, "rotor_isolated", rotor=d.isolated_rotor, argmin_rotor=d.argmin_rotor,
+                      cosines=[] if d.cosines is None else [round(float(v), 3) for v in d.cosines])
+        if c.mode != seen["mode"]:
+            seen["mode"] = c.mode
+            log.event(t_ns, "mode_switch", mode=c.mode)
+        if baseline is not None and baseline.failed_rotor and not seen["baseline"]:
+            seen["baseline"] = baseline.failed_rotor
+            log.event(t_ns, "baseline_failure_declared", rotor=baseline.failed_rotor)
+
+
+
+def bridge_status_message(t: float, status) -> dict:
+    """The `/bridge_status` message for a `firmware_bridge.protocol.BridgeStatus` at t (s)."""
+    return {
+        "t": t, "state": status.state.name, "armed": status.armed,
+        "applied_pwm": status.applied_pwm[: status.n_motors].astype(float),
+        "last_command_age_ms": float(status.last_command_age_ms), "accepted": status.accepted,
+        "rejected": {"not_armed": status.rejected_not_armed, "not_in_mode": status.rejected_not_in_mode,
+                     "nonfinite": status.rejected_nonfinite, "malformed": status.rejected_malformed,
+                     "out_of_order": status.rejected_out_of_order, "wrong_target": status.rejected_wrong_target},
+        "stale_handbacks": status.stale_handbacks,
+    }

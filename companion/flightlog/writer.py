@@ -1,0 +1,210 @@
+"""The MCAP flight log every flight writes (real or simulated).
+
+JSON messages with a registered jsonschema per channel (`log_schema.CHANNELS`), zstd
+chunks, `publish_time = log_time` (PlotJuggler plots against publish time), nanosecond
+stamps on an epoch recorded in the `flight` metadata record: "sim" (nanoseconds since a
+simulation started), "fc-boot" (the flight controller's boot clock, which the companion
+runtime uses as its control clock; in SITL that is simulation time, and the Unix time at
+start is recorded too) or "unix". The writer flushes
+the chunk in progress at least once a second, so a crash loses at most about a second
+(`companion log recover` rewrites a cut-off file).
+
+Writing is synchronous (~5 us a message) and done right after a tick's command has gone
+out, so it overlaps the flight controller's work instead of delaying the command. (A
+writer thread was tried: its GIL slices delayed ticks by up to the 5 ms switch interval,
+and lockstep runs got slower.) mcap's own `Writer.add_message` costs ~15 us a message in
+Python, more than the rest of a log write together, so `_Writer` adds messages to the
+chunk in one `struct.pack`, producing the same bytes (a test compares the files); chunks,
+compression, indexes and the summary stay mcap's.
+
+This is I/O at the edge: the controller never sees it.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import struct
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import orjson
+from mcap.opcode import Opcode
+from mcap.records import MessageIndex
+from mcap.writer import CompressionType, Writer
+
+from companion.flightlog.schema import CHANNELS, FOXGLOVE_LOG_SCHEMA, LOG_TOPIC, SCHEMA_VERSION
+
+_OPTS = orjson.OPT_SERIALIZE_NUMPY
+_F64 = np.dtype(np.float64)  # compared with, not np.float64 (a type: each comparison would build a dtype)
+
+
+def _default(obj: Any) -> Any:
+    """orjson serialises contiguous numpy arrays itself; everything else numpy goes here."""
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    raise TypeError(f"cannot log a {type(obj).__name__}")
+
+_MESSAGE_HEADER = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log time, publish time
+_MESSAGE_FIELDS_BYTES = 22  # the record length without the data
+
+
+class _MessageIndex(MessageIndex):
+    """mcap's MessageIndex, its entries written in one `struct.pack` instead of two
+    library calls each (the same bytes; a chunk of a flight log indexes thousands)."""
+
+    def write(self, stream) -> None:
+        stream.start_record(Opcode.MESSAGE_INDEX)
+        stream.write2(self.channel_id)
+        n = len(self.records)
+        stream.write4(n * 16)
+        stream.write(struct.pack(f"<{2 * n}Q", *itertools.chain.from_iterable(self.records)))
+        stream.finish_record()
+
+
+class _Writer(Writer):
+    """mcap's chunked `Writer` with a faster `add_message`: the same bookkeeping (file
+    statistics, the chunk's time range and message index) and the same record bytes as
+    `Writer.add_message` + `ChunkBuilder.add_message` + `Message.write` of mcap 1.6,
+    without their dozen Python calls a message. Should a later mcap rename the state it
+    reaches into, the writer falls back to the library's own method."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        try:
+            self._stats = self._Writer__statistics
+            self._chunk = self._Writer__chunk_builder
+            self._chunk_size = self._Writer__chunk_size
+            self._finalize = self._Writer__finalize_chunk
+            self._chunk.record_writer._buffer.tell
+        except AttributeError:
+            self._chunk = None
+
+    def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0) -> None:
+        cb = self._chunk
+        if cb is None:
+            return super().add_message(channel_id, log_time, data, publish_time, sequence)
+        st = self._stats
+        if st.message_count == 0 or log_time < st.message_start_time:
+            st.message_start_time = log_time
+        if log_time > st.message_end_time:
+            st.message_end_time = log_time
+        st.channel_message_counts[channel_id] += 1
+        st.message_count += 1
+        if cb.num_messages == 0 or log_time < cb.message_start_time:
+            cb.message_start_time = log_time
+        if log_time > cb.message_end_time:
+            cb.message_end_time = log_time
+        buf = cb.record_writer._buffer
+        index = cb.message_indices.get(channel_id)
+        if index is None:
+            index = cb.message_indices[channel_id] = _MessageIndex(channel_id=channel_id, records=[])
+        index.records.append((log_time, buf.tell()))
+        cb.num_messages += 1
+        buf.write(_MESSAGE_HEADER.pack(Opcode.MESSAGE, _MESSAGE_FIELDS_BYTES + len(data), channel_id, sequence,
+                                       log_time, publish_time))
+        buf.write(data)
+        if buf.tell() > self._chunk_size:
+            self._finalize()
+
+
+EPOCHS = ("sim", "fc-boot", "unix")
+LEVELS = {logging.DEBUG: 1, logging.INFO: 2, logging.WARNING: 3, logging.ERROR: 4, logging.CRITICAL: 5}
+
+
+class FlightLog:
+    def __init__(self, path: str | Path, epoch: str, metadata: dict[str, str] | None = None,
+                 flush_interval_s: float = 1.0, chunk_size: int = 1 << 20) -> None:
+        if epoch not in EPOCHS:
+            raise ValueError(f"epoch must be one of {EPOCHS}")
+        self.path = Path(path)
+        self._fh = open(self.path, "wb")
+        self._writer = _Writer(self._fh, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._writer.start(profile="", library="ehgo-companion")
+        self._channels: dict[str, int] = {}
+        self._seq: dict[int, int] = {}
+        self._flush_interval = flush_interval_s
+        self._last_flush = time.monotonic()
+        self.messages = 0
+        meta = {"epoch": epoch, "schema_version": str(SCHEMA_VERSION)}
+        meta.update({k: str(v) for k, v in (metadata or {}).items()})
+        self._writer.add_metadata("flight", meta)
+        self._closed = False
+
+    # -- channels ------------------------------------------------------------------
+    def _channel(self, topic: str) -> int:
+        ch = self._channels.get(topic)
+        if ch is None:
+            schema = FOXGLOVE_LOG_SCHEMA if topic == LOG_TOPIC else CHANNELS[topic]
+            sid = self._writer.register_schema(name=schema["title"], encoding="jsonschema", data=orjson.dumps(schema))
+            ch = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=sid)
+            self._channels[topic] = ch
+            self._seq[ch] = 0
+        return ch
+
+    # -- writing -------------------------------------------------------------------
+    def write(self, topic: str, t_ns: int, message: dict[str, Any]) -> None:
+        """Write one message on a channel of `log_schema.CHANNELS` (registered on first use).
+        float64 arrays in `message` are replaced by float32 copies (in the dict itself)."""
+        ch = self._channels.get(topic)
+        if ch is None:
+            ch = self._channel(topic)
+        seq = self._seq[ch] = self._seq[ch] + 1
+        for key, value in message.items():
+            # float32 keeps 7 significant digits (0.1 um at 1 m, 1e-7 rad): ample for a
+            # flight log, and the log is a third the size of float64's 17 digits
+            if type(value) is np.ndarray and value.dtype == _F64:
+                message[key] = value.astype(np.float32)
+        self._writer.add_message(ch, t_ns, orjson.dumps(message, default=_default, option=_OPTS), t_ns, seq)
+        self.messages += 1
+        if time.monotonic() - self._last_flush >= self._flush_interval:
+            self.flush()
+
+    def text(self, t_ns: int, level: int, message: str, name: str = "companion") -> None:
+        """A text line on `/log` (Foxglove Log schema); `level` is a `logging` level."""
+        self.write(LOG_TOPIC, t_ns, {"timestamp": {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000},
+                                      "level": LEVELS.get(level, 2), "message": message, "name": name, "file": "", "line": 0})
+
+    def event(self, t_ns: int, kind: str, **detail: Any) -> None:
+        self.write("/event", t_ns, {"t": t_ns * 1e-9, "kind": kind, "detail": detail})
+
+    def attach(self, t_ns: int, name: str, data: bytes, media_type: str = "text/plain") -> None:
+        """Attach a file (the vehicle and scenario files a flight used)."""
+        self._writer.add_attachment(create_time=t_ns, log_time=t_ns, name=name, media_type=media_type, data=data)
+
+    def metadata(self, name: str, data: dict[str, Any]) -> None:
+        self._writer.add_metadata(name, {k: str(v) for k, v in data.items()})
+
+    def flush(self) -> None:
+        self._writer.flush()
+        self._last_flush = time.monotonic()
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            self._writer.finish()
+            self._fh.close()
+
+    def __enter__(self) -> "FlightLog":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class LogHandler(logging.Handler):
+    """Mirror Python `logging` records into the flight log's `/log` channel."""
+
+    def __init__(self, log: FlightLog, clock) -> None:
+        super().__init__()
+        self._log, self._clock = log, clock
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            self._log.text(self._clock(), record.levelno, record.getMessage(), record.name)
+        except Exception:  # a logging failure must never take the flight down
+            self.handleError(record)

@@ -1,0 +1,1 @@
+"""I/O to the outside: byte transports, the MAVLink link, motion-capture input."""

@@ -1,0 +1,108 @@
+"""Rotor speed <-> ESC PWM pulse width (spec 2.4, [A.2, A.15]).
+
+Each direction is a calibrated quadratic `PWM = a w^2 + b w + c` (w in rad/s, PWM in us).
+A unidirectional ESC has only the forward map (c is the pulse at which the motor starts);
+a bidirectional (3D) ESC has both, with a dead band between the reverse map's c (the
+largest pulse that still turns backwards) and the forward map's c. Pulses are clamped to
+the configured limits; the inverse maps a pulse to the speed the ESC settles at, with the
+dead band and anything below a unidirectional ESC's start pulse mapping to 0.
+
+Coefficients travel as float64 arrays `(a, b, c)`; kernels loop over rotors.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from companion._kernels.jit import kernel
+
+
+@kernel
+def _quadratic(coeffs: np.ndarray, w: float) -> float:
+    return (coeffs[0] * w + coeffs[1]) * w + coeffs[2]
+
+
+@kernel
+def _root(coeffs: np.ndarray, pwm: float, forward: bool) -> float:
+    """The speed of one direction's map at `pwm`: the root on that direction's branch."""
+    a, b, c = coeffs[0], coeffs[1], coeffs[2] - pwm
+    if abs(a) < 1e-15:
+        return -c / b
+    disc = max(b * b - 4.0 * a * c, 0.0)
+    # Numerically stable roots; pick the one of the right sign closest to zero speed.
+    sq = math.sqrt(disc)
+    q = -0.5 * (b + sq) if b >= 0.0 else -0.5 * (b - sq)
+    r1 = q / a
+    r2 = c / q if q != 0.0 else r1
+    if forward:
+        lo, hi = (r1, r2) if r1 < r2 else (r2, r1)
+        return hi if lo < 0.0 else lo
+    lo, hi = (r1, r2) if r1 < r2 else (r2, r1)
+    return lo if hi > 0.0 else hi
+
+
+@kernel
+def pwm_from_speed(
+    w: np.ndarray, fwd: np.ndarray, rev: np.ndarray, reversible: bool, pwm_min: float, pwm_max: float
+) -> np.ndarray:
+    """Pulse widths (us, unrounded, clamped) that command speeds `w` (rad/s)."""
+    out = np.empty(w.shape[0])
+    for j in range(w.shape[0]):
+        if w[j] > 0.0 or (w[j] == 0.0 and not reversible):
+            p = _quadratic(fwd, max(w[j], 0.0)) if w[j] > 0.0 else pwm_min
+        elif w[j] == 0.0:
+            p = 0.5 * (rev[2] + fwd[2])  # middle of the dead band: stopped
+        else:
+            p = _quadratic(rev, w[j])
+        out[j] = min(pwm_max, max(pwm_min, p))
+    return out
+
+
+@kernel
+def speed_from_pwm(
+    pwm: np.ndarray, fwd: np.ndarray, rev: np.ndarray, reversible: bool, pwm_min: float, pwm_max: float
+) -> np.ndarray:
+    """Speeds (rad/s) an ESC settles at for pulses `pwm` (us), after clamping."""
+    out = np.empty(pwm.shape[0])
+    for j in range(pwm.shape[0]):
+        p = min(pwm_max, max(pwm_min, pwm[j]))
+        if p >= fwd[2] and (p > fwd[2] or not reversible):
+            out[j] = _root(fwd, p, True) if p > fwd[2] else 0.0
+        elif reversible and p < rev[2]:
+            out[j] = _root(rev, p, False)
+        else:
+            out[j] = 0.0
+    return out
+
+
+@kernel
+def normalized_from_pwm(pwm: np.ndarray, reversible: bool, pwm_min: float, pwm_max: float) -> np.ndarray:
+    """PX4 `actuator_motors` convention: [-1, 1] around the centre for reversible motors,
+    [0, 1] from min to max otherwise (linear in pulse width, as PX4's PWM output maps it)."""
+    offset, scale = normalized_scale(reversible, pwm_min, pwm_max)
+    out = np.empty(pwm.shape[0])
+    for j in range(pwm.shape[0]):
+        out[j] = (pwm[j] - offset) / scale
+    return out
+
+
+@kernel
+def normalized_scale(reversible: bool, pwm_min: float, pwm_max: float) -> tuple[float, float]:
+    """(offset, scale) of `normalized_from_pwm`: u = (pwm - offset) / scale, for code at
+    the edge that maps a few pulses without a kernel call."""
+    if reversible:
+        return 0.5 * (pwm_min + pwm_max), 0.5 * (pwm_max - pwm_min)
+    return pwm_min, pwm_max - pwm_min
+
+
+@kernel
+def pwm_from_normalized(u: np.ndarray, reversible: bool, pwm_min: float, pwm_max: float) -> np.ndarray:
+    out = np.empty(u.shape[0])
+    for j in range(u.shape[0]):
+        if reversible:
+            out[j] = 0.5 * (pwm_min + pwm_max) + u[j] * 0.5 * (pwm_max - pwm_min)
+        else:
+            out[j] = pwm_min + u[j] * (pwm_max - pwm_min)
+    return out

@@ -1,0 +1,1 @@
+"""The companion process: the asyncio edge around the pure flight session."""
