@@ -27,7 +27,7 @@ from companion.config.scenario import load_scenario
 from companion.config.vehicle import load_vehicle
 from sitl.inprocess import simulate
 from sitl.sensors import Sensors
-from sitl.simulated_vehicle import SimulatedVehicle
+from sitl.plant.vehicle import SimulatedVehicle
 
 
 def percentiles(samples_ns: list[int]) -> tuple[float, float]:

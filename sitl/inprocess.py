@@ -26,8 +26,8 @@ from companion.flight.session import FlightSession, controller_options, mission_
 from companion.config.scenario import Scenario, check_rates
 from companion.config.vehicle import Vehicle, load_vehicle
 from sitl.sensors import Sensors
-from sitl import plant
-from sitl.simulated_vehicle import SimulatedVehicle
+from sitl.plant import dynamics as plant
+from sitl.plant.vehicle import SimulatedVehicle
 
 MISSION_SLACK_S = 10.0  # a mission that has not landed this long after its plan ends stops
 

@@ -50,7 +50,7 @@ from firmware_bridge.protocol import MSG_ID_MOTOR_COMMAND
 from companion.runtime.busy_wait import SPIN_WINDOW_S, busy_wait_possible
 from companion.links.mavlink import MavlinkLink
 from companion.links.transport import UdpSender, open_endpoint, parse_connection, parse_udp_destination
-from sitl import px4
+from sitl.flight_controller import px4
 from sitl.simulator import MAVLINK, Simulator
 from sitl.sitl_log import SitlLog
 

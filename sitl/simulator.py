@@ -40,13 +40,13 @@ from companion.config.vehicle import Vehicle
 from firmware_bridge.bridge import BridgeConfig, MotorBridge
 from firmware_bridge.generated import ehgo_bridge as mavlink
 from firmware_bridge.protocol import MSG_ID_BRIDGE_STATUS, MSG_ID_MOTOR_COMMAND
-from sitl.autopilot import ATTITUDE_STREAMS, Autopilot, FlightTask, Outputs, RxCounters, VehicleContext
-from sitl.failsafe_control import LAND_SPEED_M_S, FailsafeController, Setpoint
-from sitl.fc_estimator import FcEstimate, FcEstimator
+from sitl.flight_controller.autopilot import ATTITUDE_STREAMS, Autopilot, FlightTask, Outputs, RxCounters, VehicleContext
+from sitl.flight_controller.position_control import LAND_SPEED_M_S, FailsafeController, Setpoint
+from sitl.flight_controller.estimator import FcEstimate, FcEstimator
 from sitl.inprocess import start_state
 from sitl.mocap_stream import MocapStream
 from sitl.sensors import Sensors
-from sitl.simulated_vehicle import SimulatedVehicle
+from sitl.plant.vehicle import SimulatedVehicle
 from sitl.sitl_log import SitlLog
 
 MAVLINK, MOCAP = "mavlink", "mocap"  # output channels

@@ -34,7 +34,7 @@ from companion.config.vehicle import Vehicle
 from firmware_bridge.generated import ehgo_bridge as mavlink
 from firmware_bridge.protocol import BridgeStatus
 from sitl.inprocess import open_sim_log, truth_message
-from sitl.simulated_vehicle import SimulatedVehicle
+from sitl.plant.vehicle import SimulatedVehicle
 
 FLUSH_INTERVAL_S = 1.0
 LOG_NAME = "sitl"

@@ -8,9 +8,9 @@ import pytest
 
 from companion.config.scenario import parse_scenario
 from companion.config.vehicle import load_vehicle
-from sitl import plant
+from sitl.plant import dynamics as plant
 from sitl.inprocess import simulate
-from sitl.simulated_vehicle import SimulatedVehicle
+from sitl.plant.vehicle import SimulatedVehicle
 
 HEX = load_vehicle("hex550")
 

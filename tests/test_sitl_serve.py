@@ -19,11 +19,11 @@ import serial
 from companion.config.vehicle import load_vehicle
 from firmware_bridge.generated import ehgo_bridge as mavlink
 from firmware_bridge.protocol import BridgeState
-from sitl import px4
+from sitl.flight_controller import px4
 from sitl.inprocess import start_state
 from sitl.pty_pair import PtyPair
 from sitl.sensors import Sensors
-from sitl.simulated_vehicle import SimulatedVehicle
+from sitl.plant.vehicle import SimulatedVehicle
 from test_sitl_harness import Client, Mocap, hover_with, scenario_from, serving
 
 ROOT = Path(__file__).resolve().parent.parent

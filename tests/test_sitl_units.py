@@ -16,16 +16,16 @@ from companion.config.vehicle import load_vehicle
 from firmware_bridge.bridge import BridgeConfig, MotorBridge
 from firmware_bridge.generated import ehgo_bridge as mavlink
 from firmware_bridge.protocol import BridgeState, make_mavlink
-from sitl import px4
-from sitl.autopilot import Autopilot, FlightTask, RxCounters, VehicleContext
+from sitl.flight_controller import px4
+from sitl.flight_controller.autopilot import Autopilot, FlightTask, RxCounters, VehicleContext
 from companion.links.transport import Endpoint, parse_connection, parse_udp_destination
-from sitl.failsafe_control import FailsafeController, Setpoint
-from sitl.fc_estimator import FcEstimator
+from sitl.flight_controller.position_control import FailsafeController, Setpoint
+from sitl.flight_controller.estimator import FcEstimator
 from sitl.mocap_stream import MocapStream
 from sitl.pty_pair import PtyPair
 from sitl.sensors import Sensors
-from sitl.simulated_vehicle import SimulatedVehicle
-from sitl.streams import StreamSchedule
+from sitl.plant.vehicle import SimulatedVehicle
+from sitl.flight_controller.streams import StreamSchedule
 
 AIR = VehicleContext(landed=False, position_valid=True)
 GROUND = VehicleContext(landed=True, position_valid=True)

@@ -36,8 +36,8 @@ import numpy as np
 from firmware_bridge.bridge import MotorBridge
 from firmware_bridge.generated import ehgo_bridge as mavlink
 from firmware_bridge.protocol import MSG_ID_BRIDGE_STATUS, BridgeState, make_mavlink
-from sitl import px4
-from sitl.streams import StreamSchedule
+from sitl.flight_controller import px4
+from sitl.flight_controller.streams import StreamSchedule
 
 MSG_ID_HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
 MSG_ID_SYS_STATUS = mavlink.MAVLINK_MSG_ID_SYS_STATUS

@@ -14,7 +14,7 @@ from companion._kernels.record import Record
 from companion.models.rotation import euler_from_quat, quat_from_euler, tilt_angle
 from companion.config.scenario import Scenario
 from companion.config.vehicle import GRAVITY, Vehicle
-from sitl import plant
+from sitl.plant import dynamics as plant
 
 STALL_SPEED_FRACTION = 0.08  # a braking motor has stopped below 8 % of hover speed
 

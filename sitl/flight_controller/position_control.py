@@ -29,7 +29,7 @@ import numpy as np
 from companion.models.mixer import min_energy_inverse
 from companion.models.rotation import cross, rotation_from_quat
 from companion.config.vehicle import GRAVITY, Vehicle
-from sitl.fc_estimator import FcEstimate
+from sitl.flight_controller.estimator import FcEstimate
 
 IDLE_FORCE_FRACTION = 0.05  # idle rotor force, as a fraction of the hover force per rotor
 LAND_SPEED_M_S = 0.5  # AUTO.LAND descent speed (down)
