@@ -23,7 +23,7 @@ import time
 import numpy as np
 
 from companion.control.controller import ControllerOptions, FlightController
-from companion.config.scenario import load_scenario
+from sitl.scenario import airframe_for, load_scenario
 from companion.config.vehicle import load_vehicle
 from sitl.inprocess import simulate
 from sitl.sensors import Sensors
@@ -39,9 +39,9 @@ def bench_tick(vehicle_name: str, modes: tuple[int, ...], ticks: int) -> tuple[f
     vehicle = load_vehicle(vehicle_name)
     scenario = load_scenario("seed-ch2")
     controller = FlightController(vehicle, ControllerOptions(modes=modes))
-    sim = SimulatedVehicle(vehicle, scenario)
+    sim = SimulatedVehicle(airframe_for(scenario, vehicle), scenario)
     sensors = Sensors(1e-4, 1.7e-3, np.random.default_rng(0))
-    trajectory = scenario.trajectory.build()
+    trajectory = scenario.mission.trajectory.build()
     ref, yaw, _ = trajectory.sample(0.0)
     controller.reset(ref[0], ref[1], sim.reset_hover(ref[0], ref[1], yaw))
     samples = []
@@ -60,19 +60,19 @@ def bench_session(ticks: int) -> tuple[tuple[float, float], tuple[float, float]]
     import dataclasses
 
     from companion.flight.session import FlightSession, controller_options
-    from companion.config.scenario import Failure
+    from sitl.scenario import Failure
 
     vehicle = load_vehicle("hex550")
     scenario = load_scenario("seed-ch2")
     half = ticks * 0.01 / 2
-    scenario = scenario.with_overrides(failures=(Failure(4, half),), duration_s=ticks * 0.01,
-                                       failure=dataclasses.replace(scenario.failure, baseline=False))
-    session = FlightSession(vehicle, scenario, controller_options(scenario, vehicle))
-    sim = SimulatedVehicle(vehicle, scenario)
+    scenario = scenario.with_overrides(failures=(Failure(4, half),)).with_mission(
+        duration_s=ticks * 0.01, failure=dataclasses.replace(scenario.mission.failure, baseline=False))
+    session = FlightSession(vehicle, scenario.mission, controller_options(scenario.mission, vehicle))
+    sim = SimulatedVehicle(airframe_for(scenario, vehicle), scenario)
     sensors = Sensors(1e-4, 1.7e-3, np.random.default_rng(0))
     ref, yaw, _ = session.pattern.sample(0.0)
     sim.reset_hover(ref[0], ref[1], yaw)
-    session.begin(0.0, ref[0], False)
+    session.begin(0.0, ref[0])
     before, after = [], []
     for k in range(ticks):
         p, (_, eta) = sensors.position(sim.position), sensors.attitude(sim.quaternion)
@@ -106,7 +106,8 @@ def bench_wls(calls: int) -> tuple[float, float]:
 
 def bench_plant(ticks: int) -> tuple[float, float]:
     vehicle = load_vehicle("hex550")
-    sim = SimulatedVehicle(vehicle, load_scenario("seed-ch3"))
+    scenario = load_scenario("seed-ch3")
+    sim = SimulatedVehicle(airframe_for(scenario, vehicle), scenario)
     sim.reset_hover(np.array([0.0, 0.0, -1.0]))
     pwm = vehicle.esc.pwm(np.full(6, vehicle.hover_speed_rad_s))
     samples = []
@@ -138,7 +139,7 @@ def main() -> None:
     for name in ("hover", "seed-ch2", "seed-ch3"):
         s = load_scenario(name)
         for label, detection in (("single model", False), ("7-model family", True)):
-            m = simulate(s.with_overrides(failure=dataclasses.replace(s.failure, detection=detection))).metrics
+            m = simulate(s.with_mission(failure=dataclasses.replace(s.mission.failure, detection=detection))).metrics
             print(f"in-process simulation {name:9s} {label:15s}: {m['duration_s']:.0f} s flown in {m['wall_s']:.3f} s wall"
                   f" = {m['realtime_factor']:.0f}x real time")
 

@@ -51,6 +51,7 @@ from firmware_bridge.protocol import (
     BridgeState,
     BridgeStatus,
     MotorCommand,
+    output_scale,
 )
 
 PWM_LIMIT_RANGE_US = (500, 2500)  # sane range for every configured pulse width (us)
@@ -166,10 +167,8 @@ class MotorBridge:
         self._handed_back = False
         self._last: _Accepted | None = None
         self._last_now_s: float | None = None  # the last time passed in, already checked
-        # pwm = offset + scale * setpoint, as protocol.pwm_from_setpoint computes it
-        lo, hi = config.pwm_min_us, config.pwm_max_us
-        self._pwm_offset, self._pwm_scale = ((0.5 * (lo + hi), 0.5 * (hi - lo)) if config.reversible
-                                             else (float(lo), float(hi - lo)))
+        # pwm = offset + scale * setpoint (protocol.output_scale), on lists in the hot paths
+        self._pwm_offset, self._pwm_scale = output_scale(config.reversible, config.pwm_min_us, config.pwm_max_us)
         self._stale_timeout_ms = round(config.stale_timeout_s * 1000)
 
     @property
@@ -263,7 +262,7 @@ class MotorBridge:
             applied = self._last.pwm.tolist()
             offset, scale = self._pwm_offset, self._pwm_scale
             pwm[:n] = applied
-            setpoint[:n] = [(p - offset) / scale for p in applied]  # = protocol.setpoint_from_pwm
+            setpoint[:n] = [(p - offset) / scale for p in applied]
         last = self._last
         if last is None:
             age_ms = AGE_NONE_MS

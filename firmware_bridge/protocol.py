@@ -17,6 +17,7 @@ unidirectional motor maps [0, 1] onto [pwm_min, pwm_max].
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import IntEnum, IntFlag
 from typing import IO
@@ -66,24 +67,46 @@ def make_mavlink(file: IO[bytes] | None = None, *, srcSystem: int, srcComponent:
     return mav
 
 
-def pwm_from_setpoint(setpoint: np.ndarray, pwm_min_us: float, pwm_max_us: float, reversible: bool) -> np.ndarray:
-    """Pulse widths (us, unrounded, unclamped) for normalized setpoints.
-
-    Reversible: centre + u * half-range (u in [-1, 1]); unidirectional: min + u * range
-    (u in [0, 1]). Values outside those ranges map outside the limits.
-    """
-    u = np.asarray(setpoint, dtype=np.float64)
+def output_scale(reversible: bool, pwm_min_us: float, pwm_max_us: float) -> tuple[float, float]:
+    """(offset, scale) of PX4's output mapping, `pwm = offset + scale * u`: a reversible
+    motor maps u in [-1, 1] onto [pwm_min, pwm_max] around the centre, a unidirectional one
+    u in [0, 1] from pwm_min. The one definition of that mapping: the bridge, the
+    companion's commands and its flight log all use it (on lists where numpy would cost
+    more than the arithmetic)."""
     if reversible:
-        return 0.5 * (pwm_min_us + pwm_max_us) + u * 0.5 * (pwm_max_us - pwm_min_us)
-    return pwm_min_us + u * (pwm_max_us - pwm_min_us)
+        return 0.5 * (pwm_min_us + pwm_max_us), 0.5 * (pwm_max_us - pwm_min_us)
+    return float(pwm_min_us), float(pwm_max_us - pwm_min_us)
+
+
+def pwm_from_setpoint(setpoint: np.ndarray, pwm_min_us: float, pwm_max_us: float, reversible: bool) -> np.ndarray:
+    """Pulse widths (us, unrounded, unclamped) for normalized setpoints (`output_scale`).
+    Values outside the setpoint range map outside the limits."""
+    offset, scale = output_scale(reversible, pwm_min_us, pwm_max_us)
+    return offset + np.asarray(setpoint, dtype=np.float64) * scale
 
 
 def setpoint_from_pwm(pwm_us: np.ndarray, pwm_min_us: float, pwm_max_us: float, reversible: bool) -> np.ndarray:
     """Normalized setpoints for pulse widths (us); the inverse of `pwm_from_setpoint`."""
-    p = np.asarray(pwm_us, dtype=np.float64)
-    if reversible:
-        return (p - 0.5 * (pwm_min_us + pwm_max_us)) / (0.5 * (pwm_max_us - pwm_min_us))
-    return (p - pwm_min_us) / (pwm_max_us - pwm_min_us)
+    offset, scale = output_scale(reversible, pwm_min_us, pwm_max_us)
+    return (np.asarray(pwm_us, dtype=np.float64) - offset) / scale
+
+
+_NAN_PAD = [math.nan] * MAX_MOTORS
+_ZERO_PAD = [0] * MAX_MOTORS
+
+
+def motor_command_message(mav: dialect.MAVLink, target_system: int, target_component: int, seq: int,
+                          time_usec: int, pwm_us: list[float], scale: tuple[float, float],
+                          flags: int = 0) -> dialect.MAVLink_motor_command_message:
+    """MOTOR_COMMAND for whole-microsecond pulses `pwm_us` (one per motor) with their
+    normalized setpoints (`scale` = `output_scale(...)`), unused channels NaN / 0: what the
+    companion sends every tick (plain lists: no numpy on the command path). The caller has
+    checked the pulses (finite, in range)."""
+    offset, factor = scale
+    n = len(pwm_us)
+    setpoint = [(p - offset) / factor for p in pwm_us] + _NAN_PAD[n:]
+    pulses = [int(p) for p in pwm_us] + _ZERO_PAD[n:]
+    return mav.motor_command_encode(target_system, target_component, seq, time_usec, setpoint, pulses, n, flags)
 
 
 def _check_int(name: str, value: int, hi: int) -> int:

@@ -31,7 +31,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
-from companion.config.scenario import Failure, load_scenario
+from sitl.scenario import Failure, load_scenario
 from companion.config.validated_toml import Table, load_toml, resolve_named_file
 from companion.config.vehicle import ChainParams, load_vehicle
 
@@ -110,27 +110,28 @@ def run_one(run: Run) -> dict:
 
     scenario = load_scenario(run.scenario)
     # without switching the nominal controller flies on alone (no family, no detector)
-    f = dataclasses.replace(scenario.failure, recovery=run.recovery, baseline=run.baseline and run.switching,
-                            detection=run.switching)
+    mission = scenario.mission
+    mission_changes: dict = {"failure": dataclasses.replace(mission.failure, recovery=run.recovery,
+                                                            baseline=run.baseline and run.switching,
+                                                            detection=run.switching)}
     changes: dict = {"failures": (Failure(run.rotor, run.failure_time_s),) if run.rotor else (),
-                     "position_noise_m": 0.0 if run.noise_free else run.position_noise_m,
-                     "failure": f}
+                     "position_noise_m": 0.0 if run.noise_free else run.position_noise_m}
     if run.noise_free:
-        changes["attitude_noise_rad"] = 0.0
+        changes["attitude_noise_rad"] = changes["gyro_noise_rad_s"] = 0.0
     if run.duration_s is not None:
-        changes["duration_s"] = run.duration_s
+        mission_changes["duration_s"] = run.duration_s
     if run.reversal is not None:
         changes["ideal_reversal"] = run.reversal == "ideal"
     if run.control_rate_hz is not None:
-        changes["control_rate_hz"] = run.control_rate_hz
+        mission_changes["control_rate_hz"] = run.control_rate_hz
         changes["plant_rate_hz"] = max(scenario.plant_rate_hz, run.control_rate_hz)
-    scenario = scenario.with_overrides(**changes)
+    scenario = scenario.with_overrides(mission=mission.with_overrides(**mission_changes), **changes)
     vehicle = load_vehicle(scenario.vehicle)
     if run.eps is not None:
         obs = vehicle.observer
         vehicle = vehicle.with_changes(observer=dataclasses.replace(
             obs, translation=ChainParams(run.eps, obs.translation.alpha), rotation=ChainParams(run.eps, obs.rotation.alpha)))
-    options = controller_options(scenario, vehicle)
+    options = controller_options(scenario.mission, vehicle)
     started = time.perf_counter()
     try:
         metrics = simulate(scenario, vehicle=vehicle, seed=run.seed, options=options).metrics

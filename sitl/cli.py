@@ -1,6 +1,6 @@
 """`sitl` command line.
 
-    sitl serve [SCENARIO] --mavlink CONN --mocap CONN [--vehicle NAME|PATH] [--seed N]
+    sitl serve [SCENARIO] --mavlink CONN --mocap CONN [--vehicle NAME|PATH] [--airframe NAME|PATH] [--seed N]
                [--lockstep | --realtime] [--log sitl.mcap] [--mocap-rate HZ] [--mocap-latency S]
                [--lockstep-timeout S] [--busy-wait]
 
@@ -18,7 +18,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from companion.config.scenario import add_override_arguments, with_cli_overrides
+from sitl.scenario import add_override_arguments, with_cli_overrides
 from companion.config.validated_toml import ConfigError
 
 DEFAULT_SCENARIO = "hover"
@@ -70,12 +70,12 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _server(args: argparse.Namespace):
-    from companion.config.scenario import load_scenario
+    from sitl.scenario import load_scenario
     from companion.config.vehicle import load_vehicle
     from sitl.server import DEFAULT_LOCKSTEP_TIMEOUT_S, ServerConfig, SitlServer
 
     scenario = with_cli_overrides(load_scenario(args.scenario), args.fail_rotor, args.fail_at, args.position_noise,
-                                  args.seed)
+                                  args.seed, args.airframe)
     mocap = scenario.mocap
     if args.mocap_rate is not None:
         if args.mocap_rate <= 0:

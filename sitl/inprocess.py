@@ -1,11 +1,21 @@
-"""In-process simulation: the companion's flight session and the plant in one loop, no I/O.
+"""In-process simulation: the SITL's simulator and the companion's flight session in one
+loop, with no sockets and no framing.
 
-Deterministic for a given scenario and seed. Each control tick: sample the sensors at
-t_k (position noise first, then attitude, as the SITL does), run the same
-`FlightSession.tick` the companion runtime runs, hold its pulses on the plant for one
-period. A scenario with a `[mission]` starts on the ground, takes off, flies and lands
-(arming is instantaneous here); otherwise it starts hovering at the trajectory's start.
-This is the reference the MAVLink SITL path is compared against.
+It is the lockstep run without its two processes. The simulated side is the `Simulator`
+`sitl serve` runs (plant from its own airframe, sensors with attitude and gyro noise, the
+motion-capture stream at its rate with its latency, losses and dropouts, the emulated PX4
+with its bridge and failsafe); the companion's side is what shapes each command in
+`companion run`: `MocapInput` pairing the mocap frames with attitude samples by arrival
+and placing them on the control clock, `FlightSession.tick` with its watchdogs, the same
+MOTOR_COMMAND, vision forwarded at the same rate. Messages go between them as the objects
+pymavlink would have decoded (mocap frames as their datagrams); the handshake (streams,
+arm, OFFBOARD) is the runtime's, answered at once. So for a scenario and seed it flies what
+the lockstep MAVLink run flies, deterministically, at several times its speed; campaigns
+and most tests use it.
+
+When the companion stops commanding (a watchdog), the simulator flies on under the emulated
+flight controller's failsafe until it disarms (at most `FAILSAFE_HORIZON_S`), as the
+SITL would; the metrics score the companion's ticks.
 """
 
 from __future__ import annotations
@@ -18,18 +28,24 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.control.controller import ControllerOptions
-from companion.flightlog.writer import FlightLog
-from companion.flight.metrics import CRASH_POSITION_ERROR_M, CRASH_TILT_RAD, failure_metrics, tracking_metrics
-from companion.flightlog.recorder import FlightRecorder
-from companion.flight.session import FlightSession, controller_options, mission_metrics_mask
-from companion.config.scenario import Scenario, check_rates
 from companion.config.vehicle import Vehicle, load_vehicle
-from sitl.sensors import Sensors
-from sitl.plant import dynamics as plant
-from sitl.plant.vehicle import SimulatedVehicle
+from companion.control.controller import ControllerOptions
+from companion.flight.metrics import CRASH_POSITION_ERROR_M, CRASH_TILT_RAD, failure_metrics, tracking_metrics
+from companion.flight.session import FlightSession, controller_options, mission_metrics_mask
+from companion.flightlog.recorder import FlightRecorder
+from companion.links import mocap_datagram
+from companion.links.mocap_input import MocapInput
+from companion.runtime.process import BRIDGE_STATUS_RATE_HZ, OWN_COMPID, VISION_RATE_HZ
+from firmware_bridge.generated import ehgo_bridge as mavlink
+from firmware_bridge.protocol import (MSG_ID_BRIDGE_STATUS, MotorCommandFlags, make_mavlink, motor_command_message,
+                                      output_scale)
+from sitl.flight_controller import px4
+from sitl.scenario import Scenario, airframe_for, check_rates
+from sitl.simulator import MOCAP, Simulator
+from sitl.sitl_log import SitlLog, open_sim_log
 
-MISSION_SLACK_S = 10.0  # a mission that has not landed this long after its plan ends stops
+MISSION_SLACK_S = 10.0  # a flight that has not landed this long after its plan ends stops
+FAILSAFE_HORIZON_S = 30.0  # the flight controller's failsafe is flown this long at most
 
 
 @dataclass
@@ -38,52 +54,53 @@ class SimResult:
     series: dict[str, np.ndarray] = field(repr=False)
 
 
-def open_sim_log(path: str | Path, scenario: Scenario, vehicle: Vehicle, seed: int, runner: str) -> FlightLog:
-    """A flight log on the simulation epoch, with the vehicle and scenario files attached."""
-    log = FlightLog(path, epoch="sim", metadata={
-        "vehicle": vehicle.name, "scenario": scenario.name, "seed": seed, "runner": runner,
-        "n_rotors": vehicle.n_rotors, "control_rate_hz": scenario.control_rate_hz or vehicle.control.rate_hz,
-    })
-    for f in (vehicle.path, scenario.path):
-        if f is not None:
-            log.attach(0, f.name, f.read_bytes(), "application/toml")
-    return log
+class _Companion:
+    """The companion's side of the loop: the messages it would send, as objects."""
+
+    def __init__(self, sim: Simulator, vehicle: Vehicle) -> None:
+        self.sim = sim
+        self.mav = make_mavlink(srcSystem=1, srcComponent=OWN_COMPID)
+        self.mocap = MocapInput(None)
+        self.attitude = None  # the newest ATTITUDE message delivered
+        self._arrival = 0  # delivery order stands in for the arrival stamps
+        esc = vehicle.esc
+        self.scale = output_scale(esc.reversible, esc.pwm_min_us, esc.pwm_max_us)
+        self.seq = 0
+
+    def command(self, command: int, *params: float) -> None:
+        p = list(params) + [0.0] * (7 - len(params))
+        self.sim.handle(self.mav.command_long_encode(px4.SYSTEM_ID, px4.COMPONENT_ID, command, 0, *p))
+
+    def deliver(self) -> None:
+        """Take what the simulator sent, in its order: mocap datagrams to the mocap input
+        (as the kernel would stamp their arrival), attitude samples noted there."""
+        for channel, payload in self.sim.take_outputs():
+            self._arrival += 1
+            if channel == MOCAP:
+                self.mocap.accept(mocap_datagram.decode(payload), self._arrival)
+            elif payload.get_msgId() == mavlink.MAVLINK_MSG_ID_ATTITUDE:
+                self.attitude = payload
+                self.mocap.note_attitude(payload.time_boot_ms * 1e-3, self._arrival)
+
+    def send_motors(self, pwm: np.ndarray, time_usec: int, failure_mode: int) -> None:
+        self.seq += 1
+        flags = int(MotorCommandFlags.FAILURE_RECOVERY) if failure_mode else 0
+        self.sim.handle(motor_command_message(self.mav, px4.SYSTEM_ID, px4.COMPONENT_ID, self.seq, time_usec,
+                                              pwm.tolist(), self.scale, flags))
+
+    def send_vision(self) -> None:
+        sample, t = self.mocap.newest, self.mocap.newest_control_time
+        if sample is not None:
+            self.sim.handle(self.mav.vision_position_estimate_encode(round(t * 1e6), *sample.position, 0.0, 0.0, 0.0))
 
 
-def truth_message(sim: SimulatedVehicle, t: float, x: np.ndarray, rotor_speeds: np.ndarray, failed_rotor: int) -> dict:
-    """The `/truth` message of `sim`'s plant at t (s), from its state vector `x` (13,) and
-    rotor speeds (rad/s) then (the plant's own arrays, or a copy taken at t)."""
-    rot, tr = sim.true_disturbances(t)
-    euler, _ = plant.euler_and_tilt(x)
-    return {"t": t, "position": x[0:3], "velocity": x[3:6], "quaternion": x[6:10], "euler": euler,
-            "body_rates": x[10:13], "rotor_speeds": rotor_speeds, "disturbance_rotation": rot,
-            "disturbance_translation": tr, "failed_rotor": failed_rotor}
-
-
-def log_truth(log: FlightLog, t_ns: int, sim: SimulatedVehicle) -> None:
-    log.write("/truth", t_ns, truth_message(sim, t_ns * 1e-9, sim.state.x, sim.rotor_speeds, sim.failed_rotor))
-
-
-def start_state(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, float, bool]:
-    """(position, velocity, yaw, on_ground) the vehicle starts in, as the SITL uses too."""
-    ref0, yaw0, _ = scenario.trajectory.build().sample(0.0)
-    p0 = np.array(scenario.start_position, float) if scenario.start_position is not None else ref0[0].copy()
-    if scenario.mission is not None:
-        p0[2] = 0.0
-        return p0, np.zeros(3), yaw0, True
-    return p0, ref0[1].copy(), yaw0, False
-
-
-def _distance(a: np.ndarray, b: np.ndarray) -> float:
-    return math.sqrt((a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2 + (a[2] - b[2]) ** 2)
-
-
-def _warm_up(session: FlightSession, sim: SimulatedVehicle) -> None:
+def _warm_up(session: FlightSession, vehicle: Vehicle, scenario: Scenario, seed: int) -> None:
     """Load (or compile) the kernels first, so `wall_s` measures flying."""
     session.warm_up()
-    v = copy.deepcopy(sim)
-    v.advance(np.full(v.vehicle.n_rotors, v.vehicle.esc.pwm_min_us), session.period_s)
-    v.true_disturbances(0.0)  # what a /truth record adds
+    sim = Simulator(vehicle, scenario, seed, frozen=False)
+    sim.advance_to(sim.grid_us * 20)
+    sim.plant.true_disturbances(0.0)  # what a /truth record adds
+    copy.deepcopy(sim.plant)
 
 
 def simulate(
@@ -93,31 +110,46 @@ def simulate(
     options: ControllerOptions | None = None,
     stop_on_crash: bool = True,
     log_path: str | Path | None = None,
-    plant_vehicle: Vehicle | None = None,
 ) -> SimResult:
     """Fly `scenario` in one loop; with `log_path`, record the flight to MCAP (sim epoch).
 
-    `vehicle` is what the companion believes (its vehicle file); the plant is built from
-    `plant_vehicle` when given (e.g. the true airframe behind a calibrated file), else from
-    the same file, then scaled by the scenario's mismatch."""
+    `vehicle` is the companion's vehicle file (default the scenario's); the plant flies the
+    scenario's airframe (`sitl.scenario.airframe_for`), scaled by its mismatch."""
     vehicle = vehicle or load_vehicle(scenario.vehicle)
-    options = options or controller_options(scenario, vehicle)
+    mission = scenario.mission
+    options = options or controller_options(mission, vehicle)
     check_rates(scenario, options.rate_hz)
     seed = scenario.seed if seed is None else seed
-    session = FlightSession(vehicle, scenario, options)
+    session = FlightSession(vehicle, mission, options)
     controller = session.controller
-    sim = SimulatedVehicle(plant_vehicle or vehicle, scenario)
-    sensors = Sensors(scenario.position_noise_m, scenario.attitude_noise_rad, np.random.default_rng(seed))
     T = session.period_s
+    _warm_up(session, vehicle, scenario, seed)
 
-    p0, v0, yaw0, on_ground = start_state(scenario)
-    if on_ground:
-        sim.reset_landed(p0, yaw0)
-    else:
-        sim.reset_hover(p0, v0, yaw0)
-    session.begin(0.0, p0, on_ground)
-    horizon = session.plan.land_end_s + MISSION_SLACK_S if session.plan else scenario.duration_s
-    n_ticks = int(round(horizon / T))
+    log = recorder = sitl_log = None
+    if log_path is not None:
+        log = open_sim_log(log_path, scenario, vehicle, seed, runner="in-process",
+                           airframe_path=airframe_for(scenario, vehicle).path)
+        recorder = FlightRecorder(log, session)
+        sitl_log = SitlLog(log, owns_log=False)
+    sim = Simulator(vehicle, scenario, seed, frozen=True, log=sitl_log)
+    plant = sim.plant
+    comp = _Companion(sim, vehicle)
+
+    # the runtime's handshake: streams, arm, companion control (each answered at once)
+    comp.deliver()
+    for msg_id, interval in ((mavlink.MAVLINK_MSG_ID_ATTITUDE, round(T * 1e6)),
+                             (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, -1),
+                             (MSG_ID_BRIDGE_STATUS, round(1e6 / BRIDGE_STATUS_RATE_HZ))):
+        comp.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval)
+    comp.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    comp.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, px4.MAIN_OFFBOARD)
+    comp.deliver()
+    if sim.frozen or comp.mocap.newest is None:
+        raise RuntimeError("the simulated flight controller did not enter companion control")
+    t0 = sim.now_s
+    session.begin(t0, comp.mocap.newest.position)
+    horizon = session.plan.land_end_s + MISSION_SLACK_S
+    n_ticks = int(round(horizon / T)) + 1
     n = vehicle.n_rotors
     rec = {
         "t": np.zeros(n_ticks), "position": np.zeros((n_ticks, 3)), "position_ref": np.zeros((n_ticks, 3)),
@@ -125,32 +157,37 @@ def simulate(
         "sigma_rho": np.zeros((n_ticks, 3)), "varsigma_xi": np.zeros((n_ticks, 3)),
         "pwm": np.zeros((n_ticks, n)), "w_model": np.zeros((n_ticks, n)), "w_true": np.zeros((n_ticks, n)),
     }
-    log = recorder = None
-    if log_path is not None:
-        log = open_sim_log(log_path, scenario, vehicle, seed, runner="in-process")
-        recorder = FlightRecorder(log, session)
-    failures = sorted(scenario.failures, key=lambda f: f.time_s)
-    phase = None
-    landed = sim.landed
-    _warm_up(session, sim)
     X_t, X_r, w_model = controller.state.Xt, controller.state.Xr, controller.state.w_model
-    position, quaternion, rotor_speeds = sim.position, sim.quaternion, sim.rotor_speeds  # live views
-    wall0 = time.perf_counter()
+    position, rotor_speeds = plant.position, plant.rotor_speeds  # live views
+    phase = None
+    vision_t = None
     ticks = 0
     stop = None
+    wall0 = time.perf_counter()
     for k in range(n_ticks):
-        t = k * T
-        p_meas = sensors.position(position)
-        _, eta_meas = sensors.attitude(quaternion)
-        res = session.tick(t, p_meas, eta_meas, 0.0)
-        session.finish_tick()
+        t_us = sim.next_attitude_us()
+        sim.advance_to(t_us)
+        comp.deliver()
+        msg = comp.attitude
+        t = msg.time_boot_ms * 1e-3
+        sample = comp.mocap.take()
+        p_meas = sample.position if sample is not None else None
+        eta = np.array([msg.roll, msg.pitch, msg.yaw])
+        age = comp.mocap.age(t)
+        res = session.tick(t, p_meas, eta, age)
         if res.pwm is None:
             stop = res.reason or session.phase.value
             break
+        comp.send_motors(res.pwm, round(t * 1e6), controller.mode)
+        session.finish_tick()
+        if vision_t is None or t - vision_t >= 1.0 / VISION_RATE_HZ - 1e-9:
+            vision_t = t
+            comp.send_vision()
         a = controller.active
         out = controller.output
-        euler, tilt = sim.attitude_truth()
-        rec["t"][k] = t
+        euler, tilt = plant.attitude_truth()
+        tau = t - t0
+        rec["t"][k] = tau
         rec["position"][k] = position
         rec["position_ref"][k] = res.ref[0]
         rec["euler"][k] = euler
@@ -167,58 +204,72 @@ def simulate(
             if session.phase != phase:
                 phase = session.phase
                 log.write("/mission", t_ns, {"t": t, "phase": phase.value})
-            recorder.tick(t_ns, p_meas, eta_meas, None, res.ref, res.yaw, seq=k)
-            log_truth(log, t_ns, sim)
-            while failures and failures[0].time_s <= t:
-                log.event(round(failures[0].time_s * 1e9), "rotor_failure_injected", rotor=failures.pop(0).rotor)
-            if sim.landed != landed:
-                landed = sim.landed
-                if landed:  # as the SITL logs it
-                    log.event(t_ns, "touchdown", speed_m_s=sim.touchdown_speed)
+            recorder.tick(t_ns, p_meas if p_meas is not None else comp.mocap.newest.position, eta, None, res.ref,
+                          res.yaw, seq=comp.seq, mocap_age_s=age)
+            sitl_log.write_pending()
         if stop_on_crash and (tilt > CRASH_TILT_RAD or _distance(position, res.ref[0]) > CRASH_POSITION_ERROR_M):
             stop = "crash"
             break
-        sim.advance(res.pwm, T)
         if session.ready_to_disarm:
-            session.disarmed()
+            comp.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+            if not sim.autopilot.armed:
+                session.disarmed()
+            else:
+                stop = "disarm refused after landing"
             break
-        if session.finished:
-            break
+    else:
+        stop = f"not landed {MISSION_SLACK_S:g} s after the plan's end"
+    if stop is not None and stop != "crash":
+        _fly_failsafe(sim, comp)
     wall = time.perf_counter() - wall0
     if log is not None:
-        t_end = round(ticks * T * 1e9)
+        t_end = round(sim.now_s * 1e9)
         if session.phase != phase:
             log.write("/mission", t_end, {"t": t_end * 1e-9, "phase": session.phase.value})
         if stop:
-            log.event(round(ticks * T * 1e9), "crash" if stop == "crash" else "stopped", reason=stop)
+            log.event(t_end, "crash" if stop == "crash" else "stopped", reason=stop)
+        sitl_log.close()
         log.close()
     rec = {key: v[:ticks] for key, v in rec.items()}
     scored = mission_metrics_mask(rec["t"], 0.0, session.plan)
     metrics = tracking_metrics(rec["t"], rec["position"], rec["position_ref"], rec["euler"], rec["euler_ref"],
                                rec["tilt"], scored=scored)
     metrics.update({
-        "scenario": scenario.name, "vehicle": vehicle.name, "seed": seed,
+        "scenario": scenario.name, "mission": mission.name, "vehicle": vehicle.name, "seed": seed,
         "duration_s": ticks * T, "ticks": ticks, "wall_s": wall,
         "realtime_factor": ticks * T / wall if wall > 0 else float("inf"),
+        "landed": session.phase.value == "done",
+        "touchdown_speed_m_s": plant.touchdown_speed,
     })
-    if session.plan is not None:
-        metrics["landed"] = session.phase.value == "done"
-        metrics["touchdown_speed_m_s"] = sim.touchdown_speed
     if stop and stop != "crash":
         metrics["stop_reason"] = stop
+    failure_time = scenario.failures[0].time_s if scenario.failures else None
     if session.detector is not None:
         d = session.detector
         error = np.linalg.norm(rec["position"] - rec["position_ref"], axis=1)
-        failure_time = scenario.failures[0].time_s if scenario.failures else None
         metrics.update(failure_metrics(rec["t"], error, failure_time, d.detected_at, d.isolated_at,
                                        d.isolated_rotor, metrics["crashed"]))
         metrics["seed_isolated_rotor"] = d.argmin_at_detection or None
         metrics["lyapunov_detected_at_s"] = d.lyapunov_detected_at
     if session.baseline is not None:
         b = session.baseline
-        failure_time = scenario.failures[0].time_s if scenario.failures else None
         metrics["baseline_detected_rotor"] = b.failed_rotor or None
         metrics["baseline_detected_at_s"] = b.failed_at
         metrics["baseline_false_alarms"] = int(b.failed_at is not None and (failure_time is None or b.failed_at < failure_time
                                                                             or b.failed_rotor != scenario.failures[0].rotor))
     return SimResult(metrics, rec)
+
+
+def _fly_failsafe(sim: Simulator, comp: _Companion) -> None:
+    """The companion has stopped: the flight controller's failsafe flies until it disarms."""
+    end_us = sim.now_us + round(FAILSAFE_HORIZON_S * 1e6)
+    step_us = 10 * sim.grid_us
+    while sim.autopilot.armed and sim.now_us < end_us:
+        sim.advance_to(sim.now_us + step_us)
+        comp.deliver()
+        if sim.log is not None:
+            sim.log.write_pending()
+
+
+def _distance(a: np.ndarray, b: np.ndarray) -> float:
+    return math.sqrt((a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2 + (a[2] - b[2]) ** 2)

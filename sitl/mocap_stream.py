@@ -27,7 +27,7 @@ from typing import NamedTuple
 import numpy as np
 
 from companion.links import mocap_datagram
-from companion.config.scenario import MocapConfig
+from sitl.scenario import MocapConfig
 from sitl.sensors import Sensors
 
 

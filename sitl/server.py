@@ -43,7 +43,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from companion.config.scenario import Scenario
+from sitl.scenario import Scenario, airframe_for
 from companion.config.vehicle import Vehicle
 from firmware_bridge.generated import ehgo_bridge as mavlink
 from firmware_bridge.protocol import MSG_ID_MOTOR_COMMAND
@@ -84,7 +84,10 @@ class SitlServer:
         self._warm_up()  # also rejects a configuration the simulator cannot run, before anything is opened
         self.link = MavlinkLink(open_endpoint(mavlink_endpoint), px4.SYSTEM_ID, px4.COMPONENT_ID)
         self.mocap = UdpSender(*mocap_destination)
-        self.log = SitlLog(config.log_path, config.scenario, config.vehicle, config.seed) if config.log_path else None
+        self.log = None
+        if config.log_path:
+            airframe = airframe_for(config.scenario, config.vehicle)
+            self.log = SitlLog.open(config.log_path, config.scenario, config.vehicle, config.seed, airframe.path)
         self.sim = Simulator(config.vehicle, config.scenario, config.seed, frozen=config.lockstep, log=self.log)
         self.mocap_sent = 0
         self.handler_errors = 0

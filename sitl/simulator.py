@@ -34,19 +34,18 @@ from typing import Callable
 
 import numpy as np
 
-from companion.models.rotation import euler_from_quat
-from companion.config.scenario import Scenario
 from companion.config.vehicle import Vehicle
+from companion.models.rotation import euler_from_quat
 from firmware_bridge.bridge import BridgeConfig, MotorBridge
 from firmware_bridge.generated import ehgo_bridge as mavlink
 from firmware_bridge.protocol import MSG_ID_BRIDGE_STATUS, MSG_ID_MOTOR_COMMAND
 from sitl.flight_controller.autopilot import ATTITUDE_STREAMS, Autopilot, FlightTask, Outputs, RxCounters, VehicleContext
 from sitl.flight_controller.position_control import LAND_SPEED_M_S, FailsafeController, Setpoint
 from sitl.flight_controller.estimator import FcEstimate, FcEstimator
-from sitl.inprocess import start_state
 from sitl.mocap_stream import MocapStream
-from sitl.sensors import Sensors
 from sitl.plant.vehicle import SimulatedVehicle
+from sitl.scenario import Scenario, airframe_for, start_state
+from sitl.sensors import Sensors
 from sitl.sitl_log import SitlLog
 
 MAVLINK, MOCAP = "mavlink", "mocap"  # output channels
@@ -64,15 +63,16 @@ class Simulator:
         self.fc_period_us = max(1, round(1e6 / FC_RATE_HZ / self.step_us)) * self.step_us
         self.vehicle, self.scenario, self.seed, self.log = vehicle, scenario, seed, log
 
-        self.plant = SimulatedVehicle(vehicle, scenario)
+        self.plant = SimulatedVehicle(airframe_for(scenario, vehicle), scenario)
         p0, v0, yaw0, on_ground = start_state(scenario)
         if on_ground:
             self.plant.reset_landed(p0, yaw0)
         else:
             self.plant.reset_hover(p0, v0, yaw0)
 
-        mocap_attitude_seed, loss_seed, fc_seed = np.random.SeedSequence(seed).spawn(3)
-        self.sensors = Sensors(scenario.position_noise_m, scenario.attitude_noise_rad, np.random.default_rng(seed))
+        mocap_attitude_seed, loss_seed, fc_seed, gyro_seed = np.random.SeedSequence(seed).spawn(4)
+        self.sensors = Sensors(scenario.position_noise_m, scenario.attitude_noise_rad, np.random.default_rng(seed),
+                               scenario.gyro_noise_rad_s, np.random.default_rng(gyro_seed))
         self.mocap = MocapStream(scenario.mocap, self.sensors,
                                  Sensors(0.0, scenario.attitude_noise_rad, np.random.default_rng(mocap_attitude_seed)),
                                  np.random.default_rng(loss_seed), self.grid_us)
@@ -84,11 +84,10 @@ class Simulator:
         self.autopilot = Autopilot(vehicle.n_rotors, bridge, armed=not on_ground,
                                    land_after_s=scenario.failsafe_land_after_s, stream_grid_us=self.grid_us,
                                    min_interval_us=self.grid_us, counters=self.counters)
-        # The autopilot's hover-thrust estimate has converged to the plant's (PX4 learns it
-        # in flight); its gains know nothing else of the mismatch.
-        mm = scenario.mismatch
-        self.failsafe = FailsafeController(vehicle.with_changes(
-            mass_kg=vehicle.mass_kg * mm.mass, thrust_coeff_fwd=vehicle.thrust_coeff_fwd * mm.thrust_coeff))
+        # The autopilot flies on what a real flight controller knows: its own parameters (the
+        # vehicle file; PX4's are written from it by `companion px4-params`), never the
+        # simulated airframe's truth; its velocity integrator takes up the difference.
+        self.failsafe = FailsafeController(vehicle)
 
         self.now_us = 0
         self.frozen = frozen
@@ -99,7 +98,7 @@ class Simulator:
         self._fc_pwm: np.ndarray | None = None
         self._setpoint: Setpoint | None = None
         self._attitude_time_us: int | None = None
-        self._attitude: tuple[np.ndarray, np.ndarray] | None = None
+        self._attitude: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._failures = sorted(scenario.failures, key=lambda f: f.time_s)
         self._was_landed = self.plant.landed
         self._frozen_mocap_due_us = 0
@@ -238,17 +237,18 @@ class Simulator:
 
     def _stream_message(self, msg_id: int, ctx: VehicleContext) -> mavlink.MAVLink_message:
         if msg_id in ATTITUDE_STREAMS:
-            q, euler = self._attitude_sample()
-            return self.autopilot.attitude_message(msg_id, self.now_us, q, euler, self.plant.body_rates)
+            q, euler, rates = self._attitude_sample()
+            return self.autopilot.attitude_message(msg_id, self.now_us, q, euler, rates)
         msg = self.autopilot.telemetry(msg_id, self.now_s, ctx)
         if msg_id == MSG_ID_BRIDGE_STATUS and self.log is not None and not self.frozen:
             self.log.bridge_status(self.now_us, msg)
         return msg
 
-    def _attitude_sample(self) -> tuple[np.ndarray, np.ndarray]:
-        """The attitude sample of this instant: (quaternion, Euler angles) with noise, drawn once."""
+    def _attitude_sample(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The attitude sample of this instant: (quaternion, Euler angles, body rates) with
+        noise, drawn once."""
         if self._attitude_time_us != self.now_us:
-            self._attitude = self.sensors.attitude(self.plant.quaternion)
+            self._attitude = (*self.sensors.attitude(self.plant.quaternion), self.sensors.body_rates(self.plant.body_rates))
             self._attitude_time_us = self.now_us
             if self.log is not None:
                 self.log.truth(self.now_us, self.plant)

@@ -2,8 +2,8 @@
 
 Channels (schemas in `companion.flightlog.schema`):
 
-- `/truth`: the true vehicle state at every attitude sample (the control period), the
-  fields of `sitl.inprocess.log_truth`;
+- `/truth`: the true vehicle state at every attitude sample (the control period),
+  `truth_message`;
 - `/bridge_status`: the bridge's status at its stream rate, as the companion logs it;
 - `/event`: arming, mode changes, handback, failsafe actions, touchdown, injected rotor
   failures (`rotor_failure_injected`, detail `{"rotor": n}`);
@@ -27,17 +27,42 @@ from collections import deque
 from pathlib import Path
 
 
-from companion.flightlog.writer import FlightLog
-from companion.flightlog.recorder import bridge_status_message
-from companion.config.scenario import Scenario
+import numpy as np
+
 from companion.config.vehicle import Vehicle
+from companion.flightlog.recorder import bridge_status_message
+from companion.flightlog.writer import FlightLog
 from firmware_bridge.generated import ehgo_bridge as mavlink
 from firmware_bridge.protocol import BridgeStatus
-from sitl.inprocess import open_sim_log, truth_message
+from sitl.plant import dynamics as plant_dynamics
 from sitl.plant.vehicle import SimulatedVehicle
+from sitl.scenario import Scenario
 
 FLUSH_INTERVAL_S = 1.0
 LOG_NAME = "sitl"
+
+
+def open_sim_log(path: str | Path, scenario: Scenario, vehicle: Vehicle, seed: int, runner: str,
+                 airframe_path: Path | None = None) -> FlightLog:
+    """A flight log on the simulation epoch, with the files the flight was made of attached
+    (vehicle, mission, scenario, airframe)."""
+    log = FlightLog(path, epoch="sim", metadata={
+        "vehicle": vehicle.name, "mission": scenario.mission.name, "scenario": scenario.name, "seed": seed,
+        "runner": runner, "n_rotors": vehicle.n_rotors,
+        "control_rate_hz": scenario.mission.control_rate_hz or vehicle.control.rate_hz,
+    })
+    log.attach_files(vehicle=vehicle.path, mission=scenario.mission.path, scenario=scenario.path, airframe=airframe_path)
+    return log
+
+
+def truth_message(sim: SimulatedVehicle, t: float, x: np.ndarray, rotor_speeds: np.ndarray, failed_rotor: int) -> dict:
+    """The `/truth` message of `sim`'s plant at t (s), from its state vector `x` (13,) and
+    rotor speeds (rad/s) then (the plant's own arrays, or a copy taken at t)."""
+    rot, tr = sim.true_disturbances(t)
+    euler, _ = plant_dynamics.euler_and_tilt(x)
+    return {"t": t, "position": x[0:3], "velocity": x[3:6], "quaternion": x[6:10], "euler": euler,
+            "body_rates": x[10:13], "rotor_speeds": rotor_speeds, "disturbance_rotation": rot,
+            "disturbance_translation": tr, "failed_rotor": failed_rotor}
 
 
 def _level(severity: int) -> int:
@@ -52,10 +77,18 @@ def _level(severity: int) -> int:
 
 
 class SitlLog:
-    def __init__(self, path: str | Path, scenario: Scenario, vehicle: Vehicle, seed: int) -> None:
-        self._log: FlightLog = open_sim_log(path, scenario, vehicle, seed, runner="sitl")
+    def __init__(self, log: FlightLog, owns_log: bool = True) -> None:
+        """Records into `log`; `close` closes it when `owns_log` (the in-process runner
+        shares its log with the companion's recorder and closes it itself)."""
+        self._log = log
+        self._owns_log = owns_log
         self._flushed_at = time.monotonic()
         self._pending: deque[tuple] = deque()  # (topic, t_us, what to write it from)
+
+    @classmethod
+    def open(cls, path: str | Path, scenario: Scenario, vehicle: Vehicle, seed: int,
+             airframe_path: Path | None = None) -> "SitlLog":
+        return cls(open_sim_log(path, scenario, vehicle, seed, runner="sitl", airframe_path=airframe_path))
 
     def truth(self, t_us: int, plant: SimulatedVehicle) -> None:
         """The true state of `plant` now (t_us), written by a later `write_pending`."""
@@ -100,4 +133,5 @@ class SitlLog:
 
     def close(self) -> None:
         self.write_pending()
-        self._log.close()
+        if self._owns_log:
+            self._log.close()

@@ -7,7 +7,7 @@ import numpy as np
 
 from companion.calibration.synthetic import write_example_set
 from companion.cli import main as companion_main
-from companion.config.scenario import load_scenario
+from sitl.scenario import load_scenario
 from companion.config.vehicle import VEHICLE_DIR, load_vehicle
 from sitl.inprocess import simulate
 
@@ -30,6 +30,6 @@ def test_fitted_vehicle_file_flies_hover(tmp_path):
     np.testing.assert_allclose(fitted.inertia, seed.inertia, rtol=0.02)
     assert abs(fitted.thrust_coeff_fwd / seed.thrust_coeff_fwd - 1) < 0.01
     assert abs(fitted.esc.time_constant_s / seed.esc.time_constant_s - 1) < 0.03
-    # and it flies: the controller uses the fitted numbers, the plant is the seed's truth
-    m = simulate(load_scenario("hover"), vehicle=fitted, plant_vehicle=seed).metrics
+    # and it flies: the controller uses the fitted numbers, the plant its own airframe (hex550)
+    m = simulate(load_scenario("hover"), vehicle=fitted).metrics
     assert not m["crashed"] and m["position_rms_m"] < 0.02

@@ -11,9 +11,17 @@ import pytest
 from mcap.reader import make_reader
 
 from companion.cli import main as companion_main
-from companion.config.scenario import ObserverOptions, Mismatch, load_scenario, parse_scenario
+from companion.config.mission import ObserverOptions, parse_mission
 from companion.config.vehicle import load_vehicle
 from sitl.inprocess import simulate
+from sitl.scenario import Mismatch, load_scenario, parse_scenario
+
+
+def step_scenario(duration_s: float):
+    """Hold 0.5 m to the east of where the vehicle hovers (y step), from the air."""
+    mission = parse_mission({"name": "step", "duration_s": duration_s, "phases": {"start": "air"},
+                             "trajectory": {"type": "hold", "position": [0.0, 0.5, -1.0]}})
+    return parse_scenario({"name": "step", "mission": mission, "start": {"position": [0.0, 0.0, -1.0]}})
 
 
 def rms(name, vehicle="hex550", **overrides):
@@ -36,7 +44,7 @@ def test_seed_hexrotor_chapter2_disturbances_within_12cm():
 def test_seed_hexrotor_chapter3_disturbances_within_45cm_and_estimates_matter():
     with_estimates = rms("seed-ch3")
     s = load_scenario("seed-ch3")
-    zeroed = simulate(s.with_overrides(observer=ObserverOptions(estimates_in_control=False)), stop_on_crash=False).metrics
+    zeroed = simulate(s.with_mission(observer=ObserverOptions(estimates_in_control=False)), stop_on_crash=False).metrics
     assert with_estimates < 0.45
     assert zeroed["position_rms_m"] > 3 * with_estimates
 
@@ -56,10 +64,9 @@ def test_other_airframes_hover_and_track_chapter2(vehicle):
 
 
 def test_lateral_step_with_the_derived_phi_sign():
-    s = parse_scenario({"name": "step", "duration_s": 10.0, "trajectory": {"type": "hold", "position": [0.0, 0.5, -1.0]},
-                        "start": {"position": [0.0, 0.0, -1.0]}})
-    r = simulate(s)
-    assert np.linalg.norm(r.series["position"][-1] - [0.0, 0.5, -1.0]) < 0.01
+    r = simulate(step_scenario(10.0))
+    end = r.series["t"] < 10.0  # before the landing
+    assert np.linalg.norm(r.series["position"][end][-1] - [0.0, 0.5, -1.0]) < 0.01
 
 
 def _dominant(signal, dt):
@@ -72,13 +79,12 @@ def _dominant(signal, dt):
 def test_remark_2_1_observer_fed_commands_oscillates():
     """Fed the commanded speeds instead of the modelled ones, the roll disturbance estimate
     oscillates at a couple of hertz with tens of rad/s^2 (0.5 m lateral step)."""
-    s = parse_scenario({"name": "step", "duration_s": 20.0, "trajectory": {"type": "hold", "position": [0.0, 0.5, -1.0]},
-                        "start": {"position": [0.0, 0.0, -1.0]}})
+    s = step_scenario(20.0)
     out = {}
     for model in (True, False):
-        r = simulate(s.with_overrides(observer=ObserverOptions(actuator_model=model)), stop_on_crash=False)
+        r = simulate(s.with_mission(observer=ObserverOptions(actuator_model=model)), stop_on_crash=False)
         t = r.series["t"]
-        out[model] = _dominant(r.series["varsigma_xi"][t > 2.0, 0], 0.01)
+        out[model] = _dominant(r.series["varsigma_xi"][(t > 2.0) & (t < 20.0), 0], 0.01)
     freq, amp = out[False]
     assert 1.5 < freq < 3.5 and amp > 10.0
     assert out[True][1] < amp / 10
@@ -99,12 +105,12 @@ def test_sim_command_writes_metrics(tmp_path, capsys):
     m = json.loads(out.read_text())
     for key in ("position_rms_m", "position_max_m", "attitude_rms_rad", "duration_s", "ticks", "wall_s", "realtime_factor", "crashed"):
         assert key in m
-    assert m["seed"] == 3 and m["vehicle"] == "quad-x" and m["ticks"] == 2000 and not m["crashed"]
+    assert m["seed"] == 3 and m["vehicle"] == "quad-x" and m["landed"] and not m["crashed"]
     assert "position error" in capsys.readouterr().out
     with open(log, "rb") as fh:
         summary = make_reader(fh).get_summary()
     topics = {c.topic: summary.statistics.channel_message_counts[c.id] for c in summary.channels.values()}
-    assert topics["/command"] == 2000 and topics["/truth"] == 2000 and all(s.encoding == "jsonschema" for s in summary.schemas.values())
+    assert topics["/command"] == m["ticks"] and topics["/truth"] >= m["ticks"] and all(s.encoding == "jsonschema" for s in summary.schemas.values())
 
 
 def test_sim_command_bad_scenario_is_one_line(capsys):

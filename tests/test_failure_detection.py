@@ -5,25 +5,27 @@ import numpy as np
 import pytest
 
 from companion.fault.detector import DetectorConfig, FailureDetector
-from companion.config.scenario import Failure, load_scenario
+from sitl.scenario import Failure, load_scenario
 from sitl.inprocess import simulate
 
 
 def fly(scenario="seed-ch2", rotor=4, at=14.0, noise=None, seed=1, duration=None, **handling):
     s = load_scenario(scenario)
     changes = {"failures": (Failure(rotor, at),) if rotor else ()}
+    mission_changes = {}
     if noise is not None:
         changes["position_noise_m"] = noise
     if duration is not None:
-        changes["duration_s"] = duration
+        mission_changes["duration_s"] = duration
     if handling:
         import dataclasses
 
         reversal = handling.pop("reversal", None)
         if reversal:
             changes["ideal_reversal"] = reversal == "ideal"
-        changes["failure"] = dataclasses.replace(s.failure, **handling)
-    return simulate(s.with_overrides(**changes), seed=seed).metrics
+        mission_changes["failure"] = dataclasses.replace(s.mission.failure, **handling)
+    s = s.with_overrides(mission=s.mission.with_overrides(**mission_changes), **changes)
+    return simulate(s, seed=seed).metrics
 
 
 @pytest.mark.parametrize("rotor, at", [(4, 14.0), (1, 8.0), (5, 20.0)])

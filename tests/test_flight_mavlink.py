@@ -18,7 +18,7 @@ from mcap.reader import make_reader
 
 from companion.links import mocap_datagram
 from companion.cli import main as companion_main
-from companion.config.scenario import load_scenario
+from sitl.scenario import load_scenario
 from firmware_bridge.protocol import make_mavlink
 from sitl.inprocess import simulate
 

@@ -29,7 +29,7 @@ from companion.flightlog.schema import CHANNELS, LOG_TOPIC
 from companion.review.decimate import envelope
 from companion.review.reader import read_flight
 from companion.review.recover import recover
-from companion.config.scenario import SCENARIO_DIR, load_scenario, parse_scenario
+from sitl.scenario import SCENARIO_DIR, load_scenario, parse_scenario
 from sitl.inprocess import simulate
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -149,8 +149,8 @@ def test_report_is_self_contained_and_has_every_section(ch3_report):
     for fig in ("trajectory-views", "trajectory-position", "attitude-euler", "disturbances-translation",
                 "disturbances-rotation", "rotors-speeds", "rotors-pwm", "detector-detector", "timing-timing"):
         assert f'id="{fig}"' in text and (pngs / f"{fig}.png").read_bytes()[:4] == b"\x89PNG"
-    # the in-process simulator logs no timing, link or bridge status: the report says so
-    for topic in ("/timing", "/link", "/bridge_status"):
+    # the in-process simulator logs no timing or link statistics (it has no link): the report says so
+    for topic in ("/timing", "/link"):
         assert f"no {topic} channel" in text
     assert "hex550.toml" in text and "seed-ch3.toml" in text  # the attached files
 

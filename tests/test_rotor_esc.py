@@ -1,6 +1,8 @@
 """Signed rotor force (spec 2.2), ESC first-order model (2.3), PWM maps (2.4)."""
 
 import numpy as np
+
+from firmware_bridge.protocol import pwm_from_setpoint, setpoint_from_pwm
 import pytest
 
 from companion.models import esc_map, esc_model
@@ -50,9 +52,10 @@ def test_unidirectional_map_never_reverses():
 
 def test_normalized_setpoints_follow_px4_convention():
     pwm = np.array([1000.0, 1500.0, 2000.0])
-    np.testing.assert_allclose(esc_map.normalized_from_pwm(pwm, True, 1000.0, 2000.0), [-1, 0, 1])
-    np.testing.assert_allclose(esc_map.normalized_from_pwm(pwm, False, 1000.0, 2000.0), [0, 0.5, 1])
-    np.testing.assert_allclose(esc_map.pwm_from_normalized(np.array([-1.0, 0.0, 1.0]), True, 1000.0, 2000.0), pwm)
+    np.testing.assert_allclose(setpoint_from_pwm(pwm, 1000.0, 2000.0, True), [-1, 0, 1])
+    np.testing.assert_allclose(setpoint_from_pwm(pwm, 1000.0, 2000.0, False), [0, 0.5, 1])
+    np.testing.assert_allclose(pwm_from_setpoint(np.array([-1.0, 0.0, 1.0]), 1000.0, 2000.0, True), pwm)
+    np.testing.assert_allclose(pwm_from_setpoint(np.array([0.0, 0.25, 1.0]), 1100.0, 1900.0, False), [1100, 1300, 1900])
 
 
 def test_exact_esc_discretisation_and_mean_force():

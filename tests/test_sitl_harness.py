@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from companion.links import mocap_datagram
-from companion.config.scenario import Scenario, load_scenario
+from sitl.scenario import Scenario, load_scenario
 from companion.config.vehicle import Vehicle, load_vehicle
 from firmware_bridge.generated import ehgo_bridge as mavlink
 from firmware_bridge.protocol import MotorCommand, make_mavlink

@@ -47,9 +47,11 @@ async def _fly_with_mavsdk(port: int) -> dict:
 
 
 def test_mavsdk_discovers_px4_reads_the_attitude_and_arms(tmp_path: Path):
+    mission = (ROOT / "companion" / "missions" / "mission-ch3.toml").read_text()
+    (tmp_path / "mission-yawed.toml").write_text(
+        mission.replace('type = "rest-to-rest"', f'type = "rest-to-rest"\nyaw_deg = {YAW_DEG}'))
     text = (ROOT / "sitl" / "scenarios" / "mission-ch3.toml").read_text()
-    text = text.replace('type = "rest-to-rest"', f'type = "rest-to-rest"\nyaw_deg = {YAW_DEG}')
-    scenario = scenario_from(text, tmp_path, "mission-yawed")
+    scenario = scenario_from(text.replace('mission = "mission-ch3"', 'mission = "mission-yawed.toml"'), tmp_path, "yawed")
     port = _free_udp_port()
     with serving(scenario, mavlink_conn=f"udpout:127.0.0.1:{port}") as (st, _, _mocap):
         result = asyncio.run(asyncio.wait_for(_fly_with_mavsdk(port), 30.0))

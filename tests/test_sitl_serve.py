@@ -20,7 +20,7 @@ from companion.config.vehicle import load_vehicle
 from firmware_bridge.generated import ehgo_bridge as mavlink
 from firmware_bridge.protocol import BridgeState
 from sitl.flight_controller import px4
-from sitl.inprocess import start_state
+from sitl.scenario import airframe_for, start_state
 from sitl.pty_pair import PtyPair
 from sitl.sensors import Sensors
 from sitl.plant.vehicle import SimulatedVehicle
@@ -99,7 +99,7 @@ def test_lockstep_advances_one_period_per_answer_with_the_inprocess_noise(tmp_pa
     vehicle = load_vehicle(scenario.vehicle)
     seed = 7
     pwm = hover_pwm(vehicle)
-    replica = SimulatedVehicle(vehicle, scenario)
+    replica = SimulatedVehicle(airframe_for(scenario, vehicle), scenario)
     p0, v0, yaw0, _ = start_state(scenario)
     replica.reset_hover(p0, v0, yaw0)
     sensors = Sensors(scenario.position_noise_m, scenario.attitude_noise_rad, np.random.default_rng(seed))
@@ -138,7 +138,7 @@ def test_handback_loiter_land_and_disarm_without_crashing(tmp_path: Path):
     hands back within 100 ms (+ one period) of simulation time, the FC holds the position
     in AUTO.LOITER on the forwarded vision, lands after `land_after_s` and disarms on
     touchdown; all of it in the log."""
-    text = hover_with(failsafe="land_after_s = 1.0").replace('reversal = "realistic"', 'reversal = "realistic"\nground = true')
+    text = hover_with(flight_controller="land_after_s = 1.0")
     scenario = scenario_from(text, tmp_path)
     vehicle = load_vehicle(scenario.vehicle)
     pwm = hover_pwm(vehicle)

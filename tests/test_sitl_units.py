@@ -11,7 +11,7 @@ import select
 import numpy as np
 import pytest
 
-from companion.config.scenario import MocapConfig, load_scenario
+from sitl.scenario import MocapConfig, airframe_for, load_scenario
 from companion.config.vehicle import load_vehicle
 from firmware_bridge.bridge import BridgeConfig, MotorBridge
 from firmware_bridge.generated import ehgo_bridge as mavlink
@@ -194,8 +194,8 @@ def test_failsafe_controller_recovers_a_hover_and_lands(vehicle_name: str):
     """From 10 deg of roll and 0.6 m/s, the hold stays within 0.35 m and settles within
     5 cm in 6 s; then it lands at about the landing speed, level."""
     vehicle = load_vehicle(vehicle_name)
-    scenario = load_scenario("hover").with_overrides(ground=True)
-    plant = SimulatedVehicle(vehicle, scenario)
+    scenario = load_scenario("hover")
+    plant = SimulatedVehicle(airframe_for(scenario, vehicle), scenario)
     hold = np.array([0.0, 0.0, -1.0])
     plant.reset_hover(hold, np.array([0.5, 0.3, 0.2]), 0.3)
     plant.state.x[6:10] = [math.cos(0.0873), math.sin(0.0873), 0.0, 0.0]  # 10 deg roll (yaw 0: the hold turns back)

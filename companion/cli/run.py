@@ -6,10 +6,12 @@
 CONN is `udpin:0.0.0.0:14540`, `udpout:HOST:PORT` or a serial device `/dev/ttyAMA0,921600`.
 `--mocap` is where mocap datagrams arrive (`docs/interfaces.md`); `--mocap mavlink` takes
 VISION_POSITION_ESTIMATE / ATT_POS_MOCAP from the flight-controller link instead. The
-mission is a scenario file's trajectory, observer options and `[mission]` (take off and
-land when present); the vehicle file's parameters are the controller's. Exit code 0 when
-the mission completed, 3 when the companion stopped commanding (the reason is printed and
-logged), 2 for bad arguments or files.
+mission file (`companion/missions/`, `companion.config.mission`) says what to fly; the
+vehicle file's parameters are the controller's. A real flight has no simulated
+disturbances, noise or failures: the simulation options (`--fail-rotor`, `--position-noise`,
+...) and a mission file with simulation-only tables are refused, naming them. Exit code 0
+when the mission completed (landed and disarmed), 3 when the companion stopped commanding
+(the reason is printed and logged), 2 for bad arguments or files.
 """
 
 from __future__ import annotations
@@ -21,16 +23,18 @@ import logging
 import sys
 from pathlib import Path
 
-from companion.config.scenario import add_override_arguments, with_cli_overrides
+from companion.config.validated_toml import ConfigError
 
 DEFAULT_MISSION = "mission-ch3"
+# options of `companion sim` / `sitl serve` that describe the simulated world
+SIMULATION_OPTIONS = ("--seed", "--fail-rotor", "--fail-at", "--position-noise", "--airframe")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--fc", required=True, help="flight-controller link: udpin:HOST:PORT, udpout:HOST:PORT or DEVICE,BAUD")
-    p.add_argument("--mocap", required=True, help="HOST:PORT to receive mocap datagrams on, or 'mavlink'")
+    p.add_argument("--fc", help="flight-controller link: udpin:HOST:PORT, udpout:HOST:PORT or DEVICE,BAUD")
+    p.add_argument("--mocap", help="HOST:PORT to receive mocap datagrams on, or 'mavlink'")
     p.add_argument("--vehicle", default=None, help="vehicle name or path (default: the mission's)")
-    p.add_argument("--mission", default=DEFAULT_MISSION, help=f"scenario with the mission (default {DEFAULT_MISSION})")
+    p.add_argument("--mission", default=DEFAULT_MISSION, help=f"mission name or path (default {DEFAULT_MISSION})")
     p.add_argument("--log", type=Path, default=Path("flight.mcap"), help="MCAP flight log (default flight.mcap)")
     p.add_argument("--tlog", type=Path, default=None, help="raw MAVLink log of received traffic (default: next to --log)")
     p.add_argument("--metrics", type=Path, help="write run statistics to this JSON file")
@@ -40,23 +44,31 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--busy-wait", action="store_true",
                    help="lockstep simulation: poll the link for each sample instead of sleeping (burns a core; "
                         "never for a real flight)")
-    add_override_arguments(p)
+    for flag in SIMULATION_OPTIONS:  # accepted only to be refused with a reason (see main)
+        p.add_argument(flag, dest=f"sim_{flag[2:].replace('-', '_')}", default=None, help=argparse.SUPPRESS)
     p.add_argument("-v", "--verbose", action="store_true")
 
 
 def main(args: argparse.Namespace) -> int:
+    from companion.config.mission import load_mission
+    from companion.config.vehicle import load_vehicle
     from companion.flight.session import controller_options
     from companion.runtime.process import CompanionRuntime
-    from companion.config.scenario import load_scenario
-    from companion.config.vehicle import load_vehicle
 
+    for flag in SIMULATION_OPTIONS:
+        if getattr(args, f"sim_{flag[2:].replace('-', '_')}") is not None:
+            raise ConfigError(f"{flag} is a simulation option (companion sim, sitl serve): a real flight has no "
+                              "simulated world; give it to `companion sim` with a scenario")
+    for flag in ("fc", "mocap"):  # required; checked here so a simulation option is named first
+        if getattr(args, flag) is None:
+            raise ConfigError(f"--{flag} is required")
+    mission = load_mission(args.mission)
+    vehicle = load_vehicle(args.vehicle or mission.vehicle)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, stream=sys.stderr,
                         format="%(asctime)s %(levelname)s %(message)s")
-    scenario = with_cli_overrides(load_scenario(args.mission), args.fail_rotor, args.fail_at, args.position_noise, args.seed)
-    vehicle = load_vehicle(args.vehicle or scenario.vehicle)
     tlog = args.tlog or args.log.with_suffix(".tlog")
-    runtime = CompanionRuntime(args.fc, None if args.mocap == "mavlink" else args.mocap, vehicle, scenario,
-                               controller_options(scenario, vehicle), args.log, tlog, timeout_s=args.timeout,
+    runtime = CompanionRuntime(args.fc, None if args.mocap == "mavlink" else args.mocap, vehicle, mission,
+                               controller_options(mission, vehicle), args.log, tlog, timeout_s=args.timeout,
                                progress=sys.stdout if args.progress else None, busy_wait=args.busy_wait)
     result = asyncio.run(runtime.run())
     if args.metrics:

@@ -1,11 +1,14 @@
 """`companion sim`: fly a scenario in simulation and summarise it.
 
     companion sim [SCENARIO] [--in-process] [--realtime] [--serial] [--vehicle NAME|PATH]
-                  [--seed N] [--fail-rotor N --fail-at T] [--position-noise M]
-                  [--log flight.mcap] [--metrics out.json]
+                  [--airframe NAME|PATH] [--seed N] [--fail-rotor N --fail-at T]
+                  [--position-noise M] [--log flight.mcap] [--metrics out.json]
 
-By default it starts the SITL (`sitl serve`) and the companion (`companion run`) as two
-processes talking MAVLink over UDP (`--serial`: over a pseudo-terminal pair at 921600
+SCENARIO (`sitl/scenarios/`, `sitl.scenario`) names the mission the companion flies and
+the simulated world around it; the companion gets only the mission file and its vehicle
+file, the SITL the scenario (and the airframe it simulates, `--airframe`, by default the
+vehicle file's). By default it starts the SITL (`sitl serve`) and the companion
+(`companion run`) as two processes talking MAVLink over UDP (`--serial`: over a pseudo-terminal pair at 921600
 baud) in lockstep (`--realtime`: on the wall clock), flies SCENARIO (default
 `mission-ch3`: take off, the chapter 3 trajectory with its disturbances, land), merges
 both flight logs into `flight.mcap` (the SITL's ground truth included) next to
@@ -28,8 +31,8 @@ import threading
 import time
 from pathlib import Path
 
-from companion.config.scenario import add_override_arguments, with_cli_overrides
 from companion.config.validated_toml import ConfigError
+from sitl.scenario import add_override_arguments, with_cli_overrides
 
 DEFAULT_SCENARIO = "mission-ch3"
 READY_TIMEOUT_S = 120.0
@@ -52,10 +55,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from companion.config.scenario import load_scenario
     from companion.config.vehicle import load_vehicle
+    from sitl.scenario import load_scenario
 
-    scenario = with_cli_overrides(load_scenario(args.scenario), args.fail_rotor, args.fail_at, args.position_noise, args.seed)
+    scenario = with_cli_overrides(load_scenario(args.scenario), args.fail_rotor, args.fail_at, args.position_noise,
+                                  args.seed, args.airframe)
     vehicle = load_vehicle(args.vehicle or scenario.vehicle)
     if args.in_process:
         metrics, log_path = _in_process(scenario, vehicle, args)
@@ -92,7 +96,7 @@ def _free_udp_port() -> int:
 def _override_args(args: argparse.Namespace) -> list[str]:
     out: list[str] = []
     for flag, value in (("--seed", args.seed), ("--fail-rotor", args.fail_rotor), ("--fail-at", args.fail_at),
-                        ("--position-noise", args.position_noise)):
+                        ("--position-noise", args.position_noise), ("--airframe", args.airframe)):
         if value is not None:
             out += [flag, str(value)]
     return out
@@ -129,10 +133,12 @@ def _two_process(scenario, vehicle, args):
             bound = dict(kv.split("=", 1) for kv in ready.split()[2:] if "=" in kv)["mavlink"]
             companion_fc = "udpout:127.0.0.1:" + bound.rsplit(":", 1)[1]
         started = time.perf_counter()
+        mission = scenario.mission
+        mission_arg = str(mission.path) if mission.path else mission.name
         companion_cmd = [sys.executable, "-m", "companion", "run", "--fc", companion_fc, "--mocap", f"127.0.0.1:{mocap_port}",
-                         "--mission", scenario_arg, "--vehicle", vehicle_arg, "--log", str(companion_log),
+                         "--mission", mission_arg, "--vehicle", vehicle_arg, "--log", str(companion_log),
                          "--tlog", str(tlog_path), "--metrics", str(run_json), "--timeout", str(args.timeout),
-                         "--progress", *busy_wait, *overrides]
+                         "--progress", *busy_wait]
         companion = stack.enter_context(_process(companion_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE))
         errors = _drain(companion.stderr)
         _show_progress(companion, quiet=args.quiet, label="lockstep" if not args.realtime else "real time")

@@ -196,3 +196,35 @@ def resolve_named_file(name_or_path: str, builtin_dir: Path, kind: str) -> Path:
     hint = difflib.get_close_matches(name_or_path, names, n=1)
     extra = f" (did you mean '{hint[0]}'?)" if hint else ""
     raise ConfigError(f"{name_or_path}: no such {kind}{extra}; shipped: {', '.join(names)}")
+
+
+def load_toml_extending(name_or_path: str, builtin_dir: Path, kind: str) -> tuple[Path, dict[str, Any]]:
+    """A shipped file by name or any file by path, with its `extends` chain merged in:
+    `extends = "NAME"` (a shipped file, or a path relative to the file) loads the base first
+    and merges this file's tables over it key by key. Returns (path, merged data)."""
+    path = resolve_named_file(name_or_path, builtin_dir, kind)
+    return path, with_base(load_toml(path), path, builtin_dir, kind)
+
+
+def with_base(data: dict[str, Any], path: Path, builtin_dir: Path, kind: str,
+              chain: tuple[Path, ...] = ()) -> dict[str, Any]:
+    """`data` (read from `path`) merged over the file its `extends` names, recursively."""
+    base_name = data.pop("extends", None)
+    if base_name is None:
+        return data
+    if not isinstance(base_name, str):
+        raise ConfigError(f"{path.name}: extends: expected a {kind} name or path, got {base_name!r}")
+    relative = path.parent / base_name
+    base_path = relative if relative.suffix == ".toml" and relative.exists() else resolve_named_file(base_name, builtin_dir, kind)
+    if base_path.resolve() in chain or base_path.resolve() == path.resolve():
+        raise ConfigError(f"{path.name}: extends: '{base_name}' extends itself (cycle)")
+    base = with_base(load_toml(base_path), base_path, builtin_dir, kind, chain + (path.resolve(),))
+    return merge_tables(base, data)
+
+
+def merge_tables(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """`over` merged into a copy of `base`: tables key by key, anything else replaced."""
+    out = dict(base)
+    for key, value in over.items():
+        out[key] = merge_tables(base[key], value) if isinstance(value, dict) and isinstance(base.get(key), dict) else value
+    return out

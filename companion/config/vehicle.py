@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from companion.models import esc_map, mixer
-from companion.config.validated_toml import ConfigError, Table, load_toml, resolve_named_file
+from companion.config.validated_toml import ConfigError, Table, load_toml_extending, with_base
 
 VEHICLE_DIR = Path(__file__).resolve().parents[1] / "vehicles"
 GRAVITY = 9.81  # m/s^2, spec section 1
@@ -100,6 +100,8 @@ class Vehicle:
     esc: EscParams
     control: ControlParams
     observer: ObserverParams
+    attitude_std_rad: float  # expected noise of the flight controller's attitude estimate
+    airframe: str  # the physical airframe this file describes (its simulated twin: sitl/airframes)
     mixer: np.ndarray = field(repr=False)  # (4, n), spec 2.1
     path: Path | None = None  # the file it was loaded from (logged with every flight)
 
@@ -143,8 +145,8 @@ def load_vehicle(name_or_path: str | Path) -> Vehicle:
     give only what differs: its tables are merged key by key over the base's (a tuning of
     an airframe without copying the airframe).
     """
-    path = resolve_named_file(str(name_or_path), VEHICLE_DIR, "vehicle")
-    return parse_vehicle(_load_with_base(path, ()), source=path.name).with_changes(path=path.resolve())
+    path, data = load_toml_extending(str(name_or_path), VEHICLE_DIR, "vehicle")
+    return parse_vehicle(data, source=path.name).with_changes(path=path.resolve())
 
 
 def load_vehicle_text(text: str, path: str | Path) -> Vehicle:
@@ -155,31 +157,7 @@ def load_vehicle_text(text: str, path: str | Path) -> Vehicle:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path.name}: not valid TOML: {exc}") from None
-    return parse_vehicle(_with_base(data, path, ()), source=path.name)
-
-
-def _load_with_base(path: Path, chain: tuple[Path, ...]) -> dict:
-    return _with_base(load_toml(path), path, chain)
-
-
-def _with_base(data: dict, path: Path, chain: tuple[Path, ...]) -> dict:
-    base_name = data.pop("extends", None)
-    if base_name is None:
-        return data
-    if not isinstance(base_name, str):
-        raise ConfigError(f"{path.name}: extends: expected a vehicle name or path, got {base_name!r}")
-    relative = path.parent / base_name
-    base_path = relative if relative.suffix == ".toml" and relative.exists() else resolve_named_file(base_name, VEHICLE_DIR, "vehicle")
-    if base_path.resolve() in chain or base_path.resolve() == path.resolve():
-        raise ConfigError(f"{path.name}: extends: '{base_name}' extends itself (cycle)")
-    return _merge(_load_with_base(base_path, chain + (path.resolve(),)), data)
-
-
-def _merge(base: dict, over: dict) -> dict:
-    out = dict(base)
-    for key, value in over.items():
-        out[key] = _merge(base[key], value) if isinstance(value, dict) and isinstance(base.get(key), dict) else value
-    return out
+    return parse_vehicle(with_base(data, path, VEHICLE_DIR, "vehicle"), source=path.name)
 
 
 def shipped_vehicles() -> list[str]:
@@ -190,6 +168,7 @@ def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
     top = Table(data, source)
     name = top.string("name")
     description = top.string("description", "")
+    airframe = top.string("airframe", name)
 
     body = top.table("body")
     mass = body.number("mass_kg", positive=True)
@@ -279,6 +258,9 @@ def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
     )
     sat.finish()
     obs.finish()
+    sensors = top.table("sensors", optional=True)
+    attitude_std = math.radians(sensors.number("attitude_std_deg", 0.1, positive=True))
+    sensors.finish()
     top.finish()
 
     angles = np.radians(np.array(angles_deg, float))
@@ -303,6 +285,8 @@ def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
         esc=esc,
         control=ControlParams(rate, beta, beta_yaw, gamma, max_tilt, thrust_trim),
         observer=observer,
+        attitude_std_rad=attitude_std,
+        airframe=airframe,
         mixer=M,
     )
     if vehicle.hover_force_n >= vehicle.max_force_n:

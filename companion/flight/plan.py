@@ -1,10 +1,11 @@
-"""The mission a flight flies: take off, the scenario's trajectory, land (pure logic).
+"""The plan a flight flies: take off, the mission's trajectory, land (pure logic).
 
 `MissionPlan` builds the whole reference in mission time tau (0 when the companion takes
-control on the ground): a rest-to-rest climb from where the vehicle stands to the
-trajectory's start, the trajectory for the scenario's duration, a rest-to-rest descent to
-a point just below the ground under the trajectory's end (so the vehicle settles on its
-feet instead of hovering a centimetre up), and a hold there.
+control): from the ground, a rest-to-rest climb from where the vehicle stands to the
+trajectory's start (none when the flight starts in the air), the trajectory for the
+mission's duration, a rest-to-rest descent to a point just below the ground under the
+trajectory's end (so the vehicle settles on its feet instead of hovering a centimetre
+up), and a hold there. Every flight ends on the ground.
 
 `LandedDetector` says when the vehicle is down: during the descent's last part, the
 estimated height is within `z_tol` of the ground and the vertical speed below `v_tol`
@@ -18,6 +19,7 @@ from enum import Enum
 
 import numpy as np
 
+from companion.config.mission import Phases
 from companion.flight import trajectory as traj
 
 
@@ -49,20 +51,23 @@ class MissionPlan:
     ground_z: float
 
     @staticmethod
-    def build(pattern: traj.Trajectory, duration_s: float, ground_position: np.ndarray,
-              takeoff_s: float = 4.0, land_s: float = 4.0) -> "MissionPlan":
+    def build(pattern: traj.Trajectory, duration_s: float, position: np.ndarray, phases: Phases) -> "MissionPlan":
+        """The plan from `position` (NED, m: where the vehicle is when control begins)."""
         start, yaw0, _ = pattern.sample(0.0)
         end, yaw1, _ = pattern.sample(duration_s)
-        ground = np.asarray(ground_position, float)
-        touchdown = np.array([end[0][0], end[0][1], ground[2] + LAND_BELOW_GROUND_M])
+        position = np.asarray(position, float)
+        takeoff_s = phases.takeoff_s if phases.start_on_ground else 0.0
+        ground_z = float(position[2]) if phases.start_on_ground else phases.ground_z_m
+        touchdown = np.array([end[0][0], end[0][1], ground_z + LAND_BELOW_GROUND_M])
         segments = [
-            traj.RestToRest(ground, start[0], takeoff_s, yaw0, yaw0),
             traj.Clip(pattern, duration_s),
-            traj.RestToRest(end[0], touchdown, land_s, yaw1, yaw1),
+            traj.RestToRest(end[0], touchdown, phases.land_s, yaw1, yaw1),
             traj.Hold(touchdown, yaw1),
         ]
+        if phases.start_on_ground:
+            segments.insert(0, traj.RestToRest(position, start[0], takeoff_s, yaw0, yaw0))
         return MissionPlan(traj.Sequence(segments), takeoff_s, takeoff_s + duration_s,
-                           takeoff_s + duration_s + land_s, float(ground[2]))
+                           takeoff_s + duration_s + phases.land_s, ground_z)
 
     def phase_at(self, tau: float) -> Phase:
         if tau < self.takeoff_end_s:

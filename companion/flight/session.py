@@ -22,14 +22,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.control.controller import ControllerOptions, FlightController
-from companion.models.esc_map import normalized_from_pwm
 from companion.models.rotation import euler_from_quat, quat_from_euler
 from companion.fault.detector import Decision, DetectorConfig, FailureDetector
 from companion.fault.health_ekf import HealthEkfConfig, RotorHealthEKF
 from companion.models.rotor import force_from_speed
-from companion.flight.plan import LandedDetector, MissionPlan, Phase
-from companion.config.scenario import Scenario
+from companion.config.mission import Mission
 from companion.config.vehicle import Vehicle
+from companion.flight.metrics import SETTLE_S
+from companion.flight.plan import LandedDetector, MissionPlan, Phase
 
 ATTITUDE_GAP_PERIODS = 3.0
 REFERENCE_REUSE_S = 1e-9  # a precomputed reference is used for a tau this close (float rounding of sample times)
@@ -37,15 +37,15 @@ MOCAP_TIMEOUT_S = 0.3
 IDLE_BEFORE_DISARM_S = 0.3
 
 
-def controller_options(scenario: Scenario, vehicle: Vehicle, **overrides) -> ControllerOptions:
-    """The controller options a scenario asks for (observer switches, control rate, the
+def controller_options(mission: Mission, vehicle: Vehicle, **overrides) -> ControllerOptions:
+    """The controller options a mission asks for (observer switches, control rate, the
     failure-mode family when detection is on)."""
-    o, f = scenario.observer, scenario.failure
+    o, f = mission.observer, mission.failure
     base = dict(
         discretisation=o.discretisation,
         actuator_model=o.actuator_model,
         use_disturbance_estimates=o.estimates_in_control,
-        rate_hz=scenario.control_rate_hz or vehicle.control.rate_hz,
+        rate_hz=mission.control_rate_hz or vehicle.control.rate_hz,
         modes=tuple(range(vehicle.n_rotors + 1)) if f.detection else (0,),
         recovery=f.recovery if f.recovery != "none" else "yaw-free",
     )
@@ -62,11 +62,11 @@ class TickResult:
 
 
 class FlightSession:
-    def __init__(self, vehicle: Vehicle, scenario: Scenario, options: ControllerOptions) -> None:
+    def __init__(self, vehicle: Vehicle, mission: Mission, options: ControllerOptions) -> None:
         self.vehicle = vehicle
-        self.scenario = scenario
+        self.mission = mission
         self.controller = FlightController(vehicle, options)
-        f = scenario.failure
+        f = mission.failure
         self.detector = None
         if len(self.controller.modes) > 1:
             self.detector = FailureDetector(
@@ -74,13 +74,13 @@ class FlightSession:
                 self.controller.period_s)
         self.recover = f.recovery != "none"
         self.baseline = RotorHealthEKF(vehicle, self.controller.period_s,
-                                       HealthEkfConfig(attitude_std_rad=max(scenario.attitude_noise_rad, 1e-4))) \
+                                       HealthEkfConfig(attitude_std_rad=vehicle.attitude_std_rad)) \
             if f.baseline else None
         self._decision: Decision | None = None
         self._detect_at: float | None = None  # tau of a tick whose detection has not run yet
         self._next_reference: tuple[float, tuple] | None = None  # (tau, reference) expected next (finish_tick)
         self.period_s = self.controller.period_s
-        self.pattern = scenario.trajectory.build()
+        self.pattern = mission.trajectory.build()
         self.phase = Phase.PREFLIGHT
         self.plan: MissionPlan | None = None
         self.t_start: float | None = None  # sample time at which control began
@@ -97,51 +97,48 @@ class FlightSession:
     def warm_up(self) -> None:
         """Compile (first run) or load every kernel a flight uses, on throwaway copies, so
         the first real tick is not seconds late. Call before taking control."""
-        for t in np.linspace(0.0, self.scenario.duration_s, 25):
+        for t in np.linspace(0.0, self.mission.duration_s, 25):
             self.pattern.sample(t)  # every kind of segment the trajectory has
         start = self.pattern.sample(0.0)[0][0]
-        for on_ground in (False, True):
-            trial = copy.deepcopy(self)
-            trial.begin(0.0, start, on_ground=on_ground)
+        trial = copy.deepcopy(self)
+        trial.begin(0.0, start)
+        plan = trial.plan
+        # a few ticks in each phase of the plan (the detector runs in the track phase only)
+        for t0 in (0.0, plan.takeoff_end_s, plan.track_end_s):
             for k in range(3):
-                res = trial.tick(k * trial.period_s, start, np.zeros(3), 0.0)
-            if trial.plan is not None:
-                for t in np.linspace(0.0, trial.plan.land_end_s, 25):
-                    trial.reference(t)
-        if res.pwm is not None:
-            esc = self.vehicle.esc
-            normalized_from_pwm(res.pwm, esc.reversible, esc.pwm_min_us, esc.pwm_max_us)
+                trial._t_last = None  # no attitude-gap watchdog across the jumps
+                trial.tick(t0 + k * trial.period_s, start, np.zeros(3), 0.0)
+                trial.finish_tick()
+        for t in np.linspace(0.0, trial.plan.land_end_s, 25):
+            trial.reference(t)
         euler_from_quat(quat_from_euler(0.0, 0.0, 0.0))  # attitude conversions at the edge
 
-    def begin(self, t: float, position: np.ndarray, on_ground: bool) -> None:
-        """Take control at sample time t with the vehicle at `position` (mocap)."""
+    def begin(self, t: float, position: np.ndarray) -> None:
+        """Take control at sample time t with the vehicle at `position` (its newest mocap
+        sample): on the ground or hovering, as the mission says it starts."""
         self.t_start = t
         self._t_last = None
         self._next_reference = None
         yaw0 = self.pattern.sample(0.0)[1]
-        if on_ground and self.scenario.mission is not None:
-            m = self.scenario.mission
-            self.plan = MissionPlan.build(self.pattern, self.scenario.duration_s, position, m.takeoff_s, m.land_s)
+        phases = self.mission.phases
+        self.plan = MissionPlan.build(self.pattern, self.mission.duration_s, position, phases)
+        self._landed = LandedDetector(self.plan.ground_z)
+        if phases.start_on_ground:
             self.controller.reset(position, np.zeros(3), np.zeros(self.vehicle.n_rotors), yaw0)
-            self._landed = LandedDetector(self.plan.ground_z)
             self.phase = Phase.TAKEOFF
         else:
-            start = self.pattern.sample(0.0)[0]
-            self.controller.reset(position, start[1], np.full(self.vehicle.n_rotors, self.vehicle.hover_speed_rad_s), yaw0)
+            self.controller.reset(position, np.zeros(3), np.full(self.vehicle.n_rotors, self.vehicle.hover_speed_rad_s), yaw0)
             self.phase = Phase.TRACK
         if self.baseline is not None:
             self.baseline.reset(np.array([0.0, 0.0, yaw0]))
 
     def reference(self, tau: float) -> tuple[np.ndarray, float, float]:
-        return (self.plan.reference if self.plan else self.pattern).sample(tau)
+        return self.plan.reference.sample(tau)
 
     @property
     def finished(self) -> bool:
-        """The flight is over: landed (mission) or the scenario's duration flown."""
-        if self.phase in (Phase.DONE, Phase.FAILSAFE):
-            return True
-        return self.plan is None and self.t_start is not None and self._t_last is not None \
-            and self._t_last - self.t_start >= self.scenario.duration_s - 1e-9
+        """The flight is over: landed and disarmed, or the companion stopped commanding."""
+        return self.phase in (Phase.DONE, Phase.FAILSAFE)
 
     # -- the tick ---------------------------------------------------------------------
     def tick(self, t: float, position: np.ndarray | None, eta: np.ndarray, mocap_age_s: float) -> TickResult:
@@ -213,8 +210,6 @@ class FlightSession:
         return self._decision
 
     def _advance_phase(self, tau: float) -> None:
-        if self.plan is None:
-            return
         if self.phase in (Phase.TAKEOFF, Phase.TRACK):
             self.phase = self.plan.phase_at(tau)
         if self.phase == Phase.LAND and tau > self.plan.track_end_s + 0.5 * (self.plan.land_end_s - self.plan.track_end_s):
@@ -240,9 +235,8 @@ def _finite3(v) -> bool:
     return math.isfinite(v[0]) and math.isfinite(v[1]) and math.isfinite(v[2])
 
 
-def mission_metrics_mask(t: np.ndarray, t_start: float, plan: MissionPlan | None) -> np.ndarray | None:
-    """Samples scored by the tracking metrics of a mission: the track phase only."""
-    if plan is None:
-        return None
+def mission_metrics_mask(t: np.ndarray, t_start: float, plan: MissionPlan) -> np.ndarray:
+    """Samples scored by the tracking metrics: the track phase, after the first SETTLE_S
+    of the flight (the start-up transient of a flight that starts in the air)."""
     tau = t - t_start
-    return (tau >= plan.takeoff_end_s) & (tau < plan.track_end_s)
+    return (tau >= max(plan.takeoff_end_s, SETTLE_S)) & (tau < plan.track_end_s)

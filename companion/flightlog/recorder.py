@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from companion.flight.session import FlightSession
-from companion.models.esc_map import normalized_from_pwm
+from firmware_bridge.protocol import setpoint_from_pwm
 from companion.flightlog.writer import FlightLog
 
 
@@ -23,7 +23,7 @@ class FlightRecorder:
         self.session = session
         self.controller = session.controller
         v = self.controller.vehicle
-        self._esc = (v.esc.reversible, v.esc.pwm_min_us, v.esc.pwm_max_us)
+        self._esc = (v.esc.pwm_min_us, v.esc.pwm_max_us, v.esc.reversible)
         self._seen = {"detected": False, "isolated": 0, "mode": 0, "baseline": 0}
 
     def tick(self, t_ns: int, position: np.ndarray, euler: np.ndarray, quaternion: np.ndarray | None,
@@ -43,7 +43,7 @@ class FlightRecorder:
                                        "thrust_n": float(O.thrust_ref[a])})
         log.write("/command", t_ns, {"t": t, "seq": seq, "mode": c.modes[a], "thrust_n": float(O.thrust_ref[a] + S.trim),
                                      "torque_nm": O.torque, "forces_n": O.forces, "rotor_speed_cmd": O.w_cmd,
-                                     "pwm_us": O.pwm, "normalized": normalized_from_pwm(O.pwm, *self._esc), "sent": sent})
+                                     "pwm_us": O.pwm, "normalized": setpoint_from_pwm(O.pwm, *self._esc), "sent": sent})
         log.write("/rotor_speed/model", t_ns, {"t": t, "rad_s": S.w_model})
         d = self.session.decision
         if d is not None:

@@ -176,6 +176,13 @@ class FlightLog:
         """Attach a file (the vehicle and scenario files a flight used)."""
         self._writer.add_attachment(create_time=t_ns, log_time=t_ns, name=name, media_type=media_type, data=data)
 
+    def attach_files(self, **files: Path | None) -> None:
+        """Attach the TOML files a flight was made of, each as `ROLE/NAME` (a vehicle file
+        and its airframe may share a name): `attach_files(vehicle=..., mission=...)`."""
+        for role, path in files.items():
+            if path is not None:
+                self.attach(0, f"{role}/{path.name}", path.read_bytes(), "application/toml")
+
     def metadata(self, name: str, data: dict[str, Any]) -> None:
         self._writer.add_metadata(name, {k: str(v) for k, v in data.items()})
 

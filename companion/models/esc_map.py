@@ -75,34 +75,3 @@ def speed_from_pwm(
         else:
             out[j] = 0.0
     return out
-
-
-@kernel
-def normalized_from_pwm(pwm: np.ndarray, reversible: bool, pwm_min: float, pwm_max: float) -> np.ndarray:
-    """PX4 `actuator_motors` convention: [-1, 1] around the centre for reversible motors,
-    [0, 1] from min to max otherwise (linear in pulse width, as PX4's PWM output maps it)."""
-    offset, scale = normalized_scale(reversible, pwm_min, pwm_max)
-    out = np.empty(pwm.shape[0])
-    for j in range(pwm.shape[0]):
-        out[j] = (pwm[j] - offset) / scale
-    return out
-
-
-@kernel
-def normalized_scale(reversible: bool, pwm_min: float, pwm_max: float) -> tuple[float, float]:
-    """(offset, scale) of `normalized_from_pwm`: u = (pwm - offset) / scale, for code at
-    the edge that maps a few pulses without a kernel call."""
-    if reversible:
-        return 0.5 * (pwm_min + pwm_max), 0.5 * (pwm_max - pwm_min)
-    return pwm_min, pwm_max - pwm_min
-
-
-@kernel
-def pwm_from_normalized(u: np.ndarray, reversible: bool, pwm_min: float, pwm_max: float) -> np.ndarray:
-    out = np.empty(u.shape[0])
-    for j in range(u.shape[0]):
-        if reversible:
-            out[j] = 0.5 * (pwm_min + pwm_max) + u[j] * 0.5 * (pwm_max - pwm_min)
-        else:
-            out[j] = pwm_min + u[j] * (pwm_max - pwm_min)
-    return out

@@ -15,10 +15,18 @@ from companion._kernels.jit import kernel
 
 
 @kernel
+def rotor_force(w: float, c_fwd: float, c_rev: float) -> float:
+    """`c+ w^2` for `w >= 0`, `-c- w^2` for `w < 0`: a rotor's force (N) at speed w (rad/s).
+    The same quadratic law, with the drag-torque coefficients, gives its drag torque (the
+    plant, `sitl.plant.dynamics`, uses it for both)."""
+    return c_fwd * w * w if w >= 0.0 else -c_rev * w * w
+
+
+@kernel
 def force_from_speed(w: np.ndarray, c_fwd: float, c_rev: float) -> np.ndarray:
     out = np.empty(w.shape[0])
     for j in range(w.shape[0]):
-        out[j] = c_fwd * w[j] * w[j] if w[j] >= 0.0 else -c_rev * w[j] * w[j]
+        out[j] = rotor_force(w[j], c_fwd, c_rev)
     return out
 
 

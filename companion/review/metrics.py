@@ -17,7 +17,7 @@ time, or the flight controller's boot clock); on the Unix epoch, seconds since t
 tick.
 
 Failure keys appear when the failure detector ran (a `/detector` channel, detection
-events, or the attached scenario file says so), baseline keys when the EKF baseline ran,
+events, or the attached mission file says so), baseline keys when the EKF baseline ran,
 mission keys (`landed`, `touchdown_speed_m_s`) for a mission, link keys when the log has
 `/link`.
 """
@@ -206,21 +206,22 @@ def _int(v) -> int | None:
 
 
 
-def attached_scenario(flight: FlightData):
-    """The scenario file attached to the log, parsed (None if absent or unreadable)."""
-    from companion.config.scenario import parse_scenario
+def attached_mission(flight: FlightData):
+    """The mission file attached to the log, parsed (None if absent or unreadable)."""
+    from companion.config.mission import MISSION_DIR, parse_mission
+    from companion.config.validated_toml import with_base
 
-    name = flight.flight.get("scenario")
-    candidates = sorted(flight.attachments, key=lambda a: Path(a.name).stem != name)
+    name = flight.flight.get("mission")
+    candidates = sorted(flight.attachments, key=lambda a: (not a.name.startswith("mission/"), Path(a.name).stem != name))
     for a in candidates:
         if not a.name.endswith(".toml"):
             continue
         try:
             data = tomllib.loads(a.data.decode("utf-8"))
-            if "trajectory" not in data:
+            if "trajectory" not in data and "extends" not in data:
                 continue
-            return parse_scenario(data, source=a.name)
-        except Exception:  # a vehicle file, or a scenario of another version
+            return parse_mission(with_base(data, MISSION_DIR / Path(a.name).name, MISSION_DIR, "mission"), source=a.name)
+        except Exception:  # a vehicle or scenario file, or a mission of another version
             continue
     return None
 
@@ -235,16 +236,20 @@ def phases(flight: FlightData) -> list[tuple[float, str]]:
 
 
 def scored_samples(ph: list[tuple[float, str]], t: np.ndarray) -> tuple[np.ndarray, str]:
-    """The samples at times `t` whose tracking errors count, and that window in words: for a
-    mission (it has a take-off) its track phase; for any other flight everything after the
-    first SETTLE_S (the start-up transient)."""
-    if not any(p == "takeoff" for _, p in ph):
-        return t >= t[0] + SETTLE_S if len(t) else np.zeros(0, bool), f"after the first {SETTLE_S:g} s"
+    """The samples at times `t` whose tracking errors count, and that window in words: the
+    track phase, without the first SETTLE_S of the flight (the start-up transient of a
+    flight that starts in the air; `companion.flight.session.mission_metrics_mask`). A log
+    without phases (a bare simulator's) is scored after its first SETTLE_S."""
+    if not len(t):
+        return np.zeros(0, bool), "over the track phase"
+    settled = t >= t[0] + SETTLE_S - 1e-9
+    if not ph:
+        return settled, f"after the first {SETTLE_S:g} s"
     start = next((i for i, (_, p) in enumerate(ph) if p == "track"), None)
     if start is None:
-        return np.zeros(len(t), bool), "over the track phase (this mission has none)"
+        return np.zeros(len(t), bool), "over the track phase (this flight has none)"
     end = ph[start + 1][0] if start + 1 < len(ph) else math.inf
-    return (t >= ph[start][0] - 1e-9) & (t < end - 1e-9), "over the track phase"
+    return settled & (t >= ph[start][0] - 1e-9) & (t < end - 1e-9), "over the track phase"
 
 
 def _first_event(ev: list[tuple[float, str, dict]], kind: str) -> tuple[float, dict] | None:
@@ -256,21 +261,19 @@ def _companion_logged(flight: FlightData) -> bool:
     return flight.get("/command") is not None or flight.get("/measurement") is not None
 
 
-def _detector_ran(flight: FlightData, ev, scenario) -> bool:
+def _detector_ran(flight: FlightData, ev, mission) -> bool:
     if flight.get("/detector") is not None or any(k in ("failure_detected", "rotor_isolated") for _, k, _ in ev):
         return True
-    return bool(_companion_logged(flight) and scenario is not None
-                and getattr(getattr(scenario, "failure", None), "detection", False))
+    return bool(_companion_logged(flight) and mission is not None and mission.failure.detection)
 
 
-def _baseline_ran(flight: FlightData, ev, scenario) -> bool:
+def _baseline_ran(flight: FlightData, ev, mission) -> bool:
     if any(k == "baseline_failure_declared" for _, k, _ in ev):
         return True
     det = flight.get("/detector")
     if det is not None and det.has("health") and det.columns["health"].ndim == 2 and det.columns["health"].shape[1] > 0:
         return True
-    return bool(_companion_logged(flight) and scenario is not None
-                and getattr(getattr(scenario, "failure", None), "baseline", False))
+    return bool(_companion_logged(flight) and mission is not None and mission.failure.baseline)
 
 
 def lyapunov_exceeded_at(flight: FlightData, detected_at: float | None) -> float | None:
@@ -343,7 +346,7 @@ def review_metrics(flight: FlightData) -> dict:
     tr = tracking(flight)
     ev = events(flight)
     ph = phases(flight)
-    scenario = attached_scenario(flight)
+    mission = attached_mission(flight)
     m: dict = {}
     if tr is not None and len(tr.t):
         m.update(tracking_metrics(tr.t, tr.position, tr.position_ref, tr.euler, tr.euler_ref, tr.tilt,
@@ -351,7 +354,7 @@ def review_metrics(flight: FlightData) -> dict:
     else:
         m.update(dict.fromkeys(TRACKING_KEYS[:5]))
     meta = flight.flight
-    for key in ("scenario", "vehicle"):
+    for key in ("scenario", "mission", "vehicle"):
         if key in meta:
             m[key] = meta[key]
     if "seed" in meta:
@@ -363,7 +366,7 @@ def review_metrics(flight: FlightData) -> dict:
         m["ticks"] = int(len(tr.t))
     else:
         m["duration_s"] = m["ticks"] = None
-    if any(p == "takeoff" for _, p in ph):
+    if ph:
         m["landed"] = _landed(ph, ev, tr)
         m["touchdown_speed_m_s"] = touchdown_speed(flight, ev)
     stopped = _first_event(ev, "stopped")
@@ -373,7 +376,7 @@ def review_metrics(flight: FlightData) -> dict:
     tl = failure_timeline(flight)
     failure_time = injected[0] if injected else (tl.injected_at if tl is not None else None)
     failure_rotor = _int(injected[1].get("rotor")) if injected else (tl.injected_rotor if tl is not None else None)
-    if _detector_ran(flight, ev, scenario):
+    if _detector_ran(flight, ev, mission):
         det = _first_event(ev, "failure_detected")
         iso = _first_event(ev, "rotor_isolated")
         detected_at = det[0] if det else (tl.detections[0] if tl is not None and tl.detections else None)
@@ -389,7 +392,7 @@ def review_metrics(flight: FlightData) -> dict:
         argmin = _int(det[1].get("argmin_rotor")) if det else None
         m["seed_isolated_rotor"] = argmin or None
         m["lyapunov_detected_at_s"] = lyapunov_exceeded_at(flight, detected_at)
-    if _baseline_ran(flight, ev, scenario):
+    if _baseline_ran(flight, ev, mission):
         b = _first_event(ev, "baseline_failure_declared")
         rotor, at = (_int(b[1].get("rotor")), b[0]) if b else (None, None)
         m["baseline_detected_rotor"] = rotor or None

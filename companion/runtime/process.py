@@ -44,7 +44,6 @@ from pymavlink.dialects.v20 import common as mavcommon
 
 from companion.runtime.busy_wait import SPIN_WINDOW_S, busy_wait_possible
 from companion.control.controller import ControllerOptions
-from companion.models.esc_map import normalized_scale
 from companion.flightlog.writer import FlightLog, LogHandler
 from companion.flightlog.recorder import FlightRecorder, bridge_status_message
 from companion.flight.session import ATTITUDE_GAP_PERIODS, FlightSession
@@ -52,9 +51,10 @@ from companion.links.mavlink import AsyncLink
 from companion.flight.plan import Phase
 from companion.links.mocap_input import MocapInput
 from companion.models.rotation import euler_from_quat
-from companion.config.scenario import Scenario
+from companion.config.mission import Mission
 from companion.config.vehicle import Vehicle
-from firmware_bridge.protocol import MAX_MOTORS, MSG_ID_BRIDGE_STATUS, BridgeState, BridgeStatus, MotorCommandFlags
+from firmware_bridge.protocol import (MSG_ID_BRIDGE_STATUS, BridgeState, BridgeStatus, MotorCommandFlags,
+                                     motor_command_message, output_scale)
 
 log = logging.getLogger("companion")
 
@@ -81,12 +81,12 @@ class RunResult:
 
 
 class CompanionRuntime:
-    def __init__(self, fc: str, mocap: str | None, vehicle: Vehicle, scenario: Scenario,
+    def __init__(self, fc: str, mocap: str | None, vehicle: Vehicle, mission: Mission,
                  options: ControllerOptions, log_path: str | Path | None, tlog_path: str | Path | None,
                  timeout_s: float = 600.0, progress=None, busy_wait: bool = False) -> None:
         self.vehicle = vehicle
-        self.scenario = scenario
-        self.session = FlightSession(vehicle, scenario, options)
+        self.mission = mission
+        self.session = FlightSession(vehicle, mission, options)
         self.period_s = self.session.period_s
         self.link = AsyncLink(fc, 1, OWN_COMPID, self._on_message, tlog_path)
         self.mocap = MocapInput(mocap)
@@ -97,13 +97,11 @@ class CompanionRuntime:
         self.recorder = None
         if log_path is not None:
             self.flight_log = FlightLog(log_path, epoch="fc-boot", metadata={
-                "vehicle": vehicle.name, "scenario": scenario.name, "runner": "companion",
+                "vehicle": vehicle.name, "mission": mission.name, "runner": "companion",
                 "n_rotors": vehicle.n_rotors, "control_rate_hz": 1.0 / self.period_s,
                 "fc": fc, "mocap": mocap or "mavlink", "unix_time_at_start": time.time(),
             })
-            for f in (vehicle.path, scenario.path):
-                if f is not None:
-                    self.flight_log.attach(0, f.name, f.read_bytes(), "application/toml")
+            self.flight_log.attach_files(vehicle=vehicle.path, mission=mission.path)
             self.recorder = FlightRecorder(self.flight_log, self.session)
         # flight-controller state as last heard
         self.fc_heartbeat_wall: float | None = None
@@ -135,10 +133,8 @@ class CompanionRuntime:
         self._logged_phase: Phase | None = None
         self._stream_lost_logged = False
         self._control_wall: tuple[float, float] | None = None  # (wall, sample time) when control began
-        self._nan_pad = [float("nan")] * MAX_MOTORS
-        self._zero_pad = [0] * MAX_MOTORS
         esc = vehicle.esc
-        self._setpoint_scale = normalized_scale(esc.reversible, esc.pwm_min_us, esc.pwm_max_us)
+        self._setpoint_scale = output_scale(esc.reversible, esc.pwm_min_us, esc.pwm_max_us)
 
     # -- clocks ---------------------------------------------------------------------
     def _fc_time_now(self) -> float | None:
@@ -299,15 +295,11 @@ class CompanionRuntime:
 
     def _send_command(self, pwm: np.ndarray, time_usec: int) -> None:
         """MOTOR_COMMAND with the pulses (whole us, checked by the session) and their
-        normalized setpoints; unused channels NaN / 0 (docs/bridge-protocol.md)."""
+        normalized setpoints (docs/bridge-protocol.md)."""
         self.seq += 1
-        applied = pwm.tolist()
-        offset, scale = self._setpoint_scale
-        setpoint = [(p - offset) / scale for p in applied] + self._nan_pad[len(applied):]  # = normalized_from_pwm
-        pulses = [int(p) for p in applied] + self._zero_pad[len(applied):]
         flags = 0 if self.session.controller.mode == 0 else int(MotorCommandFlags.FAILURE_RECOVERY)
-        self.link.send(self.link.mav.motor_command_encode(FC_SYSID, FC_COMPID, self.seq, time_usec, setpoint, pulses,
-                                                          pwm.shape[0], flags))
+        self.link.send(motor_command_message(self.link.mav, FC_SYSID, FC_COMPID, self.seq, time_usec, pwm.tolist(),
+                                             self._setpoint_scale, flags))
         self.commands_sent += 1
 
     # -- sending helpers ---------------------------------------------------------------
@@ -450,11 +442,11 @@ class CompanionRuntime:
         while not self.fc_armed:
             await asyncio.sleep(0.005)
         self._set_phase(Phase.ENTERING_CONTROL)
-        on_ground = self.scenario.mission is not None
+        on_ground = self.mission.phases.start_on_ground
         if not await self._command(mavcommon.MAV_CMD_DO_SET_MODE, mavcommon.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
                                    PX4_MAIN_OFFBOARD, 0, what="companion control (OFFBOARD)"):
             return self._abort("companion control (OFFBOARD) refused")
-        self.session.begin(self._t_sample, self.mocap.newest.position, on_ground)
+        self.session.begin(self._t_sample, self.mocap.newest.position)
         self._control_wall = (time.perf_counter(), self._t_sample)
         self._stamp_ns = round(self._t_sample * 1e9)
         self._event("control_started", logging.INFO, "companion in control", on_ground=on_ground)
@@ -475,8 +467,6 @@ class CompanionRuntime:
                 self._event("mission_complete", logging.INFO, "landed and disarmed")
                 return
             self._stop_commanding("disarm refused after landing")
-        elif self.phase.commanding:  # airborne scenario flown to its end: hand back to the FC
-            self._stop_commanding("scenario duration flown; handing back to the flight controller")
         while self.fc_armed:  # the flight controller's failsafe flies until it disarms
             await asyncio.sleep(0.05)
 
@@ -517,8 +507,7 @@ class CompanionRuntime:
             self.flight_log.close()
         self.link.close()
         self.mocap.close()
-        code = 0 if self.phase == Phase.DONE or (self.phase == Phase.FAILSAFE and self.reason and
-                                                  self.reason.startswith("scenario duration flown")) else 3
+        code = 0 if self.phase == Phase.DONE else 3
         return RunResult(code, self.phase.value, self.reason, self.stats())
 
     def stats(self) -> dict:

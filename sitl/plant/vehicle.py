@@ -1,6 +1,7 @@
-"""The simulated vehicle as the rest of the SITL sees it: a plant built from a vehicle
-file and a scenario (mismatch, disturbances, failures, reversal model), stepped with the
-pulses the flight controller outputs.
+"""The simulated vehicle as the rest of the SITL sees it: a plant built from its own
+airframe description (`sitl.plant.airframe`, never the companion's vehicle file) and a
+scenario (mismatch, disturbances, failures, reversal model), stepped with the pulses the
+flight controller outputs.
 """
 
 from __future__ import annotations
@@ -11,56 +12,62 @@ import math
 import numpy as np
 
 from companion._kernels.record import Record
+from companion.config.vehicle import GRAVITY
 from companion.models.rotation import euler_from_quat, quat_from_euler, tilt_angle
-from companion.config.scenario import Scenario
-from companion.config.vehicle import GRAVITY, Vehicle
 from sitl.plant import dynamics as plant
+from sitl.plant.airframe import Airframe
+from sitl.scenario import GROUND_Z_M, Scenario
 
 STALL_SPEED_FRACTION = 0.08  # a braking motor has stopped below 8 % of hover speed
 
 
 class SimulatedVehicle:
-    def __init__(self, vehicle: Vehicle, scenario: Scenario) -> None:
+    def __init__(self, airframe: Airframe, scenario: Scenario) -> None:
         mm = scenario.mismatch
-        self.vehicle = vehicle
+        self.airframe = airframe
         self.scenario = scenario
-        tau_m = vehicle.esc.time_constant_s * mm.esc_time_constant
-        w_hover = vehicle.hover_speed_rad_s
+        esc = airframe.esc
+        tau_m = esc.time_constant_s * mm.esc_time_constant
+        c_fwd = airframe.thrust_coeff_fwd * mm.thrust_coeff
+        w_hover = math.sqrt(airframe.mass_kg * mm.mass * GRAVITY / airframe.n_rotors / c_fwd)
         w_stop = STALL_SPEED_FRACTION * w_hover
         rot, tr = scenario.rotation_disturbance, scenario.translation_disturbance
+        B_f, B_q = airframe.wrench_matrices()
         self.params = Record(
-            mass=vehicle.mass_kg * mm.mass,
-            inertia=vehicle.inertia * mm.inertia,
+            mass=airframe.mass_kg * mm.mass,
+            inertia=airframe.inertia * mm.inertia,
             gravity=GRAVITY,
-            mixer=vehicle.mixer.copy(),
-            c_fwd=vehicle.thrust_coeff_fwd * mm.thrust_coeff,
-            c_rev=max(vehicle.thrust_coeff_rev, 1e-12) * mm.thrust_coeff,
+            B_f=B_f, B_q=B_q,
+            c_fwd=c_fwd,
+            c_rev=max(airframe.thrust_coeff_rev, 1e-12) * mm.thrust_coeff,
+            k_fwd=airframe.torque_coeff_fwd * mm.thrust_coeff,
+            k_rev=max(airframe.torque_coeff_rev, 1e-12) * mm.thrust_coeff,
             tau_m=tau_m,
-            map_fwd=vehicle.esc.map_fwd.copy(),
-            map_rev=vehicle.esc.map_rev.copy(),
-            reversible=vehicle.esc.reversible,
-            pwm_min=vehicle.esc.pwm_min_us,
-            pwm_max=vehicle.esc.pwm_max_us,
+            map_fwd=esc.map_fwd.copy(),
+            map_rev=esc.map_rev.copy(),
+            reversible=esc.reversible,
+            pwm_min=esc.pwm_min_us,
+            pwm_max=esc.pwm_max_us,
             ideal_reversal=scenario.ideal_reversal,
             w_stop=w_stop,
-            dwell_s=plant.dwell_from_reversal_time(vehicle.esc.reversal_time_s, tau_m, w_hover, w_stop),
-            has_ground=scenario.ground,
-            ground_z=0.0,
+            dwell_s=plant.dwell_from_reversal_time(esc.reversal_time_s, tau_m, w_hover, w_stop),
+            ground_z=GROUND_Z_M,
             rot_amp=rot.amplitude, rot_freq=rot.frequency, rot_phase=rot.phase, rot_const=rot.constant,
             rot_dist_in_body=rot.frame == "body",
             tr_amp=tr.amplitude, tr_freq=tr.frequency, tr_phase=tr.phase, tr_const=tr.constant,
         )
-        n = vehicle.n_rotors
+        n = airframe.n_rotors
+        self.hover_speed_rad_s = w_hover
         self.state = Record(
             x=np.zeros(13), w=np.zeros(n), phase=np.zeros(n, dtype=np.int64), timer=np.zeros(n),
-            health=np.ones(n), time=0.0, landed=False, touchdown_speed=0.0,
+            health=np.ones(n), time=0.0, landed=False, touchdown_speed=math.nan,
         )
         self._bind_views()
         self.step_s = 1.0 / scenario.plant_rate_hz
         self._pending_failures = sorted(scenario.failures, key=lambda f: f.time_s)
         for f in self._pending_failures:
             if f.rotor > n:
-                raise ValueError(f"{scenario.source}: failure.rotor {f.rotor} but {vehicle.name} has {n} rotors")
+                raise ValueError(f"{scenario.source}: failure.rotor {f.rotor} but airframe {airframe.name} has {n} rotors")
         self.failed_rotor = 0
 
     _VIEWS = ("_x", "_w", "_time", "_landed", "_touchdown_speed")
@@ -91,8 +98,7 @@ class SimulatedVehicle:
         if velocity is not None:
             S.x[3:6] = velocity
         S.x[6:10] = quat_from_euler(0.0, 0.0, yaw)
-        w = math.sqrt(self.params.mass * GRAVITY / self.vehicle.n_rotors / self.params.c_fwd)
-        S.w[:] = w
+        S.w[:] = self.hover_speed_rad_s
         S.phase[:] = plant.RUN
         self._reset_clock(landed=False)
         return S.w.copy()
@@ -109,7 +115,7 @@ class SimulatedVehicle:
     def _reset_clock(self, landed: bool) -> None:
         self.state.set("time", 0.0)
         self.state.set("landed", landed)
-        self.state.set("touchdown_speed", 0.0)
+        self.state.set("touchdown_speed", math.nan)
 
     # -- stepping -----------------------------------------------------------------
     def advance(self, pwm: np.ndarray, duration_s: float) -> None:
@@ -169,12 +175,12 @@ class SimulatedVehicle:
         return bool(self._landed[0])
 
     @property
-    def touchdown_speed(self) -> float:
-        return float(self._touchdown_speed[0])
+    def touchdown_speed(self) -> float | None:
+        """Vertical speed (m/s, down positive) of the hardest touchdown so far; None before one."""
+        v = float(self._touchdown_speed[0])
+        return None if math.isnan(v) else v
 
     def true_disturbances(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """(rotational, translational) disturbance the plant applies at t (its own kernel's
         sums: the SITL logs them every step)."""
-        P = self.params
-        return (plant.disturbance(t, P.rot_amp, P.rot_freq, P.rot_phase, P.rot_const),
-                plant.disturbance(t, P.tr_amp, P.tr_freq, P.tr_phase, P.tr_const))
+        return plant.disturbances(self.params, t)

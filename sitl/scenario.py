@@ -1,0 +1,323 @@
+"""Simulation scenarios: a mission and the world it is flown in (TOML, validated on load).
+
+A scenario names the mission the companion flies (`mission = "NAME"`, a mission file of
+`companion/missions/` or a path relative to the scenario) and adds what only a simulation
+has: the simulated airframe (`[plant] airframe`, default the vehicle file's `airframe`),
+its integration and ESC reversal model, where it starts, disturbances, model mismatch,
+injected rotor failures, sensor noise, the simulated motion-capture stream (rate,
+latency, losses, dropouts), the emulated flight controller's settings and the random seed.
+
+The companion never sees any of it: over MAVLink it gets only the mission file; the
+in-process runner hands the flight session only the mission. The same scenario drives the
+in-process simulation (`sitl.inprocess`) and `sitl serve`. Shipped scenarios live in
+`sitl/scenarios/`; `load_scenario("seed-ch3")` finds them by name.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from companion._kernels.jit import kernel
+from companion.config.mission import Mission, load_mission
+from companion.config.validated_toml import ConfigError, Table, load_toml, resolve_named_file
+from companion.config.vehicle import Vehicle
+from sitl.plant.airframe import Airframe, load_airframe, shipped_airframes
+
+SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
+GROUND_Z_M = 0.0  # the simulated world's floor (NED): z = 0 is the motion-capture frame's ground
+
+
+@kernel
+def disturbance_sum(t: float, amp: np.ndarray, freq: np.ndarray, phase: np.ndarray, const: np.ndarray,
+                    out: np.ndarray) -> None:
+    """`out[a] = const[a] + sum_k amp[k, a] sin(freq[k, a] t + phase[k, a])` (the plant's
+    kernel calls this in its innermost loop; `Disturbance.__call__` too)."""
+    for a in range(3):
+        acc = const[a]
+        for k in range(amp.shape[0]):
+            acc += amp[k, a] * math.sin(freq[k, a] * t + phase[k, a])
+        out[a] = acc
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """Per axis `sum_k amp_k sin(freq_k t + phase_k) + constant`."""
+
+    amplitude: np.ndarray  # (K, 3)
+    frequency: np.ndarray  # (K, 3) rad/s
+    phase: np.ndarray  # (K, 3) rad
+    constant: np.ndarray  # (3,)
+    frame: str = "euler"  # rotation only: "euler" (sigma_xi of the spec) or "body"
+
+    @staticmethod
+    def none() -> "Disturbance":
+        return Disturbance(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(3))
+
+    def __call__(self, t: float) -> np.ndarray:
+        out = np.empty(3)
+        disturbance_sum(t, self.amplitude, self.frequency, self.phase, self.constant, out)
+        return out
+
+
+@dataclass(frozen=True)
+class Failure:
+    rotor: int  # 1-based
+    time_s: float
+
+
+@dataclass(frozen=True)
+class Mismatch:
+    """Plant parameter = airframe-file value x scale."""
+
+    mass: float = 1.0
+    inertia: float = 1.0
+    thrust_coeff: float = 1.0
+    esc_time_constant: float = 1.0
+
+
+@dataclass(frozen=True)
+class MocapConfig:
+    """How the simulated motion-capture stream reaches the companion."""
+
+    rate_hz: float = 100.0
+    latency_s: float = 0.0
+    loss_probability: float = 0.0
+    dropouts: tuple[tuple[float, float], ...] = ()  # (start_s, duration_s) windows with no samples
+
+    def in_dropout(self, t: float) -> bool:
+        return any(start <= t < start + dur for start, dur in self.dropouts)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    source: str
+    description: str
+    mission: Mission  # what the companion flies
+    vehicle: str  # the companion's vehicle file (default: the mission's)
+    airframe: str | Airframe | None  # the simulated airframe (None: the vehicle file's `airframe`)
+    seed: int
+    plant_rate_hz: float
+    ideal_reversal: bool
+    start_position: tuple[float, float, float] | None  # None: where the mission starts
+    rotation_disturbance: Disturbance
+    translation_disturbance: Disturbance
+    failures: tuple[Failure, ...]
+    position_noise_m: float
+    attitude_noise_rad: float
+    gyro_noise_rad_s: float
+    mismatch: Mismatch
+    mocap: MocapConfig = MocapConfig()
+    failsafe_land_after_s: float = 5.0  # the emulated PX4's loiter time before its failsafe lands
+    path: Path | None = None  # the file it was loaded from (attached to the SITL's log)
+
+    def with_overrides(self, **changes) -> "Scenario":
+        return replace(self, **changes)
+
+    def with_mission(self, **changes) -> "Scenario":
+        """The scenario with its mission's fields changed (campaigns, tests)."""
+        return replace(self, mission=replace(self.mission, **changes))
+
+    # what the simulators read of the mission
+    @property
+    def duration_s(self) -> float:
+        return self.mission.duration_s
+
+    @property
+    def on_ground(self) -> bool:
+        return self.mission.phases.start_on_ground
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    path = resolve_named_file(str(name_or_path), SCENARIO_DIR, "scenario")
+    return replace(parse_scenario(load_toml(path), source=path.name, directory=path.parent), path=path.resolve())
+
+
+def shipped_scenarios() -> list[str]:
+    return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
+
+
+def parse_scenario(data: dict, source: str = "<scenario>", directory: Path | None = None) -> Scenario:
+    """Parse a scenario table. `mission` names a mission file (shipped name, or a path
+    relative to `directory`), or is a Mission object already (tests)."""
+    top = Table(data, source)
+    name = top.string("name")
+    description = top.string("description", "")
+    mission_ref = top._get("mission", None)
+    if isinstance(mission_ref, Mission):
+        mission = mission_ref
+    elif isinstance(mission_ref, str):
+        relative = directory / mission_ref if directory is not None else None
+        mission = load_mission(relative if relative is not None and relative.suffix == ".toml" and relative.exists()
+                               else mission_ref)
+    else:
+        raise top.error("mission", "missing: the name of a mission file (companion/missions) or a path to one")
+    vehicle = top.string("vehicle", mission.vehicle)
+    seed = top.integer("seed", 1, lo=0)
+
+    plant = top.table("plant", optional=True)
+    plant_rate = plant.number("rate_hz", 1000.0, positive=True)
+    reversal = plant.string("reversal", "realistic", choices=["realistic", "ideal"])
+    airframe = plant.string("airframe", None) if plant.has("airframe") else None
+    plant.finish()
+
+    start = top.table("start", optional=True)
+    start_position = start.vector("position", 3) if start.has("position") else None
+    start.finish()
+    if start_position is not None and mission.phases.start_on_ground and start_position[2] != GROUND_Z_M:
+        raise start.error("position", f"mission '{mission.name}' starts on the ground: z must be {GROUND_Z_M:g}")
+
+    dist = top.table("disturbance", optional=True)
+    rot = parse_disturbance(dist.table("rotation", optional=True), rotation=True)
+    trans = parse_disturbance(dist.table("translation", optional=True), rotation=False)
+    dist.finish()
+
+    failures = []
+    for ft in top.tables("failure"):
+        failures.append(Failure(ft.integer("rotor", lo=1, hi=12), ft.number("time_s", nonnegative=True)))
+        ft.finish()
+
+    noise = top.table("noise", optional=True)
+    pos_noise = noise.number("position_std_m", 1e-4, nonnegative=True)
+    att_noise = noise.number("attitude_std_rad", math.radians(0.1), nonnegative=True)
+    gyro_noise = noise.number("gyro_std_rad_s", 5e-3, nonnegative=True)
+    noise.finish()
+
+    mc = top.table("mocap", optional=True)
+    dropouts = []
+    for d in mc.tables("dropout"):
+        dropouts.append((d.number("start_s", nonnegative=True), d.number("duration_s", positive=True)))
+        d.finish()
+    mocap = MocapConfig(
+        rate_hz=mc.number("rate_hz", 100.0, positive=True),
+        latency_s=mc.number("latency_s", 0.0, nonnegative=True),
+        loss_probability=mc.number("loss_probability", 0.0, lo=0.0, hi=1.0),
+        dropouts=tuple(dropouts),
+    )
+    mc.finish()
+
+    fc = top.table("flight_controller", optional=True)
+    land_after = fc.number("land_after_s", 5.0, nonnegative=True)
+    fc.finish()
+
+    mm = top.table("mismatch", optional=True)
+    mismatch = Mismatch(
+        mass=mm.number("mass", 1.0, positive=True),
+        inertia=mm.number("inertia", 1.0, positive=True),
+        thrust_coeff=mm.number("thrust_coeff", 1.0, positive=True),
+        esc_time_constant=mm.number("esc_time_constant", 1.0, positive=True),
+    )
+    mm.finish()
+    top.finish()
+    if not mission.phases.start_on_ground and mission.phases.ground_z_m != GROUND_Z_M:
+        raise ConfigError(f"{source}: mission '{mission.name}' lands at phases.ground_z_m = "
+                          f"{mission.phases.ground_z_m:g}, but the simulated ground is at z = {GROUND_Z_M:g}")
+    return Scenario(
+        name=name, source=source, description=description, mission=mission, vehicle=vehicle, airframe=airframe,
+        seed=seed, plant_rate_hz=plant_rate, ideal_reversal=reversal == "ideal", start_position=start_position,
+        rotation_disturbance=rot, translation_disturbance=trans, failures=tuple(failures),
+        position_noise_m=pos_noise, attitude_noise_rad=att_noise, gyro_noise_rad_s=gyro_noise, mismatch=mismatch,
+        mocap=mocap, failsafe_land_after_s=land_after,
+    )
+
+
+def parse_disturbance(t: Table, rotation: bool) -> Disturbance:
+    frame = t.string("frame", "euler", choices=["euler", "body"]) if rotation else "euler"
+    const = np.array(t.vector("constant", 3, (0.0, 0.0, 0.0)))
+    amps, freqs, phases = [], [], []
+    for s in t.tables("sinusoid"):
+        amps.append(s.vector("amplitude", 3))
+        freqs.append(s.vector("frequency_rad_s", 3, nonnegative=True))
+        phases.append(s.vector("phase_rad", 3, (0.0, 0.0, 0.0)))
+        s.finish()
+    t.finish()
+    shape = (len(amps), 3)
+    return Disturbance(
+        np.array(amps, float).reshape(shape), np.array(freqs, float).reshape(shape),
+        np.array(phases, float).reshape(shape), const, frame,
+    )
+
+
+def start_state(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, float, bool]:
+    """(position, velocity, yaw, on_ground) the simulated vehicle starts in: on the ground
+    under the trajectory's start for a mission that starts there, else hovering at the
+    trajectory's start (at `[start] position` when given)."""
+    ref0, yaw0, _ = scenario.mission.trajectory.build().sample(0.0)
+    p0 = np.array(scenario.start_position, float) if scenario.start_position is not None else ref0[0].copy()
+    if scenario.on_ground:
+        p0[2] = GROUND_Z_M
+        return p0, np.zeros(3), yaw0, True
+    return p0, ref0[1].copy() if scenario.start_position is None else np.zeros(3), yaw0, False
+
+
+def airframe_for(scenario: Scenario, vehicle: Vehicle) -> Airframe:
+    """The airframe the plant simulates: the scenario's (`[plant] airframe`, `--airframe`),
+    else the one the companion's vehicle file says it describes (`airframe`, default its
+    name). It must have as many rotors as the vehicle file drives outputs."""
+    choice = scenario.airframe if scenario.airframe is not None else vehicle.airframe
+    if isinstance(choice, Airframe):
+        airframe = choice
+    else:
+        try:
+            airframe = load_airframe(choice)
+        except ConfigError as exc:
+            raise ConfigError(f"{exc}\n  (the simulated airframe for vehicle '{vehicle.name}': set `airframe` in the "
+                              f"vehicle file, [plant] airframe in the scenario or --airframe; shipped: "
+                              f"{', '.join(shipped_airframes())})") from None
+    if airframe.n_rotors != vehicle.n_rotors:
+        raise ConfigError(f"airframe {airframe.name} has {airframe.n_rotors} rotors, vehicle {vehicle.name} drives "
+                          f"{vehicle.n_rotors} outputs")
+    return airframe
+
+
+def check_rates(scenario: Scenario, control_rate_hz: float) -> None:
+    """The plant must step a whole number of times per control tick."""
+    ratio = scenario.plant_rate_hz / control_rate_hz
+    if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+        raise ConfigError(
+            f"{scenario.source}: plant.rate_hz ({scenario.plant_rate_hz:g}) must be a whole multiple "
+            f"of the control rate ({control_rate_hz:g} Hz)"
+        )
+
+
+def with_cli_overrides(scenario: Scenario, fail_rotor: int | None = None, fail_at: float | None = None,
+                       position_noise: float | None = None, seed: int | None = None,
+                       airframe: str | None = None) -> Scenario:
+    """The scenario with the command line's --fail-rotor/--fail-at/--position-noise/--seed/--airframe."""
+    changes: dict = {}
+    if (fail_rotor is None) != (fail_at is None):
+        raise ConfigError("--fail-rotor and --fail-at go together")
+    if fail_rotor is not None:
+        if fail_at < 0:
+            raise ConfigError(f"--fail-at must be >= 0, got {fail_at:g}")
+        if fail_rotor < 1:
+            raise ConfigError(f"--fail-rotor must be >= 1, got {fail_rotor}")
+        changes["failures"] = (Failure(fail_rotor, fail_at),)
+    if position_noise is not None:
+        if position_noise < 0:
+            raise ConfigError(f"--position-noise must be >= 0, got {position_noise:g}")
+        changes["position_noise_m"] = position_noise
+    if seed is not None:
+        changes["seed"] = seed
+    if airframe is not None:
+        changes["airframe"] = airframe
+    return scenario.with_overrides(**changes) if changes else scenario
+
+
+# the simulation options every simulated-flight command accepts (and `companion run` refuses)
+OVERRIDE_OPTIONS = (
+    ("--seed", dict(type=int, help="random seed of the simulated noise (overrides the scenario's)")),
+    ("--fail-rotor", dict(type=int, metavar="N", help="lose rotor N (1-based) in flight (with --fail-at)")),
+    ("--fail-at", dict(type=float, metavar="T", help="... at T seconds")),
+    ("--position-noise", dict(type=float, metavar="M", help="simulated mocap position noise std (m)")),
+    ("--airframe", dict(metavar="NAME|PATH", help="simulated airframe (sitl/airframes; default: the vehicle file's)")),
+)
+
+
+def add_override_arguments(p) -> None:
+    for flag, kw in OVERRIDE_OPTIONS:
+        p.add_argument(flag, **kw)
