@@ -141,6 +141,15 @@ def simulate(
                              (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, -1),
                              (MSG_ID_BRIDGE_STATUS, round(1e6 / BRIDGE_STATUS_RATE_HZ))):
         comp.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval)
+    comp.deliver()
+    # wait for attitude and mocap as the runtime does, while the frozen clock repeats them
+    clock_us = 0
+    while comp.attitude is None or comp.mocap.newest is None:
+        clock_us = sim.frozen_next_us()
+        sim.frozen_tick(clock_us)
+        comp.deliver()
+        if clock_us > 1_000_000:
+            raise RuntimeError("no attitude or mocap from the simulated flight controller")
     comp.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     comp.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, px4.MAIN_OFFBOARD)
     comp.deliver()
@@ -180,8 +189,8 @@ def simulate(
             break
         comp.send_motors(res.pwm, round(t * 1e6), controller.mode)
         session.finish_tick()
-        if vision_t is None or t - vision_t >= 1.0 / VISION_RATE_HZ - 1e-9:
-            vision_t = t
+        if vision_t is None or t >= vision_t - 1e-9:  # due times on a 1 / VISION_RATE_HZ grid, as the runtime's
+            vision_t = (t if vision_t is None or t - vision_t >= 1.0 / VISION_RATE_HZ else vision_t) + 1.0 / VISION_RATE_HZ
             comp.send_vision()
         a = controller.active
         out = controller.output

@@ -84,9 +84,9 @@ class Simulator:
         self.autopilot = Autopilot(vehicle.n_rotors, bridge, armed=not on_ground,
                                    land_after_s=scenario.failsafe_land_after_s, stream_grid_us=self.grid_us,
                                    min_interval_us=self.grid_us, counters=self.counters)
-        # The autopilot flies on what a real flight controller knows: its own parameters (the
-        # vehicle file; PX4's are written from it by `companion px4-params`), never the
-        # simulated airframe's truth; its velocity integrator takes up the difference.
+        # The autopilot flies on what a real flight controller knows: its own parameters (set
+        # from the vehicle file), never the simulated airframe's truth; its velocity
+        # integrator takes up the difference.
         self.failsafe = FailsafeController(vehicle)
 
         self.now_us = 0

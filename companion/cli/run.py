@@ -1,6 +1,6 @@
 """`companion run`: fly a mission with a flight controller over MAVLink.
 
-    companion run --fc CONN --mocap HOST:PORT [--vehicle NAME|PATH] [--mission SCENARIO]
+    companion run --fc CONN --mocap HOST:PORT [--vehicle NAME|PATH] [--mission MISSION]
                   [--log flight.mcap] [--tlog flight.tlog] [--metrics out.json]
 
 CONN is `udpin:0.0.0.0:14540`, `udpout:HOST:PORT` or a serial device `/dev/ttyAMA0,921600`.

@@ -71,7 +71,7 @@ def main(args: argparse.Namespace) -> int:
         args.metrics.write_text(json.dumps(metrics, indent=2, default=str) + "\n")
     if not args.quiet:
         print(summary(metrics, args.metrics, log_path))
-    if metrics.get("stop_reason") and metrics.get("runner") == "two-process":
+    if metrics.get("stop_reason"):  # the companion stopped commanding (watchdog), in either runner
         return 3
     return 0
 
@@ -158,6 +158,7 @@ def _two_process(scenario, vehicle, args):
         "wall_s": wall, "flight_wall_s": run.get("flight_wall_s"), "realtime_factor": run.get("realtime_factor"),
         "link_rx_msgs": run["link_rx_msgs"], "link_rx_errors": run["link_rx_errors"],
         "commands_sent": run["commands_sent"], "watchdog_events": run["watchdog_events"],
+        "mocap_rx": run["mocap_rx"], "mocap_lost": run["mocap_lost"],
         "tlog": str(tlog_path),
     })
     if run.get("phase") != "done":

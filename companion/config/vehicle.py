@@ -1,8 +1,10 @@
 """Vehicle files: an airframe and its tuning, loaded from TOML and validated.
 
 The file format is documented by the shipped files (`companion/vehicles/*.toml`, with
-comments) and in `docs/vehicle-file.md`. Every number the observer, controller and plant
-use comes from here; nothing airframe-specific is a literal in code.
+comments) and in `docs/files.md`. Every number the observer and the controller use
+comes from here; nothing airframe-specific is a literal in code. (The simulated plant
+never reads it: it has its own airframe description, `sitl/airframes/`, which the file's
+`airframe` names.)
 
 `load_vehicle("hex550")` finds a shipped file by name; any other argument is a path.
 Errors name the file, the field and the reason (`ConfigError`).
@@ -81,6 +83,8 @@ class ControlParams:
     gamma: tuple[float, float]  # translation gains (spec 4)
     max_tilt_rad: float  # reference roll/pitch limit
     thrust_trim_s: float  # time constant of the collective-thrust trim; 0 = off
+    model_disturbance_limit: float  # rad/s^2: a rotational disturbance estimate this large, held, means a wrong model
+    model_disturbance_window_s: float  # ... averaged over this long
 
 
 @dataclass(frozen=True)
@@ -228,6 +232,8 @@ def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
     gamma = ctl.vector("gamma", 2, positive=True)
     max_tilt = math.radians(ctl.number("max_tilt_deg", 45.0, lo=5.0, hi=80.0))
     thrust_trim = ctl.number("thrust_trim_s", 0.0, nonnegative=True)
+    model_limit = ctl.number("model_disturbance_limit_rad_s2", 40.0, positive=True)
+    model_window = ctl.number("model_disturbance_window_s", 1.0, positive=True)
     ctl.finish()
 
     obs = top.table("observer")
@@ -283,7 +289,7 @@ def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
         thrust_coeff_fwd=c_fwd,
         thrust_coeff_rev=c_rev if reversible else 0.0,
         esc=esc,
-        control=ControlParams(rate, beta, beta_yaw, gamma, max_tilt, thrust_trim),
+        control=ControlParams(rate, beta, beta_yaw, gamma, max_tilt, thrust_trim, model_limit, model_window),
         observer=observer,
         attitude_std_rad=attitude_std,
         airframe=airframe,

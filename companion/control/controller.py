@@ -22,7 +22,7 @@ Order within a tick k (measurement at t_k):
  4. the companion's ESC model is advanced over the tick and every observer propagated with
     the mean force over the tick (or, with the actuator model off, with the commanded
     speeds as if the rotors followed instantly: Remark 2.1).
-Besides, for failure detection (spec 7, `failure_detector`): the nominal model's Lyapunov
+Besides, for failure detection (spec 7, `companion.fault.detector`): the nominal model's Lyapunov
 statistic, an absolute-attitude chain whose disturbance estimate is free of the attitude
 reference, each rotor's loss signature, and `|varsigma^(i)|` per model. Failure modes
 allocate as `recovery` configures them (WLS with bounds, yaw given up in "yaw-free").
@@ -60,7 +60,7 @@ from companion.config.vehicle import GRAVITY, Vehicle
 ALLOC_CLIP, ALLOC_WLS = 0, 1  # as in companion.fault.recovery
 
 
-# The tick's arguments are three records (see `kernel_record`):
+# The tick's arguments are three records (see `companion._kernels.record`):
 #  params  - everything fixed between ticks: mass, gravity, inertia (3,), beta1/beta2 (3,)
 #            per axis, gamma1/gamma2, max_tilt; chain matrices Phi_t, Gamma_t, Lc_t and
 #            Phi_r, Gamma_r, Lc_r; saturation bounds sat_t (rho_t,), sat_r (rho_r,) and

@@ -8,7 +8,7 @@ for any yaw reference: with `f' = Rz(psi_r)^T f_t`,
 
 Sign note: the dissertation prints `phi_r = atan(-f_y / ...)` [2.17, 3.2.2]. In NED with its
 own R3 that sign inverts the lateral loop (a y step diverges; see
-tests/test_position_control.py). Expanding `-(u/m) Ry(theta) Rx(phi) e3 = f'` gives
+tests/test_control_laws.py). Expanding `-(u/m) Ry(theta) Rx(phi) e3 = f'` gives
 `f'_y = (u/m) sin(phi)`, hence +f_y.
 
 Reference rates [2.19, 2.20] for any yaw: with `f'' = Rz^T f_t' + psi_r' [f'_y, -f'_x, 0]`,

@@ -10,7 +10,12 @@ Safety rules (checked every tick, before and after the controller):
   or a mocap sample older than `MOCAP_TIMEOUT_S` on the flight controller's clock, or a
   controller output that is not finite or outside the pulse limits, makes the session
   stop commanding for good (phase FAILSAFE) with the reason; the flight controller's own
-  failsafe then flies (the bridge hands back when the command stream stops).
+  failsafe then flies (the bridge hands back when the command stream stops);
+- so does a vehicle that does not behave like its model: with every rotor healthy, the
+  active model's rotational disturbance estimate |varsigma_xi| averaged over
+  `control.model_disturbance_window_s` above `control.model_disturbance_limit_rad_s2`
+  (vehicle file) is no disturbance the air gives a multirotor but a wrong mixer, rotor
+  numbering, spin direction or ESC map, which a model-based controller must not fly on.
 """
 
 from __future__ import annotations
@@ -88,6 +93,10 @@ class FlightSession:
         self._landed: LandedDetector | None = None
         self._landed_at: float | None = None
         self.dropped_samples = 0
+        c = vehicle.control
+        self._model_gain = self.period_s / c.model_disturbance_window_s  # of the running mean of |varsigma_xi|
+        self._model_limit = c.model_disturbance_limit
+        self.model_disturbance = 0.0  # that running mean (rad/s^2)
         self.stop_reason: str | None = None
         esc = vehicle.esc
         self._idle = esc.pwm(np.zeros(vehicle.n_rotors))
@@ -119,6 +128,7 @@ class FlightSession:
         self.t_start = t
         self._t_last = None
         self._next_reference = None
+        self.model_disturbance = 0.0
         yaw0 = self.pattern.sample(0.0)[1]
         phases = self.mission.phases
         self.plan = MissionPlan.build(self.pattern, self.mission.duration_s, position, phases)
@@ -174,8 +184,18 @@ class FlightSession:
             self._detect_at = tau  # see finish_tick
         pwm = out.pwm
         lo, hi = self._pwm_limits
-        if not all(lo <= v <= hi for v in pwm.tolist()):  # a NaN fails both comparisons
+        # the wrench too: the allocation and the ESC map's clamp turn a NaN into finite pulses
+        if not (math.isfinite(out.thrust_ref[self.controller.active]) and _finite3(out.torque)) \
+                or not all(lo <= v <= hi for v in pwm.tolist()):  # a NaN fails both comparisons
             return self._stop("controller output not finite or outside the pulse limits")
+        if self.controller.mode == 0 and self.phase != Phase.LANDED:
+            s = self.controller.state.Xr[self.controller.active, :, 2]
+            self.model_disturbance += self._model_gain * (math.sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2])
+                                                          - self.model_disturbance)
+            if self.model_disturbance > self._model_limit:
+                return self._stop(f"the vehicle does not behave like its model: rotational disturbance estimate "
+                                  f"{self.model_disturbance:.0f} rad/s^2 held (limit {self._model_limit:g}); check "
+                                  "the vehicle file's rotor numbering, spin directions and ESC map")
         self._advance_phase(tau)
         if self.phase == Phase.LANDED:
             pwm = self._idle

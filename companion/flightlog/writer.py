@@ -1,6 +1,6 @@
 """The MCAP flight log every flight writes (real or simulated).
 
-JSON messages with a registered jsonschema per channel (`log_schema.CHANNELS`), zstd
+JSON messages with a registered jsonschema per channel (`companion.flightlog.schema.CHANNELS`), zstd
 chunks, `publish_time = log_time` (PlotJuggler plots against publish time), nanosecond
 stamps on an epoch recorded in the `flight` metadata record: "sim" (nanoseconds since a
 simulation started), "fc-boot" (the flight controller's boot clock, which the companion
@@ -35,6 +35,7 @@ from mcap.opcode import Opcode
 from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
+from companion.flightlog.mcap_layout import MESSAGE_HEADER, MESSAGE_RECORD
 from companion.flightlog.schema import CHANNELS, FOXGLOVE_LOG_SCHEMA, LOG_TOPIC, SCHEMA_VERSION
 
 _OPTS = orjson.OPT_SERIALIZE_NUMPY
@@ -49,8 +50,6 @@ def _default(obj: Any) -> Any:
         return obj.item()
     raise TypeError(f"cannot log a {type(obj).__name__}")
 
-_MESSAGE_HEADER = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log time, publish time
-_MESSAGE_FIELDS_BYTES = 22  # the record length without the data
 
 
 class _MessageIndex(MessageIndex):
@@ -105,8 +104,8 @@ class _Writer(Writer):
             index = cb.message_indices[channel_id] = _MessageIndex(channel_id=channel_id, records=[])
         index.records.append((log_time, buf.tell()))
         cb.num_messages += 1
-        buf.write(_MESSAGE_HEADER.pack(Opcode.MESSAGE, _MESSAGE_FIELDS_BYTES + len(data), channel_id, sequence,
-                                       log_time, publish_time))
+        buf.write(MESSAGE_RECORD.pack(Opcode.MESSAGE, MESSAGE_HEADER + len(data), channel_id, sequence,
+                                      log_time, publish_time))
         buf.write(data)
         if buf.tell() > self._chunk_size:
             self._finalize()
@@ -148,7 +147,7 @@ class FlightLog:
 
     # -- writing -------------------------------------------------------------------
     def write(self, topic: str, t_ns: int, message: dict[str, Any]) -> None:
-        """Write one message on a channel of `log_schema.CHANNELS` (registered on first use).
+        """Write one message on a channel of `companion.flightlog.schema.CHANNELS` (registered on first use).
         float64 arrays in `message` are replaced by float32 copies (in the dict itself)."""
         ch = self._channels.get(topic)
         if ch is None:

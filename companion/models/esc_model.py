@@ -7,7 +7,7 @@
 The observer needs the force over the tick, not at its ends: `mean_force` returns the
 exact average of `c w(t)^2` over the tick, so the known part held over the tick carries the
 impulse the rotor really delivers (first order in T better than either end point). The
-slow direction reversal is the plant's business (`sitl.esc`); the controller never relies
+slow direction reversal is the plant's business (`sitl.plant.dynamics`); the controller never relies
 on a reversal completing within a tick.
 """
 

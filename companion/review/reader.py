@@ -21,16 +21,15 @@ import numpy as np
 
 from companion.flightlog.schema import CHANNELS, LOG_TOPIC, SCHEMA_VERSION
 from companion.review.decode import ChannelDecoder
+from companion.flightlog.mcap_layout import MESSAGE_FIELDS
 from companion.review.records import (
     Chunk, LogError, McapScan, Op, indexed_messages, map_file, read_attachment, read_channel,
     read_metadata, read_schema, walk_chunk, MESSAGE_HEADER,
 )
-import struct
 from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
 
 KNOWN_TOPICS = frozenset(CHANNELS) | {LOG_TOPIC}
-_MSG_HEAD = struct.Struct("<HIQQ")
 
 
 @dataclass
@@ -245,7 +244,7 @@ def _walk_records(scan, buf, path, schemas, add_channel, decoders, loose, counts
             elif op == Op.CHANNEL:
                 add_channel(content)
             elif op == Op.MESSAGE:
-                cid, _seq, log_time, _pub = _MSG_HEAD.unpack_from(buf, start)
+                cid, _seq, log_time, _pub = MESSAGE_FIELDS.unpack_from(buf, start)
                 counts[cid] = counts.get(cid, 0) + 1
                 if cid in decoders:
                     loose.setdefault(cid, []).append((log_time, bytes(buf[start + MESSAGE_HEADER:stop])))
@@ -295,7 +294,7 @@ def _walk(data: bytes, schemas: dict[int, str], add_channel) -> dict[int, tuple[
     """Per channel (log times, data starts, data ends) by walking a chunk's records
     (registering the schemas and channels defined in it on the way)."""
     found: dict[int, tuple[list, list, list]] = {}
-    unpack = _MSG_HEAD.unpack_from
+    unpack = MESSAGE_FIELDS.unpack_from
     for op, start, stop in walk_chunk(data):
         if op == Op.MESSAGE:
             cid, _seq, log_time, _pub = unpack(data, start)

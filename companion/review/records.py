@@ -19,7 +19,6 @@ import mmap
 import struct
 import zlib
 from dataclasses import dataclass, field
-from enum import IntEnum
 from pathlib import Path
 from typing import Iterator
 
@@ -27,34 +26,13 @@ import numpy as np
 from mcap.data_stream import ReadDataStream
 from mcap.records import Attachment, Channel, Metadata, Schema
 
-MAGIC = b"\x89MCAP0\r\n"
-MESSAGE_HEADER = 22  # channel id, sequence, log time, publish time
-RECORD_HEADER = 9  # opcode, length
-
-_U64 = struct.Struct("<Q")
-_CHUNK_HEAD = struct.Struct("<QQQI")  # start time, end time, uncompressed size, crc
+from companion.flightlog.mcap_layout import CHUNK_FIELDS as _CHUNK_HEAD
+from companion.flightlog.mcap_layout import MAGIC, MESSAGE_HEADER, RECORD_HEADER, Op  # noqa: F401 (re-exported)
+from companion.flightlog.mcap_layout import U64 as _U64
 
 
 class LogError(Exception):
     """A problem with a log file, said in one line a user can act on."""
-
-
-class Op(IntEnum):
-    HEADER = 0x01
-    FOOTER = 0x02
-    SCHEMA = 0x03
-    CHANNEL = 0x04
-    MESSAGE = 0x05
-    CHUNK = 0x06
-    MESSAGE_INDEX = 0x07
-    CHUNK_INDEX = 0x08
-    ATTACHMENT = 0x09
-    ATTACHMENT_INDEX = 0x0A
-    STATISTICS = 0x0B
-    METADATA = 0x0C
-    METADATA_INDEX = 0x0D
-    SUMMARY_OFFSET = 0x0E
-    DATA_END = 0x0F
 
 
 def _stream(content: bytes | memoryview) -> ReadDataStream:

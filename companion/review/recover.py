@@ -29,12 +29,12 @@ from mcap.records import (
 )
 from mcap.writer import CompressionType, Writer
 
+from companion.flightlog.mcap_layout import MESSAGE_FIELDS
 from companion.review.records import (
     MAGIC, MESSAGE_HEADER, RECORD_HEADER, Chunk, LogError, McapScan, Op, indexed_messages, map_file, read_attachment,
     read_channel, read_metadata, read_schema, walk_chunk, _stream,
 )
 
-_MSG_HEAD = struct.Struct("<HIQQ")
 
 
 @dataclass
@@ -161,7 +161,7 @@ def _splice(src: Path, dst: Path, buf: memoryview) -> Recovery | None:
             index = {}
             for op, cs, ce in walk_chunk(data):
                 if op == Op.MESSAGE:
-                    cid, _seq, log_time, _pub = _MSG_HEAD.unpack_from(data, cs)
+                    cid, _seq, log_time, _pub = MESSAGE_FIELDS.unpack_from(data, cs)
                     index.setdefault(cid, ([], [], []))
                     index[cid][0].append(log_time)
                     index[cid][1].append(cs + MESSAGE_HEADER)
@@ -216,7 +216,7 @@ def _splice(src: Path, dst: Path, buf: memoryview) -> Recovery | None:
             elif op == Op.CHANNEL:
                 add_channel(buf[s:e])
             elif op == Op.MESSAGE:
-                cid, _seq, log_time, _pub = _MSG_HEAD.unpack_from(buf, s)
+                cid, _seq, log_time, _pub = MESSAGE_FIELDS.unpack_from(buf, s)
                 if cid not in channels:
                     raise LogError(f"{src}: a message on channel {cid}, which was never defined")
                 counts[cid] = counts.get(cid, 0) + 1
@@ -315,7 +315,7 @@ def _recover(src: Path, dst: Path, buf: memoryview, chunk_size: int) -> Recovery
         out.messages.setdefault(c.topic, 0)
 
     def message(data, start_: int, stop: int) -> None:
-        cid, seq, log_time, pub = _MSG_HEAD.unpack_from(data, start_)
+        cid, seq, log_time, pub = MESSAGE_FIELDS.unpack_from(data, start_)
         if cid not in channel_ids:
             raise LogError(f"{src}: a message on channel {cid}, which was never defined")
         writer.add_message(channel_id=channel_ids[cid], log_time=log_time, publish_time=pub, sequence=seq,

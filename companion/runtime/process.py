@@ -47,6 +47,7 @@ from companion.control.controller import ControllerOptions
 from companion.flightlog.writer import FlightLog, LogHandler
 from companion.flightlog.recorder import FlightRecorder, bridge_status_message
 from companion.flight.session import ATTITUDE_GAP_PERIODS, FlightSession
+from companion.links import px4_modes
 from companion.links.mavlink import AsyncLink
 from companion.flight.plan import Phase
 from companion.links.mocap_input import MocapInput
@@ -60,7 +61,6 @@ log = logging.getLogger("companion")
 
 FC_SYSID, FC_COMPID = 1, 1
 OWN_COMPID = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
-PX4_MAIN_OFFBOARD = 6
 VISION_RATE_HZ = 40.0
 VISION_IDLE_S = 0.05  # no tick for this long (wall clock): vision is forwarded from housekeeping
 BRIDGE_STATUS_RATE_HZ = 20.0
@@ -127,7 +127,7 @@ class CompanionRuntime:
         self.handler_errors = 0
         self.out_of_order_samples = 0
         self._last_vision_wall = 0.0
-        self._vision_t: float | None = None  # sample time of the last vision forwarded from a tick
+        self._vision_t: float | None = None  # sample time the next vision forwarded from a tick is due
         self._deferred: deque[tuple[Callable, tuple]] = deque()  # see _later
         self._last_tick_wall: float | None = None
         self._logged_phase: Phase | None = None
@@ -227,8 +227,8 @@ class CompanionRuntime:
     def _on_fc_mode(self) -> None:
         """The same from HEARTBEAT (1 Hz; for a flight controller that does not stream
         BRIDGE_STATUS): disarmed, or out of OFFBOARD after it had been in it."""
-        offboard = (self.fc_custom_mode >> 16) & 0xFF == PX4_MAIN_OFFBOARD
-        if offboard:
+        offboard = px4_modes.main_mode(self.fc_custom_mode) == px4_modes.MAIN_OFFBOARD
+        if offboard and self.fc_armed:  # (disarmed, PX4 keeps showing the mode it was in)
             self._fc_offboard_seen = self.phase.commanding
         elif self.phase.commanding and not self._disarming and (not self.fc_armed or self._fc_offboard_seen):
             self._stop_commanding("the flight controller left companion control (HEARTBEAT: "
@@ -276,8 +276,11 @@ class CompanionRuntime:
         compute = time.perf_counter() - tick_start
         self.session.finish_tick()
         self._last_tick_wall = time.time()
-        if self._vision_t is None or t - self._vision_t >= 1.0 / VISION_RATE_HZ - 1e-9:
-            self._vision_t = t  # at VISION_RATE_HZ of the sample clock, in lockstep as in real time
+        if self._vision_t is None or t >= self._vision_t - 1e-9:  # _vision_t: when the next one is due
+            # at VISION_RATE_HZ of the sample clock, in lockstep as in real time: due times on a
+            # 25 ms grid (restarted after a gap), so 100 Hz samples give 40 Hz, not every third
+            late = self._vision_t is None or t - self._vision_t >= 1.0 / VISION_RATE_HZ
+            self._vision_t = (t if late else self._vision_t) + 1.0 / VISION_RATE_HZ
             self._later(self._forward_vision, self._last_tick_wall, self.mocap.newest, self.mocap.newest_control_time)
         if res.reason is not None:
             if self.session.phase == Phase.FAILSAFE:
@@ -444,7 +447,7 @@ class CompanionRuntime:
         self._set_phase(Phase.ENTERING_CONTROL)
         on_ground = self.mission.phases.start_on_ground
         if not await self._command(mavcommon.MAV_CMD_DO_SET_MODE, mavcommon.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                                   PX4_MAIN_OFFBOARD, 0, what="companion control (OFFBOARD)"):
+                                   px4_modes.MAIN_OFFBOARD, 0, what="companion control (OFFBOARD)"):
             return self._abort("companion control (OFFBOARD) refused")
         self.session.begin(self._t_sample, self.mocap.newest.position)
         self._control_wall = (time.perf_counter(), self._t_sample)

@@ -1,8 +1,8 @@
-"""What identifies a PX4 flight controller on MAVLink: ids, vehicle type, flight-mode
-encoding, base-mode flags, version and capabilities.
+"""What identifies a PX4 flight controller on MAVLink: ids, vehicle type, the flight modes
+the SITL emulates, base-mode flags, version and capabilities.
 
-PX4's custom mode packs the main mode in bits 16-23 and the sub mode in bits 24-31
-(`px4_custom_mode.h`); `base_mode` carries MAV_MODE_FLAG_CUSTOM_MODE_ENABLED always,
+The custom-mode encoding is `companion.links.px4_modes` (the companion decodes the same);
+`base_mode` carries MAV_MODE_FLAG_CUSTOM_MODE_ENABLED always,
 SAFETY_ARMED when armed, and the AUTO/GUIDED/STABILIZE/MANUAL_INPUT flags PX4's mavlink
 module derives from the navigation state (`get_mavlink_navigation_mode`). The SITL emulates
 the modes in `EMULATED_MODES`; docs/interfaces.md lists the encoding.
@@ -12,15 +12,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from companion.links.px4_modes import (MAIN_AUTO, MAIN_MANUAL, MAIN_OFFBOARD, MAIN_POSCTL,  # noqa: F401 (used as px4.*)
+                                       SUB_AUTO_LAND, SUB_AUTO_LOITER, custom_mode)
 from firmware_bridge.generated import ehgo_bridge as mavlink
 
 SYSTEM_ID = 1
 COMPONENT_ID = mavlink.MAV_COMP_ID_AUTOPILOT1  # 1
-
-# PX4 main modes (px4_custom_mode.h): MANUAL 1, ALTCTL 2, POSCTL 3, AUTO 4, ACRO 5,
-# OFFBOARD 6, STABILIZED 7; AUTO sub modes: TAKEOFF 2, LOITER 3, MISSION 4, RTL 5, LAND 6.
-MAIN_MANUAL, MAIN_POSCTL, MAIN_AUTO, MAIN_OFFBOARD = 1, 3, 4, 6
-SUB_AUTO_LOITER, SUB_AUTO_LAND = 3, 6
 
 _AUTO_FLAGS = (mavlink.MAV_MODE_FLAG_AUTO_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
                | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED)
@@ -40,7 +37,7 @@ class Px4Mode:
     @property
     def custom_mode(self) -> int:
         """HEARTBEAT.custom_mode in PX4's encoding."""
-        return (self.main << 16) | (self.sub << 24)
+        return custom_mode(self.main, self.sub)
 
 
 POSCTL = Px4Mode(MAIN_POSCTL, 0, "POSCTL", _MANUAL_POSITION_FLAGS)

@@ -1,0 +1,29 @@
+"""PX4's flight modes as MAVLink carries them (`px4_custom_mode.h`), the one encoding the
+companion and the SITL's PX4 emulation share.
+
+HEARTBEAT.custom_mode packs the main mode in bits 16-23 and, for AUTO, the sub mode in
+bits 24-31; MAV_CMD_DO_SET_MODE takes them as param2 (main) and param3 (sub) with
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED in param1.
+"""
+
+from __future__ import annotations
+
+# main modes: MANUAL 1, ALTCTL 2, POSCTL 3, AUTO 4, ACRO 5, OFFBOARD 6, STABILIZED 7
+MAIN_MANUAL, MAIN_ALTCTL, MAIN_POSCTL, MAIN_AUTO, MAIN_ACRO, MAIN_OFFBOARD, MAIN_STABILIZED = 1, 2, 3, 4, 5, 6, 7
+# AUTO sub modes: TAKEOFF 2, LOITER 3, MISSION 4, RTL 5, LAND 6
+SUB_AUTO_TAKEOFF, SUB_AUTO_LOITER, SUB_AUTO_MISSION, SUB_AUTO_RTL, SUB_AUTO_LAND = 2, 3, 4, 5, 6
+
+
+def custom_mode(main: int, sub: int = 0) -> int:
+    """HEARTBEAT.custom_mode of a main mode and (for AUTO) sub mode."""
+    return (main << 16) | (sub << 24)
+
+
+def main_mode(custom: int) -> int:
+    """The main mode of a HEARTBEAT.custom_mode."""
+    return (custom >> 16) & 0xFF
+
+
+def sub_mode(custom: int) -> int:
+    """The sub mode of a HEARTBEAT.custom_mode (0 outside AUTO)."""
+    return (custom >> 24) & 0xFF
