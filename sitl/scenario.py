@@ -244,14 +244,14 @@ def parse_disturbance(t: Table, rotation: bool) -> Disturbance:
 
 def start_state(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, float, bool]:
     """(position, velocity, yaw, on_ground) the simulated vehicle starts in: on the ground
-    under the trajectory's start for a mission that starts there, else hovering at the
-    trajectory's start (at `[start] position` when given)."""
+    under the trajectory's start for a mission that starts there, else hovering (at rest:
+    the companion takes over a hovering vehicle) at the trajectory's start, or at
+    `[start] position` when given."""
     ref0, yaw0, _ = scenario.mission.trajectory.build().sample(0.0)
     p0 = np.array(scenario.start_position, float) if scenario.start_position is not None else ref0[0].copy()
     if scenario.on_ground:
         p0[2] = GROUND_Z_M
-        return p0, np.zeros(3), yaw0, True
-    return p0, ref0[1].copy() if scenario.start_position is None else np.zeros(3), yaw0, False
+    return p0, np.zeros(3), yaw0, scenario.on_ground
 
 
 def airframe_for(scenario: Scenario, vehicle: Vehicle) -> Airframe:
