@@ -65,8 +65,17 @@ def _reference(t: np.ndarray, duration: float) -> np.ndarray:
     return np.stack([1.0 * np.sin(w * t) * ramp, 0.5 * np.sin(2 * w * t) * ramp, -h * up], axis=1)
 
 
-def generate_log(path: Path, duration_s: float = 3600.0, rate_hz: float = 200.0, seed: int = 0) -> int:
-    """Write a synthetic flight log of `duration_s` at `rate_hz`; returns the number of messages."""
+FAILURE_BUMP_M = 1.5  # peak of the position error the failure causes (before its 1.5 s decay)
+FAILURE_BUMP_DIRECTION = (0.7, -0.5, 0.5)  # its direction (not a unit vector: |d| = 0.995)
+
+
+def generate_log(path: Path, duration_s: float = 3600.0, rate_hz: float = 200.0, seed: int = 0,
+                 events: bool = True) -> int:
+    """Write a synthetic flight log of `duration_s` at `rate_hz`; returns the number of
+    messages. Rotor 4 fails at max(duration - 300 s, 0.6 duration); the detector channel
+    flags the detection 50 ms and the isolation 120 ms later. `events=False` leaves out the
+    failure events (injected, detected, isolated), as a log of a real flight or of a
+    detector that logs no events would: the channels alone then say what happened."""
     rng = np.random.default_rng(seed)
     T = 1.0 / rate_hz
     n_total = int(round(duration_s * rate_hz))
@@ -92,9 +101,9 @@ def generate_log(path: Path, duration_s: float = 3600.0, rate_hz: float = 200.0,
         acc = np.gradient(vel, T, axis=0)
         jerk = np.gradient(acc, T, axis=0)
         failed = t >= fail_t
-        bump = np.where(failed, 0.6 * np.exp(-np.clip(t - fail_t, 0, None) / 1.5) * np.clip((t - fail_t) / 0.3, 0, 1), 0.0)
+        bump = np.where(failed, FAILURE_BUMP_M * np.exp(-np.clip(t - fail_t, 0, None) / 1.5) * np.clip((t - fail_t) / 0.3, 0, 1), 0.0)
         err = 0.02 * np.stack([np.sin(0.7 * t + 1), np.cos(0.5 * t), 0.5 * np.sin(0.9 * t)], axis=1)
-        err += rng.normal(0, 0.002, (n, 3)) + bump[:, None] * np.array([0.7, -0.5, 0.5])
+        err += rng.normal(0, 0.002, (n, 3)) + bump[:, None] * np.array(FAILURE_BUMP_DIRECTION)
         pos = ref + err
         euler_ref = np.stack([acc[:, 1] / 9.81, -acc[:, 0] / 9.81, np.zeros(n)], axis=1)
         euler = euler_ref + 0.01 * np.stack([np.sin(1.3 * t), np.cos(1.1 * t), 0.3 * np.sin(0.2 * t)], axis=1)
@@ -145,16 +154,19 @@ def generate_log(path: Path, duration_s: float = 3600.0, rate_hz: float = 200.0,
                 log.text(t_ns, 20, f"mission phase {ph}")
             if not injected and ti >= fail_t:
                 injected = True
-                log.event(t_ns, "rotor_failure_injected", rotor=4)
+                if events:
+                    log.event(t_ns, "rotor_failure_injected", rotor=4)
                 log.text(t_ns, 30, "rotor 4 failed (injected)")
             if not detected and ti >= detect_t:
                 detected = True
-                log.event(t_ns, "failure_detected", residual=40.5, residual_threshold=3.2, lyapunov=79.0,
-                          lyapunov_threshold=2.0, argmin_rotor=4)
+                if events:
+                    log.event(t_ns, "failure_detected", residual=40.5, residual_threshold=3.2, lyapunov=79.0,
+                              lyapunov_threshold=2.0, argmin_rotor=4)
             if not isolated and ti >= isolate_t:
                 isolated = True
-                log.event(t_ns, "rotor_isolated", rotor=4, argmin_rotor=4, cosines=[0.1, -0.2, 0.3, 0.98, 0.2, -0.1])
-                log.event(t_ns, "mode_switch", mode=4)
+                if events:
+                    log.event(t_ns, "rotor_isolated", rotor=4, argmin_rotor=4, cosines=[0.1, -0.2, 0.3, 0.98, 0.2, -0.1])
+                    log.event(t_ns, "mode_switch", mode=4)
                 log.text(t_ns, 40, "rotor 4 isolated, switching to mode 4")
             mode = 4 if isolated else 0
             log.write("/measurement", t_ns, {"t": ti, "position": c["meas"][i], "euler": c["eta"][i], "quaternion": c["quat"][i],

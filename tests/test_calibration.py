@@ -1,6 +1,9 @@
-"""Calibration (issue 6): measurements generated from known parameters (the seed hexrotor's,
+"""Calibration (issue 6): measurements generated from known parameters (a hex550 as built,
+`synthetic.TRUE_*`, 5-20 % off every calibrated value of the shipped
 companion/vehicles/hex550.toml) with noise and outliers are recovered through the real CLI
 (`companion.cli.main`), and the vehicle file is updated in place keeping everything else.
+Every fitted value is checked near the truth and far from the shipped value, so a
+calibration that writes nothing (or the shipped numbers) fails.
 
 Tolerances (docs/calibration.md): over 40 seeds the largest errors were inertia 0.62 %
 (timed periods) / 0.008 % (trace), map coefficients a, b 2.7 % and c 1.1 us, speed at the
@@ -27,8 +30,18 @@ from companion.calibration.robust import robust_linear_fit, robust_mean
 from companion.calibration.vehicle_update import format_number, updated_text, write_updated_vehicle
 from companion.config.vehicle import VEHICLE_DIR, load_vehicle, parse_vehicle
 
-TRUE_J = np.array(S.HEX550_INERTIA)
-REVERSAL_TRUE = S.reversal_time_of_model(**S.REVERSAL_DEFAULTS)
+TRUE_J = np.array(S.TRUE_INERTIA)
+REVERSAL_TRUE = S.TRUE_REVERSAL_TIME
+
+
+def near_truth_far_from_shipped(fitted, truth, shipped, rel=None, abs=None) -> None:
+    """`fitted` within the tolerance of `truth`, and the shipped value outside twice that
+    tolerance of the truth (so the check could not pass on the unchanged file)."""
+    fitted, truth, shipped = (np.atleast_1d(np.asarray(x, float)) for x in (fitted, truth, shipped))
+    tol = np.abs(truth) * rel if rel is not None else np.full(truth.shape, abs)
+    assert np.all(np.abs(shipped - truth) > 2 * tol), ("the truth is too close to the shipped value", truth, shipped)
+    assert np.all(np.abs(fitted - truth) <= tol), (fitted, truth, tol)
+    assert np.all(np.abs(fitted - shipped) > tol), (fitted, shipped)
 
 
 # -- helpers ---------------------------------------------------------------------------------------
@@ -138,10 +151,11 @@ def test_format_number_matches_the_shipped_style():
 def test_esc_map_dead_band_is_not_fitted_and_dropouts_are_rejected():
     pwm, w = S.esc_map_samples(np.random.default_rng(11), n_dropouts=2)
     res = fit_esc_map(pwm, w, reversible=True)
-    assert res.n_stopped == 5  # 1480..1520 us: stopped, not part of either branch
+    assert res.n_stopped == 7  # 1470..1530 us: stopped, not part of either branch
     assert res.fwd.n_dropouts + res.rev.n_dropouts == 2  # zeros at speed: rejected, not dead band
     lo, hi = res.dead_band
-    assert lo == pytest.approx(1474.0, abs=2.5) and hi == pytest.approx(1528.0, abs=2.5)
+    near_truth_far_from_shipped(lo, S.TRUE_MAP_REV[2], S.HEX550_MAP_REV[2], abs=2.5)
+    near_truth_far_from_shipped(hi, S.TRUE_MAP_FWD[2], S.HEX550_MAP_FWD[2], abs=2.5)
 
 
 def test_write_updated_vehicle_api(tmp_path):
@@ -178,7 +192,7 @@ def test_inertia_from_timed_periods(tmp_path, capsys):
     rc, out, err = run(capsys, "inertia", data, "--vehicle", vehicle, "--write")
     assert rc == 0, err
     J = load_vehicle(vehicle).inertia
-    np.testing.assert_allclose(J, TRUE_J, rtol=0.015)
+    near_truth_far_from_shipped(J, TRUE_J, S.HEX550_INERTIA, rel=0.015)
     assert "rejected as outliers" in out and "REJECTED" in out  # the miscounted swings
     assert "95 % CI" in out
     assert [ln.split("=")[0].strip() for ln in changed_lines(before, vehicle.read_text())] == ["inertia_kg_m2"]
@@ -202,7 +216,7 @@ def test_inertia_from_traces_in_other_units(tmp_path, capsys):
     rc, out, err = run(capsys, "inertia", tmp_path / "setup.csv", "--vehicle", vehicle, "-o", new,
                        "--png", tmp_path / "png")
     assert rc == 0, err
-    np.testing.assert_allclose(load_vehicle(new).inertia, TRUE_J, rtol=0.002)
+    near_truth_far_from_shipped(load_vehicle(new).inertia, TRUE_J, S.HEX550_INERTIA, rel=0.002)
     assert vehicle.read_bytes() == before  # -o leaves the source alone
     assert (tmp_path / "png" / "inertia-trace-y-1.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "zero crossings" in out
@@ -223,14 +237,26 @@ def test_inertia_single_axis_keeps_the_others(tmp_path, capsys):
 # -- esc-map ---------------------------------------------------------------------------------------
 
 def check_map(v, reverse: bool = True) -> None:
-    fwd, rev = np.array(S.HEX550_MAP_FWD), np.array(S.HEX550_MAP_REV)
+    """The fitted map is the true one (within the tolerances of docs/calibration.md), not the
+    shipped one. The quadratic's a and b trade against each other within the noise, so
+    they are checked at 5 %; what flies is the speed a pulse gives, checked along the map."""
+    fwd, rev = np.array(S.TRUE_MAP_FWD), np.array(S.TRUE_MAP_REV)
+    sfwd, srev = np.array(S.HEX550_MAP_FWD), np.array(S.HEX550_MAP_REV)
     np.testing.assert_allclose(v.esc.map_fwd[:2], fwd[:2], rtol=0.05)
-    assert v.esc.map_fwd[2] == pytest.approx(fwd[2], abs=2.5)
-    assert v.esc.max_speed == pytest.approx(speed_on_branch(np.array([2000.0]), fwd, True)[0], abs=5.0)
+    near_truth_far_from_shipped(v.esc.map_fwd[2], fwd[2], sfwd[2], abs=2.5)
+    near_truth_far_from_shipped(v.esc.max_speed, speed_on_branch(np.array([2000.0]), fwd, True)[0],
+                                speed_on_branch(np.array([2000.0]), sfwd, True)[0], abs=5.0)
+    pwm = np.array([1600.0, 1700.0, 1800.0, 1900.0])
+    near_truth_far_from_shipped(speed_on_branch(pwm, np.array(v.esc.map_fwd), True), speed_on_branch(pwm, fwd, True),
+                                speed_on_branch(pwm, sfwd, True), abs=5.0)
     if reverse:
         np.testing.assert_allclose(v.esc.map_rev[:2], rev[:2], rtol=0.05)
-        assert v.esc.map_rev[2] == pytest.approx(rev[2], abs=2.5)
-        assert v.esc.max_reverse_speed == pytest.approx(speed_on_branch(np.array([1000.0]), rev, False)[0], abs=5.0)
+        near_truth_far_from_shipped(v.esc.map_rev[2], rev[2], srev[2], abs=2.5)
+        near_truth_far_from_shipped(v.esc.max_reverse_speed, speed_on_branch(np.array([1000.0]), rev, False)[0],
+                                    speed_on_branch(np.array([1000.0]), srev, False)[0], abs=5.0)
+        pwm = np.array([1100.0, 1300.0, 1420.0])
+        near_truth_far_from_shipped(speed_on_branch(pwm, np.array(v.esc.map_rev), False), speed_on_branch(pwm, rev, False),
+                                    speed_on_branch(pwm, srev, False), abs=5.0)
 
 
 def test_esc_map_both_directions(tmp_path, capsys):
@@ -267,13 +293,14 @@ def test_esc_map_separate_files_per_direction(tmp_path, capsys):
 def test_esc_map_unidirectional_vehicle(tmp_path, capsys):
     vehicle = vehicle_copy(tmp_path, "quad-x")
     before = vehicle.read_text()
-    true = (5.1e-4, 0.48, 1080.0)
+    true = (5.5e-4, 0.45, 1090.0)  # the shipped quad-x: (4.986e-4, 0.5, 1075.0)
+    shipped = load_vehicle("quad-x").esc.map_fwd
     data = esc_map_csv(tmp_path / "uni.csv", map_fwd=true, map_rev=None)
     rc, out, err = run(capsys, "esc-map", data, "--vehicle", vehicle, "--write")
     assert rc == 0, err
     v = load_vehicle(vehicle)
     np.testing.assert_allclose(v.esc.map_fwd[:2], true[:2], rtol=0.05)
-    assert v.esc.map_fwd[2] == pytest.approx(true[2], abs=2.5)
+    near_truth_far_from_shipped(v.esc.map_fwd[2], true[2], shipped[2], abs=2.5)
     assert "map_rev" not in vehicle.read_text()
     assert [ln.split("=")[0].strip() for ln in changed_lines(before, vehicle.read_text())] == ["map_fwd"]
     assert "forward only" in out
@@ -312,12 +339,12 @@ def test_thrust_both_directions_with_torque(tmp_path, capsys):
                        "--png", tmp_path / "png")
     assert rc == 0, err
     v = load_vehicle(vehicle)
-    assert v.thrust_coeff_fwd == pytest.approx(S.HEX550_C_FWD, rel=0.005)
-    assert v.thrust_coeff_rev == pytest.approx(S.HEX550_C_REV, rel=0.015)
-    assert v.drag_ratio_m == pytest.approx(S.HEX550_DRAG, rel=0.005)
+    near_truth_far_from_shipped(v.thrust_coeff_fwd, S.TRUE_C_FWD, S.HEX550_C_FWD, rel=0.005)
+    near_truth_far_from_shipped(v.thrust_coeff_rev, S.TRUE_C_REV, S.HEX550_C_REV, rel=0.015)
+    near_truth_far_from_shipped(v.drag_ratio_m, S.TRUE_DRAG, S.HEX550_DRAG, rel=0.005)
     assert {ln.split("=")[0].strip() for ln in changed_lines(before, vehicle.read_text())} == {
         "thrust_coeff_fwd", "thrust_coeff_rev", "drag_ratio_m"}
-    assert "c- / c+ = 0.2" in out
+    assert "c- / c+ = 0.16" in out  # 3.3e-6 / 1.98e-5 = 0.1667 (the shipped file: 0.2000)
     assert (tmp_path / "png" / "thrust.png").exists()
 
 
@@ -327,7 +354,7 @@ def test_thrust_grams_and_no_torque(tmp_path, capsys):
     rc, out, err = run(capsys, "thrust", data, "--vehicle", vehicle, "--write")
     assert rc == 0, err
     v = load_vehicle(vehicle)
-    assert v.thrust_coeff_fwd == pytest.approx(S.HEX550_C_FWD, rel=0.005)
+    near_truth_far_from_shipped(v.thrust_coeff_fwd, S.TRUE_C_FWD, S.HEX550_C_FWD, rel=0.005)
     assert v.drag_ratio_m == 0.1  # not measured: kept
     assert "drag ratio" not in out
 
@@ -338,7 +365,7 @@ def test_thrust_unidirectional_vehicle(tmp_path, capsys):
     rc, _, err = run(capsys, "thrust", data, "--vehicle", vehicle, "--write")
     assert rc == 0, err
     v = load_vehicle(vehicle)
-    assert v.thrust_coeff_fwd == pytest.approx(S.HEX550_C_FWD, rel=0.005)
+    near_truth_far_from_shipped(v.thrust_coeff_fwd, S.TRUE_C_FWD, load_vehicle("octo-x").thrust_coeff_fwd, rel=0.005)
     assert v.drag_ratio_m == pytest.approx(0.016, rel=0.02)
     assert "thrust_coeff_rev" not in vehicle.read_text()
 
@@ -352,8 +379,8 @@ def test_esc_dynamics_steps_and_reversal(tmp_path, capsys):
                        "--vehicle", vehicle, "--write", "--png", tmp_path / "png")
     assert rc == 0, err
     v = load_vehicle(vehicle)
-    assert v.esc.time_constant_s == pytest.approx(S.HEX550_TAU, rel=0.015)
-    assert v.esc.reversal_time_s == pytest.approx(REVERSAL_TRUE, abs=0.005)
+    near_truth_far_from_shipped(v.esc.time_constant_s, S.TRUE_TAU, S.HEX550_TAU, rel=0.015)
+    near_truth_far_from_shipped(v.esc.reversal_time_s, REVERSAL_TRUE, S.HEX550_REVERSAL_TIME, abs=0.005)
     assert "no significant improvement" in out and "chosen: without delay" in out
     assert "reverse to forward (not written)" in out
     assert {ln.split("=")[0].strip() for ln in changed_lines(before, vehicle.read_text())} == {
@@ -368,7 +395,7 @@ def test_esc_dynamics_transport_delay_is_detected(tmp_path, capsys):
     assert rc == 0, err
     assert "the delay improves the fit significantly" in out and "chosen: with delay" in out
     tau = float(out.split("tau_m = ")[-1].split()[0])
-    assert tau == pytest.approx(S.HEX550_TAU, rel=0.02)
+    near_truth_far_from_shipped(tau, S.TRUE_TAU, S.HEX550_TAU, rel=0.02)
     assert "(no --vehicle: nothing written)" in out
 
 
@@ -380,7 +407,7 @@ def test_esc_dynamics_pwm_command_and_ms_time(tmp_path, capsys):
     vehicle = vehicle_copy(tmp_path)
     rc, out, err = run(capsys, "esc-dynamics", tmp_path / "pwm.csv", "--vehicle", vehicle, "--write")
     assert rc == 0, err
-    assert load_vehicle(vehicle).esc.time_constant_s == pytest.approx(S.HEX550_TAU, rel=0.02)
+    near_truth_far_from_shipped(load_vehicle(vehicle).esc.time_constant_s, S.TRUE_TAU, S.HEX550_TAU, rel=0.02)
     assert load_vehicle(vehicle).esc.reversal_time_s == 0.45  # no reversal in the data: kept
     assert "esc.reversal_time_s kept" in out
 
@@ -398,13 +425,14 @@ def test_full_calibration_round_trip(tmp_path, capsys):
         assert rc == 0, err
     after = vehicle.read_text()
     v = parse_vehicle(tomllib.loads(after), source="calibrated")
-    np.testing.assert_allclose(v.inertia, TRUE_J, rtol=0.015)
+    near_truth_far_from_shipped(v.inertia, TRUE_J, S.HEX550_INERTIA, rel=0.015)
     check_map(v)
-    assert v.thrust_coeff_fwd == pytest.approx(S.HEX550_C_FWD, rel=0.005)
-    assert v.thrust_coeff_rev == pytest.approx(S.HEX550_C_REV, rel=0.015)
-    assert v.esc.time_constant_s == pytest.approx(S.HEX550_TAU, rel=0.015)
-    assert v.esc.reversal_time_s == pytest.approx(REVERSAL_TRUE, abs=0.005)
-    assert v.hover_speed_rad_s == pytest.approx(405.0, rel=0.01)
+    near_truth_far_from_shipped(v.thrust_coeff_fwd, S.TRUE_C_FWD, S.HEX550_C_FWD, rel=0.005)
+    near_truth_far_from_shipped(v.thrust_coeff_rev, S.TRUE_C_REV, S.HEX550_C_REV, rel=0.015)
+    near_truth_far_from_shipped(v.drag_ratio_m, S.TRUE_DRAG, S.HEX550_DRAG, rel=0.005)
+    near_truth_far_from_shipped(v.esc.time_constant_s, S.TRUE_TAU, S.HEX550_TAU, rel=0.015)
+    near_truth_far_from_shipped(v.esc.reversal_time_s, REVERSAL_TRUE, S.HEX550_REVERSAL_TIME, abs=0.005)
+    near_truth_far_from_shipped(v.hover_speed_rad_s, S.TRUE_HOVER_SPEED, S.HEX550_HOVER_SPEED, rel=0.01)
     assert len(changed_lines(before, after)) == 8  # inertia, 2 maps, c+, c-, b, tau_m, reversal
     for line in changed_lines(before, after):
         assert "#" in line  # every updated value kept its comment
@@ -551,7 +579,7 @@ def test_extending_vehicle_gets_overrides(tmp_path, capsys):
     text = new.read_text()
     assert text.startswith(base_text.rstrip("\n"))  # the file itself unchanged, the override appended
     v = load_vehicle(new)
-    assert v.esc.time_constant_s == pytest.approx(S.HEX550_TAU, rel=0.015)
+    near_truth_far_from_shipped(v.esc.time_constant_s, S.TRUE_TAU, S.HEX550_TAU, rel=0.015)
     assert v.observer.translation.alpha == (4.0, 6.0, 4.0, 1.0)  # the tuning is still there
 
 
@@ -580,4 +608,4 @@ def test_many_dropouts_and_few_dead_band_samples(tmp_path):
     pwm, w = S.esc_map_samples(np.random.default_rng(12), step_us=25.0, n_dropouts=3)
     res = fit_esc_map(pwm, w, reversible=True)
     assert res.fwd.n_dropouts + res.rev.n_dropouts == 3
-    assert res.fwd.coeffs[2] == pytest.approx(1528.0, abs=4.0)
+    near_truth_far_from_shipped(res.fwd.coeffs[2], S.TRUE_MAP_FWD[2], S.HEX550_MAP_FWD[2], abs=4.0)

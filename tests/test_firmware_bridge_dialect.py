@@ -87,7 +87,7 @@ def test_common_messages_pack_and_parse_with_the_dialect():
 def _run(code: str) -> str:
     env = {k: v for k, v in os.environ.items() if k != "MAVLINK20"}
     return subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, env=env,
-                          cwd=Path(__file__).resolve().parents[1]).stdout.strip()
+                          cwd=Path(__file__).resolve().parents[1], timeout=120).stdout.strip()
 
 
 @pytest.mark.parametrize("module", ["firmware_bridge.bridge", "firmware_bridge.protocol", "firmware_bridge.generate"])

@@ -3,6 +3,7 @@ as two processes, faults injected from outside, logs read back with the real rea
 
 import json
 import os
+import queue
 import signal
 import socket
 import subprocess
@@ -51,7 +52,7 @@ def scenario_with_dropout(tmp_path: Path, seconds: float) -> Path:
 
 def test_default_mission_over_udp_lockstep_matches_in_process(tmp_path, capsys):
     log, out = tmp_path / "flight.mcap", tmp_path / "m.json"
-    assert companion_main(["sim", "--log", str(log), "--metrics", str(out)]) == 0
+    assert companion_main(["sim", "--log", str(log), "--metrics", str(out), "--timeout", "120"]) == 0
     m = json.loads(out.read_text())
     ref = simulate(load_scenario("mission-ch3")).metrics
     assert m["landed"] and not m["crashed"] and ref["landed"]
@@ -78,12 +79,12 @@ def test_default_mission_over_udp_lockstep_matches_in_process(tmp_path, capsys):
 def test_short_mocap_dropout_is_flown_through_and_a_long_one_hands_over(tmp_path):
     short, long_ = tmp_path / "short.json", tmp_path / "long.json"
     assert companion_main(["sim", str(scenario_with_dropout(tmp_path, 0.3)), "--log", str(tmp_path / "s.mcap"),
-                           "--metrics", str(short), "--quiet"]) == 0
+                           "--metrics", str(short), "--quiet", "--timeout", "120"]) == 0
     m = json.loads(short.read_text())
     assert m["landed"] and m["watchdog_events"] == 0
     log = tmp_path / "l.mcap"
     assert companion_main(["sim", str(scenario_with_dropout(tmp_path, 1.0)), "--log", str(log),
-                           "--metrics", str(long_), "--quiet"]) == 3
+                           "--metrics", str(long_), "--quiet", "--timeout", "120"]) == 3
     m = json.loads(long_.read_text())
     assert m["watchdog_events"] == 1 and "mocap stale" in m["stop_reason"] and not m["crashed"]
     log_events = [(topic, t * 1e-9, e["kind"], e["detail"]) for topic, t, e in messages(log, "/event", "/sitl/event")]
@@ -95,22 +96,44 @@ def test_short_mocap_dropout_is_flown_through_and_a_long_one_hands_over(tmp_path
     assert "failsafe" in kinds and "touchdown" in kinds  # the SITL's own failsafe landed it
 
 
+class Lines:
+    """The stdout lines of a process, read by a thread, so a wait for a line has a timeout
+    even when the process hangs without writing (a bare readline would block forever)."""
+
+    def __init__(self, proc: subprocess.Popen) -> None:
+        self.proc = proc
+        self.queue: queue.Queue = queue.Queue()
+        threading.Thread(target=self._pump, daemon=True).start()
+
+    def _pump(self) -> None:
+        for raw in iter(self.proc.stdout.readline, b""):
+            self.queue.put(raw.decode(errors="replace"))
+        self.queue.put(None)  # end of output
+
+    def wait_for(self, text: str, timeout: float = 120.0) -> str:
+        deadline = time.monotonic() + timeout
+        while (left := deadline - time.monotonic()) > 0:
+            try:
+                line = self.queue.get(timeout=left)
+            except queue.Empty:
+                break
+            if line is None:
+                raise AssertionError(f"{text!r} never came: the process ended (exit {self.proc.poll()})")
+            if text in line:
+                return line
+        raise AssertionError(f"{text!r} did not come within {timeout:g} s")
+
+
 def _serve(tmp_path, scenario, mavlink, mocap_port, *extra):
     sitl = subprocess.Popen([PY, "-m", "sitl.cli", "serve", scenario, "--mavlink", mavlink, "--mocap",
                              f"127.0.0.1:{mocap_port}", "--log", str(tmp_path / "sitl.mcap"), *extra],
                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
-    ready = sitl.stdout.readline().decode()
-    assert ready.startswith("sitl ready"), ready
+    try:
+        ready = Lines(sitl).wait_for("sitl ready", timeout=60)
+    except AssertionError:
+        sitl.kill()
+        raise
     return sitl, ready
-
-
-def _wait_for(proc, text, timeout=120):
-    deadline = time.monotonic() + timeout
-    for raw in iter(proc.stdout.readline, b""):
-        if text in raw.decode():
-            return
-        assert time.monotonic() < deadline
-    raise AssertionError(f"{text!r} never came")
 
 
 def test_killed_companion_hands_back_within_150ms_and_its_log_recovers(tmp_path):
@@ -119,16 +142,18 @@ def test_killed_companion_hands_back_within_150ms_and_its_log_recovers(tmp_path)
     port = ready.split("mavlink=")[1].split()[0].rsplit(":", 1)[1]
     clog = tmp_path / "companion.mcap"
     companion = subprocess.Popen([PY, "-m", "companion", "run", "--fc", f"udpout:127.0.0.1:{port}", "--mocap",
-                                  f"127.0.0.1:{mocap}", "--mission", "mission-hover", "--log", str(clog), "--progress"],
+                                  f"127.0.0.1:{mocap}", "--mission", "mission-hover", "--log", str(clog), "--progress",
+                                  "--timeout", "120"],
                                  stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
     try:
-        _wait_for(companion, "phase=track")
+        Lines(companion).wait_for("phase=track")
         time.sleep(1.5)
         companion.send_signal(signal.SIGKILL)
-        killed_wall = time.monotonic()
         companion.wait(timeout=10)
         time.sleep(1.0)
     finally:
+        if companion.poll() is None:
+            companion.kill()
         sitl.send_signal(signal.SIGTERM)
         sitl.wait(timeout=30)
     handback = next((t, d) for t, kind, d in events(tmp_path / "sitl.mcap") if kind == "handback")
@@ -155,11 +180,11 @@ def _flood(targets, megabytes, over_s):
             mav.motor_command_encode(1, 1, 99, 0, [np.nan] * 12, [1500] * 12, 6, 0).pack(mav),
             mocap_datagram.encode(7, 0, [np.nan, 0.0, 0.0])]
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sent = 0
+    tried = accepted = 0
     i = 0
     start = time.monotonic()
     rate = megabytes * 1e6 / over_s
-    while sent < megabytes * 1e6:
+    while accepted < megabytes * 1e6:
         kind = i % 5
         if kind == 0:
             blob = rng.bytes(1400)
@@ -176,16 +201,17 @@ def _flood(targets, megabytes, over_s):
         else:
             blob = good[i % 4]  # NaN inside a valid frame
         try:
-            tx.sendto(blob, targets[i % len(targets)])
+            accepted += tx.sendto(blob, targets[i % len(targets)])  # what the kernel took
         except OSError:
-            pass
-        sent += len(blob)
+            pass  # not sent (a full buffer): not counted
+        tried += len(blob)
         i += 1
-        ahead = sent / rate - (time.monotonic() - start)
+        ahead = tried / rate - (time.monotonic() - start)
         if ahead > 0.002:
             time.sleep(ahead)
+        assert time.monotonic() - start < 3 * over_s, f"only {accepted} of {tried} bytes were accepted"
     tx.close()
-    return sent
+    return accepted
 
 
 def test_10mb_of_garbage_into_both_ends_is_counted_and_the_flight_continues(tmp_path):
@@ -194,16 +220,18 @@ def test_10mb_of_garbage_into_both_ends_is_counted_and_the_flight_continues(tmp_
     metrics = tmp_path / "run.json"
     companion = subprocess.Popen([PY, "-m", "companion", "run", "--fc", f"udpout:127.0.0.1:{sitl_port}", "--mocap",
                                   f"127.0.0.1:{mocap}", "--mission", "mission-ch3", "--log", str(tmp_path / "c.mcap"),
-                                  "--metrics", str(metrics), "--progress"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
+                                  "--metrics", str(metrics), "--progress", "--timeout", "120"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
     try:
-        _wait_for(companion, "phase=takeoff")  # flying, in real time: 38 s to go
+        Lines(companion).wait_for("phase=takeoff")  # flying, in real time: 38 s to go
         companion_port = _udp_port_of(companion.pid, exclude=mocap)
         # 10 MB over 30 s: a third of a megabyte a second, about what a 921600-baud line could
         # carry to each end; faster than that a Python reader is simply out-shouted
-        sent = _flood([("127.0.0.1", sitl_port), ("127.0.0.1", mocap), ("127.0.0.1", companion_port)], 10, 30.0)
-        assert sent >= 10e6
-        assert companion.wait(timeout=300) == 0  # landed and disarmed despite the flood
+        accepted = _flood([("127.0.0.1", sitl_port), ("127.0.0.1", mocap), ("127.0.0.1", companion_port)], 10, 30.0)
+        assert accepted >= 10e6  # bytes the kernel took (sendto's count), not bytes tried
+        assert companion.wait(timeout=120) == 0  # landed and disarmed despite the flood
     finally:
+        if companion.poll() is None:
+            companion.kill()
         sitl.send_signal(signal.SIGTERM)
         sitl.wait(timeout=30)
     run = json.loads(metrics.read_text())
@@ -258,17 +286,16 @@ def _fly_with_stalls(tmp_path: Path, mission: str, count: int, stall_s: float,
     log = tmp_path / "c.mcap"
     companion = subprocess.Popen([PY, "-m", "companion", "run", "--fc", f"udpout:127.0.0.1:{port}", "--mocap",
                                   f"127.0.0.1:{mocap}", "--mission", mission, "--log", str(log),
-                                  "--metrics", str(tmp_path / "run.json"), "--progress"],
+                                  "--metrics", str(tmp_path / "run.json"), "--progress", "--timeout", "120"],
                                  stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
     try:
-        _wait_for(companion, "phase=track")
+        Lines(companion).wait_for("phase=track")
         for i in range(count):
             time.sleep(first_after_s if i == 0 else every_s)
             companion.send_signal(signal.SIGSTOP)
             time.sleep(stall_s)
             companion.send_signal(signal.SIGCONT)
-        companion.stdout.read()
-        return companion.wait(timeout=120), log
+        return companion.wait(timeout=120), log  # the Lines thread drains its output
     finally:
         if companion.poll() is None:
             companion.kill()
@@ -295,7 +322,7 @@ def _udp_port_of(pid: int, exclude: int) -> int:
 def test_serial_pty_real_time_ticks_at_100hz_with_low_latency(tmp_path):
     log, out = tmp_path / "flight.mcap", tmp_path / "m.json"
     assert companion_main(["sim", "mission-hover", "--serial", "--realtime", "--log", str(log), "--metrics", str(out),
-                           "--quiet"]) == 0
+                           "--quiet", "--timeout", "120"]) == 0
     m = json.loads(out.read_text())
     assert m["landed"] and m["transport"] == "serial" and m["pacing"] == "real time"
     timing = [d for _, _, d in messages(log, "/timing")]
@@ -303,3 +330,21 @@ def test_serial_pty_real_time_ticks_at_100hz_with_low_latency(tmp_path):
     latency = np.array([d["latency_s"] for d in timing])
     assert abs(np.median(period) - 0.01) < 1e-4
     assert np.percentile(latency, 99) <= 0.002
+
+
+def test_rotor_failure_flown_over_mavlink_is_detected_isolated_and_recovered_as_in_process(tmp_path):
+    """Rotor 4 lost at 14 s (`companion sim rotor-failure`, two processes, lockstep): the
+    companion detects it from the MAVLink samples, isolates rotor 4, flies on yaw-free and
+    lands on its own; detection, isolation and tracking as in the in-process run."""
+    out = tmp_path / "m.json"
+    assert companion_main(["sim", "rotor-failure", "--log", str(tmp_path / "f.mcap"), "--metrics", str(out),
+                           "--quiet", "--timeout", "120"]) == 0
+    m = json.loads(out.read_text())
+    ref = simulate(load_scenario("rotor-failure")).metrics
+    assert m["runner"] == "two-process" and m["landed"] and not m["crashed"] and m["watchdog_events"] == 0
+    assert m["failure_time_s"] == pytest.approx(14.0, abs=0.011)
+    assert m["isolated_rotor"] == ref["isolated_rotor"] == 4 and m["false_alarms"] == 0
+    assert 0 < m["detection_delay_s"] <= 0.1 and m["isolation_delay_s"] <= 0.15
+    assert abs(m["detection_delay_s"] - ref["detection_delay_s"]) <= 0.021  # two ticks
+    assert m["recovered"] and ref["recovered"]
+    assert abs(m["position_rms_m"] / ref["position_rms_m"] - 1) < 0.05

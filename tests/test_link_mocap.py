@@ -2,7 +2,6 @@
 
 import asyncio
 import math
-import os
 import socket
 import time
 
@@ -11,7 +10,7 @@ import pytest
 
 from companion.links import mocap_datagram
 from companion.links.mavlink import AsyncLink
-from companion.links.transport import UdpIn, parse_connection
+from companion.links.transport import UdpIn
 from companion.links.mocap_input import MocapInput
 from firmware_bridge.protocol import make_mavlink
 
@@ -76,7 +75,7 @@ def test_mocap_input_counts_rejections_and_lost_samples():
     for seq in (1, 2, 5):  # 3 and 4 lost
         tx.sendto(mocap_datagram.encode(seq, seq * 10_000, [seq, 0.0, -1.0]), ("127.0.0.1", port))
     tx.sendto(b"garbage" * 3, ("127.0.0.1", port))
-    tx.sendto(os.urandom(80), ("127.0.0.1", port))
+    tx.sendto(np.random.default_rng(80).bytes(80), ("127.0.0.1", port))  # the right size, a wrong CRC
     asyncio.run(asyncio.sleep(0.05))
     m.poll()
     m.note_attitude(0.06, time.time())  # the samples were taken at 0.01, 0.02, 0.05 s of the same clock
@@ -98,11 +97,14 @@ def test_link_drops_and_counts_corrupt_frames_and_keeps_parsing():
     corrupt = bytearray(good)
     corrupt[12] ^= 0x55
     truncated = good[:20]
-    for blob in (good, bytes(corrupt), os.urandom(200), truncated, good):
+    # line noise (seeded): no MAVLink start byte in it, so it is bad data, never a frame start
+    noise = np.frombuffer(np.random.default_rng(200).bytes(200), np.uint8).copy()
+    noise[(noise == 0xFD) | (noise == 0xFE)] = 0x00
+    for blob in (good, bytes(corrupt), noise.tobytes(), truncated, good):
         tx.sendto(blob, ("127.0.0.1", port))
     asyncio.run(asyncio.sleep(0.05))
     link.poll()
-    assert got.count("ATTITUDE") == 2  # a bad or cut datagram never eats the next good one
-    assert link.stats.rx_bad_data >= 2 and link.stats.rx_truncated >= 1 and link.rx_errors >= 3
+    assert got == ["ATTITUDE", "ATTITUDE"]  # a bad or cut datagram never eats the next good one
+    assert link.stats.rx_bad_data >= 2 and link.stats.rx_truncated == 1 and link.rx_errors >= 3
     link.close()
     tx.close()

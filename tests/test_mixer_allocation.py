@@ -8,7 +8,6 @@ from scipy.optimize import lsq_linear
 
 from companion.control import allocation
 from companion.models.mixer import LAYOUTS, failure_matrix, min_energy_inverse, mixer_matrix, opposite_rotor
-from companion.config.vehicle import load_vehicle
 
 R, B = 0.275, 0.1
 S2, S3 = math.sqrt(2), math.sqrt(3)

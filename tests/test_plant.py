@@ -1,6 +1,5 @@
 """The plant: equilibrium, conservation, integration accuracy, ESC reversal, failures, ground."""
 
-import copy
 import math
 
 import numpy as np

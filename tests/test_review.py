@@ -10,6 +10,7 @@ import json
 import math
 import re
 import shutil
+import struct
 import subprocess
 import sys
 import tempfile
@@ -20,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import orjson
 import pytest
+from mcap.exceptions import EndOfFile
 from mcap.reader import NonSeekingReader, make_reader
 from mcap.writer import CompressionType, Writer
 
@@ -102,16 +104,52 @@ def test_review_metrics_agree_with_the_simulator(logs, name, tmp_path, capsys):
         assert got["crashed"] and got["recovered"] is False and got["failure_time_s"] == pytest.approx(14.0)
 
 
+FULL_FAILURE_S = 12.0  # the bench log of 20 s: rotor 4 fails at 0.6 x 20 s
+
+
+def _failure_figures_from_the_signals(m: dict) -> None:
+    """What the review computes from the logged signals, not from any event: the recovery
+    from the position error (/truth against /reference: the bench's bump of
+    FAILURE_BUMP_M decaying with 1.5 s), the Lyapunov exceedance from /detector."""
+    bench = _bench()
+    peak = bench.FAILURE_BUMP_M * float(np.linalg.norm(bench.FAILURE_BUMP_DIRECTION))
+    # the bump ramps in over 0.3 s, then decays: its peak is peak * exp(-0.3 / 1.5), and it
+    # falls under the 0.6 m recovery bound at 1.5 ln(peak / 0.6) (the small tracking error
+    # and noise on top move that by a few ticks)
+    assert m["max_deviation_after_failure_m"] == pytest.approx(peak * math.exp(-0.2), abs=0.04)
+    assert m["recovered"] is True
+    assert m["recovery_time_s"] == pytest.approx(1.5 * math.log(peak / 0.6), abs=0.1)
+    # the Lyapunov statistic jumps over its threshold on the first tick of the failure
+    assert FULL_FAILURE_S - 1e-6 <= m["lyapunov_detected_at_s"] <= FULL_FAILURE_S + 0.0101
+
+
 def test_failure_and_link_metrics_from_a_log_with_every_channel(logs, tmp_path, capsys):
     out = tmp_path / "m.json"
     rc, _, err = _run(capsys, "review", logs["full"][0], "--metrics", out, "--no-report", "--quiet")
     assert rc == 0, err
     m = json.loads(out.read_text())
+    assert m["isolated_rotor"] == 4 and m["false_alarms"] == 0 and m["seed_isolated_rotor"] == 4
+    assert m["failure_time_s"] == pytest.approx(FULL_FAILURE_S, abs=1e-6)
+    assert m["detection_delay_s"] == pytest.approx(0.05, abs=0.011)
+    assert m["isolation_delay_s"] == pytest.approx(0.12, abs=0.011)
+    _failure_figures_from_the_signals(m)
+    assert m["link_rx_msgs"] > 0 and m["commands_sent"] > 0 and m["watchdog_events"] == 0
+
+
+def test_failure_timeline_from_the_channels_of_a_log_without_failure_events(tmp_path, capsys):
+    """No rotor_failure_injected, failure_detected or rotor_isolated event: the review finds
+    the failure in /truth (failed_rotor), the detection and the isolation in /detector
+    (the rising edges of `detected` and `isolated_rotor`)."""
+    path, out = tmp_path / "no-events.mcap", tmp_path / "m.json"
+    _bench().generate_log(path, duration_s=20.0, rate_hz=100.0, events=False)
+    rc, _, err = _run(capsys, "review", path, "--metrics", out, "--no-report", "--quiet")
+    assert rc == 0, err
+    m = json.loads(out.read_text())
+    assert m["failure_time_s"] == pytest.approx(FULL_FAILURE_S, abs=1e-6)
     assert m["isolated_rotor"] == 4 and m["false_alarms"] == 0
     assert m["detection_delay_s"] == pytest.approx(0.05, abs=0.011)
     assert m["isolation_delay_s"] == pytest.approx(0.12, abs=0.011)
-    assert m["recovered"] is True and 0 <= m["recovery_time_s"] < 5 and m["seed_isolated_rotor"] == 4
-    assert m["link_rx_msgs"] > 0 and m["commands_sent"] > 0 and m["watchdog_events"] == 0
+    _failure_figures_from_the_signals(m)
 
 
 # -- report --------------------------------------------------------------------------
@@ -238,14 +276,18 @@ def _small_chunk_log(path: Path) -> None:
 
 
 def _nonseeking_counts(path: Path) -> dict[str, int]:
+    """Messages per topic that the mcap library's streaming reader gets from a cut log
+    before it meets the cut. Only the end of the data may stop it (EndOfFile, or
+    struct.error for a cut inside the last record's header); the log must be cut (a
+    complete file here means the test cut nothing), and any other error is raised."""
     counts: dict[str, int] = {}
     with open(path, "rb") as fh:
         try:
             for _, ch, _ in NonSeekingReader(fh).iter_messages(log_time_order=False):
                 counts[ch.topic] = counts.get(ch.topic, 0) + 1
-        except Exception:
-            pass
-    return counts
+        except (EndOfFile, struct.error):
+            return counts
+    raise AssertionError(f"{path} is not cut: the streaming reader read it to its end")
 
 
 @pytest.fixture(scope="module")

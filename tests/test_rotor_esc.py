@@ -1,13 +1,12 @@
 """Signed rotor force (spec 2.2), ESC first-order model (2.3), PWM maps (2.4)."""
 
 import numpy as np
-
-from firmware_bridge.protocol import pwm_from_setpoint, setpoint_from_pwm
 import pytest
 
-from companion.models import esc_map, esc_model
-from companion.models.rotor import force_from_speed, speed_from_force
 from companion.config.vehicle import load_vehicle
+from companion.models import esc_model
+from companion.models.rotor import force_from_speed, speed_from_force
+from firmware_bridge.protocol import pwm_from_setpoint, setpoint_from_pwm
 
 HEX = load_vehicle("hex550")
 QUAD = load_vehicle("quad-x")

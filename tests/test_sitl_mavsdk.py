@@ -10,12 +10,13 @@ from pathlib import Path
 
 import pytest
 
-from test_sitl_harness import scenario_from, serving
+# mavsdk is a declared test dependency (pyproject.toml [project.optional-dependencies] test):
+# a missing or broken install is a failure of this test, never a skip
+from mavsdk.asyncio import Autopilot, ComponentType, Configuration, Mavsdk, Vehicle
+from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
 
-mavsdk = pytest.importorskip("mavsdk.asyncio", reason="mavsdk (PyPI, 4.x) does not import on this platform")
-from mavsdk.asyncio import Autopilot, ComponentType, Configuration, Mavsdk, Vehicle  # noqa: E402
-from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
-from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync  # noqa: E402
+from test_sitl_harness import scenario_from, serving
 
 ROOT = Path(__file__).resolve().parent.parent
 YAW_DEG = 30.0

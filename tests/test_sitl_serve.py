@@ -76,8 +76,16 @@ def test_arming_on_the_ground_autopilot_version_and_acks():
         hb = c.wait_type("HEARTBEAT", 2.0)
         assert not hb.base_mode & SAFETY_ARMED and hb.system_status == mavlink.MAV_STATE_STANDBY
         assert c.wait_type("EXTENDED_SYS_STATE", 2.0).landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
-        assert c.arm() == mavlink.MAV_RESULT_ACCEPTED
-        hb = c.wait_type("HEARTBEAT", 0.5)  # announced at once, not at the next 1 Hz beat
+        # Announced at once, not at the next 1 Hz beat: arm just after a scheduled beat, so
+        # the next one is a second away, and the armed HEARTBEAT must come within 150 ms
+        c.pending.clear()
+        c.wait_type("HEARTBEAT", 2.0)
+        beat = time.monotonic()
+        assert c.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, drop_earlier=True) == mavlink.MAV_RESULT_ACCEPTED
+        acked = time.monotonic()
+        assert acked - beat < 0.3
+        hb = c.wait_type("HEARTBEAT", 0.15)
+        assert time.monotonic() - beat < 0.6  # well before the next scheduled beat (1 s after `beat`)
         assert hb.base_mode & SAFETY_ARMED and hb.system_status == mavlink.MAV_STATE_ACTIVE
         assert c.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == 0
         version = c.wait_type("AUTOPILOT_VERSION")
@@ -253,6 +261,19 @@ def test_handshake_over_a_pty_pair_at_921600_baud():
 
 # -- the command line -------------------------------------------------------------------------------
 
+def _readline(proc: subprocess.Popen, timeout_s: float) -> str:
+    """One line of the process's (text) stdout, or a failure after `timeout_s` (a bare
+    readline would wait forever on a process that hangs before writing)."""
+    import threading
+
+    line: list[str] = []
+    reader = threading.Thread(target=lambda: line.append(proc.stdout.readline()), daemon=True)
+    reader.start()
+    reader.join(timeout_s)
+    assert line, f"no line from {proc.args[:4]} within {timeout_s:g} s"
+    return line[0]
+
+
 def test_command_line_realtime_500hz_attitude_and_clean_sigterm(tmp_path: Path):
     mocap = Mocap()
     log_path = tmp_path / "sitl.mcap"
@@ -261,7 +282,7 @@ def test_command_line_realtime_500hz_attitude_and_clean_sigterm(tmp_path: Path):
          "--mocap", f"udpout:{mocap.address}", "--log", str(log_path), "--seed", "3"],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        ready = proc.stdout.readline()
+        ready = _readline(proc, 30.0)
         m = re.fullmatch(r"sitl ready mavlink=udpin:127\.0\.0\.1:(\d+) mocap=(\S+) mode=realtime .*\n", ready)
         assert m, ready
         c = Client(udp_port=int(m.group(1)))

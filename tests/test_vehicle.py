@@ -1,6 +1,5 @@
 """Vehicle files: shipped ones load with the seed's numbers; bad ones name field and reason."""
 
-import math
 import tomllib
 
 import numpy as np

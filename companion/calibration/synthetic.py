@@ -2,9 +2,13 @@
 
 For tests, for the worked example of docs/calibration.md and for checking a calibration
 chain end to end (measurements -> fitted vehicle file -> simulation): each function draws
-what a test stand or pendulum would record for the given true parameters (defaults: the seed
-hexrotor, companion/vehicles/hex550.toml) from a seeded `numpy.random.Generator`;
-`write_csv` writes them in the documented formats.
+what a test stand or pendulum would record for the given true parameters from a seeded
+`numpy.random.Generator`; `write_csv` writes them in the documented formats.
+
+The default true parameters (`TRUE_*`) are those of a hex550 *as built*, which differs from
+the shipped file companion/vehicles/hex550.toml (`HEX550_*`, the dissertation's numbers) by
+5 to 20 % in every calibrated quantity: a calibration that wrote nothing, or wrote the
+shipped numbers back, would be told apart from one that fitted the data.
 
 The reversal model is the plant's (spec 2.3): brake first order toward zero until the motor
 stalls (|w| below a small speed, then 0), a dwell at zero, then a first-order rise to the
@@ -22,7 +26,7 @@ import numpy as np
 from companion.calibration.esc_map_fit import speed_on_branch
 from companion.calibration.pendulum import period_from_inertia
 
-# the seed hexrotor (dissertation table 3.1, appendix A; companion/vehicles/hex550.toml)
+# the shipped seed hexrotor (dissertation table 3.1, appendix A; companion/vehicles/hex550.toml)
 HEX550_INERTIA = (0.0228, 0.0241, 0.0446)  # kg m^2
 HEX550_MASS = 1.824  # kg
 HEX550_MAP_FWD = (3.305e-4, 0.218, 1528.0)  # (A.15)
@@ -32,6 +36,19 @@ HEX550_C_REV = 3.6364e-6
 HEX550_DRAG = 0.1  # m
 HEX550_TAU = 0.059  # s (A.10)
 HEX550_HOVER_SPEED = 405.0  # rad/s
+HEX550_REVERSAL_TIME = 0.45  # s
+
+# the hex550 as built: what the synthetic measurements measure (each off the shipped value)
+TRUE_MASS = HEX550_MASS  # weighed, not calibrated here (an input of the pendulum)
+TRUE_INERTIA = (0.0251, 0.0262, 0.0490)  # +10 %, +9 %, +10 %
+TRUE_MAP_FWD = (3.6e-4, 0.235, 1538.0)  # a +9 %, b +8 %, c +10 us: the shipped pulse for hover gives 11 % less speed
+TRUE_MAP_REV = (-2.7e-4, 0.290, 1466.0)  # a +10 %, b +9 %, c -8 us
+TRUE_C_FWD = 1.98e-5  # +9 %
+TRUE_C_REV = 3.3e-6  # -9 %
+TRUE_DRAG = 0.112  # +12 %
+TRUE_TAU = 0.052  # -12 %
+TRUE_N_ROTORS = 6
+TRUE_HOVER_SPEED = math.sqrt(TRUE_MASS * 9.80665 / (TRUE_N_ROTORS * TRUE_C_FWD))  # 389 rad/s
 PENDULUM_LENGTH = 1.0  # m
 PENDULUM_RADII = (0.12, 0.12, 0.18)  # m, attachment radius per axis
 
@@ -46,8 +63,8 @@ def _outliers(rng: np.random.Generator, x: np.ndarray, fraction: float, size: fl
     return x
 
 
-def pendulum_periods(rng: np.random.Generator, inertia: Sequence[float] = HEX550_INERTIA, *,
-                     mass_kg: float = HEX550_MASS, cable_length_m: float = PENDULUM_LENGTH,
+def pendulum_periods(rng: np.random.Generator, inertia: Sequence[float] = TRUE_INERTIA, *,
+                     mass_kg: float = TRUE_MASS, cable_length_m: float = PENDULUM_LENGTH,
                      radii_m: Sequence[float] = PENDULUM_RADII, repeats: int = 6, timing_sd_s: float = 0.005,
                      n_outliers: int = 1) -> dict[str, list]:
     """Timed periods (each the time of ten swings / 10, stopwatch error `timing_sd_s`), per axis,
@@ -86,8 +103,8 @@ def swing_trace(rng: np.random.Generator, period_s: float, *, duration_s: float 
     return t, _outliers(rng, x, outlier_fraction, size)
 
 
-def esc_map_samples(rng: np.random.Generator, *, map_fwd: Sequence[float] = HEX550_MAP_FWD,
-                    map_rev: Sequence[float] | None = HEX550_MAP_REV, pwm_min: float = 1000.0, pwm_max: float = 2000.0,
+def esc_map_samples(rng: np.random.Generator, *, map_fwd: Sequence[float] = TRUE_MAP_FWD,
+                    map_rev: Sequence[float] | None = TRUE_MAP_REV, pwm_min: float = 1000.0, pwm_max: float = 2000.0,
                     step_us: float = 10.0, speed_sd: float = 3.0, outlier_fraction: float = 0.03,
                     n_dropouts: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """(PWM us, signed speed rad/s) over the PWM range; 0 inside the dead band (or below the
@@ -107,8 +124,8 @@ def esc_map_samples(rng: np.random.Generator, *, map_fwd: Sequence[float] = HEX5
     return pwm, noisy
 
 
-def thrust_samples(rng: np.random.Generator, *, c_fwd: float = HEX550_C_FWD, c_rev: float | None = HEX550_C_REV,
-                   drag_m: float = HEX550_DRAG, speeds: Sequence[float] | None = None, repeats: int = 3,
+def thrust_samples(rng: np.random.Generator, *, c_fwd: float = TRUE_C_FWD, c_rev: float | None = TRUE_C_REV,
+                   drag_m: float = TRUE_DRAG, speeds: Sequence[float] | None = None, repeats: int = 3,
                    force_sd_n: float = 0.03, torque_sd_n_m: float = 0.002, outlier_fraction: float = 0.03
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(signed speed rad/s, force N, torque N m) from a load cell at steady speeds, (A.16)."""
@@ -123,7 +140,7 @@ def thrust_samples(rng: np.random.Generator, *, c_fwd: float = HEX550_C_FWD, c_r
     return w, force, torque
 
 
-def step_trace(rng: np.random.Generator, *, tau_s: float = HEX550_TAU, levels: Sequence[float] = (300, 550, 400, 700, 450),
+def step_trace(rng: np.random.Generator, *, tau_s: float = TRUE_TAU, levels: Sequence[float] = (300, 550, 400, 700, 450),
                hold_s: float = 0.5, rate_hz: float = 500.0, delay_s: float = 0.0, speed_sd: float = 2.0,
                outlier_fraction: float = 0.01) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(time s, command rad/s, speed rad/s) of first-order (A.10) responses to command steps
@@ -165,8 +182,9 @@ def reversal_time_of_model(*, w_start: float, w_reverse: float, tau_brake_s: flo
     return tau_brake_s * math.log(abs(w_start) / stall_speed) + dwell_s + tau_rise_s * math.log(10.0)
 
 
-REVERSAL_DEFAULTS = dict(w_start=HEX550_HOVER_SPEED, w_reverse=-600.0, tau_brake_s=HEX550_TAU,
-                         tau_rise_s=HEX550_TAU, stall_speed=30.0, dwell_s=0.16)  # -> 0.4495 s
+REVERSAL_DEFAULTS = dict(w_start=TRUE_HOVER_SPEED, w_reverse=-600.0, tau_brake_s=TRUE_TAU,
+                         tau_rise_s=TRUE_TAU, stall_speed=30.0, dwell_s=0.12)  # -> 0.373 s (shipped: 0.45)
+TRUE_REVERSAL_TIME = reversal_time_of_model(**REVERSAL_DEFAULTS)
 
 
 def reversal_trace(rng: np.random.Generator, *, n_reversals: int = 2, hold_s: float = 1.2, rate_hz: float = 500.0,
@@ -220,7 +238,7 @@ def write_csv(path: str | Path, columns: Mapping[str, Sequence]) -> Path:
 
 
 def write_example_set(directory: str | Path, seed: int = 2021) -> dict[str, Path]:
-    """Write a full set of example measurements of the seed hexrotor into `directory`:
+    """Write a full set of example measurements of the hex550 as built (`TRUE_*`) into `directory`:
     pendulum.csv (timed periods for x and y, a gyro trace for z: swing_z.csv), esc_map.csv,
     thrust.csv, steps.csv and reversal.csv. Returns the paths by name."""
     rng = np.random.default_rng(seed)
@@ -231,10 +249,10 @@ def write_example_set(directory: str | Path, seed: int = 2021) -> dict[str, Path
     keep = [i for i, a in enumerate(periods["axis"]) if a != "z"]
     table = {k: [v[i] for i in keep] for k, v in periods.items()}
     table["trace_file"] = [""] * len(keep)
-    tau_z = period_from_inertia(HEX550_MASS, PENDULUM_LENGTH, PENDULUM_RADII[2], HEX550_INERTIA[2])
+    tau_z = period_from_inertia(TRUE_MASS, PENDULUM_LENGTH, PENDULUM_RADII[2], TRUE_INERTIA[2])
     t, x = swing_trace(rng, tau_z)
     out["swing_z"] = write_csv(d / "swing_z.csv", {"time_s": t, "rate_rad_s": x})
-    for key, value in (("axis", "z"), ("mass_kg", HEX550_MASS), ("cable_length_m", PENDULUM_LENGTH),
+    for key, value in (("axis", "z"), ("mass_kg", TRUE_MASS), ("cable_length_m", PENDULUM_LENGTH),
                        ("radius_m", PENDULUM_RADII[2]), ("period_s", ""), ("trace_file", "swing_z.csv")):
         table[key].append(value)
     out["pendulum"] = write_csv(d / "pendulum.csv", table)
