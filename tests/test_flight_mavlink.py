@@ -2,6 +2,7 @@
 as two processes, faults injected from outside, logs read back with the real readers."""
 
 import json
+import re
 import os
 import queue
 import signal
@@ -54,9 +55,12 @@ def test_default_mission_over_udp_lockstep_matches_in_process(tmp_path, capsys):
     log, out = tmp_path / "flight.mcap", tmp_path / "m.json"
     assert companion_main(["sim", "--log", str(log), "--metrics", str(out), "--timeout", "120"]) == 0
     m = json.loads(out.read_text())
-    ref = simulate(load_scenario("mission-ch3")).metrics
+    scenario = load_scenario("mission-ch3")
+    ref = simulate(scenario).metrics
     assert m["landed"] and not m["crashed"] and ref["landed"]
-    assert abs(m["position_rms_m"] / ref["position_rms_m"] - 1) < 0.05
+    # the same flight in-process, with the scenario's mocap latency and losses in both (issue 11)
+    assert scenario.mocap.latency_s > 0 and scenario.mocap.loss_probability > 0 and m["mocap_lost"] > 0
+    assert abs(m["position_rms_m"] / ref["position_rms_m"] - 1) < 0.02
     for key in ("link_rx_msgs", "link_rx_errors", "commands_sent", "watchdog_events"):
         assert key in m
     assert m["commands_sent"] > 3700 and m["watchdog_events"] == 0 and m["link_rx_errors"] == 0
@@ -248,7 +252,7 @@ def test_a_companion_stalled_in_flight_pairs_its_backlog_right_and_raises_no_fal
     # observer's kick tripped the rotor-failure detector (a healthy rotor isolated, the
     # mission lost) and the mocap clock offset went 30 ms negative; paired by the kernel's
     # arrival stamps, each tick gets the frame that arrived before its sample.
-    code, log = _fly_with_stalls(tmp_path, "mission-ch3", count=6, stall_s=0.04)
+    code, log = _fly_with_stalls(tmp_path, *short_ch3(tmp_path, 12.0), count=6, stall_s=0.04)
     assert code == 0  # landed and disarmed
     kinds = [kind for _, kind, _ in events(log)]
     assert "failure_detected" not in kinds and "rotor_isolated" not in kinds
@@ -263,7 +267,7 @@ def test_a_companion_stalled_past_the_handback_stops_commanding_and_says_why(tmp
     # flight controller's failsafe takes the vehicle (loiter, then land) and its bridge
     # reports ARMED_FC_CONTROL at once. The companion must notice on resuming, stop
     # commanding and say why, not fly on and call the mission complete.
-    code, log = _fly_with_stalls(tmp_path, "mission-hover", count=1, stall_s=0.2, first_after_s=1.0)
+    code, log = _fly_with_stalls(tmp_path, "mission-hover", "mission-hover", count=1, stall_s=0.2, first_after_s=1.0)
     assert code == 3  # the flight controller flew the rest and disarmed
     run = json.loads((tmp_path / "run.json").read_text())
     assert run["phase"] == "failsafe" and "left companion control" in run["reason"]  # bridge or heartbeat
@@ -276,12 +280,25 @@ def test_a_companion_stalled_past_the_handback_stops_commanding_and_says_why(tmp
     assert "mission_complete" not in [kind for _, kind, _ in companion_events]
 
 
-def _fly_with_stalls(tmp_path: Path, mission: str, count: int, stall_s: float,
+def short_ch3(tmp_path: Path, duration_s: float) -> tuple[str, str]:
+    """(scenario, mission) paths: mission-ch3's scenario flying its trajectory for `duration_s`,
+    with motion capture on time and complete (each tick has the frame of its own instant)."""
+    mission = tmp_path / "ch3-short.toml"
+    mission.write_text(f'extends = "mission-ch3"\nname = "ch3-short"\nduration_s = {duration_s}\n')
+    text = (ROOT / "sitl/scenarios/mission-ch3.toml").read_text().replace('mission = "mission-ch3"', f'mission = "{mission}"')
+    text = re.sub(r"latency_s = [0-9.]+", "latency_s = 0.0", re.sub(r"loss_probability = [0-9.]+", "loss_probability = 0.0", text))
+    scenario = tmp_path / "ch3-short-scenario.toml"
+    scenario.write_text(text)
+    return str(scenario), str(mission)
+
+
+def _fly_with_stalls(tmp_path: Path, scenario: str, mission: str, count: int, stall_s: float,
                      first_after_s: float = 1.5, every_s: float = 1.5) -> tuple[int, Path]:
-    """Fly `mission` in real time with the companion stopped (SIGSTOP) for `stall_s`,
-    `count` times, the first `first_after_s` into the track phase; (exit code, its log)."""
+    """Fly `mission` (simulated by `scenario`) in real time with the companion stopped
+    (SIGSTOP) for `stall_s`, `count` times, the first `first_after_s` into the track phase;
+    (exit code, its log)."""
     mocap = free_port()
-    sitl, ready = _serve(tmp_path, mission, "udpin:127.0.0.1:0", mocap, "--realtime")
+    sitl, ready = _serve(tmp_path, scenario, "udpin:127.0.0.1:0", mocap, "--realtime")
     port = ready.split("mavlink=")[1].split()[0].rsplit(":", 1)[1]
     log = tmp_path / "c.mcap"
     companion = subprocess.Popen([PY, "-m", "companion", "run", "--fc", f"udpout:127.0.0.1:{port}", "--mocap",

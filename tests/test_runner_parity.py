@@ -24,7 +24,7 @@ def with_mocap(tmp_path: Path, name: str) -> Path:
     return path
 
 
-@pytest.mark.parametrize("name", ["seed-ch3", "mission-ch3"])
+@pytest.mark.parametrize("name", ["seed-ch3"])  # mission-ch3 (which has latency and losses): test_flight_mavlink
 def test_in_process_and_lockstep_mavlink_agree_within_2_percent(tmp_path, name):
     path = with_mocap(tmp_path, name)
     scenario = load_scenario(path)

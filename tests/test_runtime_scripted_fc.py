@@ -186,8 +186,14 @@ def test_mocap_over_the_fc_link_is_used_and_vision_is_forwarded_at_40hz(mavlink_
     assert result.stats["mocap_rx"] > 200 and result.stats["mocap_rejected"] == 0
     start, end = fc.control_at + 0.2, fc.changed_at - fc.t0 - 0.05
     window = [(t, usec) for t, usec in fc.vision if start <= t <= end]
-    rate = len(window) / (end - start)
-    assert rate == pytest.approx(VISION_RATE_HZ, rel=0.06), rate
+    assert len(window) > 50
+    # the rate on the sample clock the companion forwards on (each message carries its sample's
+    # time). The scripted FC shares this process's interpreter with the companion, so its
+    # 100 Hz stream has the odd gap, after which the 25 ms grid restarts: 10 % tolerance
+    # (every third sample, the old bug, is 33 Hz)
+    span_s = (window[-1][1] - window[0][1]) * 1e-6
+    rate = (len(window) - 1) / span_s
+    assert rate == pytest.approx(VISION_RATE_HZ, rel=0.1), rate
     # each a newer mocap sample than the last, at most one per 10 ms sample period
     stamps = np.diff([usec for _, usec in window])
     assert stamps.min() >= 10_000

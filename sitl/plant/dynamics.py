@@ -73,26 +73,29 @@ def disturbances(P, t: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 @kernel
-def _derivative(P, t: float, y: np.ndarray, target: np.ndarray, frozen: np.ndarray,
-                health: np.ndarray, sig_r: np.ndarray, sig_t: np.ndarray, dy: np.ndarray) -> None:
-    """dy = f(t, y) for y = [p, v, q, Omega, w] (the innermost loop of every simulation;
-    `sig_r`, `sig_t` are scratch for the disturbances)."""
+def _derivative(P, Bf: np.ndarray, Bq: np.ndarray, inertia: np.ndarray, y: np.ndarray, target: np.ndarray,
+                frozen: np.ndarray, health: np.ndarray, W: np.ndarray, sig_r: np.ndarray, sig_t: np.ndarray,
+                dy: np.ndarray) -> None:
+    """dy = f(t, y) for y = [p, v, q, Omega, w] (the innermost loop of every simulation).
+    `sig_r`, `sig_t` are the disturbances at t (`advance` evaluates them once per RK4 stage
+    time); `W` maps the Euler-rate one to body axes, taken at the step's start (within a
+    1 ms step the attitude moves by mrad); `Bf`, `Bq`, `inertia` are the record's arrays,
+    taken out once per call of `advance` (a record's array field is a new view at each
+    access)."""
     n = target.shape[0]
     fx = fy = fz = tx = ty = tz = 0.0
     for j in range(n):
         w = y[13 + j]
         f = rotor_force(w, P.c_fwd, P.c_rev) * health[j]
         q = rotor_force(w, P.k_fwd, P.k_rev) * health[j]
-        fx += P.B_f[0, j] * f
-        fy += P.B_f[1, j] * f
-        fz += P.B_f[2, j] * f
-        tx += P.B_f[3, j] * f + P.B_q[3, j] * q
-        ty += P.B_f[4, j] * f + P.B_q[4, j] * q
-        tz += P.B_f[5, j] * f + P.B_q[5, j] * q
+        fx += Bf[0, j] * f
+        fy += Bf[1, j] * f
+        fz += Bf[2, j] * f
+        tx += Bf[3, j] * f + Bq[3, j] * q
+        ty += Bf[4, j] * f + Bq[4, j] * q
+        tz += Bf[5, j] * f + Bq[5, j] * q
         dy[13 + j] = 0.0 if frozen[j] else (target[j] - w) / P.tau_m
     qw, qx, qy, qz = y[6], y[7], y[8], y[9]
-    disturbance_sum(t, P.tr_amp, P.tr_freq, P.tr_phase, P.tr_const, sig_t)
-    disturbance_sum(t, P.rot_amp, P.rot_freq, P.rot_phase, P.rot_const, sig_r)
     # R F_b / m: the body force in NED
     m = P.mass
     dy[0] = y[3]
@@ -112,12 +115,10 @@ def _derivative(P, t: float, y: np.ndarray, target: np.ndarray, frozen: np.ndarr
     sx0, sx1, sx2 = sig_r[0], sig_r[1], sig_r[2]
     if not P.rot_dist_in_body:
         # Euler-rate disturbance -> body angular acceleration: W(eta) sigma_xi
-        eta = euler_from_quat(y[6:10])
-        W = body_rate_matrix(eta[0], eta[1])
         sx0 = W[0, 0] * sig_r[0] + W[0, 1] * sig_r[1] + W[0, 2] * sig_r[2]
         sx1 = W[1, 0] * sig_r[0] + W[1, 1] * sig_r[1] + W[1, 2] * sig_r[2]
         sx2 = W[2, 0] * sig_r[0] + W[2, 1] * sig_r[1] + W[2, 2] * sig_r[2]
-    jx, jy, jz = P.inertia[0], P.inertia[1], P.inertia[2]
+    jx, jy, jz = inertia[0], inertia[1], inertia[2]
     dy[10] = (tx - (oy * jz * oz - oz * jy * oy)) / jx + sx0
     dy[11] = (ty - (oz * jx * ox - ox * jz * oz)) / jy + sx1
     dy[12] = (tz - (ox * jy * oy - oy * jx * ox)) / jz + sx2
@@ -166,23 +167,31 @@ def advance(params: np.ndarray, state: np.ndarray, pwm: np.ndarray, duration: fl
     k3 = np.empty(13 + n)
     k4 = np.empty(13 + n)
     yt = np.empty(13 + n)
-    sig_r = np.empty(3)
-    sig_t = np.empty(3)
+    sig = np.empty((3, 2, 3))  # disturbances (rotation, translation) at t, t + h/2, t + h
+    W = np.eye(3)
+    Bf, Bq, inertia, health = P.B_f, P.B_q, P.inertia, S.health
+    ra, rf, rp, rc, ta, tf, tp, tc = P.rot_amp, P.rot_freq, P.rot_phase, P.rot_const, P.tr_amp, P.tr_freq, P.tr_phase, P.tr_const
     for _ in range(steps):
         t = S.time
         _esc_targets(P, S, w_cmd, h, target, frozen)
+        if not P.rot_dist_in_body:
+            eta = euler_from_quat(S.x[6:10])
+            W = body_rate_matrix(eta[0], eta[1])
+        for s in range(3):
+            disturbance_sum(t + 0.5 * s * h, ra, rf, rp, rc, sig[s, 0])
+            disturbance_sum(t + 0.5 * s * h, ta, tf, tp, tc, sig[s, 1])
         y[:13] = S.x
         y[13:] = S.w
-        _derivative(P, t, y, target, frozen, S.health, sig_r, sig_t, k1)
+        _derivative(P, Bf, Bq, inertia, y, target, frozen, health, W, sig[0, 0], sig[0, 1], k1)
         for i in range(y.shape[0]):
             yt[i] = y[i] + 0.5 * h * k1[i]
-        _derivative(P, t + 0.5 * h, yt, target, frozen, S.health, sig_r, sig_t, k2)
+        _derivative(P, Bf, Bq, inertia, yt, target, frozen, health, W, sig[1, 0], sig[1, 1], k2)
         for i in range(y.shape[0]):
             yt[i] = y[i] + 0.5 * h * k2[i]
-        _derivative(P, t + 0.5 * h, yt, target, frozen, S.health, sig_r, sig_t, k3)
+        _derivative(P, Bf, Bq, inertia, yt, target, frozen, health, W, sig[1, 0], sig[1, 1], k3)
         for i in range(y.shape[0]):
             yt[i] = y[i] + h * k3[i]
-        _derivative(P, t + h, yt, target, frozen, S.health, sig_r, sig_t, k4)
+        _derivative(P, Bf, Bq, inertia, yt, target, frozen, health, W, sig[2, 0], sig[2, 1], k4)
         for i in range(y.shape[0]):
             y[i] += (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
         norm = math.sqrt(y[6] ** 2 + y[7] ** 2 + y[8] ** 2 + y[9] ** 2)
