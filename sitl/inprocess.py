@@ -35,7 +35,7 @@ from companion.flight.session import FlightSession, controller_options, mission_
 from companion.flightlog.recorder import FlightRecorder
 from companion.links import mocap_datagram
 from companion.links.mocap_input import MocapInput
-from companion.runtime.process import BRIDGE_STATUS_RATE_HZ, OWN_COMPID, VISION_RATE_HZ
+from companion.runtime.process import BRIDGE_STATUS_RATE_HZ, OWN_COMPID, vision_due
 from firmware_bridge.generated import ehgo_bridge as mavlink
 from firmware_bridge.protocol import (MSG_ID_BRIDGE_STATUS, MotorCommandFlags, make_mavlink, motor_command_message,
                                       output_scale)
@@ -189,8 +189,8 @@ def simulate(
             break
         comp.send_motors(res.pwm, round(t * 1e6), controller.mode)
         session.finish_tick()
-        if vision_t is None or t >= vision_t - 1e-9:  # due times on a 1 / VISION_RATE_HZ grid, as the runtime's
-            vision_t = (t if vision_t is None or t - vision_t >= 1.0 / VISION_RATE_HZ else vision_t) + 1.0 / VISION_RATE_HZ
+        due, vision_t = vision_due(t, vision_t)
+        if due:
             comp.send_vision()
         a = controller.active
         out = controller.output

@@ -72,6 +72,17 @@ HOUSEKEEPING_S = 0.01  # mocap polling (vision forwarding at 40 Hz) and the stre
 BUSY_SLICE_S = 0.001  # --busy-wait: longest stretch the link is polled without yielding to the event loop
 
 
+def vision_due(t: float, next_due: float | None) -> tuple[bool, float | None]:
+    """Whether the attitude sample at t (s, sample clock) forwards vision, and when the next
+    one is due: at VISION_RATE_HZ of the sample clock, in lockstep as in real time, on a
+    1 / VISION_RATE_HZ grid restarted after a gap (so 100 Hz samples give 40 Hz, not
+    every third sample's 33 Hz)."""
+    if next_due is not None and t < next_due - 1e-9:
+        return False, next_due
+    late = next_due is None or t - next_due >= 1.0 / VISION_RATE_HZ
+    return True, (t if late else next_due) + 1.0 / VISION_RATE_HZ
+
+
 @dataclass
 class RunResult:
     exit_code: int
@@ -276,11 +287,8 @@ class CompanionRuntime:
         compute = time.perf_counter() - tick_start
         self.session.finish_tick()
         self._last_tick_wall = time.time()
-        if self._vision_t is None or t >= self._vision_t - 1e-9:  # _vision_t: when the next one is due
-            # at VISION_RATE_HZ of the sample clock, in lockstep as in real time: due times on a
-            # 25 ms grid (restarted after a gap), so 100 Hz samples give 40 Hz, not every third
-            late = self._vision_t is None or t - self._vision_t >= 1.0 / VISION_RATE_HZ
-            self._vision_t = (t if late else self._vision_t) + 1.0 / VISION_RATE_HZ
+        due, self._vision_t = vision_due(t, self._vision_t)
+        if due:
             self._later(self._forward_vision, self._last_tick_wall, self.mocap.newest, self.mocap.newest_control_time)
         if res.reason is not None:
             if self.session.phase == Phase.FAILSAFE:
