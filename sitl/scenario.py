@@ -34,8 +34,9 @@ GROUND_Z_M = 0.0  # the simulated world's floor (NED): z = 0 is the motion-captu
 @kernel
 def disturbance_sum(t: float, amp: np.ndarray, freq: np.ndarray, phase: np.ndarray, const: np.ndarray,
                     out: np.ndarray) -> None:
-    """`out[a] = const[a] + sum_k amp[k, a] sin(freq[k, a] t + phase[k, a])` (the plant's
-    kernel calls this in its innermost loop; `Disturbance.__call__` too)."""
+    """`out[a] = const[a] + sum_k amp[k, a] sin(freq[k, a] t + phase[k, a])`: the one
+    definition of a scenario's disturbance, evaluated by the plant (`sitl.plant.dynamics`)
+    for its integration and for the `/truth` it logs."""
     for a in range(3):
         acc = const[a]
         for k in range(amp.shape[0]):
@@ -52,15 +53,6 @@ class Disturbance:
     phase: np.ndarray  # (K, 3) rad
     constant: np.ndarray  # (3,)
     frame: str = "euler"  # rotation only: "euler" (sigma_xi of the spec) or "body"
-
-    @staticmethod
-    def none() -> "Disturbance":
-        return Disturbance(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(3))
-
-    def __call__(self, t: float) -> np.ndarray:
-        out = np.empty(3)
-        disturbance_sum(t, self.amplitude, self.frequency, self.phase, self.constant, out)
-        return out
 
 
 @dataclass(frozen=True)
@@ -87,9 +79,6 @@ class MocapConfig:
     latency_s: float = 0.0
     loss_probability: float = 0.0
     dropouts: tuple[tuple[float, float], ...] = ()  # (start_s, duration_s) windows with no samples
-
-    def in_dropout(self, t: float) -> bool:
-        return any(start <= t < start + dur for start, dur in self.dropouts)
 
 
 @dataclass(frozen=True)
