@@ -1,0 +1,55 @@
+"""The companion's px4_msgs types against the px4_msgs release branches.
+
+`tests/data/px4_msgs_layouts.json` is `tools/px4_msgs_digest.py`'s digest of the `.msg` files
+of PX4/px4_msgs `release/1.16`, `release/1.17` and `release/1.18` (commits inside). A wrong
+field name, type, order or array size, or a wrong MESSAGE_VERSION (hence topic name), fails
+here: DDS itself would not notice (the agent matches on names only)."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+px4_msgs = pytest.importorskip("companion.links.dds.px4_msgs", exc_type=ImportError)
+
+DIGEST = json.loads((Path(__file__).parent / "data/px4_msgs_layouts.json").read_text())
+CASES = [(rel, name) for rel in px4_msgs.RELEASES for name in px4_msgs.RELEASES[rel].types]
+
+
+def test_every_supported_release_is_in_the_digest():
+    assert set(px4_msgs.RELEASES) == set(DIGEST)
+    for rel, r in px4_msgs.RELEASES.items():
+        assert set(r.types) == set(DIGEST[rel]["messages"]), rel
+
+
+@pytest.mark.parametrize("rel,name", CASES, ids=[f"{r}-{n}" for r, n in CASES])
+def test_layout_matches_the_msg_file(rel, name):
+    expected = [tuple(f) for f in DIGEST[rel]["messages"][name]["fields"]]
+    assert [tuple(f) for f in px4_msgs.layout(px4_msgs.RELEASES[rel].types[name])] == expected
+
+
+@pytest.mark.parametrize("rel,name", CASES, ids=[f"{r}-{n}" for r, n in CASES])
+def test_message_version_and_topic_name(rel, name):
+    r = px4_msgs.RELEASES[rel]
+    version = DIGEST[rel]["messages"][name]["version"]
+    assert r.versions.get(name, 0) == version
+    snake = "".join("_" + c.lower() if c.isupper() else c for c in name).lstrip("_")
+    assert r.topic(snake, "out", name).endswith(snake + (f"_v{version}" if version else ""))
+
+
+def test_wire_size_of_actuator_motors_is_xcdr1_final():
+    """4-byte encapsulation header (CDR little-endian) + 8 + 8 + 2 + 2 padding + 12 x 4."""
+    sample = px4_msgs.default_sample(px4_msgs.ActuatorMotors)
+    data = sample.serialize()
+    assert data[:2] == b"\x00\x01" and len(data) == 4 + 8 + 8 + 2 + 2 + 48
+
+
+def test_type_names_are_px4s():
+    for r in px4_msgs.RELEASES.values():
+        for name, cls in r.types.items():
+            assert cls.__idl_typename__ == f"px4_msgs::msg::dds_::{name}_"
+
+
+def test_unknown_release_is_refused_by_name():
+    with pytest.raises(ValueError, match="1.14.*1.16, 1.17, 1.18"):
+        px4_msgs.release("1.14")
