@@ -294,6 +294,15 @@ class MotorBridge:
             disarmed_pwm_us=cfg.disarmed_us,
         )
 
+    def may_enter(self, now_s: float) -> bool:
+        """Companion control may be selected now: always (the bridge needs no lead-in)."""
+        return True
+
+    def handback_detail(self, now_s: float) -> dict:
+        """What a flight controller logs when the bridge hands back."""
+        st = self.status(now_s)
+        return {"last_command_age_ms": st.last_command_age_ms, "stale_handbacks": st.stale_handbacks}
+
     def status_message(self, mav: dialect.MAVLink, now_s: float) -> dialect.MAVLink_bridge_status_message:
         """`status(now_s)` as a BRIDGE_STATUS message; send it with `mav.send(msg)`."""
         return self.status(now_s).encode(mav)

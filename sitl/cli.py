@@ -1,11 +1,12 @@
 """`sitl` command line.
 
-    sitl serve [SCENARIO] --mavlink CONN --mocap CONN [--vehicle NAME|PATH] [--airframe NAME|PATH] [--seed N]
+    sitl serve [SCENARIO] (--mavlink CONN | --dds [DOMAIN] [--px4 RELEASE]) --mocap CONN
+               [--vehicle NAME|PATH] [--airframe NAME|PATH] [--seed N]
                [--lockstep | --realtime] [--log sitl.mcap] [--mocap-rate HZ] [--mocap-latency S]
                [--lockstep-timeout S] [--busy-wait]
 
 Serves a simulated PX4 flight controller and vehicle (docs/sitl.md). Prints one line,
-`sitl ready mavlink=... mocap=... mode=...`, on stdout when it serves, and nothing else
+`sitl ready mavlink=... mocap=... mode=...` (`dds=domain:N px4=R` with --dds), on stdout when it serves, and nothing else
 there (warnings go to stderr). SIGINT or SIGTERM stop it cleanly (the log is closed);
 the exit code is then 0. Bad arguments or files: exit code 2.
 """
@@ -31,8 +32,15 @@ def build_parser() -> argparse.ArgumentParser:
                        description="serve a simulated PX4 + vehicle over MAVLink and mocap UDP")
     p.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO,
                    help=f"scenario name or path (default {DEFAULT_SCENARIO})")
-    p.add_argument("--mavlink", required=True,
-                   help="udpin:HOST:PORT (listen), udpout:HOST:PORT (send to) or a serial device PATH[,BAUD]")
+    fc = p.add_mutually_exclusive_group(required=True)
+    fc.add_argument("--mavlink",
+                    help="udpin:HOST:PORT (listen), udpout:HOST:PORT (send to) or a serial device PATH[,BAUD]")
+    fc.add_argument("--dds", nargs="?", type=int, const=0, metavar="DOMAIN",
+                    help="speak PX4's uXRCE-DDS interface (as PX4 with its client and agent) on DDS domain DOMAIN "
+                         "(default 0)")
+    p.add_argument("--px4", default=None, metavar="RELEASE",
+                   help="with --dds: the PX4 release whose topics and types to speak (1.16, 1.17, 1.18; "
+                        "default: the vehicle file's)")
     p.add_argument("--mocap", required=True, help="where mocap datagrams go: [udpout:]HOST:PORT")
     p.add_argument("--vehicle", help="vehicle name or path (default: the scenario's)")
     add_override_arguments(p)
@@ -87,6 +95,8 @@ def _server(args: argparse.Namespace):
         mocap = replace(mocap, latency_s=args.mocap_latency)
     scenario = scenario.with_overrides(mocap=mocap)
     vehicle = load_vehicle(args.vehicle or scenario.vehicle)
+    if args.px4 is not None and args.dds is None:
+        raise ValueError("--px4 is for --dds (the MAVLink link does not depend on the PX4 release)")
     timeout = DEFAULT_LOCKSTEP_TIMEOUT_S if args.lockstep_timeout is None else args.lockstep_timeout
     if timeout <= 0:
         raise ValueError("--lockstep-timeout must be positive")
@@ -94,6 +104,7 @@ def _server(args: argparse.Namespace):
         scenario=scenario, vehicle=vehicle, mavlink=args.mavlink, mocap=args.mocap,
         seed=scenario.seed, lockstep=args.lockstep,
         log_path=args.log, lockstep_timeout_s=timeout, busy_wait=args.busy_wait,
+        dds_domain=args.dds, px4_release=args.px4 or vehicle.px4_release,
     ))
 
 

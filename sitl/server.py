@@ -46,11 +46,9 @@ from pathlib import Path
 from sitl.scenario import Scenario, airframe_for
 from companion.config.vehicle import Vehicle
 from firmware_bridge.generated import ehgo_bridge as mavlink
-from firmware_bridge.protocol import MSG_ID_MOTOR_COMMAND
 from companion.runtime.busy_wait import SPIN_WINDOW_S, busy_wait_possible
-from companion.links.mavlink import MavlinkLink
-from companion.links.transport import UdpSender, open_endpoint, parse_connection, parse_udp_destination
-from sitl.flight_controller import px4
+from companion.links.transport import UdpSender, parse_connection, parse_udp_destination
+from sitl.fc_port import MavlinkPort
 from sitl.simulator import MAVLINK, Simulator
 from sitl.sitl_log import SitlLog
 
@@ -68,27 +66,40 @@ class ServerConfig:
 
     scenario: Scenario
     vehicle: Vehicle
-    mavlink: str
+    mavlink: str | None  # MAVLink connection string; None with `dds`
     mocap: str
     seed: int
     lockstep: bool = True
     log_path: Path | None = None
     lockstep_timeout_s: float = DEFAULT_LOCKSTEP_TIMEOUT_S
     busy_wait: bool = False  # lockstep: poll for the motor command instead of sleeping (companion.runtime.busy_wait)
+    dds_domain: int | None = None  # speak PX4's uXRCE-DDS interface on this domain instead of MAVLink
+    px4_release: str = "1.16"  # with dds: the release whose topics and types the emulated PX4 has
 
 
 class SitlServer:
     def __init__(self, config: ServerConfig) -> None:
         self.config = config
-        mavlink_endpoint, mocap_destination = parse_connection(config.mavlink), parse_udp_destination(config.mocap)
+        if (config.mavlink is None) == (config.dds_domain is None):
+            raise ValueError("give exactly one of a MAVLink connection and a DDS domain")
+        if config.mavlink is not None:
+            parse_connection(config.mavlink)  # a bad string fails before anything is opened
+        mocap_destination = parse_udp_destination(config.mocap)
+        self._link_kind = "mavlink" if config.dds_domain is None else "dds"
         self._warm_up()  # also rejects a configuration the simulator cannot run, before anything is opened
-        self.link = MavlinkLink(open_endpoint(mavlink_endpoint), px4.SYSTEM_ID, px4.COMPONENT_ID)
-        self.mocap = UdpSender(*mocap_destination)
         self.log = None
         if config.log_path:
             airframe = airframe_for(config.scenario, config.vehicle)
             self.log = SitlLog.open(config.log_path, config.scenario, config.vehicle, config.seed, airframe.path)
-        self.sim = Simulator(config.vehicle, config.scenario, config.seed, frozen=config.lockstep, log=self.log)
+        self.sim = Simulator(config.vehicle, config.scenario, config.seed, frozen=config.lockstep, log=self.log,
+                             link=self._link_kind)
+        if config.dds_domain is None:
+            self.port = MavlinkPort(config.mavlink, self.sim)
+        else:
+            from sitl.dds_port import DdsPort
+
+            self.port = DdsPort(config.dds_domain, config.px4_release, self.sim)
+        self.mocap = UdpSender(*mocap_destination)
         self.mocap_sent = 0
         self.handler_errors = 0
         self._stop = threading.Event()
@@ -107,13 +118,13 @@ class SitlServer:
     def ready_line(self) -> str:
         """The line `sitl serve` prints on stdout once it serves."""
         mode = "lockstep" if self.config.lockstep else "realtime"
-        return (f"sitl ready mavlink={self.link.transport.describe()} mocap={self.mocap.describe()} mode={mode} "
+        return (f"sitl ready {self.port.describe()} mocap={self.mocap.describe()} mode={mode} "
                 f"scenario={self.config.scenario.name} vehicle={self.config.vehicle.name} seed={self.config.seed}")
 
     def _warm_up(self) -> None:
         """Load (or compile) every kernel on a throwaway simulator of this configuration, so
         the first steps are not slow."""
-        sim = Simulator(self.config.vehicle, self.config.scenario, self.config.seed, frozen=False)
+        sim = Simulator(self.config.vehicle, self.config.scenario, self.config.seed, frozen=False, link=self._link_kind)
         sim.advance_to(sim.grid_us * 20)
         sim.plant.true_disturbances(0.0)  # what a /truth record adds
 
@@ -172,7 +183,7 @@ class SitlServer:
         spin_until = min(deadline, time.monotonic() + SPIN_WINDOW_S) if self._spin else 0.0
         while not self._stop.is_set():
             if time.monotonic() < spin_until:
-                msgs = self.link.receive()
+                msgs = self.port.receive()
                 if not msgs:
                     if self.log is not None and self.log.pending:
                         self.log.write_pending(limit=1)
@@ -183,8 +194,7 @@ class SitlServer:
                 _, msgs = self._receive(max(0.0, deadline - time.monotonic()))
             answered = False
             for msg in msgs:
-                self._handle(msg)
-                answered |= msg.get_msgId() == MSG_ID_MOTOR_COMMAND and msg.time_usec == t_k
+                answered |= self._handle(msg) == t_k
             self._send_outputs()
             if answered or not self.sim.lockstep_session():
                 return True
@@ -232,21 +242,22 @@ class SitlServer:
 
     def _receive(self, timeout_s: float) -> tuple[bool, list]:
         """Wait up to `timeout_s` for input; (whether anything woke us, the messages received)."""
-        readable, _, _ = select.select([self.link.fileno(), self._wake_r], [], [], timeout_s)
+        readable, _, _ = select.select([self.port.fileno(), self._wake_r], [], [], timeout_s)
         if self._wake_r in readable:
             os.read(self._wake_r, 4096)
-        if self.link.fileno() not in readable:
+        if self.port.fileno() not in readable:
             return bool(readable), []
-        return True, self.link.receive()
+        return True, self.port.receive()
 
-    def _handle(self, msg: mavlink.MAVLink_message) -> None:
-        """Hand a message to the simulator; a failure there is counted and reported, and
-        the server carries on (one bad message must not take the vehicle down)."""
+    def _handle(self, msg) -> int | None:
+        """Hand an input to the simulator; the sample time (us) of the motor command it
+        carried, else None. A failure there is counted and reported, and the server carries
+        on (one bad message must not take the vehicle down)."""
         try:
-            self.sim.handle(msg)
+            return self.port.deliver(msg)
         except Exception as exc:  # flight software: report it and keep flying
             self.handler_errors += 1
-            note = f"error handling {msg.get_type()}: {exc!r}"
+            note = f"error handling {msg.get_type() if hasattr(msg, 'get_type') else msg[0]}: {exc!r}"
             print(f"sitl: {note}", file=sys.stderr)
             if self.log is not None:
                 self.log.text(self.sim.now_us, mavlink.MAV_SEVERITY_ERROR, note)
@@ -255,24 +266,20 @@ class SitlServer:
         """Send the simulator's outputs in their order (MAVLink batched between mocap datagrams)."""
         for channel, payload in self.sim.take_outputs():
             if channel == MAVLINK:
-                self.link.send(payload)
+                self.port.send(payload)
             else:
-                self.link.flush()
+                self.port.flush()
                 self.mocap.send(payload)
                 self.mocap_sent += 1
-        self.link.flush()
+        self.port.flush()
 
     def counters(self) -> dict[str, int]:
         """Link, message and mocap counters (also logged on /link)."""
-        c = self.link.counters
         rx = self.sim.counters
         return {
-            "rx_msgs": c.rx_msgs, "rx_bytes": c.rx_bytes,
-            "rx_errors": c.rx_bad_data + c.rx_unknown_id + c.rx_truncated,
-            "rx_bad_data": c.rx_bad_data, "rx_unknown_id": c.rx_unknown_id, "rx_truncated": c.rx_truncated,
+            **self.port.counters(),
             "rx_nonfinite": rx.nonfinite, "rx_not_for_us": rx.not_for_us, "rx_ignored": rx.ignored,
             "rx_handler_errors": self.handler_errors,
-            "tx_msgs": c.tx_msgs, "tx_bytes": c.tx_bytes, "tx_dropped": self.link.transport.tx_dropped,
             "mocap_tx": self.mocap_sent, "mocap_tx_dropped": self.mocap.tx_dropped,
             "mocap_lost": self.sim.mocap.frames_lost, "mocap_dropped_out": self.sim.mocap.frames_dropped_out,
         }
@@ -294,7 +301,7 @@ class SitlServer:
         if self.log is not None:
             self.log.link(self.sim.now_us, self.counters())
             self.log.close()
-        self.link.transport.close()
+        self.port.close()
         self.mocap.close()
         with self._wake_lock:
             os.close(self._wake_r)

@@ -40,6 +40,7 @@ from firmware_bridge.bridge import BridgeConfig, MotorBridge
 from firmware_bridge.generated import ehgo_bridge as mavlink
 from firmware_bridge.protocol import MSG_ID_BRIDGE_STATUS, MSG_ID_MOTOR_COMMAND
 from sitl.flight_controller.autopilot import ATTITUDE_STREAMS, Autopilot, FlightTask, Outputs, RxCounters, VehicleContext
+from sitl.flight_controller.offboard import DirectActuatorOffboard, OutputRange
 from sitl.flight_controller.position_control import LAND_SPEED_M_S, FailsafeController, Setpoint
 from sitl.flight_controller.estimator import FcEstimate, FcEstimator
 from sitl.mocap_stream import MocapStream
@@ -52,9 +53,25 @@ MAVLINK, MOCAP = "mavlink", "mocap"  # output channels
 FC_RATE_HZ = 250.0  # the autopilot's own control loop
 
 
+# The streams of the emulated PX4 on each link. Over uXRCE-DDS, PX4 publishes vehicle_attitude
+# (rendered from the quaternion stream, 100 Hz: the client's cap) and vehicle_status (on every
+# change, and here at 5 Hz besides: rendered from HEARTBEAT); BRIDGE_STATUS does not exist.
+DDS_STREAM_INTERVALS_US: dict[int, int] = {mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 10_000,
+                                           mavlink.MAVLINK_MSG_ID_HEARTBEAT: 200_000}
+LINKS = ("mavlink", "dds")
+
+
 class Simulator:
     def __init__(self, vehicle: Vehicle, scenario: Scenario, seed: int, *, frozen: bool,
-                 log: SitlLog | None = None) -> None:
+                 log: SitlLog | None = None, link: str = "mavlink", offboard_loss_timeout_s: float = 1.0,
+                 loss_action: str = "hold") -> None:
+        """`link`: which flight-controller interface the emulated PX4 has: "mavlink" (the
+        motor-command dialect's bridge) or "dds" (PX4's offboard direct-actuator path,
+        `offboard_loss_timeout_s` = COM_OF_LOSS_T). `loss_action`: what it does when companion
+        control is lost (`autopilot.LOSS_ACTIONS`)."""
+        if link not in LINKS:
+            raise ValueError(f"link must be one of {LINKS}, not {link!r}")
+        self.link = link
         step_us = 1e6 / scenario.plant_rate_hz
         if abs(step_us - round(step_us)) > 1e-9:
             raise ValueError(f"{scenario.source}: plant.rate_hz {scenario.plant_rate_hz:g} is not a whole number of us a step")
@@ -78,12 +95,19 @@ class Simulator:
                                  np.random.default_rng(loss_seed), self.grid_us)
         self.estimator = FcEstimator(np.random.default_rng(fc_seed))
         esc = vehicle.esc
-        bridge = MotorBridge(BridgeConfig(n_motors=vehicle.n_rotors, pwm_min_us=round(esc.pwm_min_us),
-                                          pwm_max_us=round(esc.pwm_max_us), reversible=esc.reversible))
+        config = BridgeConfig(n_motors=vehicle.n_rotors, pwm_min_us=round(esc.pwm_min_us),
+                              pwm_max_us=round(esc.pwm_max_us), reversible=esc.reversible)
+        if link == "dds":
+            bridge = DirectActuatorOffboard(OutputRange(vehicle.n_rotors, config.pwm_min_us, config.pwm_max_us,
+                                                        config.disarmed_us, esc.reversible), offboard_loss_timeout_s)
+        else:
+            bridge = MotorBridge(config)
         self.counters = RxCounters()
         self.autopilot = Autopilot(vehicle.n_rotors, bridge, armed=not on_ground,
                                    land_after_s=scenario.failsafe_land_after_s, stream_grid_us=self.grid_us,
-                                   min_interval_us=self.grid_us, counters=self.counters)
+                                   min_interval_us=self.grid_us, counters=self.counters,
+                                   stream_intervals_us=DDS_STREAM_INTERVALS_US if link == "dds" else None,
+                                   loss_action=loss_action)
         # The autopilot flies on what a real flight controller knows: its own parameters (set
         # from the vehicle file), never the simulated airframe's truth; its velocity
         # integrator takes up the difference.
@@ -102,6 +126,7 @@ class Simulator:
         self._failures = sorted(scenario.failures, key=lambda f: f.time_s)
         self._was_landed = self.plant.landed
         self._frozen_mocap_due_us = 0
+        self._frozen_clock_us = 0  # the caller's clock at the last frozen_tick
         self._commanded = False  # a command arrived since the last event instant was run
         self._fire_due()  # the samples at t = 0
 
@@ -159,6 +184,7 @@ class Simulator:
         """While frozen: the streams due on the caller's clock `clock_us` (samples of t = 0)
         and the newest mocap frame again, at the mocap rate."""
         ctx = self._context()
+        self._frozen_clock_us = clock_us
         if clock_us >= self._frozen_mocap_due_us:
             datagram = self.mocap.repeat_newest()
             if datagram is not None:
@@ -170,6 +196,8 @@ class Simulator:
     def _release(self) -> None:
         self.frozen = False
         self.autopilot.streams.restart(self.now_us)
+        if self.link == "dds":
+            self.autopilot.bridge.restart_lead_clock(self.now_s)
 
     # -- input --------------------------------------------------------------------------
 
@@ -180,15 +208,10 @@ class Simulator:
         if msg_id == MSG_ID_MOTOR_COMMAND:
             self.autopilot.bridge.handle_message(msg, t)
         elif msg_id in (mavlink.MAVLINK_MSG_ID_COMMAND_LONG, mavlink.MAVLINK_MSG_ID_COMMAND_INT):
-            self._commanded = True
-            self._emit(self.autopilot.command(msg, t, self._context()))
-            if self.autopilot.companion_session(t):
-                self.estimator.end_boot_fix()
-            if self.frozen and self.autopilot.armed and self.autopilot.mode_selected:
-                self._release()
+            self._after_command(self.autopilot.command(msg, t, self._context()))
         elif msg_id == mavlink.MAVLINK_MSG_ID_VISION_POSITION_ESTIMATE:
-            if _finite(msg.x, msg.y, msg.z, msg.roll, msg.pitch, msg.yaw):
-                self.estimator.vision(np.array([msg.x, msg.y, msg.z]), t)
+            if _finite(msg.roll, msg.pitch, msg.yaw):
+                self.handle_vision(np.array([msg.x, msg.y, msg.z]))
             else:
                 self.counters.nonfinite += 1
         elif msg_id == mavlink.MAVLINK_MSG_ID_ATT_POS_MOCAP:
@@ -197,6 +220,38 @@ class Simulator:
                 self.counters.nonfinite += 1
         elif msg_id != mavlink.MAVLINK_MSG_ID_HEARTBEAT:
             self.counters.ignored += 1
+
+    # the same inputs as PX4 takes them on any link (uXRCE-DDS calls these directly)
+    def handle_vehicle_command(self, command: int, params: tuple[float, float, float, float], target_system: int,
+                               target_component: int, source_system: int, source_component: int) -> None:
+        """A vehicle command (its acknowledgement is queued as a COMMAND_ACK)."""
+        self._after_command(self.autopilot.vehicle_command(command, params, target_system, target_component,
+                                                           source_system, source_component, self.now_s,
+                                                           self._context()))
+
+    def handle_vision(self, position: np.ndarray) -> None:
+        """An external-vision position (NED m) for the autopilot's estimator, received now."""
+        if np.isfinite(position).all():
+            self.estimator.vision(np.asarray(position, float), self.now_s)
+        else:
+            self.counters.nonfinite += 1
+
+    def handle_offboard_control_mode(self, flags: dict[str, bool]) -> None:
+        """DDS: an OffboardControlMode sample, received now."""
+        self.autopilot.bridge.offboard_control_mode(flags, self.now_s,
+                                                    self._frozen_clock_us / 1e6 if self.frozen else None)
+
+    def handle_actuator_motors(self, control: list[float], reversible_flags: int) -> bool:
+        """DDS: an ActuatorMotors sample, received now; False when rejected."""
+        return self.autopilot.bridge.actuator_motors(control, reversible_flags, self.now_s)
+
+    def _after_command(self, out: Outputs) -> None:
+        self._commanded = True
+        self._emit(out)
+        if self.autopilot.companion_session(self.now_s):
+            self.estimator.end_boot_fix()
+        if self.frozen and self.autopilot.armed and self.autopilot.mode_selected:
+            self._release()
 
     # -- output -------------------------------------------------------------------------
 

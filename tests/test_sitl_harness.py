@@ -181,7 +181,7 @@ class ServerThread:
 
     @property
     def port(self) -> int:
-        return self.server.link.transport.local_address[1]
+        return self.server.port.link.transport.local_address[1]
 
     def stop(self) -> None:
         self.server.stop()

@@ -1,9 +1,12 @@
-"""`companion run`: fly a mission with a flight controller over MAVLink.
+"""`companion run`: fly a mission with a flight controller over MAVLink or PX4's uXRCE-DDS.
 
-    companion run --fc CONN --mocap HOST:PORT [--vehicle NAME|PATH] [--mission MISSION]
+    companion run --fc CONN --mocap HOST:PORT [--px4 RELEASE] [--vehicle NAME|PATH] [--mission MISSION]
                   [--log flight.mcap] [--tlog flight.tlog] [--metrics out.json]
 
-CONN is `udpin:0.0.0.0:14540`, `udpout:HOST:PORT` or a serial device `/dev/ttyAMA0,921600`.
+CONN is `udpin:0.0.0.0:14540`, `udpout:HOST:PORT` or a serial device `/dev/ttyAMA0,921600`
+(MAVLink with the project's motor-command dialect), or `dds` / `dds:DOMAIN` (a stock PX4
+v1.16+ through the Micro XRCE-DDS Agent on this computer; `--px4` or the vehicle file's
+`[px4] release` names the release, and a PX4 of another release is refused).
 `--mocap` is where mocap datagrams arrive (`docs/interfaces.md`); `--mocap mavlink` takes
 VISION_POSITION_ESTIMATE / ATT_POS_MOCAP from the flight-controller link instead. The
 mission file (`companion/missions/`, `companion.config.mission`) says what to fly; the
@@ -31,7 +34,10 @@ SIMULATION_OPTIONS = ("--seed", "--fail-rotor", "--fail-at", "--position-noise",
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--fc", help="flight-controller link: udpin:HOST:PORT, udpout:HOST:PORT or DEVICE,BAUD")
+    p.add_argument("--fc", help="flight-controller link: udpin:HOST:PORT, udpout:HOST:PORT, DEVICE,BAUD (MAVLink) "
+                                "or dds[:DOMAIN] (PX4 uXRCE-DDS)")
+    p.add_argument("--px4", default=None, metavar="RELEASE",
+                   help="with --fc dds: the PX4 release (1.16, 1.17, 1.18; default: the vehicle file's [px4] release)")
     p.add_argument("--mocap", help="HOST:PORT to receive mocap datagrams on, or 'mavlink'")
     p.add_argument("--vehicle", default=None, help="vehicle name or path (default: the mission's)")
     p.add_argument("--mission", default=DEFAULT_MISSION, help=f"mission name or path (default {DEFAULT_MISSION})")
@@ -66,10 +72,21 @@ def main(args: argparse.Namespace) -> int:
     vehicle = load_vehicle(args.vehicle or mission.vehicle)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, stream=sys.stderr,
                         format="%(asctime)s %(levelname)s %(message)s")
-    tlog = args.tlog or args.log.with_suffix(".tlog")
+    dds = args.fc == "dds" or args.fc.startswith("dds:")
+    if args.px4 is not None and not dds:
+        raise ConfigError("--px4 is for --fc dds (the MAVLink link does not depend on the PX4 release)")
+    if args.px4 is not None:
+        from companion.config.vehicle import PX4_RELEASES
+
+        if args.px4 not in PX4_RELEASES:
+            raise ConfigError(f"--px4 {args.px4}: the DDS link speaks PX4 {', '.join(PX4_RELEASES)}")
+    if dds and args.mocap == "mavlink":
+        raise ConfigError("--mocap mavlink needs a MAVLink flight-controller link; with --fc dds give HOST:PORT")
+    tlog = None if dds else args.tlog or args.log.with_suffix(".tlog")
     runtime = CompanionRuntime(args.fc, None if args.mocap == "mavlink" else args.mocap, vehicle, mission,
                                controller_options(mission, vehicle), args.log, tlog, timeout_s=args.timeout,
-                               progress=sys.stdout if args.progress else None, busy_wait=args.busy_wait)
+                               progress=sys.stdout if args.progress else None, busy_wait=args.busy_wait,
+                               px4_release=args.px4)
     result = asyncio.run(runtime.run())
     if args.metrics:
         args.metrics.write_text(json.dumps({"phase": result.phase, "reason": result.reason, **result.stats}, indent=2) + "\n")

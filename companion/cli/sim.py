@@ -43,6 +43,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--in-process", action="store_true", help="controller and plant in one process, no MAVLink")
     p.add_argument("--realtime", action="store_true", help="SITL on the wall clock instead of lockstep")
     p.add_argument("--serial", action="store_true", help="MAVLink over a pseudo-terminal pair (921600 baud) instead of UDP")
+    p.add_argument("--link", choices=("mavlink", "dds"), default="mavlink",
+                   help="flight-controller link of the two processes: MAVLink (default) or PX4's uXRCE-DDS topics")
+    p.add_argument("--px4", default=None, metavar="RELEASE", help="with --link dds: the PX4 release (default: the vehicle's)")
     p.add_argument("--vehicle", help="vehicle name or path (overrides the scenario's)")
     add_override_arguments(p)
     p.add_argument("--log", type=Path, default=Path("flight.mcap"), help="flight log to write (default flight.mcap)")
@@ -61,6 +64,10 @@ def main(args: argparse.Namespace) -> int:
     scenario = with_cli_overrides(load_scenario(args.scenario), args.fail_rotor, args.fail_at, args.position_noise,
                                   args.seed, args.airframe)
     vehicle = load_vehicle(args.vehicle or scenario.vehicle)
+    if args.link == "dds" and (args.serial or args.in_process):
+        raise ConfigError("--link dds is a two-process link of its own: not with --serial or --in-process")
+    if args.px4 is not None and args.link != "dds":
+        raise ConfigError("--px4 is for --link dds")
     if args.in_process:
         metrics, log_path = _in_process(scenario, vehicle, args)
     else:
@@ -110,22 +117,29 @@ def _two_process(scenario, vehicle, args):
     scenario_arg = str(scenario.path) if scenario.path else args.scenario
     vehicle_arg = str(vehicle.path) if vehicle.path else vehicle.name
     log_path: Path = args.log
-    tlog_path = log_path.with_suffix(".tlog")
+    dds = args.link == "dds"
+    tlog_path = None if dds else log_path.with_suffix(".tlog")
     parts = Path(tempfile.mkdtemp(prefix="companion-sim-", dir=log_path.parent if log_path.parent.exists() else None))
     sitl_log, companion_log, run_json = parts / "sitl.mcap", parts / "companion.mcap", parts / "run.json"
     mocap_port = _free_udp_port()
     overrides = _override_args(args)
     with contextlib.ExitStack() as stack:
-        if args.serial:
+        release = ["--px4", args.px4] if args.px4 else []
+        if dds:
+            domain = _private_dds_domain()
+            sitl_fc, companion_fc = ["--dds", str(domain), *release], f"dds:{domain}"
+        elif args.serial:
             from sitl.pty_pair import PtyPair
 
             fc_end, companion_end = stack.enter_context(PtyPair()).paths
-            sitl_mavlink, companion_fc = f"{fc_end},921600", f"{companion_end},921600"
+            sitl_fc, companion_fc = ["--mavlink", f"{fc_end},921600"], f"{companion_end},921600"
         else:
-            sitl_mavlink, companion_fc = "udpin:127.0.0.1:0", None
+            sitl_fc, companion_fc = ["--mavlink", "udpin:127.0.0.1:0"], None
         sitl_cmd = [sys.executable, "-m", "sitl.cli", "serve", scenario_arg, "--vehicle", vehicle_arg,
-                    "--mavlink", sitl_mavlink, "--mocap", f"127.0.0.1:{mocap_port}", "--log", str(sitl_log), *overrides]
-        busy_wait = [] if args.realtime or args.no_busy_wait else ["--busy-wait"]
+                    *sitl_fc, "--mocap", f"127.0.0.1:{mocap_port}", "--log", str(sitl_log), *overrides]
+        # Busy-waiting helps a socket read on the polling thread; a DDS sample must first be
+        # moved by Cyclone's receive thread, which a spinning thread starves of a core.
+        busy_wait = [] if args.realtime or args.no_busy_wait or dds else ["--busy-wait"]
         sitl_cmd += ["--realtime"] if args.realtime else busy_wait
         sitl = stack.enter_context(_process(sitl_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE))
         ready = _ready_line(sitl)
@@ -137,8 +151,8 @@ def _two_process(scenario, vehicle, args):
         mission_arg = str(mission.path) if mission.path else mission.name
         companion_cmd = [sys.executable, "-m", "companion", "run", "--fc", companion_fc, "--mocap", f"127.0.0.1:{mocap_port}",
                          "--mission", mission_arg, "--vehicle", vehicle_arg, "--log", str(companion_log),
-                         "--tlog", str(tlog_path), "--metrics", str(run_json), "--timeout", str(args.timeout),
-                         "--progress", *busy_wait]
+                         *(["--tlog", str(tlog_path)] if tlog_path else release), "--metrics", str(run_json),
+                         "--timeout", str(args.timeout), "--progress", *busy_wait]
         companion = stack.enter_context(_process(companion_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE))
         errors = _drain(companion.stderr)
         _show_progress(companion, quiet=args.quiet, label="lockstep" if not args.realtime else "real time")
@@ -154,12 +168,12 @@ def _two_process(scenario, vehicle, args):
     metrics = review_metrics(read_flight(log_path))
     metrics.update({
         "scenario": scenario.name, "vehicle": vehicle.name, "seed": scenario.seed, "runner": "two-process",
-        "transport": "serial" if args.serial else "udp", "pacing": "real time" if args.realtime else "lockstep",
+        "transport": "dds" if dds else "serial" if args.serial else "udp", "pacing": "real time" if args.realtime else "lockstep",
         "wall_s": wall, "flight_wall_s": run.get("flight_wall_s"), "realtime_factor": run.get("realtime_factor"),
         "link_rx_msgs": run["link_rx_msgs"], "link_rx_errors": run["link_rx_errors"],
         "commands_sent": run["commands_sent"], "watchdog_events": run["watchdog_events"],
         "mocap_rx": run["mocap_rx"], "mocap_lost": run["mocap_lost"],
-        "tlog": str(tlog_path),
+        "tlog": str(tlog_path) if tlog_path else None,
     })
     if run.get("phase") != "done":
         metrics["stop_reason"] = run.get("reason") or run.get("phase")
@@ -182,6 +196,12 @@ def _process(cmd: list[str], **kw):
                 proc.wait(timeout=10)
             except subprocess.TimeoutExpired:
                 proc.kill()
+
+
+def _private_dds_domain() -> int:
+    """A DDS domain for one simulated flight: the SITL and the companion find each other by
+    domain, so two flights on one machine (parallel tests, campaigns) must not share one."""
+    return 1 + os.getpid() % 200
 
 
 def _ready_line(sitl: subprocess.Popen) -> str:

@@ -108,6 +108,7 @@ class Vehicle:
     airframe: str  # the physical airframe this file describes (its simulated twin: sitl/airframes)
     mixer: np.ndarray = field(repr=False)  # (4, n), spec 2.1
     path: Path | None = None  # the file it was loaded from (logged with every flight)
+    px4_release: str = "1.16"  # [px4] release: the PX4 release whose uXRCE-DDS messages it speaks
 
     @property
     def n_rotors(self) -> int:
@@ -140,6 +141,11 @@ class Vehicle:
         from dataclasses import replace
 
         return replace(self, **changes)
+
+
+# PX4 releases the DDS link speaks (companion.links.dds.px4_msgs defines their messages)
+PX4_RELEASES = ("1.16", "1.17", "1.18")
+DEFAULT_PX4_RELEASE = "1.16"
 
 
 def load_vehicle(name_or_path: str | Path) -> Vehicle:
@@ -264,6 +270,9 @@ def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
     )
     sat.finish()
     obs.finish()
+    px4 = top.table("px4", optional=True)
+    px4_release = px4.string("release", DEFAULT_PX4_RELEASE, choices=list(PX4_RELEASES))
+    px4.finish()
     sensors = top.table("sensors", optional=True)
     attitude_std = math.radians(sensors.number("attitude_std_deg", 0.1, positive=True))
     sensors.finish()
@@ -294,6 +303,7 @@ def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
         attitude_std_rad=attitude_std,
         airframe=airframe,
         mixer=M,
+        px4_release=px4_release,
     )
     if vehicle.hover_force_n >= vehicle.max_force_n:
         raise ConfigError(

@@ -1,8 +1,8 @@
 """The companion process: asyncio edge around the pure flight session.
 
-    link (MAVLink, serial or UDP) --ATTITUDE--> tick: drain mocap -> FlightSession.tick
-                                                       -> MOTOR_COMMAND -> flight log
-    mocap (UDP datagrams or MAVLink vision) -> newest sample -> VISION_POSITION_ESTIMATE
+    FC link (companion.links.fc_link: MAVLink over serial or UDP, or PX4 uXRCE-DDS)
+        --attitude sample--> tick: drain mocap -> FlightSession.tick -> motor pulses -> flight log
+    mocap (UDP datagrams or MAVLink vision) -> newest sample -> vision to the flight controller
 
 One control tick runs per attitude sample, inside the link's reader callback, with the
 newest mocap sample; nothing else runs between receiving the sample and sending the
@@ -48,24 +48,20 @@ from companion.flightlog.writer import FlightLog, LogHandler
 from companion.flightlog.recorder import FlightRecorder, bridge_status_message
 from companion.flight.session import ATTITUDE_GAP_PERIODS, FlightSession
 from companion.links import px4_modes
-from companion.links.mavlink import AsyncLink
+from companion.links.fc_link import FcLink, open_fc_link
 from companion.flight.plan import Phase
 from companion.links.mocap_input import MocapInput
-from companion.models.rotation import euler_from_quat
 from companion.config.mission import Mission
 from companion.config.vehicle import Vehicle
-from firmware_bridge.protocol import (MSG_ID_BRIDGE_STATUS, BridgeState, BridgeStatus, MotorCommandFlags,
-                                     motor_command_message, output_scale)
+from firmware_bridge.protocol import BridgeState, BridgeStatus
 
 log = logging.getLogger("companion")
 
-FC_SYSID, FC_COMPID = 1, 1
-OWN_COMPID = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
 VISION_RATE_HZ = 40.0
 VISION_IDLE_S = 0.05  # no tick for this long (wall clock): vision is forwarded from housekeeping
-BRIDGE_STATUS_RATE_HZ = 20.0
 RETRY_S = 1.0
 RETRIES = 5
+NO_FC_WARN_S = 5.0  # nothing from the flight controller for this long: say what to check
 STREAM_LOST_WARN_S = 0.1  # no attitude sample for this long (wall clock): say so (no command goes out anyway)
 STREAM_LOST_ABORT_S = 1.0  # ... for this long: stop for good
 HOUSEKEEPING_S = 0.01  # mocap polling (vision forwarding at 40 Hz) and the stream watchdog
@@ -92,14 +88,16 @@ class RunResult:
 
 
 class CompanionRuntime:
-    def __init__(self, fc: str, mocap: str | None, vehicle: Vehicle, mission: Mission,
+    def __init__(self, fc: str | FcLink, mocap: str | None, vehicle: Vehicle, mission: Mission,
                  options: ControllerOptions, log_path: str | Path | None, tlog_path: str | Path | None,
-                 timeout_s: float = 600.0, progress=None, busy_wait: bool = False) -> None:
+                 timeout_s: float = 600.0, progress=None, busy_wait: bool = False,
+                 px4_release: str | None = None) -> None:
+        """`fc`: a connection string (`open_fc_link`) or a link; `px4_release`: for `dds`."""
         self.vehicle = vehicle
         self.mission = mission
         self.session = FlightSession(vehicle, mission, options)
         self.period_s = self.session.period_s
-        self.link = AsyncLink(fc, 1, OWN_COMPID, self._on_message, tlog_path)
+        self.link = open_fc_link(fc, vehicle, tlog_path, px4_release) if isinstance(fc, str) else fc
         self.mocap = MocapInput(mocap)
         self.timeout_s = timeout_s
         self.busy_wait = busy_wait and busy_wait_possible()
@@ -110,14 +108,15 @@ class CompanionRuntime:
             self.flight_log = FlightLog(log_path, epoch="fc-boot", metadata={
                 "vehicle": vehicle.name, "mission": mission.name, "runner": "companion",
                 "n_rotors": vehicle.n_rotors, "control_rate_hz": 1.0 / self.period_s,
-                "fc": fc, "mocap": mocap or "mavlink", "unix_time_at_start": time.time(),
+                "fc": self.link.conn, "mocap": mocap or "mavlink", "unix_time_at_start": time.time(),
             })
             self.flight_log.attach_files(vehicle=vehicle.path, mission=mission.path)
             self.recorder = FlightRecorder(self.flight_log, self.session)
         # flight-controller state as last heard
         self.fc_heartbeat_wall: float | None = None
         self.fc_armed = False
-        self.fc_custom_mode = 0
+        self.fc_mode = ""
+        self.link_fault: str | None = None  # the link refused its peer (FcEvents.on_link_fault)
         self._bridge_took_commands = False  # BRIDGE_STATUS has said COMPANION_CONTROL this flight
         self._fc_offboard_seen = False  # a HEARTBEAT has shown OFFBOARD this flight
         self._disarming = False  # we asked for the disarm: leaving companion control is expected
@@ -126,7 +125,7 @@ class CompanionRuntime:
         self._t_sample: float | None = None  # newest sample time (s, FC clock)
         self._t_sample_wall: float | None = None
         self._t_ticked: float | None = None
-        self._newest_attitude: tuple[object, float] | None = None  # (message, rx wall time) of _t_sample
+        self._newest_attitude: tuple[float, np.ndarray, float] | None = None  # (t, eta, rx wall time) of _t_sample
         self._stamp_ns: int | None = None  # see _t_ns
         self._fc_clock_running = False  # the last sample was newer than the one before
         # bookkeeping
@@ -144,8 +143,6 @@ class CompanionRuntime:
         self._logged_phase: Phase | None = None
         self._stream_lost_logged = False
         self._control_wall: tuple[float, float] | None = None  # (wall, sample time) when control began
-        esc = vehicle.esc
-        self._setpoint_scale = output_scale(esc.reversible, esc.pwm_min_us, esc.pwm_max_us)
 
     # -- clocks ---------------------------------------------------------------------
     def _fc_time_now(self) -> float | None:
@@ -188,74 +185,81 @@ class CompanionRuntime:
         self._event("watchdog", logging.ERROR, f"stopped commanding: {reason}; the flight controller's failsafe takes over",
                     reason=reason)
         self._set_phase(Phase.FAILSAFE)
+        self.link.stop_motors()
 
-    # -- messages -------------------------------------------------------------------
-    def _on_message(self, msg, rx_wall: float) -> None:
+    # -- what the flight controller says (FcEvents) -----------------------------------------
+    def _guarded(self, what: str, fn: Callable, *args) -> None:
         try:
-            self._dispatch(msg, rx_wall)
+            fn(*args)
         except Exception:  # one bad message must not stop the flight
             self.handler_errors += 1
-            log.exception("error handling %s", msg.get_type())
+            log.exception("error handling %s", what)
 
-    def _dispatch(self, msg, rx_wall: float) -> None:
-        kind = msg.get_type()
-        if kind == "ATTITUDE":
-            if msg.get_srcSystem() == FC_SYSID and msg.get_srcComponent() == FC_COMPID:
-                self._on_attitude(msg, rx_wall)
-        elif kind == "HEARTBEAT":
-            if msg.get_srcSystem() == FC_SYSID and msg.get_srcComponent() == FC_COMPID:
-                self.fc_heartbeat_wall = rx_wall
-                self.fc_armed = bool(msg.base_mode & mavcommon.MAV_MODE_FLAG_SAFETY_ARMED)
-                self.fc_custom_mode = msg.custom_mode
-                self._on_fc_mode()
-        elif kind == "COMMAND_ACK":
-            self.acks[msg.command] = msg.result
-        elif msg.get_msgId() == MSG_ID_BRIDGE_STATUS:
-            self._on_bridge_status(msg)
-        elif kind in ("VISION_POSITION_ESTIMATE", "ATT_POS_MOCAP") and msg.get_srcComponent() != OWN_COMPID:
-            self.mocap.accept_mavlink(msg)
-        elif kind == "STATUSTEXT":
-            self._event("fc_statustext", logging.INFO, f"FC: {msg.text}", text=msg.text, severity=msg.severity)
+    def on_attitude(self, t: float, eta: np.ndarray, rx_wall: float) -> None:
+        self._guarded("an attitude sample", self._on_attitude, t, eta, rx_wall)
 
-    def _on_bridge_status(self, msg) -> None:
+    def on_status(self, armed: bool, companion_control: bool, mode: str, rx_wall: float) -> None:
+        self.fc_heartbeat_wall = rx_wall
+        self.fc_armed = armed
+        self.fc_mode = mode
+        self._guarded("the flight controller's status", self._on_fc_mode, companion_control)
+
+    def on_ack(self, command: int, result: int) -> None:
+        self.acks[command] = result
+
+    def on_bridge_status(self, status: BridgeStatus, msg) -> None:
+        self._guarded("BRIDGE_STATUS", self._on_bridge_status, status)
+
+    def on_text(self, severity: int, text: str) -> None:
+        self._event("fc_statustext", logging.INFO, f"FC: {text}", text=text, severity=severity)
+
+    def on_vision(self, msg) -> None:
+        self.mocap.accept_mavlink(msg)
+
+    def on_link_fault(self, reason: str) -> None:
+        self.link_fault = reason
+        if self.phase.commanding:
+            self._stop_commanding(reason)
+        else:
+            log.error("flight-controller link: %s", reason)
+
+    def _on_bridge_status(self, status: BridgeStatus) -> None:
         """Stop commanding once the bridge no longer applies our commands: it handed back
         (stale stream), or the flight controller left companion control (its failsafe,
         a pilot, a disarm), which it reports as ARMED_FC_CONTROL or DISARMED at once, so
         HANDED_BACK_STALE alone may never be seen. Before the first command is taken the
         state is ARMED_FC_CONTROL too; that is not a departure. (Logging the status can wait.)"""
-        state = BridgeState(msg.state)
+        state = status.state
         if self.flight_log is not None:
-            self._later(self._log_bridge_status, msg, self._t_ns())
+            self._later(self._log_bridge_status, status, self._t_ns())
         if state == BridgeState.COMPANION_CONTROL:
             self._bridge_took_commands = self.phase.commanding
         elif self.phase.commanding and not self._disarming and \
                 (state == BridgeState.HANDED_BACK_STALE or self._bridge_took_commands):
             self._stop_commanding(f"the flight controller left companion control (bridge state {state.name})")
 
-    def _log_bridge_status(self, msg, t_ns: int) -> None:
-        self.flight_log.write("/bridge_status", t_ns, bridge_status_message(t_ns * 1e-9, BridgeStatus.from_message(msg)))
+    def _log_bridge_status(self, status: BridgeStatus, t_ns: int) -> None:
+        self.flight_log.write("/bridge_status", t_ns, bridge_status_message(t_ns * 1e-9, status))
 
-    def _on_fc_mode(self) -> None:
-        """The same from HEARTBEAT (1 Hz; for a flight controller that does not stream
-        BRIDGE_STATUS): disarmed, or out of OFFBOARD after it had been in it."""
-        offboard = px4_modes.main_mode(self.fc_custom_mode) == px4_modes.MAIN_OFFBOARD
-        if offboard and self.fc_armed:  # (disarmed, PX4 keeps showing the mode it was in)
+    def _on_fc_mode(self, companion_control: bool) -> None:
+        """The same from the flight controller's status (HEARTBEAT at 1 Hz, VehicleStatus):
+        disarmed, or out of OFFBOARD after it had been in it."""
+        if companion_control and self.fc_armed:  # (disarmed, PX4 keeps showing the mode it was in)
             self._fc_offboard_seen = self.phase.commanding
         elif self.phase.commanding and not self._disarming and (not self.fc_armed or self._fc_offboard_seen):
-            self._stop_commanding("the flight controller left companion control (HEARTBEAT: "
-                                  + ("disarmed" if not self.fc_armed else f"custom mode 0x{self.fc_custom_mode:08x}") + ")")
+            self._stop_commanding("the flight controller left companion control ("
+                                  + (f"{self.fc_mode.split(':')[0]}: disarmed" if not self.fc_armed else self.fc_mode) + ")")
 
     # -- the tick ---------------------------------------------------------------------
-    def _on_attitude(self, msg, rx_wall: float) -> None:
-        t = msg.time_boot_ms * 1e-3
-        self._stamp_ns = round(t * 1e9)
+    def _on_attitude(self, t: float, eta: np.ndarray, rx_wall: float) -> None:
+        self._stamp_ns = round(t * 1e9) if math.isfinite(t) else None
         try:
-            self._attitude_sample(msg, t, rx_wall)
+            self._attitude_sample(t, eta, rx_wall)
         finally:
             self._stamp_ns = None
 
-    def _attitude_sample(self, msg, t: float, rx_wall: float) -> None:
-        if not (math.isfinite(msg.roll) and math.isfinite(msg.pitch) and math.isfinite(msg.yaw)):
+    def _attitude_sample(self, t: float, eta: np.ndarray, rx_wall: float) -> None:
+        if not (math.isfinite(t) and np.isfinite(eta).all()):
             self.session.dropped_samples += 1  # never a tick, never the clock
             return
         if self._t_sample is not None and t < self._t_sample:
@@ -265,7 +269,7 @@ class CompanionRuntime:
         # sends before the flight, re-anchors it: that clock is not running)
         self._fc_clock_running = self._t_sample is not None and t > self._t_sample
         self._t_sample, self._t_sample_wall = t, rx_wall
-        self._newest_attitude = (msg, rx_wall)
+        self._newest_attitude = (t, eta, rx_wall)
         self._stream_lost_logged = False
         self.mocap.poll()  # the datagram sent with this sample is already in the socket
         self.mocap.note_attitude(t, rx_wall)  # releases the frames that arrived before the sample
@@ -274,7 +278,6 @@ class CompanionRuntime:
         tick_start = time.perf_counter()
         sample = self.mocap.take()
         position = sample.position if sample is not None else None
-        eta = np.array([msg.roll, msg.pitch, msg.yaw], float)
         age = self.mocap.age(t)
         period = t - self._t_ticked if self._t_ticked is not None else self.period_s
         res = self.session.tick(t, position, eta, age)
@@ -305,31 +308,25 @@ class CompanionRuntime:
             self._set_phase(self.session.phase)
 
     def _send_command(self, pwm: np.ndarray, time_usec: int) -> None:
-        """MOTOR_COMMAND with the pulses (whole us, checked by the session) and their
-        normalized setpoints (docs/bridge-protocol.md)."""
+        """The pulses (whole us, checked by the session) of the sample taken at `time_usec`."""
         self.seq += 1
-        flags = 0 if self.session.controller.mode == 0 else int(MotorCommandFlags.FAILURE_RECOVERY)
-        self.link.send(motor_command_message(self.link.mav, FC_SYSID, FC_COMPID, self.seq, time_usec, pwm.tolist(),
-                                             self._setpoint_scale, flags))
+        self.link.send_motors(pwm, time_usec, recovery=self.session.controller.mode != 0)
         self.commands_sent += 1
 
     # -- sending helpers ---------------------------------------------------------------
-    def _command_long(self, command: int, *params: float) -> None:
-        p = list(params) + [0.0] * (7 - len(params))
-        self.acks.pop(command, None)
-        self.link.send(self.link.mav.command_long_encode(FC_SYSID, FC_COMPID, command, 0, *p))
-
     async def _command(self, command: int, *params: float, what: str) -> bool:
-        """Send a COMMAND_LONG until it is acknowledged; True when accepted."""
+        """Send a command until it is acknowledged; True when accepted."""
         for _ in range(RETRIES):
-            self._command_long(command, *params)
+            self.acks.pop(command, None)
+            self.link.send_command(command, params)
             deadline = time.monotonic() + RETRY_S
             while time.monotonic() < deadline:
                 result = self.acks.get(command)
                 if result is not None:
                     if result == mavcommon.MAV_RESULT_ACCEPTED:
                         return True
-                    self._event("command_refused", logging.ERROR, f"{what}: refused (MAV_RESULT {result})",
+                    self._event("command_refused", logging.ERROR,
+                                f"{what}: refused by the flight controller (result {result} {_result_name(result)})",
                                 command=command, result=result)
                     return False
                 await asyncio.sleep(0.005)
@@ -337,17 +334,12 @@ class CompanionRuntime:
         return False
 
     # -- background tasks --------------------------------------------------------------
-    async def _heartbeat(self) -> None:
-        while True:
-            self.link.send(self.link.mav.heartbeat_encode(
-                mavcommon.MAV_TYPE_ONBOARD_CONTROLLER, mavcommon.MAV_AUTOPILOT_INVALID, 0, 0, mavcommon.MAV_STATE_ACTIVE))
-            await asyncio.sleep(1.0)
-
     async def _housekeeping(self) -> None:
         """Mocap polling and vision forwarding, stream-loss watchdog, link statistics (1 Hz)."""
         last_stats = last_progress = 0.0
         while True:
             self.mocap.poll()
+            self.link.keepalive()
             now = time.time()
             # while ticking, vision goes out from the tick on the sample clock; otherwise
             # (before control, in failsafe, with the attitude stream stalled) from here
@@ -419,31 +411,39 @@ class CompanionRuntime:
         if sample is None:
             return
         self._last_vision_wall = wall
-        eta = _euler(sample.quaternion) if sample.quaternion is not None else (0.0, 0.0, 0.0)
         t_us = round(control_time * 1e6) if control_time else 0
-        self.link.send(self.link.mav.vision_position_estimate_encode(t_us, *sample.position, *eta))
+        self.link.send_vision(sample.position, sample.quaternion, t_us)
 
     def _log_stats(self) -> None:
         if self.flight_log is None:
             return
-        s, m = self.link.stats, self.mocap.stats
+        s, m = self.link.stats(), self.mocap.stats
         self.flight_log.write("/link", self._t_ns(), {
-            "t": self._t_ns() * 1e-9, "rx_msgs": s.rx_msgs, "rx_bytes": s.rx_bytes, "rx_errors": self.link.rx_errors,
-            "rx_dropped": s.rx_lost, "tx_msgs": s.tx_msgs, "mocap_rx": m.rx, "mocap_rejected": m.rejected_total,
+            "t": self._t_ns() * 1e-9, "rx_msgs": s.rx_msgs, "rx_bytes": s.rx_bytes, "rx_errors": s.rx_errors,
+            "rx_dropped": s.rx_dropped, "tx_msgs": s.tx_msgs, "mocap_rx": m.rx, "mocap_rejected": m.rejected_total,
             "commands_sent": self.commands_sent, "watchdog_events": self.watchdog_events,
         })
 
     # -- the flight --------------------------------------------------------------------
     async def _fly(self) -> None:
-        rate_us = round(self.period_s * 1e6)
         self._set_phase(Phase.PREFLIGHT)
+        try:
+            requests = self.link.stream_requests(self.period_s)
+        except ValueError as e:
+            return self._abort(str(e))
         log.info("waiting for the flight controller on %s", self.link.conn)
-        while self.fc_heartbeat_wall is None:
+        waited = time.monotonic()
+        while self.fc_heartbeat_wall is None or self.link_fault:
+            if self.link_fault:
+                return self._abort(self.link_fault)
+            if waited is not None and time.monotonic() - waited > NO_FC_WARN_S:
+                waited = None
+                log.warning("nothing from the flight controller on %s after %.0f s: %s", self.link.conn, NO_FC_WARN_S,
+                            self.link.no_peer_hint())
             await asyncio.sleep(0.01)
-        # ATTITUDE drives the ticks; ATTITUDE_QUATERNION would only repeat it (-1: off)
-        for msg_id, interval in ((30, rate_us), (31, -1), (MSG_ID_BRIDGE_STATUS, round(1e6 / BRIDGE_STATUS_RATE_HZ))):
-            if not await self._command(mavcommon.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval, what=f"stream {msg_id}"):
-                return self._abort(f"the flight controller refused the stream of message {msg_id}")
+        for command, params, what in requests:
+            if not await self._command(command, *params, what=what):
+                return self._abort(f"the flight controller refused {what}")
         log.info("waiting for attitude and mocap")
         while self._t_sample is None or self.mocap.newest is None or self.mocap.age(self._fc_time_now()) > 0.3:
             await asyncio.sleep(0.01)
@@ -454,6 +454,7 @@ class CompanionRuntime:
             await asyncio.sleep(0.005)
         self._set_phase(Phase.ENTERING_CONTROL)
         on_ground = self.mission.phases.start_on_ground
+        await self.link.prepare_companion_control()
         if not await self._command(mavcommon.MAV_CMD_DO_SET_MODE, mavcommon.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
                                    px4_modes.MAIN_OFFBOARD, 0, what="companion control (OFFBOARD)"):
             return self._abort("companion control (OFFBOARD) refused")
@@ -467,7 +468,7 @@ class CompanionRuntime:
         # rather than wait for the next (a lockstep flight controller is waiting for the
         # command of exactly that sample), unless it is already stale on the FC clock.
         if self._fc_time_now() - self._t_sample <= ATTITUDE_GAP_PERIODS * self.period_s:
-            self._on_message(*self._newest_attitude)
+            self.on_attitude(*self._newest_attitude)
         while self.phase.commanding and not self.session.ready_to_disarm and not self.session.finished:
             await asyncio.sleep(0.005)
         if self.session.ready_to_disarm:
@@ -493,14 +494,14 @@ class CompanionRuntime:
         if self.flight_log is not None:
             handler = LogHandler(self.flight_log, self._t_ns)
             logging.getLogger().addHandler(handler)
-        self.link.start(loop)
+        self.link.start(loop, self)
         stop = asyncio.Event()
         for sig in (signal.SIGINT, signal.SIGTERM):
             try:
                 loop.add_signal_handler(sig, stop.set)
             except (NotImplementedError, RuntimeError):
                 pass
-        tasks = [asyncio.create_task(self._heartbeat()), asyncio.create_task(self._housekeeping())]
+        tasks = [asyncio.create_task(self._housekeeping())]
         if self.busy_wait:
             tasks.append(asyncio.create_task(self._busy_poll()))
         fly = asyncio.create_task(self._fly())
@@ -522,19 +523,20 @@ class CompanionRuntime:
         return RunResult(code, self.phase.value, self.reason, self.stats())
 
     def stats(self) -> dict:
-        s, m = self.link.stats, self.mocap.stats
+        s, m = self.link.stats(), self.mocap.stats
         flight = {}
         if self._control_wall is not None and self._t_ticked is not None:
             wall = time.perf_counter() - self._control_wall[0]
             flown = self._t_ticked - self._control_wall[1]
             flight = {"flight_s": flown, "flight_wall_s": wall, "realtime_factor": flown / wall if wall > 0 else None}
-        return {"link_rx_msgs": s.rx_msgs, "link_rx_errors": self.link.rx_errors, "link_rx_dropped": s.rx_lost,
+        return {"link_rx_msgs": s.rx_msgs, "link_rx_errors": s.rx_errors, "link_rx_dropped": s.rx_dropped,
                 "commands_sent": self.commands_sent, "watchdog_events": self.watchdog_events,
                 "mocap_rx": m.rx, "mocap_rejected": m.rejected_total, "mocap_lost": m.lost,
                 "handler_errors": self.handler_errors, "attitude_samples_dropped": self.session.dropped_samples,
                 "attitude_samples_out_of_order": self.out_of_order_samples, **flight}
 
 
-def _euler(q: np.ndarray) -> tuple[float, float, float]:
-    e = euler_from_quat(np.asarray(q, float))
-    return float(e[0]), float(e[1]), float(e[2])
+def _result_name(result: int) -> str:
+    """PX4's name of a command result (MAV_RESULT and vehicle_command_ack share the codes)."""
+    return {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED", 5: "IN_PROGRESS",
+            6: "CANCELLED"}.get(result, "?")

@@ -37,6 +37,7 @@ from firmware_bridge.bridge import MotorBridge
 from firmware_bridge.generated import ehgo_bridge as mavlink
 from firmware_bridge.protocol import MSG_ID_BRIDGE_STATUS, BridgeState, make_mavlink
 from sitl.flight_controller import px4
+from sitl.flight_controller.offboard import DirectActuatorOffboard
 from sitl.flight_controller.streams import StreamSchedule
 
 MSG_ID_HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
@@ -115,19 +116,33 @@ class RxCounters:
     ignored: int = 0  # a valid message the SITL does not act on
 
 
+# What the autopilot does when companion control is lost (PX4's COM_OBL_RC_ACT, as emulated):
+# hold (position, altitude, stabilized, hold: AUTO.LOITER, landing after land_after_s),
+# land (also for return: the emulation has no home to return to), terminate (motors off).
+LOSS_ACTIONS = {0: "hold", 1: "hold", 2: "hold", 3: "land", 4: "land", 5: "hold", 6: "terminate", 7: "terminate"}
+
+
 class Autopilot:
-    def __init__(self, n_rotors: int, bridge: MotorBridge, *, armed: bool, land_after_s: float,
-                 stream_grid_us: int, min_interval_us: int, counters: RxCounters) -> None:
-        """`armed`: the state at boot (an airborne start is armed, flying in AUTO.LOITER).
-        `stream_grid_us`, `min_interval_us`: see `StreamSchedule`. `counters` is shared
-        with the message router, which counts what never reaches the autopilot."""
+    def __init__(self, n_rotors: int, bridge: MotorBridge | DirectActuatorOffboard, *, armed: bool,
+                 land_after_s: float, stream_grid_us: int, min_interval_us: int, counters: RxCounters,
+                 stream_intervals_us: dict[int, int] | None = None, loss_action: str = "hold") -> None:
+        """`bridge`: where companion commands come from (the MAVLink dialect's bridge, or PX4's
+        DDS offboard path). `armed`: the state at boot (an airborne start is armed, flying in
+        AUTO.LOITER). `stream_grid_us`, `min_interval_us`: see `StreamSchedule`
+        (`stream_intervals_us`: the streams and their default intervals). `counters` is shared
+        with the message router, which counts what never reaches the autopilot. `loss_action`:
+        one of LOSS_ACTIONS' values."""
+        if loss_action not in set(LOSS_ACTIONS.values()):
+            raise ValueError(f"loss_action must be one of {sorted(set(LOSS_ACTIONS.values()))}, not {loss_action!r}")
         self._mav = make_mavlink(srcSystem=px4.SYSTEM_ID, srcComponent=px4.COMPONENT_ID)
         self._n_rotors = n_rotors
         self.bridge = bridge
         self.armed = armed
         self.mode = px4.AUTO_LOITER
         self.land_after_s = land_after_s
-        self.streams = StreamSchedule(DEFAULT_STREAM_INTERVALS_US, stream_grid_us, min_interval_us)
+        self.streams = StreamSchedule(stream_intervals_us or DEFAULT_STREAM_INTERVALS_US, stream_grid_us,
+                                      min_interval_us)
+        self.loss_action = loss_action
         self.counters = counters
         self.mode_selected = False  # a client has selected a flight mode since boot
         self._failsafe_since_s: float | None = None  # failsafe loiter started (s)
@@ -152,25 +167,33 @@ class Autopilot:
 
     def command(self, msg: mavlink.MAVLink_message, now_s: float, ctx: VehicleContext) -> Outputs:
         """Handle a COMMAND_LONG or COMMAND_INT: every command addressed to us gets a COMMAND_ACK."""
+        return self.vehicle_command(msg.command, (msg.param1, msg.param2, msg.param3, msg.param4),
+                                    msg.target_system, msg.target_component, msg.get_srcSystem(),
+                                    msg.get_srcComponent(), now_s, ctx)
+
+    def vehicle_command(self, command: int, params: tuple[float, float, float, float], target_system: int,
+                        target_component: int, source_system: int, source_component: int, now_s: float,
+                        ctx: VehicleContext) -> Outputs:
+        """A command as PX4 takes it on any link (MAVLink COMMAND_LONG, DDS vehicle_command):
+        every command addressed to us gets an acknowledgement (a COMMAND_ACK, first in
+        `messages`), its result MAV_RESULT (= vehicle_command_ack's)."""
         out = Outputs()
-        if msg.target_system not in (0, px4.SYSTEM_ID) or msg.target_component not in (0, px4.COMPONENT_ID):
+        if target_system not in (0, px4.SYSTEM_ID) or target_component not in (0, px4.COMPONENT_ID):
             self.counters.not_for_us += 1
             return out
-        params = (msg.param1, msg.param2, msg.param3, msg.param4)
         handler = {
             mavlink.MAV_CMD_COMPONENT_ARM_DISARM: self._arm_disarm,
             mavlink.MAV_CMD_DO_SET_MODE: self._set_mode_command,
             mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: self._set_message_interval,
             mavlink.MAV_CMD_REQUEST_MESSAGE: self._request_message,
-        }.get(msg.command)
+        }.get(command)
         follow_up: list = []
         before = (self.armed, self.mode)
         if handler is None:
             result = mavlink.MAV_RESULT_UNSUPPORTED
         else:
             result = handler(params, now_s, ctx, out, follow_up)
-        out.messages.insert(0, self._mav.command_ack_encode(
-            msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+        out.messages.insert(0, self._mav.command_ack_encode(command, result, 0, 0, source_system, source_component))
         out.messages += follow_up
         self._announce_change(before, now_s, ctx, out)
         return out
@@ -182,13 +205,19 @@ class Autopilot:
             return out  # the companion flies and its stream is fresh: nothing to decide (every lockstep step)
         before = (self.armed, self.mode)
         if self.armed and self.mode is px4.OFFBOARD and self.bridge.state(now_s) is BridgeState.HANDED_BACK_STALE:
-            st = self.bridge.status(now_s)
-            out.events.append(Event("handback", {"last_command_age_ms": st.last_command_age_ms,
-                                                 "stale_handbacks": st.stale_handbacks}))
-            self._select(px4.AUTO_LOITER, now_s, "failsafe", out)
-            self._failsafe_since_s = now_s
-            self._say(out, mavlink.MAV_SEVERITY_CRITICAL, "Failsafe: companion stream lost, holding position")
-            out.events.append(Event("failsafe", {"action": "loiter", "reason": "command stream lost"}))
+            out.events.append(Event("handback", self.bridge.handback_detail(now_s)))
+            if self.loss_action == "terminate":
+                self._select(px4.AUTO_LOITER, now_s, "failsafe", out)
+                self._disarm(now_s, "termination", out)
+                self._say(out, mavlink.MAV_SEVERITY_EMERGENCY, "Failsafe: companion stream lost, terminating")
+                out.events.append(Event("failsafe", {"action": "terminate", "reason": "command stream lost"}))
+            elif self.loss_action == "land":
+                self._failsafe_land(now_s, "command stream lost", "Failsafe: companion stream lost, landing", out)
+            else:
+                self._select(px4.AUTO_LOITER, now_s, "failsafe", out)
+                self._failsafe_since_s = now_s
+                self._say(out, mavlink.MAV_SEVERITY_CRITICAL, "Failsafe: companion stream lost, holding position")
+                out.events.append(Event("failsafe", {"action": "loiter", "reason": "command stream lost"}))
         if self.armed and self.mode in (px4.AUTO_LOITER, px4.POSCTL) and not ctx.position_valid and not ctx.landed:
             self._failsafe_land(now_s, "no position estimate", "Failsafe: no vision position, landing", out)
         elif (self.armed and self.mode is px4.AUTO_LOITER and self._failsafe_since_s is not None
@@ -274,6 +303,9 @@ class Autopilot:
         mode = px4.EMULATED_MODES.get((main, sub))
         if mode is None:
             self._say(out, mavlink.MAV_SEVERITY_WARNING, f"Mode {main}.{sub} not available in this SITL")
+            return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+        if mode is px4.OFFBOARD and not self.bridge.may_enter(now_s):
+            self._say(out, mavlink.MAV_SEVERITY_CRITICAL, "Switching to Offboard is currently not available")
             return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
         self._failsafe_since_s = None  # an operator's selection ends the failsafe
         self.mode_selected = True

@@ -33,6 +33,7 @@ class Px4Mode:
     sub: int
     name: str
     base_flags: int  # MAV_MODE_FLAGs besides CUSTOM_MODE_ENABLED and SAFETY_ARMED
+    nav_state: int  # vehicle_status.nav_state (uORB / DDS)
 
     @property
     def custom_mode(self) -> int:
@@ -40,10 +41,10 @@ class Px4Mode:
         return custom_mode(self.main, self.sub)
 
 
-POSCTL = Px4Mode(MAIN_POSCTL, 0, "POSCTL", _MANUAL_POSITION_FLAGS)
-OFFBOARD = Px4Mode(MAIN_OFFBOARD, 0, "OFFBOARD", _AUTO_FLAGS)
-AUTO_LOITER = Px4Mode(MAIN_AUTO, SUB_AUTO_LOITER, "AUTO.LOITER", _AUTO_FLAGS)
-AUTO_LAND = Px4Mode(MAIN_AUTO, SUB_AUTO_LAND, "AUTO.LAND", _AUTO_FLAGS)
+POSCTL = Px4Mode(MAIN_POSCTL, 0, "POSCTL", _MANUAL_POSITION_FLAGS, 2)
+OFFBOARD = Px4Mode(MAIN_OFFBOARD, 0, "OFFBOARD", _AUTO_FLAGS, 14)
+AUTO_LOITER = Px4Mode(MAIN_AUTO, SUB_AUTO_LOITER, "AUTO.LOITER", _AUTO_FLAGS, 4)
+AUTO_LAND = Px4Mode(MAIN_AUTO, SUB_AUTO_LAND, "AUTO.LAND", _AUTO_FLAGS, 18)
 
 EMULATED_MODES: dict[tuple[int, int], Px4Mode] = {(m.main, m.sub): m for m in (POSCTL, OFFBOARD, AUTO_LOITER, AUTO_LAND)}
 

@@ -1,0 +1,153 @@
+"""A Cyclone DDS participant for PX4's topics, and the queue that brings samples from
+Cyclone's listener threads to one consumer thread.
+
+Unless `CYCLONEDDS_URI` says otherwise, the participant stays on the loopback interface with
+unicast discovery (the Micro XRCE-DDS Agent runs on the same computer, and with
+UXRCE_DDS_PTCFG = 1 it stays on localhost too): no traffic leaves the machine and loopback,
+which carries no multicast, still discovers peers.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from collections import deque
+from typing import Callable
+
+from companion.links.dds import require_cyclonedds
+
+require_cyclonedds()
+
+from cyclonedds.core import InstanceState, Policy, Qos, ReadCondition, SampleState, ViewState, WaitSet  # noqa: E402
+from cyclonedds.domain import Domain, DomainParticipant  # noqa: E402
+from cyclonedds.sub import DataReader  # noqa: E402
+from cyclonedds.topic import Topic  # noqa: E402
+
+LOOPBACK_CONFIG = (
+    '<CycloneDDS><Domain id="any"><General><Interfaces><NetworkInterface address="127.0.0.1"/></Interfaces>'
+    "<AllowMulticast>false</AllowMulticast></General><Discovery><ParticipantIndex>auto</ParticipantIndex>"
+    "<MaxAutoParticipantIndex>60</MaxAutoParticipantIndex><Peers><Peer address=\"127.0.0.1\"/></Peers>"
+    "</Discovery></Domain></CycloneDDS>")
+TAKE_BATCH = 32
+MAX_TAKE = 8  # batches taken from one reader in one drain (the rest wait for the next)
+WATCH_TIMEOUT_NS = 200_000_000  # the watcher thread looks at `closing` this often
+MAX_DOMAIN_ID = 232  # DDS port mapping: 7400 + 250 * domain must stay a valid port
+
+# PX4's QoS: its readers (in topics) are best effort and volatile; its writers (out topics)
+# best effort, transient local, keep last. A best-effort volatile reader matches them.
+QOS = Qos(Policy.Reliability.BestEffort, Policy.Durability.Volatile, Policy.History.KeepLast(1))
+QOS_QUEUE = Qos(Policy.Reliability.BestEffort, Policy.Durability.Volatile, Policy.History.KeepLast(16))
+
+_domains: dict[int, Domain] = {}  # a Domain configured here must outlive its participants
+
+
+def participant(domain: int) -> DomainParticipant:
+    """A participant on `domain` (0..232), on loopback unless CYCLONEDDS_URI is set."""
+    if not 0 <= domain <= MAX_DOMAIN_ID:
+        raise ValueError(f"DDS domain {domain} is outside 0..{MAX_DOMAIN_ID}")
+    if "CYCLONEDDS_URI" not in os.environ and domain not in _domains:
+        _domains[domain] = Domain(domain, LOOPBACK_CONFIG)
+    return DomainParticipant(domain)
+
+
+class Inbox:
+    """Readers whose samples are taken, in one pass over the readers, on the consumer's thread.
+
+    `subscribe(topic, type, handler)` adds a reader; `drain()` takes what every reader holds
+    and calls `handler(sample, arrival)` for each (arrival: Unix s of the take), on the
+    caller's thread. `fileno()` becomes readable when samples are waiting: a watcher thread
+    blocks in Cyclone's WaitSet (in C, without the GIL) and writes a byte to a pipe, then
+    waits for the next drain. No Python runs on Cyclone's threads: a listener callback
+    would need the GIL, and a consumer busy-polling on it would hold that up to Python's
+    5 ms switch interval on every sample. A sample that does not deserialize (garbage, or
+    another layout under the type name) is counted in `undecodable` and dropped."""
+
+    def __init__(self, dp: DomainParticipant) -> None:
+        self._dp = dp
+        self._readers: list[tuple[DataReader, type, Callable[[object, float], None]]] = []
+        self._waitset = WaitSet(dp)
+        self._r, self._w = os.pipe()
+        os.set_blocking(self._r, False)
+        self._drained = threading.Event()
+        self._closing = False
+        self._watcher: threading.Thread | None = None
+        self.undecodable = 0
+        self.received = 0
+
+    def subscribe(self, topic: str, cls: type, handler: Callable[[object, float], None], qos: Qos = QOS) -> DataReader:
+        reader = DataReader(self._dp, Topic(self._dp, topic, cls, qos=qos), qos=qos)
+        self._waitset.attach(ReadCondition(reader, SampleState.Any | ViewState.Any | InstanceState.Any))
+        self._readers.append((reader, cls, handler))
+        return reader
+
+    def fileno(self) -> int:
+        """Readable when samples are waiting (starts the watcher thread on first use)."""
+        if self._watcher is None:
+            self._drained.set()
+            self._watcher = threading.Thread(target=self._watch, name="dds-inbox", daemon=True)
+            self._watcher.start()
+        return self._r
+
+    def _watch(self) -> None:
+        while not self._closing:
+            self._drained.wait()
+            if self._closing:
+                return
+            if self._waitset.wait(WATCH_TIMEOUT_NS) > 0 and not self._closing:
+                self._drained.clear()
+                os.write(self._w, b"x")
+
+    def drain(self) -> int:
+        """Hand every waiting sample to its handler; the number handled."""
+        try:
+            os.read(self._r, 4096)
+        except BlockingIOError:
+            pass
+        handled = 0
+        for reader, cls, handler in self._readers:
+            got = []
+            for _ in range(MAX_TAKE):  # one batch; a sample that does not deserialize costs only itself
+                try:
+                    batch = reader.take(N=TAKE_BATCH)
+                except Exception:
+                    self.undecodable += 1
+                    batch = self._take_singly(reader)
+                    got += [x for x in batch if isinstance(x, cls)]
+                    break
+                if not batch:
+                    break
+                # a writer that leaves delivers an invalid sample (no data, only its state): skipped
+                got += [x for x in batch if isinstance(x, cls)]
+                if len(batch) < TAKE_BATCH:
+                    break
+            if got:
+                now = time.time()
+                self.received += len(got)
+                for sample in got:
+                    handler(sample, now)
+                handled += len(got)
+        self._drained.set()
+        return handled
+
+    def _take_singly(self, reader: DataReader) -> list:
+        """After a batch failed to deserialize: the rest one at a time, counting the bad ones."""
+        out = []
+        for _ in range(TAKE_BATCH * MAX_TAKE):
+            try:
+                batch = reader.take(N=1)
+            except Exception:
+                self.undecodable += 1
+                continue
+            if not batch:
+                break
+            out += batch
+        return out
+
+    def close(self) -> None:
+        self._closing = True
+        self._drained.set()
+        if self._watcher is not None:
+            self._watcher.join(timeout=2 * WATCH_TIMEOUT_NS / 1e9)
+        os.close(self._r)
+        os.close(self._w)

@@ -1,0 +1,217 @@
+"""The flight-controller link the companion flies through: one interface (`FcLink`), two
+implementations: MAVLink with the project's motor-command dialect (`MavlinkFcLink`, here)
+and PX4's uXRCE-DDS interface (`companion.links.dds.link.DdsFcLink`, `--fc dds[:DOMAIN]`).
+
+The runtime (`companion.runtime.process`) sees only what every flight controller gives:
+attitude samples on the flight controller's clock, its arming state and whether it is in
+companion control (PX4 OFFBOARD), command acknowledgements and text; and asks only what
+every one takes: commands (PX4's command ids and MAV_RESULT codes are the same on both
+links), the motor pulses of a tick, a keep-alive, vision, and "stop commanding". How a
+link spells these (HEARTBEAT or VehicleStatus, MOTOR_COMMAND or ActuatorMotors with
+OffboardControlMode) stays inside it.
+
+`open_fc_link(conn, ...)` picks the link from the connection string: `dds` or `dds:DOMAIN`
+for DDS, anything else (`udpin:`, `udpout:`, `DEVICE,BAUD`) for MAVLink.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavcommon
+
+from companion.config.vehicle import Vehicle
+from companion.links import px4_modes
+from companion.links.mavlink import AsyncLink
+from firmware_bridge.protocol import (MSG_ID_BRIDGE_STATUS, BridgeStatus, MotorCommandFlags, motor_command_message,
+                                     output_scale)
+
+FC_SYSID, FC_COMPID = 1, 1
+OWN_SYSID, OWN_COMPID = 1, 191  # MAV_COMP_ID_ONBOARD_COMPUTER
+HEARTBEAT_S = 1.0
+BRIDGE_STATUS_RATE_HZ = 20.0
+
+
+class FcEvents(Protocol):
+    """What a link reports to the runtime, on the event-loop thread, in arrival order."""
+
+    def on_attitude(self, t_s: float, eta: np.ndarray, rx_wall: float) -> None:
+        """An attitude sample taken at `t_s` (flight-controller clock, s): Z-Y-X Euler angles
+        roll, pitch, yaw (rad, FRD body to NED), received at `rx_wall` (Unix s)."""
+
+    def on_status(self, armed: bool, companion_control: bool, mode: str, rx_wall: float) -> None:
+        """The flight controller's arming state and whether it is in companion control
+        (OFFBOARD); `mode` describes its mode for messages."""
+
+    def on_ack(self, command: int, result: int) -> None:
+        """A command acknowledgement: PX4's command id and MAV_RESULT / vehicle_command_ack result."""
+
+    def on_bridge_status(self, status: BridgeStatus, msg: object) -> None:
+        """MAVLink dialect only: the motor-command bridge's BRIDGE_STATUS."""
+
+    def on_text(self, severity: int, text: str) -> None:
+        """A text the flight controller sent (STATUSTEXT)."""
+
+    def on_vision(self, msg: object) -> None:
+        """MAVLink only: VISION_POSITION_ESTIMATE / ATT_POS_MOCAP from another sender (`--mocap mavlink`)."""
+
+    def on_link_fault(self, reason: str) -> None:
+        """The link cannot fly with this peer (for example a PX4 of another release): nothing more goes out."""
+
+
+@dataclass
+class FcLinkStats:
+    rx_msgs: int = 0  # usable messages (samples) received
+    rx_bytes: int = 0
+    rx_errors: int = 0  # received and unusable: bad frames, unknown ids, wrong-layout or non-finite samples
+    rx_dropped: int = 0  # known lost on the way (sequence gaps)
+    tx_msgs: int = 0
+
+
+class FcLink(Protocol):
+    conn: str
+
+    def start(self, loop: asyncio.AbstractEventLoop, events: FcEvents) -> None: ...
+
+    def poll(self) -> None:
+        """Dispatch everything that has arrived (busy-wait polling)."""
+
+    def stream_requests(self, period_s: float) -> list[tuple[int, tuple[float, ...], str]]:
+        """The commands that set the telemetry the runtime needs (attitude every `period_s`),
+        as (command, params, what); raises ValueError when the link cannot give that rate."""
+
+    def send_command(self, command: int, params: tuple[float, ...]) -> None: ...
+
+    async def prepare_companion_control(self) -> None:
+        """Return when the flight controller may be asked for companion control (OFFBOARD)."""
+
+    def send_motors(self, pwm: np.ndarray, t_us: int, recovery: bool) -> None:
+        """The pulses (us, per motor) of the tick of the sample taken at `t_us` (FC clock)."""
+
+    def keepalive(self) -> None:
+        """Call often (every housekeeping pass); the link sends its keep-alive when due."""
+
+    def stop_motors(self) -> None:
+        """Stop commanding for good: nothing that keeps companion control alive goes out after this."""
+
+    def send_vision(self, position: np.ndarray, quaternion: np.ndarray | None, t_us: int) -> None:
+        """A mocap sample (NED m, quaternion w,x,y,z body to NED) captured at `t_us` (FC clock)."""
+
+    def stats(self) -> FcLinkStats: ...
+
+    def no_peer_hint(self) -> str:
+        """What to check when nothing has been heard from the flight controller."""
+
+    def close(self) -> None: ...
+
+
+def open_fc_link(conn: str, vehicle: Vehicle, tlog_path: str | Path | None = None,
+                 px4_release: str | None = None) -> FcLink:
+    """The link `conn` names: `dds[:DOMAIN]` (PX4 uXRCE-DDS, release `px4_release`) or MAVLink."""
+    if conn == "dds" or conn.startswith("dds:"):
+        from companion.links.dds.link import DdsFcLink
+
+        domain = conn.partition(":")[2]
+        if domain and not domain.isdigit():
+            raise ValueError(f"--fc {conn}: the DDS domain must be a number (dds:0)")
+        return DdsFcLink(int(domain or 0), vehicle, px4_release)
+    return MavlinkFcLink(conn, vehicle, tlog_path)
+
+
+class MavlinkFcLink:
+    """The flight controller over MAVLink 2 (UDP or serial), motor commands in the
+    project's dialect (firmware_bridge, docs/bridge-protocol.md)."""
+
+    def __init__(self, conn: str, vehicle: Vehicle, tlog_path: str | Path | None = None) -> None:
+        self.conn = conn
+        self._link = AsyncLink(conn, OWN_SYSID, OWN_COMPID, self._on_message, tlog_path)
+        self.mav = self._link.mav
+        self._events: FcEvents | None = None
+        esc = vehicle.esc
+        self._setpoint_scale = output_scale(esc.reversible, esc.pwm_min_us, esc.pwm_max_us)
+        self._seq = 0
+        self._last_heartbeat = -HEARTBEAT_S
+
+    def start(self, loop: asyncio.AbstractEventLoop, events: FcEvents) -> None:
+        self._events = events
+        self._link.start(loop)
+
+    def poll(self) -> None:
+        self._link.poll()
+
+    def stream_requests(self, period_s: float) -> list[tuple[int, tuple[float, ...], str]]:
+        # ATTITUDE drives the ticks; ATTITUDE_QUATERNION would only repeat it (-1: off)
+        rate_us = round(period_s * 1e6)
+        bridge_us = round(1e6 / BRIDGE_STATUS_RATE_HZ)
+        interval = mavcommon.MAV_CMD_SET_MESSAGE_INTERVAL
+        return [(interval, (30, rate_us), "stream 30 (ATTITUDE)"), (interval, (31, -1), "stream 31 (ATTITUDE_QUATERNION)"),
+                (interval, (MSG_ID_BRIDGE_STATUS, bridge_us), f"stream {MSG_ID_BRIDGE_STATUS} (BRIDGE_STATUS)")]
+
+    async def prepare_companion_control(self) -> None:
+        """Nothing to prepare: the bridge takes OFFBOARD at once."""
+
+    def send_command(self, command: int, params: tuple[float, ...]) -> None:
+        p = list(params) + [0.0] * (7 - len(params))
+        self._link.send(self.mav.command_long_encode(FC_SYSID, FC_COMPID, command, 0, *p))
+
+    def send_motors(self, pwm: np.ndarray, t_us: int, recovery: bool) -> None:
+        """MOTOR_COMMAND with the pulses (whole us) and their normalized setpoints."""
+        self._seq += 1
+        flags = int(MotorCommandFlags.FAILURE_RECOVERY) if recovery else 0
+        self._link.send(motor_command_message(self.mav, FC_SYSID, FC_COMPID, self._seq, t_us, pwm.tolist(),
+                                              self._setpoint_scale, flags))
+
+    def keepalive(self) -> None:
+        """HEARTBEAT at 1 Hz (a GCS-style presence; the bridge judges the motor stream itself)."""
+        now = time.monotonic()
+        if now - self._last_heartbeat >= HEARTBEAT_S:
+            self._last_heartbeat = now
+            self._link.send(self.mav.heartbeat_encode(mavcommon.MAV_TYPE_ONBOARD_CONTROLLER,
+                                                      mavcommon.MAV_AUTOPILOT_INVALID, 0, 0, mavcommon.MAV_STATE_ACTIVE))
+
+    def stop_motors(self) -> None:
+        """Nothing to send: the bridge hands back when MOTOR_COMMAND stops."""
+
+    def send_vision(self, position: np.ndarray, quaternion: np.ndarray | None, t_us: int) -> None:
+        from companion.models.rotation import euler_from_quat
+
+        eta = euler_from_quat(np.asarray(quaternion, float)).tolist() if quaternion is not None else [0.0, 0.0, 0.0]
+        self._link.send(self.mav.vision_position_estimate_encode(t_us, *np.asarray(position).tolist(), *eta))
+
+    def stats(self) -> FcLinkStats:
+        s = self._link.stats
+        return FcLinkStats(s.rx_msgs, s.rx_bytes, self._link.rx_errors, s.rx_lost, s.tx_msgs)
+
+    def no_peer_hint(self) -> str:
+        return ("is the flight controller powered, and the connection right (port; for serial the device and baud, "
+                "and MAV_x_CONFIG on PX4)?")
+
+    def close(self) -> None:
+        self._link.close()
+
+    def _on_message(self, msg, rx_wall: float) -> None:
+        ev = self._events
+        kind = msg.get_type()
+        from_fc = msg.get_srcSystem() == FC_SYSID and msg.get_srcComponent() == FC_COMPID
+        if kind == "ATTITUDE":
+            if from_fc:
+                ev.on_attitude(msg.time_boot_ms * 1e-3, np.array([msg.roll, msg.pitch, msg.yaw], float), rx_wall)
+        elif kind == "HEARTBEAT":
+            if from_fc:
+                armed = bool(msg.base_mode & mavcommon.MAV_MODE_FLAG_SAFETY_ARMED)
+                offboard = px4_modes.main_mode(msg.custom_mode) == px4_modes.MAIN_OFFBOARD
+                ev.on_status(armed, offboard, f"HEARTBEAT: custom mode 0x{msg.custom_mode:08x}", rx_wall)
+        elif kind == "COMMAND_ACK":
+            ev.on_ack(msg.command, msg.result)
+        elif msg.get_msgId() == MSG_ID_BRIDGE_STATUS:
+            ev.on_bridge_status(BridgeStatus.from_message(msg), msg)
+        elif kind in ("VISION_POSITION_ESTIMATE", "ATT_POS_MOCAP") and msg.get_srcComponent() != OWN_COMPID:
+            ev.on_vision(msg)
+        elif kind == "STATUSTEXT":
+            ev.on_text(msg.severity, msg.text)
+
