@@ -57,8 +57,11 @@ class DdsPort:
         for name, message in (("offboard_control_mode", "OffboardControlMode"), ("actuator_motors", "ActuatorMotors"),
                               ("vehicle_command", "VehicleCommand"),
                               ("vehicle_visual_odometry", "VehicleOdometry")):
+            # lockstep waits for the motor command (or a command): the keep-alive sent just before
+            # the motors must not wake it on its own
             self._inbox.subscribe(r.topic(name, "in", message), r.types[message], collect(name),
-                                  QOS_QUEUE if name == "vehicle_command" else QOS)
+                                  QOS_QUEUE if name == "vehicle_command" else QOS,
+                                  wakes=name in ("actuator_motors", "vehicle_command"))
 
         def writer(name: str, message: str) -> DataWriter:
             return DataWriter(self._dp, Topic(self._dp, r.topic(name, "out", message), r.types[message], qos=QOS),
@@ -79,6 +82,10 @@ class DdsPort:
     # -- input -------------------------------------------------------------------------
     def fileno(self) -> int:
         return self._inbox.fileno()
+
+    def wait(self, timeout_s: float) -> bool:
+        """Block until input is waiting or `timeout_s` passes (see `Inbox.wait`)."""
+        return self._inbox.wait(timeout_s)
 
     def receive(self) -> list:
         self._inbox.drain()

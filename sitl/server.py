@@ -55,6 +55,7 @@ from sitl.sitl_log import SitlLog
 DEFAULT_LOCKSTEP_TIMEOUT_S = 0.25
 MAX_LAG_S = 0.5  # real-time pacing re-anchors when this far behind the wall clock
 LINK_LOG_INTERVAL_S = 1.0
+STOP_CHECK_S = 0.05  # lockstep over DDS: longest block in the port's wait before looking at stop()
 MAX_DEFERRED_RECORDS = 8  # lockstep: log records left for the waits before they are written at once
 
 
@@ -109,7 +110,8 @@ class SitlServer:
         self._anchor: tuple[float, int] | None = None  # (wall s, sim us) of real-time pacing
         self._behind = False  # lockstep: the last answer did not come in time
         self._link_logged_at = 0.0
-        self._spin = config.busy_wait and config.lockstep and busy_wait_possible()
+        # spinning suits a socket; over DDS the port's own wait blocks in C until a sample is in
+        self._spin = config.busy_wait and config.lockstep and busy_wait_possible() and config.dds_domain is None
         self.sim.on_sample = self._send_outputs  # a mocap frame or attitude sample goes out as soon as it exists
         if self.log is not None:
             self.log.text(0, mavlink.MAV_SEVERITY_INFO, self.ready_line)
@@ -191,7 +193,7 @@ class SitlServer:
             else:
                 if self.log is not None:
                     self.log.write_pending()  # before sleeping
-                _, msgs = self._receive(max(0.0, deadline - time.monotonic()))
+                _, msgs = self._receive(max(0.0, deadline - time.monotonic()), answer=True)
             answered = False
             for msg in msgs:
                 answered |= self._handle(msg) == t_k
@@ -240,8 +242,15 @@ class SitlServer:
 
     # -- I/O ----------------------------------------------------------------------------------
 
-    def _receive(self, timeout_s: float) -> tuple[bool, list]:
-        """Wait up to `timeout_s` for input; (whether anything woke us, the messages received)."""
+    def _receive(self, timeout_s: float, answer: bool = False) -> tuple[bool, list]:
+        """Wait up to `timeout_s` for input; (whether anything woke us, the messages received).
+        `answer`: lockstep waiting for the companion's command; a port whose input arrives on
+        threads of its own (DDS) then blocks in its own wait (no thread hop through a pipe),
+        in slices short enough to see `stop()`."""
+        if answer and hasattr(self.port, "wait"):
+            if self.port.wait(min(timeout_s, STOP_CHECK_S)):
+                return True, self.port.receive()
+            return self._stop.is_set(), []
         readable, _, _ = select.select([self.port.fileno(), self._wake_r], [], [], timeout_s)
         if self._wake_r in readable:
             os.read(self._wake_r, 4096)

@@ -137,9 +137,7 @@ def _two_process(scenario, vehicle, args):
             sitl_fc, companion_fc = ["--mavlink", "udpin:127.0.0.1:0"], None
         sitl_cmd = [sys.executable, "-m", "sitl.cli", "serve", scenario_arg, "--vehicle", vehicle_arg,
                     *sitl_fc, "--mocap", f"127.0.0.1:{mocap_port}", "--log", str(sitl_log), *overrides]
-        # Busy-waiting helps a socket read on the polling thread; a DDS sample must first be
-        # moved by Cyclone's receive thread, which a spinning thread starves of a core.
-        busy_wait = [] if args.realtime or args.no_busy_wait or dds else ["--busy-wait"]
+        busy_wait = [] if args.realtime or args.no_busy_wait else ["--busy-wait"]
         sitl_cmd += ["--realtime"] if args.realtime else busy_wait
         sitl = stack.enter_context(_process(sitl_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE))
         ready = _ready_line(sitl)

@@ -78,8 +78,9 @@ class FcLink(Protocol):
 
     def start(self, loop: asyncio.AbstractEventLoop, events: FcEvents) -> None: ...
 
-    def poll(self) -> None:
-        """Dispatch everything that has arrived (busy-wait polling)."""
+    def poll(self, wait_s: float = 0.0) -> None:
+        """Dispatch everything that has arrived (busy-wait polling); a link whose input is
+        moved by threads of its own (DDS) may first block up to `wait_s` for it."""
 
     def stream_requests(self, period_s: float) -> list[tuple[int, tuple[float, ...], str]]:
         """The commands that set the telemetry the runtime needs (attitude every `period_s`),
@@ -141,8 +142,8 @@ class MavlinkFcLink:
         self._events = events
         self._link.start(loop)
 
-    def poll(self) -> None:
-        self._link.poll()
+    def poll(self, wait_s: float = 0.0) -> None:
+        self._link.poll()  # a socket: spinning on it is the fastest (nothing else must move the bytes)
 
     def stream_requests(self, period_s: float) -> list[tuple[int, tuple[float, ...], str]]:
         # ATTITUDE drives the ticks; ATTITUDE_QUATERNION would only repeat it (-1: off)

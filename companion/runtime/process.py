@@ -381,7 +381,7 @@ class CompanionRuntime:
                     if self._deferred:
                         self._run_deferred(1)
                     self.mocap.poll()
-                    self.link.poll()
+                    self.link.poll(wait_s=BUSY_SLICE_S if not self._deferred else 0.0)
                 await asyncio.sleep(0)
             else:
                 self._run_deferred()

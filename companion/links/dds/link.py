@@ -14,7 +14,7 @@ and this link as a plain DDS participant (Cyclone DDS) on the agent's domain (sp
 Rules kept here, so the runtime needs no DDS knowledge:
 - OffboardControlMode goes out at `KEEPALIVE_HZ` from the start (PX4 wants it for about a
   second before OFFBOARD: `prepare_companion_control` waits for that), then with every
-  motor command; `stop_motors` ends it for good, so PX4 leaves OFFBOARD after COM_OF_LOSS_T
+  motor command and only with them; `stop_motors` ends it for good, so PX4 leaves OFFBOARD after COM_OF_LOSS_T
   (PX4 judges offboard loss from this stream only: a motor stream that stalls with a live
   heartbeat would hold the last command, so both stop together).
 - ActuatorMotors only while the last VehicleStatus said armed in OFFBOARD (outside it the
@@ -105,20 +105,25 @@ class DdsFcLink:
         self._offboard = False  # the last VehicleStatus: armed in OFFBOARD
         self._last_mode_sent = -math.inf
         self._stopped = False
+        self._ticking = False  # a tick has sent a motor command: the keep-alive is the tick's from now on
         self._refused: str | None = None
         self.counters = FcLinkStats()
         self.motors_withheld = 0
         self.status_samples = 0
 
     def _subscribe(self, name: str, message: str, handler) -> None:
-        self._inbox.subscribe(self.release.topic(name, "out"), self.release.types[message], handler)
+        # a busy-waiting tick wakes for the attitude sample; the rest is drained along
+        self._inbox.subscribe(self.release.topic(name, "out"), self.release.types[message], handler,
+                              wakes=name == "vehicle_attitude")
 
     # -- FcLink ---------------------------------------------------------------------------
     def start(self, loop: asyncio.AbstractEventLoop, events: FcEvents) -> None:
         self._loop, self._events = loop, events
         loop.add_reader(self._inbox.fileno(), self.poll)
 
-    def poll(self) -> None:
+    def poll(self, wait_s: float = 0.0) -> None:
+        if wait_s > 0.0:
+            self._inbox.wait(wait_s)
         self._inbox.drain()
 
     def stream_requests(self, period_s: float) -> list[tuple[int, tuple[float, ...], str]]:
@@ -148,6 +153,7 @@ class DdsFcLink:
     def send_motors(self, pwm: np.ndarray, t_us: int, recovery: bool) -> None:
         if self._stopped:
             return
+        self._ticking = True
         self._send_mode(t_us)
         if not self._offboard:
             self.motors_withheld += 1
@@ -158,7 +164,10 @@ class DdsFcLink:
         self.counters.tx_msgs += 1
 
     def keepalive(self) -> None:
-        if not self._stopped and time.monotonic() - self._last_mode_sent >= 1.0 / KEEPALIVE_HZ:
+        """OffboardControlMode at KEEPALIVE_HZ until the first motor command; from then on only
+        the ticks send it, so a stalled tick stops both streams (PX4 then leaves OFFBOARD
+        after COM_OF_LOSS_T) instead of a live heartbeat holding the last motor command."""
+        if not self._stopped and not self._ticking and time.monotonic() - self._last_mode_sent >= 1.0 / KEEPALIVE_HZ:
             self._send_mode(0)
 
     def stop_motors(self) -> None:

@@ -56,7 +56,7 @@ class Inbox:
 
     `subscribe(topic, type, handler)` adds a reader; `drain()` takes what every reader holds
     and calls `handler(sample, arrival)` for each (arrival: Unix s of the take), on the
-    caller's thread. `fileno()` becomes readable when samples are waiting: a watcher thread
+    caller's thread; `wait(timeout)` blocks until a sample is waiting. `fileno()` becomes readable when samples are waiting: a watcher thread
     blocks in Cyclone's WaitSet (in C, without the GIL) and writes a byte to a pipe, then
     waits for the next drain. No Python runs on Cyclone's threads: a listener callback
     would need the GIL, and a consumer busy-polling on it would hold that up to Python's
@@ -66,7 +66,8 @@ class Inbox:
     def __init__(self, dp: DomainParticipant) -> None:
         self._dp = dp
         self._readers: list[tuple[DataReader, type, Callable[[object, float], None]]] = []
-        self._waitset = WaitSet(dp)
+        self._waitset = WaitSet(dp)  # the watcher thread's
+        self._direct = WaitSet(dp)  # the consumer's own (`wait`)
         self._r, self._w = os.pipe()
         os.set_blocking(self._r, False)
         self._drained = threading.Event()
@@ -75,9 +76,12 @@ class Inbox:
         self.undecodable = 0
         self.received = 0
 
-    def subscribe(self, topic: str, cls: type, handler: Callable[[object, float], None], qos: Qos = QOS) -> DataReader:
+    def subscribe(self, topic: str, cls: type, handler: Callable[[object, float], None], qos: Qos = QOS,
+                  wakes: bool = True) -> DataReader:
+        """A reader of `topic`; `wakes`: its samples end a `wait` (others are only drained along)."""
         reader = DataReader(self._dp, Topic(self._dp, topic, cls, qos=qos), qos=qos)
-        self._waitset.attach(ReadCondition(reader, SampleState.Any | ViewState.Any | InstanceState.Any))
+        for ws in (self._waitset, self._direct) if wakes else (self._waitset,):
+            ws.attach(ReadCondition(reader, SampleState.Any | ViewState.Any | InstanceState.Any))
         self._readers.append((reader, cls, handler))
         return reader
 
@@ -97,6 +101,12 @@ class Inbox:
             if self._waitset.wait(WATCH_TIMEOUT_NS) > 0 and not self._closing:
                 self._drained.clear()
                 os.write(self._w, b"x")
+
+    def wait(self, timeout_s: float) -> bool:
+        """Block (in C, without the GIL) until a sample of a waking reader is waiting or
+        `timeout_s` passes; True if one is. The low-latency way for a consumer that would otherwise spin: Cyclone's
+        receive thread, not the consumer, needs the core when a sample comes in."""
+        return self._direct.wait(max(0, round(timeout_s * 1e9))) > 0
 
     def drain(self) -> int:
         """Hand every waiting sample to its handler; the number handled."""

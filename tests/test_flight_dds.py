@@ -1,0 +1,247 @@
+"""A stock PX4's uXRCE-DDS interface, end to end (issue 12): the SITL's emulated PX4 on a DDS
+domain (`sitl serve --dds`), the companion flying it (`companion sim --link dds`), and an
+independent client whose types are built here from the px4_msgs digest, not from the
+project's `companion.links.dds.px4_msgs`."""
+
+import json
+import os
+import select
+import signal
+import socket
+import subprocess
+import sys
+import time
+import types
+from dataclasses import dataclass
+from pathlib import Path
+
+import orjson
+import pytest
+from mcap.reader import make_reader
+
+pytest.importorskip("cyclonedds")
+
+from cyclonedds.idl import IdlStruct  # noqa: E402
+from cyclonedds.idl import types as idl  # noqa: E402
+from cyclonedds.pub import DataWriter  # noqa: E402
+from cyclonedds.topic import Topic  # noqa: E402
+
+from companion.cli import main as companion_main  # noqa: E402
+from companion.links.dds.participant import QOS, Inbox, participant  # noqa: E402
+from sitl.inprocess import simulate  # noqa: E402
+from sitl.scenario import load_scenario  # noqa: E402
+
+PY = sys.executable
+DIGEST = json.loads((Path(__file__).parent / "data/px4_msgs_layouts.json").read_text())
+_domain_counter = iter(range(1000))
+
+
+def private_domain() -> int:
+    """A domain no other flight on this machine uses (pids and a counter)."""
+    return 201 + (os.getpid() * 7 + next(_domain_counter)) % 30
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def messages(path: Path, *topics: str) -> list[tuple[str, int, dict]]:
+    with open(path, "rb") as fh:
+        return [(c.topic, m.log_time, orjson.loads(m.data)) for _, c, m in make_reader(fh).iter_messages(topics=list(topics))]
+
+
+def px4_type(release: str, name: str) -> type:
+    """An IdlStruct of px4_msgs `name` built from the digest of the release's .msg file."""
+    spec = DIGEST[release]["messages"][name]
+    annotations = {}
+    for field, kind, length in spec["fields"]:
+        scalar = bool if kind == "bool" else getattr(idl, kind)
+        annotations[field] = idl.array[scalar, length] if length else scalar
+
+    def body(ns):
+        ns["__annotations__"] = annotations
+    cls = types.new_class(f"{name}_{release.replace('.', '_')}", (IdlStruct,),
+                          {"typename": f"px4_msgs::msg::dds_::{name}_"}, body)
+    return dataclass(cls)
+
+
+def topic_name(release: str, name: str, direction: str, message: str) -> str:
+    version = DIGEST[release]["messages"][message]["version"]
+    return f"rt/fmu/{direction}/{name}" + (f"_v{version}" if version else "")
+
+
+def zero(cls: type, **values):
+    sample = {}
+    for field, hint in cls.__annotations__.items():
+        length = getattr(hint, "length", None)
+        sample[field] = [0] * length if length else (False if hint is bool else 0)
+    sample.update(values)
+    return cls(**sample)
+
+
+class Sitl:
+    """`sitl serve SCENARIO --dds DOMAIN` as a process."""
+
+    def __init__(self, scenario: str, domain: int, *args: str, log: Path | None = None) -> None:
+        cmd = [PY, "-m", "sitl.cli", "serve", scenario, "--dds", str(domain), "--mocap", f"127.0.0.1:{free_port()}",
+               *args] + (["--log", str(log)] if log else [])
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        ready, _, _ = select.select([self.proc.stdout], [], [], 60)
+        line = self.proc.stdout.readline() if ready else ""
+        assert line.startswith("sitl ready dds="), line + self.proc.stderr.read() if not ready or not line else line
+        self.ready = line
+
+    def stop(self) -> None:
+        self.proc.send_signal(signal.SIGINT)
+        self.proc.wait(timeout=30)
+
+
+@pytest.fixture(scope="module")
+def dds_flight(tmp_path_factory):
+    """mission-hover over DDS in lockstep, and the same flight in-process."""
+    tmp = tmp_path_factory.mktemp("dds")
+    log, out = tmp / "flight.mcap", tmp / "m.json"
+    code = companion_main(["sim", "mission-hover", "--link", "dds", "--log", str(log), "--metrics", str(out),
+                           "--timeout", "120", "--quiet"])
+    return code, json.loads(out.read_text()), log, simulate(load_scenario("mission-hover")).metrics
+
+
+def test_mission_over_dds_lands_and_agrees_with_in_process(dds_flight):
+    code, m, log, ref = dds_flight
+    assert code == 0 and m["landed"] and not m["crashed"] and ref["landed"]
+    assert m["transport"] == "dds" and m["link_rx_errors"] == 0 and m["watchdog_events"] == 0
+    assert m["commands_sent"] > 1000
+    assert abs(m["position_rms_m"] / ref["position_rms_m"] - 1) < 0.02
+
+
+def test_dds_flight_log_is_the_same_mcap_log(dds_flight):
+    _, _, log, _ = dds_flight
+    with open(log, "rb") as fh:
+        reader = make_reader(fh)
+        topics = {c.topic for c in reader.get_summary().channels.values()}
+    assert {"/truth", "/command", "/estimate/rotation", "/timing", "/link", "/sitl/event", "/sitl/link"} <= topics
+    links = [d for _, _, d in messages(log, "/sitl/link")]
+    # the SITL took every motor command the companion sent, and rejected none
+    assert links[-1]["rx_rejected"] == 0 and links[-1]["rx_undecodable"] == 0 and links[-1]["rx_msgs"] > 2000
+    kinds = [d["kind"] for _, _, d in messages(log, "/sitl/event")]
+    assert "arming" in kinds and "mode_change" in kinds
+
+
+@pytest.mark.parametrize("release", ["1.16", "1.18"])
+def test_an_independent_client_reads_attitude_and_status_and_arms(release):
+    """Written from px4_msgs' layouts (the digest), with PX4's topic names of the release."""
+    domain = private_domain()
+    sitl = Sitl("mission-hover", domain, "--px4", release, "--realtime")
+    try:
+        dp = participant(domain)
+        inbox = Inbox(dp)
+        got: dict[str, list] = {"attitude": [], "status": [], "ack": []}
+        Attitude, Status = px4_type(release, "VehicleAttitude"), px4_type(release, "VehicleStatus")
+        Command, Ack = px4_type(release, "VehicleCommand"), px4_type(release, "VehicleCommandAck")
+        inbox.subscribe(topic_name(release, "vehicle_attitude", "out", "VehicleAttitude"), Attitude,
+                        lambda s, t: got["attitude"].append(s))
+        inbox.subscribe(topic_name(release, "vehicle_status", "out", "VehicleStatus"), Status,
+                        lambda s, t: got["status"].append(s))
+        inbox.subscribe(topic_name(release, "vehicle_command_ack", "out", "VehicleCommandAck"), Ack,
+                        lambda s, t: got["ack"].append(s))
+        writer = DataWriter(dp, Topic(dp, "rt/fmu/in/vehicle_command", Command, qos=QOS), qos=QOS)
+
+        def pump(seconds: float, until=lambda: False) -> None:
+            end = time.monotonic() + seconds
+            while time.monotonic() < end and not until():
+                inbox.wait(0.05)
+                inbox.drain()
+
+        pump(10.0, lambda: len(got["attitude"]) > 50 and got["status"])
+        assert len(got["attitude"]) > 50 and got["status"], "nothing from the SITL on DDS"
+        q = got["attitude"][-1].q
+        assert abs(sum(x * x for x in q) - 1.0) < 1e-4
+        stamps = [a.timestamp_sample for a in got["attitude"]]
+        assert stamps == sorted(stamps) and stamps[-1] > stamps[0]
+        assert got["status"][-1].arming_state == 1  # DISARMED
+        for _ in range(20):  # best effort: repeat until acknowledged
+            writer.write(zero(Command, command=400, param1=1.0, target_system=1, target_component=1,
+                              source_system=1, source_component=191, from_external=True))
+            pump(0.25, lambda: got["ack"])
+            if got["ack"]:
+                break
+        assert got["ack"] and got["ack"][0].command == 400 and got["ack"][0].result == 0
+        pump(2.0, lambda: got["status"][-1].arming_state == 2)
+        assert got["status"][-1].arming_state == 2  # ARMED
+        inbox.close()
+    finally:
+        sitl.stop()
+
+
+def test_a_companion_of_another_release_is_refused_by_name(tmp_path):
+    domain = private_domain()
+    sitl = Sitl("mission-hover", domain, "--px4", "1.18", "--realtime")
+    try:
+        out = tmp_path / "r.json"
+        proc = subprocess.run([PY, "-m", "companion", "run", "--fc", f"dds:{domain}", "--px4", "1.16",
+                               "--mocap", f"127.0.0.1:{free_port()}", "--mission", "mission-hover",
+                               "--log", str(tmp_path / "c.mcap"), "--metrics", str(out), "--timeout", "30"],
+                              capture_output=True, text=True, timeout=60)
+        result = json.loads(out.read_text())
+        assert proc.returncode == 3 and result["commands_sent"] == 0
+        assert "vehicle_status_v4" in result["reason"] and "--px4 1.18" in result["reason"]
+    finally:
+        sitl.stop()
+
+
+def test_killed_companion_makes_px4_leave_offboard_within_loss_timeout(tmp_path):
+    """COM_OF_LOSS_T = 1 s: the SITL's vehicle_status leaves OFFBOARD at most 1.2 s after the
+    companion dies; out-of-range motor samples a stranger publishes meanwhile are rejected
+    and counted, and do not move the motors."""
+    domain = private_domain()
+    log = tmp_path / "sitl.mcap"
+    sitl = Sitl("mission-hover", domain, "--realtime", log=log)
+    companion = subprocess.Popen([PY, "-m", "companion", "run", "--fc", f"dds:{domain}", "--mocap",
+                                  sitl.ready.split("mocap=")[1].split()[0], "--mission", "mission-hover",
+                                  "--log", str(tmp_path / "c.mcap"), "--progress", "--timeout", "60"],
+                                 stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        dp = participant(domain)
+        inbox = Inbox(dp)
+        status: list[tuple[float, int]] = []
+        Status = px4_type("1.16", "VehicleStatus")
+        inbox.subscribe(topic_name("1.16", "vehicle_status", "out", "VehicleStatus"), Status,
+                        lambda s, t: status.append((time.monotonic(), s.nav_state)))
+        Motors = px4_type("1.16", "ActuatorMotors")
+        stranger = DataWriter(dp, Topic(dp, "rt/fmu/in/actuator_motors", Motors, qos=QOS), qos=QOS)
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:  # until the companion tracks in the air
+            ready, _, _ = select.select([companion.stdout], [], [], 1.0)
+            line = companion.stdout.readline() if ready else ""
+            if "phase=track" in line:
+                break
+            inbox.drain()
+        else:
+            pytest.fail("the companion never reached the track phase")
+        for _ in range(100):  # paced: PX4's readers keep the newest sample only
+            stranger.write(zero(Motors, timestamp_sample=1, control=[5.0] * 12))
+            time.sleep(0.003)
+        time.sleep(0.5)
+        inbox.drain()
+        assert status and status[-1][1] == 14  # still OFFBOARD, flying
+        companion.kill()
+        killed = time.monotonic()
+        while time.monotonic() < killed + 3.0:
+            inbox.wait(0.05)
+            inbox.drain()
+        left = next((t for t, nav in status if t > killed and nav != 14), None)
+        assert left is not None, "the SITL never left OFFBOARD"
+        assert left - killed <= 1.0 + 0.2
+        inbox.close()
+    finally:
+        companion.kill()
+        companion.wait(timeout=10)
+        sitl.stop()
+    links = [d for _, _, d in messages(log, "/link")]  # the SITL's own log
+    assert links[-1]["rx_rejected"] >= 50  # best effort, keep-last-1: most of the 100 are taken
+    sitl_events = [d for _, _, d in messages(log, "/event")]
+    assert not any(d["kind"] == "crash" for d in sitl_events)
+    failsafe = [d for d in sitl_events if d["kind"] == "failsafe"]
+    assert failsafe and failsafe[0]["detail"]["reason"] == "command stream lost"
