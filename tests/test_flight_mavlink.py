@@ -44,10 +44,12 @@ def events(path: Path) -> list[tuple[float, str, dict]]:
     return [(t * 1e-9, e["kind"], e["detail"]) for _, t, e in messages(path, "/event")]
 
 
-def scenario_with_dropout(tmp_path: Path, seconds: float) -> Path:
-    text = (ROOT / "sitl/scenarios/mission-hover.toml").read_text().replace('name = "mission-hover"', f'name = "drop{seconds}"')
-    path = tmp_path / f"drop{seconds}.toml"
-    path.write_text(text + f"\n[mocap]\nrate_hz = 100\n[[mocap.dropout]]\nstart_s = 6.0\nduration_s = {seconds}\n")
+def scenario_with_dropouts(tmp_path: Path, *dropouts: tuple[float, float]) -> Path:
+    """mission-hover with mocap dropouts (start s, duration s)."""
+    text = (ROOT / "sitl/scenarios/mission-hover.toml").read_text().replace('name = "mission-hover"', 'name = "dropouts"')
+    path = tmp_path / "dropouts.toml"
+    path.write_text(text + "\n[mocap]\nrate_hz = 100\n" + "".join(
+        f"[[mocap.dropout]]\nstart_s = {start}\nduration_s = {seconds}\n" for start, seconds in dropouts))
     return path
 
 
@@ -81,18 +83,18 @@ def test_default_mission_over_udp_lockstep_matches_in_process(tmp_path, capsys):
 
 
 def test_short_mocap_dropout_is_flown_through_and_a_long_one_hands_over(tmp_path):
-    short, long_ = tmp_path / "short.json", tmp_path / "long.json"
-    assert companion_main(["sim", str(scenario_with_dropout(tmp_path, 0.3)), "--log", str(tmp_path / "s.mcap"),
-                           "--metrics", str(short), "--quiet", "--timeout", "120"]) == 0
-    m = json.loads(short.read_text())
-    assert m["landed"] and m["watchdog_events"] == 0
-    log = tmp_path / "l.mcap"
-    assert companion_main(["sim", str(scenario_with_dropout(tmp_path, 1.0)), "--log", str(log),
-                           "--metrics", str(long_), "--quiet", "--timeout", "120"]) == 3
-    m = json.loads(long_.read_text())
+    # one flight: 0.3 s without mocap at t = 3 s (flown through on the observer), then 1 s
+    # from t = 6 s (the 300 ms staleness limit stops the companion, the FC lands)
+    out, log = tmp_path / "m.json", tmp_path / "l.mcap"
+    assert companion_main(["sim", str(scenario_with_dropouts(tmp_path, (3.0, 0.3), (6.0, 1.0))), "--log", str(log),
+                           "--metrics", str(out), "--quiet", "--timeout", "120"]) == 3
+    m = json.loads(out.read_text())
     assert m["watchdog_events"] == 1 and "mocap stale" in m["stop_reason"] and not m["crashed"]
     log_events = [(topic, t * 1e-9, e["kind"], e["detail"]) for topic, t, e in messages(log, "/event", "/sitl/event")]
     stop = next(t for topic, t, kind, _ in log_events if kind == "watchdog")
+    commands = np.array([t * 1e-9 for _, t, _ in messages(log, "/command")])
+    during_short = commands[(commands > 3.0) & (commands < 3.4)]
+    assert len(during_short) >= 38  # commanded on through the short dropout, every tick
     handback = next((t, d) for topic, t, kind, d in log_events if kind == "handback")
     assert 6.27 <= stop <= 6.33  # the newest sample got older than 300 ms (ages are good to one period)
     assert handback[0] - stop <= 0.15 and handback[1]["last_command_age_ms"] <= 150
@@ -220,17 +222,18 @@ def _flood(targets, megabytes, over_s):
 
 def test_10mb_of_garbage_into_both_ends_is_counted_and_the_flight_continues(tmp_path):
     mocap, sitl_port = free_port(), free_port()
-    sitl, _ = _serve(tmp_path, "mission-ch3", f"udpin:127.0.0.1:{sitl_port}", mocap, "--realtime")
+    scenario, mission = short_ch3(tmp_path, 20.0, on_time=False)
+    sitl, _ = _serve(tmp_path, scenario, f"udpin:127.0.0.1:{sitl_port}", mocap, "--realtime")
     metrics = tmp_path / "run.json"
     companion = subprocess.Popen([PY, "-m", "companion", "run", "--fc", f"udpout:127.0.0.1:{sitl_port}", "--mocap",
-                                  f"127.0.0.1:{mocap}", "--mission", "mission-ch3", "--log", str(tmp_path / "c.mcap"),
+                                  f"127.0.0.1:{mocap}", "--mission", mission, "--log", str(tmp_path / "c.mcap"),
                                   "--metrics", str(metrics), "--progress", "--timeout", "120"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
     try:
-        Lines(companion).wait_for("phase=takeoff")  # flying, in real time: 38 s to go
+        Lines(companion).wait_for("phase=takeoff")  # flying, in real time: 26 s to go
         companion_port = _udp_port_of(companion.pid, exclude=mocap)
-        # 10 MB over 30 s: a third of a megabyte a second, about what a 921600-baud line could
-        # carry to each end; faster than that a Python reader is simply out-shouted
-        accepted = _flood([("127.0.0.1", sitl_port), ("127.0.0.1", mocap), ("127.0.0.1", companion_port)], 10, 30.0)
+        # 10 MB over 20 s: half a megabyte a second in all, a sixth to each end, about what a
+        # 921600-baud line could carry; much faster than that a Python reader is out-shouted
+        accepted = _flood([("127.0.0.1", sitl_port), ("127.0.0.1", mocap), ("127.0.0.1", companion_port)], 10, 20.0)
         assert accepted >= 10e6  # bytes the kernel took (sendto's count), not bytes tried
         assert companion.wait(timeout=120) == 0  # landed and disarmed despite the flood
     finally:
@@ -252,7 +255,7 @@ def test_a_companion_stalled_in_flight_pairs_its_backlog_right_and_raises_no_fal
     # observer's kick tripped the rotor-failure detector (a healthy rotor isolated, the
     # mission lost) and the mocap clock offset went 30 ms negative; paired by the kernel's
     # arrival stamps, each tick gets the frame that arrived before its sample.
-    code, log = _fly_with_stalls(tmp_path, *short_ch3(tmp_path, 12.0), count=6, stall_s=0.04)
+    code, log = _fly_with_stalls(tmp_path, *short_ch3(tmp_path, 8.0), count=6, stall_s=0.04, every_s=1.0)
     assert code == 0  # landed and disarmed
     kinds = [kind for _, kind, _ in events(log)]
     assert "failure_detected" not in kinds and "rotor_isolated" not in kinds
@@ -280,13 +283,15 @@ def test_a_companion_stalled_past_the_handback_stops_commanding_and_says_why(tmp
     assert "mission_complete" not in [kind for _, kind, _ in companion_events]
 
 
-def short_ch3(tmp_path: Path, duration_s: float) -> tuple[str, str]:
-    """(scenario, mission) paths: mission-ch3's scenario flying its trajectory for `duration_s`,
-    with motion capture on time and complete (each tick has the frame of its own instant)."""
+def short_ch3(tmp_path: Path, duration_s: float, on_time: bool = True) -> tuple[str, str]:
+    """(scenario, mission) paths: mission-ch3's scenario flying its trajectory for `duration_s`;
+    `on_time`: with motion capture on time and complete (each tick has the frame of its own
+    instant), else with the scenario's latency and losses."""
     mission = tmp_path / "ch3-short.toml"
     mission.write_text(f'extends = "mission-ch3"\nname = "ch3-short"\nduration_s = {duration_s}\n')
     text = (ROOT / "sitl/scenarios/mission-ch3.toml").read_text().replace('mission = "mission-ch3"', f'mission = "{mission}"')
-    text = re.sub(r"latency_s = [0-9.]+", "latency_s = 0.0", re.sub(r"loss_probability = [0-9.]+", "loss_probability = 0.0", text))
+    if on_time:
+        text = re.sub(r"latency_s = [0-9.]+", "latency_s = 0.0", re.sub(r"loss_probability = [0-9.]+", "loss_probability = 0.0", text))
     scenario = tmp_path / "ch3-short-scenario.toml"
     scenario.write_text(text)
     return str(scenario), str(mission)

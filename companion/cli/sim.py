@@ -133,17 +133,14 @@ def _two_process(scenario, vehicle, args):
 
             fc_end, companion_end = stack.enter_context(PtyPair()).paths
             sitl_fc, companion_fc = ["--mavlink", f"{fc_end},921600"], f"{companion_end},921600"
-        else:
-            sitl_fc, companion_fc = ["--mavlink", "udpin:127.0.0.1:0"], None
+        else:  # the port is chosen here so both processes can start at once
+            port = _free_udp_port()
+            sitl_fc, companion_fc = ["--mavlink", f"udpin:127.0.0.1:{port}"], f"udpout:127.0.0.1:{port}"
         sitl_cmd = [sys.executable, "-m", "sitl.cli", "serve", scenario_arg, "--vehicle", vehicle_arg,
                     *sitl_fc, "--mocap", f"127.0.0.1:{mocap_port}", "--log", str(sitl_log), *overrides]
         busy_wait = [] if args.realtime or args.no_busy_wait else ["--busy-wait"]
         sitl_cmd += ["--realtime"] if args.realtime else busy_wait
         sitl = stack.enter_context(_process(sitl_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE))
-        ready = _ready_line(sitl)
-        if companion_fc is None:
-            bound = dict(kv.split("=", 1) for kv in ready.split()[2:] if "=" in kv)["mavlink"]
-            companion_fc = "udpout:127.0.0.1:" + bound.rsplit(":", 1)[1]
         started = time.perf_counter()
         mission = scenario.mission
         mission_arg = str(mission.path) if mission.path else mission.name
@@ -151,7 +148,10 @@ def _two_process(scenario, vehicle, args):
                          "--mission", mission_arg, "--vehicle", vehicle_arg, "--log", str(companion_log),
                          *(["--tlog", str(tlog_path)] if tlog_path else release), "--metrics", str(run_json),
                          "--timeout", str(args.timeout), "--progress", *busy_wait]
+        # both start at once (each loads its kernels in about a second); the companion waits
+        # for the flight controller's first message, which comes once the SITL serves
         companion = stack.enter_context(_process(companion_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE))
+        _ready_line(sitl)
         errors = _drain(companion.stderr)
         _show_progress(companion, quiet=args.quiet, label="lockstep" if not args.realtime else "real time")
         code = companion.wait()
