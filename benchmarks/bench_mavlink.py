@@ -1,5 +1,6 @@
-"""Benchmark of the MAVLink path: `companion sim` with the SITL and the companion as two
-processes, over UDP and over a PTY pair, in lockstep and in real time.
+"""Benchmark of the two-process paths: `companion sim` with the SITL and the companion as two
+processes, over MAVLink (UDP, a PTY pair) and over PX4's uXRCE-DDS topics (`--link dds`),
+in lockstep and in real time.
 
     .venv/bin/python benchmarks/bench_mavlink.py [--scenario mission-ch3]
 
@@ -12,7 +13,8 @@ more about the neighbours than about the code. It also times a fixed pure-Python
 before and after each flight (`probe`): the VM this was developed on alternates, on its
 own and with no steal to show for it, between two speeds about 2x apart for seconds at a
 time, and the lockstep speed follows. `--repeat N` flies each configuration N times;
-`--lockstep-only` skips the two real-time flights (38 s each).
+`--lockstep-only` skips the real-time flights (38 s each); `--only LABEL` keeps the
+configurations whose label contains LABEL (e.g. `--only DDS`).
 """
 
 from __future__ import annotations
@@ -67,12 +69,16 @@ def main() -> None:
     parser.add_argument("--scenario", default="mission-ch3")
     parser.add_argument("--repeat", type=int, default=1, help="flights per configuration")
     parser.add_argument("--lockstep-only", action="store_true", help="skip the real-time flights")
+    parser.add_argument("--only", default="", help="only the configurations whose label contains this")
     args = parser.parse_args()
     print(f"machine: {platform.machine()} python {platform.python_version()}, {os.cpu_count()} CPUs, "
           f"scenario {args.scenario}")
-    configs = [("UDP, lockstep", []), ("PTY 921600, lockstep", ["--serial"]),
-               ("UDP, real time", ["--realtime"]), ("PTY 921600, real time", ["--serial", "--realtime"])]
-    for label, extra in configs[:2] if args.lockstep_only else configs:
+    configs = [("UDP, lockstep", []), ("PTY 921600, lockstep", ["--serial"]), ("DDS, lockstep", ["--link", "dds"]),
+               ("UDP, real time", ["--realtime"]), ("PTY 921600, real time", ["--serial", "--realtime"]),
+               ("DDS, real time", ["--link", "dds", "--realtime"])]
+    configs = [(label, extra) for label, extra in configs if args.only in label
+               and not (args.lockstep_only and "--realtime" in extra)]
+    for label, extra in configs:
         for _ in range(args.repeat):
             probe_before = probe_ms()
             before = cpu_times()

@@ -31,6 +31,10 @@ from companion.links.dds.participant import QOS, Inbox, participant  # noqa: E40
 from sitl.inprocess import simulate  # noqa: E402
 from sitl.scenario import load_scenario  # noqa: E402
 
+# Wall-clock flights (real time, or lockstep with a 250 ms answer timeout): one xdist worker
+# runs them one after another, so no two of them compete for the cores (pyproject: -n 2).
+pytestmark = pytest.mark.xdist_group("wall_clock")
+
 PY = sys.executable
 DIGEST = json.loads((Path(__file__).parent / "data/px4_msgs_layouts.json").read_text())
 _domain_counter = iter(range(1000))

@@ -24,6 +24,10 @@ from sitl.scenario import load_scenario
 from firmware_bridge.protocol import make_mavlink
 from sitl.inprocess import simulate
 
+# Wall-clock flights (real time, or lockstep with a 250 ms answer timeout): one xdist worker
+# runs them one after another, so no two of them compete for the cores (pyproject: -n 2).
+pytestmark = pytest.mark.xdist_group("wall_clock")
+
 ROOT = Path(__file__).resolve().parent.parent
 PY = sys.executable
 

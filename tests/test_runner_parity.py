@@ -12,6 +12,10 @@ from companion.cli import main as companion_main
 from sitl.inprocess import simulate
 from sitl.scenario import SCENARIO_DIR, load_scenario
 
+# Wall-clock flights (real time, or lockstep with a 250 ms answer timeout): one xdist worker
+# runs them one after another, so no two of them compete for the cores (pyproject: -n 2).
+pytestmark = pytest.mark.xdist_group("wall_clock")
+
 MOCAP = "[mocap]\nrate_hz = 100.0\nlatency_s = 0.012\nloss_probability = 0.03\n"
 
 

@@ -23,6 +23,10 @@ from companion.runtime.process import VISION_RATE_HZ, CompanionRuntime
 from firmware_bridge.generated import ehgo_bridge as mavlink
 from firmware_bridge.protocol import make_mavlink
 
+# Wall-clock flights (real time, or lockstep with a 250 ms answer timeout): one xdist worker
+# runs them one after another, so no two of them compete for the cores (pyproject: -n 2).
+pytestmark = pytest.mark.xdist_group("wall_clock")
+
 ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED | mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 OFFBOARD = 6 << 16  # PX4 custom mode: main mode in bits 16..23, sub mode in 24..31
 LOITER = (4 << 16) | (3 << 24)  # AUTO.LOITER

@@ -18,6 +18,10 @@ from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
 
 from test_sitl_harness import scenario_from, serving
 
+# Wall-clock flights (real time, or lockstep with a 250 ms answer timeout): one xdist worker
+# runs them one after another, so no two of them compete for the cores (pyproject: -n 2).
+pytestmark = pytest.mark.xdist_group("wall_clock")
+
 ROOT = Path(__file__).resolve().parent.parent
 YAW_DEG = 30.0
 

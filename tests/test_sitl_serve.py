@@ -26,6 +26,10 @@ from sitl.sensors import Sensors
 from sitl.plant.vehicle import SimulatedVehicle
 from test_sitl_harness import Client, Mocap, hover_with, scenario_from, serving
 
+# Wall-clock flights (real time, or lockstep with a 250 ms answer timeout): one xdist worker
+# runs them one after another, so no two of them compete for the cores (pyproject: -n 2).
+pytestmark = pytest.mark.xdist_group("wall_clock")
+
 ROOT = Path(__file__).resolve().parent.parent
 SAFETY_ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 

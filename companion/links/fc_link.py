@@ -28,6 +28,7 @@ from pymavlink.dialects.v20 import common as mavcommon
 from companion.config.vehicle import Vehicle
 from companion.links import px4_modes
 from companion.links.mavlink import AsyncLink
+from companion.models.rotation import euler_from_quat
 from firmware_bridge.protocol import (MSG_ID_BRIDGE_STATUS, BridgeStatus, MotorCommandFlags, motor_command_message,
                                      output_scale)
 
@@ -179,8 +180,6 @@ class MavlinkFcLink:
         """Nothing to send: the bridge hands back when MOTOR_COMMAND stops."""
 
     def send_vision(self, position: np.ndarray, quaternion: np.ndarray | None, t_us: int) -> None:
-        from companion.models.rotation import euler_from_quat
-
         eta = euler_from_quat(np.asarray(quaternion, float)).tolist() if quaternion is not None else [0.0, 0.0, 0.0]
         self._link.send(self.mav.vision_position_estimate_encode(t_us, *np.asarray(position).tolist(), *eta))
 

@@ -10,9 +10,12 @@ states), so a 1 ms lockstep step spent most of its time waking up (docs/design-n
 
 It is for lockstep simulation on a machine with a core for each process: it burns a
 core while it waits, so it is never on by default for a real flight, it is only used
-when the process may run on two or more CPUs, and each wait spins for at most
-`SPIN_WINDOW_S` before it sleeps in `select` as usual (a peer that stopped answering
-costs no more than that).
+when the process may run on two or more CPUs of which about two are idle (the 1-minute
+load average leaves `FREE_CORES` or more: two spinning processes on a busy machine take
+the CPU from each other and from the answer they wait for, and a step then costs
+milliseconds instead of microseconds), and each wait spins for at most `SPIN_WINDOW_S`
+before it sleeps in `select` as usual (a peer that stopped answering costs no more than
+that).
 """
 
 from __future__ import annotations
@@ -20,12 +23,18 @@ from __future__ import annotations
 import os
 
 SPIN_WINDOW_S = 0.005  # longest spin before falling back to a sleeping wait (s)
+FREE_CORES = 1.5  # idle cores (CPUs minus the 1-minute load average) below which nobody spins
 
 
 def busy_wait_possible() -> bool:
-    """True when this process may run on two or more CPUs (a spinning waiter on one CPU
-    would only take the time its peer needs to answer)."""
+    """True when this process may run on two or more CPUs and about two of them are idle (a
+    spinning waiter without a free core only takes the time its peer needs to answer)."""
     try:
-        return len(os.sched_getaffinity(0)) >= 2
+        cpus = len(os.sched_getaffinity(0))
     except AttributeError:  # no sched_getaffinity (macOS)
-        return (os.cpu_count() or 1) >= 2
+        cpus = os.cpu_count() or 1
+    try:
+        load = os.getloadavg()[0]
+    except OSError:  # no load average: assume idle
+        load = 0.0
+    return cpus >= 2 and cpus - load >= FREE_CORES

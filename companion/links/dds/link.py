@@ -68,12 +68,12 @@ def nav_state_name(nav_state: int) -> str:
 
 
 class DdsFcLink:
-    def __init__(self, domain: int, vehicle: Vehicle, px4_release: str | None = None,
-                 dp=None) -> None:
-        self.release = msgs.release(px4_release or vehicle.px4_release or msgs.DEFAULT_RELEASE)
+    def __init__(self, domain: int, vehicle: Vehicle, px4_release: str | None = None) -> None:
+        """PX4 on DDS `domain`, speaking release `px4_release` (default: the vehicle file's)."""
+        self.release = msgs.release(px4_release or vehicle.px4_release)
         self.domain = domain
         self.conn = f"dds:{domain} (PX4 {self.release.name})"
-        self._dp = dp or participant(domain)
+        self._dp = participant(domain)
         esc = vehicle.esc
         self._n = vehicle.n_rotors
         self._offset, self._scale = output_scale(esc.reversible, esc.pwm_min_us, esc.pwm_max_us)
@@ -89,16 +89,13 @@ class DdsFcLink:
         self._w_command = writer("vehicle_command", "VehicleCommand", QOS_QUEUE)
         self._w_vision = writer("vehicle_visual_odometry", "VehicleOdometry")
         self._inbox = Inbox(self._dp)
-        self._other_status_topics: dict[str, str] = {}
         self._subscribe("vehicle_attitude", "VehicleAttitude", self._attitude)
         self._subscribe("vehicle_status", "VehicleStatus", self._status)
         self._subscribe("vehicle_command_ack", "VehicleCommandAck", self._ack)
         # the status topic of every other release, to name a mismatch
-        own = r.topic("vehicle_status", "out")
-        for other in msgs.RELEASES.values():
-            name = other.topic("vehicle_status", "out")
-            if name != own and name not in self._other_status_topics:
-                self._other_status_topics[name] = other.name
+        others = {other.topic("vehicle_status", "out"): other for other in msgs.RELEASES.values()}
+        for name, other in others.items():
+            if name != r.topic("vehicle_status", "out"):
                 self._inbox.subscribe(name, other.types["VehicleStatus"], self._mismatch(other.name, name))
         self._events: FcEvents | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -108,8 +105,7 @@ class DdsFcLink:
         self._ticking = False  # a tick has sent a motor command: the keep-alive is the tick's from now on
         self._refused: str | None = None
         self.counters = FcLinkStats()
-        self.motors_withheld = 0
-        self.status_samples = 0
+        self.motors_withheld = 0  # motor commands not sent: PX4 was not (yet) reporting OFFBOARD
 
     def _subscribe(self, name: str, message: str, handler) -> None:
         # a busy-waiting tick wakes for the attitude sample; the rest is drained along
@@ -214,7 +210,6 @@ class DdsFcLink:
 
     def _status(self, s, rx_wall: float) -> None:
         self.counters.rx_msgs += 1
-        self.status_samples += 1
         armed = s.arming_state == msgs.ARMING_STATE_ARMED
         self._offboard = armed and s.nav_state == msgs.NAVIGATION_STATE_OFFBOARD
         self._events.on_status(armed, s.nav_state == msgs.NAVIGATION_STATE_OFFBOARD,

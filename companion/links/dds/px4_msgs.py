@@ -24,6 +24,7 @@ Everything else is the same in 1.16, 1.17 and 1.18.
 from dataclasses import dataclass
 from typing import NamedTuple, get_args, get_type_hints
 
+from companion.config.vehicle import PX4_RELEASES
 from companion.links.dds import require_cyclonedds
 
 require_cyclonedds()
@@ -263,7 +264,7 @@ RELEASES: dict[str, Px4Release] = {
     "1.18": Px4Release("1.18", {**_COMMON, "VehicleStatus": VehicleStatusV4},
                        {"VehicleStatus": 4, "VehicleCommandAck": 1}),
 }
-DEFAULT_RELEASE = "1.16"
+assert tuple(RELEASES) == PX4_RELEASES, "the vehicle file's [px4] release choices are the releases defined here"
 
 
 def release(name: str) -> Px4Release:
