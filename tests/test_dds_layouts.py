@@ -8,6 +8,7 @@ here: DDS itself would not notice (the agent matches on names only)."""
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 px4_msgs = pytest.importorskip("companion.links.dds.px4_msgs", exc_type=ImportError)
@@ -53,3 +54,36 @@ def test_type_names_are_px4s():
 def test_unknown_release_is_refused_by_name():
     with pytest.raises(ValueError, match="1.14.*1.16, 1.17, 1.18"):
         px4_msgs.release("1.14")
+
+
+def _random_sample(cls, rng):
+    values = {}
+    ints = {"uint8": (0, 255), "int8": (-128, 127), "uint16": (0, 65535), "int16": (-32768, 32767),
+            "uint32": (0, 2**32 - 1), "int32": (-2**31, 2**31 - 1), "uint64": (0, 2**64 - 1), "int64": (-2**63, 2**63 - 1)}
+
+    def one(kind):
+        if kind == "bool":
+            return bool(rng.integers(2))
+        if kind.startswith("float"):
+            x = float(rng.normal() * 1e3)
+            return float(np.float32(x)) if kind == "float32" else x
+        lo, hi = ints[kind]
+        return int(rng.integers(lo, hi, endpoint=True, dtype=np.int64 if lo < 0 else np.uint64))
+
+    for f in px4_msgs.layout(cls):
+        values[f.name] = [one(f.type) for _ in range(f.length)] if f.length else one(f.type)
+    return cls(**values)
+
+
+@pytest.mark.parametrize("rel,name", CASES, ids=[f"{r}-{n}" for r, n in CASES])
+def test_fast_serializer_writes_cyclones_bytes_and_reads_them_back(rel, name):
+    """The precompiled XCDR1 codec (fixed_cdr) against Cyclone's own serializer."""
+    from cyclonedds.idl import IdlStruct
+
+    cls = px4_msgs.RELEASES[rel].types[name]
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        sample = _random_sample(cls, rng)
+        data = sample.serialize()
+        assert data == IdlStruct.serialize(sample)
+        assert cls.deserialize(data) == sample == IdlStruct.deserialize.__func__(cls, data)

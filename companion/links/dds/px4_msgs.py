@@ -21,6 +21,7 @@ Everything else is the same in 1.16, 1.17 and 1.18.
 
 # No `from __future__ import annotations`: Cyclone resolves the field types from the live
 # annotations (a string "bool" would not resolve).
+import struct
 from dataclasses import dataclass
 from typing import NamedTuple, get_args, get_type_hints
 
@@ -30,6 +31,7 @@ from companion.links.dds import require_cyclonedds
 require_cyclonedds()
 
 from cyclonedds.idl import IdlStruct  # noqa: E402
+from cyclonedds.idl._support import Endianness  # noqa: E402
 from cyclonedds.idl.types import array, float32, float64, int8, int32, int64, uint8, uint16, uint32, uint64  # noqa: E402
 
 
@@ -51,7 +53,88 @@ VEHICLE_CMD_RESULT_UNSUPPORTED, VEHICLE_CMD_RESULT_FAILED = 3, 4
 POSE_FRAME_NED, VELOCITY_FRAME_NED = 1, 1
 ACTUATOR_MOTORS_NUM_CONTROLS = 12
 
+_STRUCT_CODES = {"bool": "?", "uint8": "B", "int8": "b", "uint16": "H", "int16": "h", "uint32": "I", "int32": "i",
+                 "uint64": "Q", "int64": "q", "float32": "f", "float64": "d"}
+_CDR_LE = b"\x00\x01\x00\x00"  # encapsulation: CDR (XCDR1), little-endian, no options
 
+
+class Field(NamedTuple):
+    """One field of a layout as a `.msg` file writes it: `uint64 timestamp`, `float32[12] control`."""
+
+    name: str
+    type: str  # the .msg scalar type: uint8 .. uint64, int8 .. int64, float32, float64, bool
+    length: int | None  # array length, None for a scalar
+
+
+def layout(cls: type) -> list[Field]:
+    """The fields of an IdlStruct in declaration (= wire) order, with their exact types."""
+    out = []
+    for name, hint in get_type_hints(cls, include_extras=True).items():
+        length = None
+        holder = get_args(hint)[-1] if get_args(hint) else None
+        if hasattr(holder, "length") and hasattr(holder, "subtype"):  # array[T, N]
+            length, hint = holder.length, holder.subtype
+        if hint is bool:
+            kind = "bool"
+        else:
+            args = get_args(hint)
+            if len(args) != 2 or not isinstance(args[1], str):
+                raise TypeError(f"{cls.__name__}.{name}: {hint!r} is not an exact-width type")
+            kind = args[1]
+        out.append(Field(name, kind, length))
+    return out
+
+
+def fixed_cdr(cls: type) -> type:
+    """XCDR1 little-endian (de)serialization of a fixed-size final struct with one precompiled
+    `struct.Struct`, installed on `cls` (a decorator, not a base class: Cyclone reads a base
+    as IDL inheritance). Cyclone's pure-Python serializer takes 30-100 us a message, which a
+    100 Hz control tick pays three or four times (companion.links.dds.link). Each primitive is
+    aligned to its own size (at most 8) from the start of the payload, arrays by their
+    element, as XCDR1 lays out a final struct without a DHEADER. Anything else (XCDR2,
+    big-endian, a caller's buffer) goes to Cyclone's implementation;
+    `tests/test_dds_layouts.py` checks the bytes against it for every type."""
+    fmt, offset, shape = "<", 0, []
+    for f in layout(cls):
+        size = struct.calcsize("<" + _STRUCT_CODES[f.type])
+        align = min(size, 8)
+        pad = -offset % align
+        fmt += "x" * pad + f"{f.length or ''}{_STRUCT_CODES[f.type]}"
+        offset += pad + size * (f.length or 1)
+        shape.append((f.name, f.length))
+    codec, shape = struct.Struct(fmt), tuple(shape)
+
+    def serialize(self, buffer=None, endianness=None, use_version_2=None) -> bytes:
+        if buffer is not None or use_version_2 or endianness not in (None, Endianness.Little):
+            return IdlStruct.serialize(self, buffer=buffer, endianness=endianness, use_version_2=use_version_2)
+        values = []
+        for name, length in shape:
+            if length:
+                values.extend(getattr(self, name))
+            else:
+                values.append(getattr(self, name))
+        return _CDR_LE + codec.pack(*values)
+
+    def deserialize(klass, data: bytes, has_header: bool = True, use_version_2=None):
+        if not has_header or use_version_2 or data[:2] != _CDR_LE[:2] or len(data) < 4 + codec.size:
+            return klass.__idl__.deserialize(data, has_header=has_header, use_version_2=use_version_2)
+        flat = codec.unpack_from(data, 4)
+        kwargs, i = {}, 0
+        for name, length in shape:
+            if length:
+                kwargs[name] = list(flat[i:i + length])
+                i += length
+            else:
+                kwargs[name] = flat[i]
+                i += 1
+        return klass(**kwargs)
+
+    cls.serialize = serialize
+    cls.deserialize = classmethod(deserialize)
+    return cls
+
+
+@fixed_cdr
 @dataclass
 class ActuatorMotors(IdlStruct, typename=_typename("ActuatorMotors")):
     timestamp: uint64
@@ -60,6 +143,7 @@ class ActuatorMotors(IdlStruct, typename=_typename("ActuatorMotors")):
     control: array[float32, 12]
 
 
+@fixed_cdr
 @dataclass
 class OffboardControlMode(IdlStruct, typename=_typename("OffboardControlMode")):
     timestamp: uint64
@@ -72,6 +156,7 @@ class OffboardControlMode(IdlStruct, typename=_typename("OffboardControlMode")):
     direct_actuator: bool
 
 
+@fixed_cdr
 @dataclass
 class VehicleCommand(IdlStruct, typename=_typename("VehicleCommand")):
     timestamp: uint64
@@ -91,6 +176,7 @@ class VehicleCommand(IdlStruct, typename=_typename("VehicleCommand")):
     from_external: bool
 
 
+@fixed_cdr
 @dataclass
 class VehicleCommandAck(IdlStruct, typename=_typename("VehicleCommandAck")):
     timestamp: uint64
@@ -103,6 +189,7 @@ class VehicleCommandAck(IdlStruct, typename=_typename("VehicleCommandAck")):
     from_external: bool
 
 
+@fixed_cdr
 @dataclass
 class VehicleStatusV1(IdlStruct, typename=_typename("VehicleStatus")):
     """VehicleStatus, MESSAGE_VERSION 1 (PX4 1.16, 1.17)."""
@@ -148,6 +235,7 @@ class VehicleStatusV1(IdlStruct, typename=_typename("VehicleStatus")):
     pre_flight_checks_pass: bool
 
 
+@fixed_cdr
 @dataclass
 class VehicleStatusV4(IdlStruct, typename=_typename("VehicleStatus")):
     """VehicleStatus, MESSAGE_VERSION 4 (PX4 1.18)."""
@@ -195,6 +283,7 @@ class VehicleStatusV4(IdlStruct, typename=_typename("VehicleStatus")):
     pre_flight_checks_pass: bool
 
 
+@fixed_cdr
 @dataclass
 class VehicleAttitude(IdlStruct, typename=_typename("VehicleAttitude")):
     """q: w, x, y, z, FRD body to NED."""
@@ -206,6 +295,7 @@ class VehicleAttitude(IdlStruct, typename=_typename("VehicleAttitude")):
     quat_reset_counter: uint8
 
 
+@fixed_cdr
 @dataclass
 class VehicleOdometry(IdlStruct, typename=_typename("VehicleOdometry")):
     """Frames: pose_frame 1 NED, 2 FRD; velocity_frame 1 NED, 2 FRD, 3 body FRD. NaN = unknown."""
@@ -225,6 +315,7 @@ class VehicleOdometry(IdlStruct, typename=_typename("VehicleOdometry")):
     quality: int8
 
 
+@fixed_cdr
 @dataclass
 class TimesyncStatus(IdlStruct, typename=_typename("TimesyncStatus")):
     timestamp: uint64
@@ -274,33 +365,6 @@ def release(name: str) -> Px4Release:
     except KeyError:
         raise ValueError(f"PX4 release {name!r} is not supported over DDS: use one of "
                          + ", ".join(RELEASES)) from None
-
-
-class Field(NamedTuple):
-    """One field of a layout as a `.msg` file writes it: `uint64 timestamp`, `float32[12] control`."""
-
-    name: str
-    type: str  # the .msg scalar type: uint8 .. uint64, int8 .. int64, float32, float64, bool
-    length: int | None  # array length, None for a scalar
-
-
-def layout(cls: type) -> list[Field]:
-    """The fields of an IdlStruct in declaration (= wire) order, with their exact types."""
-    out = []
-    for name, hint in get_type_hints(cls, include_extras=True).items():
-        length = None
-        holder = get_args(hint)[-1] if get_args(hint) else None
-        if hasattr(holder, "length") and hasattr(holder, "subtype"):  # array[T, N]
-            length, hint = holder.length, holder.subtype
-        if hint is bool:
-            kind = "bool"
-        else:
-            args = get_args(hint)
-            if len(args) != 2 or not isinstance(args[1], str):
-                raise TypeError(f"{cls.__name__}.{name}: {hint!r} is not an exact-width type")
-            kind = args[1]
-        out.append(Field(name, kind, length))
-    return out
 
 
 def default_sample(cls: type):
