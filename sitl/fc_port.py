@@ -10,6 +10,11 @@ PX4's uXRCE-DDS topics (`sitl.dds_port.DdsPort`). `sitl.server.SitlServer` drive
     describe()        for the ready line: "mavlink=udpin:127.0.0.1:PORT", "dds=domain:N px4=1.16"
     counters()        link counters for the /link log channel
     close()
+
+and, for a port whose input arrives on threads of its own (DDS), optionally
+
+    wait(timeout)     block until input is waiting (lockstep waits for its answer here
+                      rather than in select, which would cost a thread hop through a pipe)
 """
 
 from __future__ import annotations

@@ -8,7 +8,7 @@ import numpy as np
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
-from companion.flightlog.writer import _Writer
+from companion.flightlog.writer import ChunkWriter
 
 
 def _write(writer_class) -> bytes:
@@ -33,7 +33,7 @@ def _write(writer_class) -> bytes:
 
 
 def test_fast_writer_writes_the_same_bytes_as_mcaps_writer():
-    ours, theirs = _write(_Writer), _write(Writer)
+    ours, theirs = _write(ChunkWriter), _write(Writer)
     assert ours == theirs
     messages = list(make_reader(io.BytesIO(ours)).iter_messages())
     assert len(messages) == 3000

@@ -11,10 +11,13 @@ attachments are copied once per name.
 from __future__ import annotations
 
 import heapq
+from operator import itemgetter
 from pathlib import Path
 
 from mcap.reader import make_reader
-from mcap.writer import CompressionType, Writer
+from mcap.writer import CompressionType
+
+from companion.flightlog.writer import ChunkWriter
 
 
 def merge_logs(primary: str | Path, secondary: str | Path, output: str | Path, prefix: str = "/sitl") -> int:
@@ -22,17 +25,21 @@ def merge_logs(primary: str | Path, secondary: str | Path, output: str | Path, p
     with open(primary, "rb") as fa, open(secondary, "rb") as fb, open(output, "wb") as out:
         ra, rb = make_reader(fa), make_reader(fb)
         topics_a = {c.topic for c in ra.get_summary().channels.values()}
-        writer = Writer(out, compression=CompressionType.ZSTD)
+        writer = ChunkWriter(out, compression=CompressionType.ZSTD)
         writer.start(profile="", library="ehgo-companion")
         schema_ids: dict[tuple[int, int], int] = {}
         channel_ids: dict[tuple[int, int], int] = {}
 
         def tagged(reader, side):
-            for schema, channel, message in reader.iter_messages(log_time_order=True):
-                yield message.log_time, side, schema, channel, message
+            # read in file order and sort (stable: equal times keep their file order); a log is
+            # nearly in time order already, which mcap's own log-time heap does not exploit
+            items = [(message.log_time, side, schema, channel, message)
+                     for schema, channel, message in reader.iter_messages(log_time_order=False)]
+            items.sort(key=itemgetter(0))
+            return items
 
         count = 0
-        for log_time, side, schema, channel, message in heapq.merge(tagged(ra, 0), tagged(rb, 1), key=lambda x: (x[0], x[1])):
+        for log_time, side, schema, channel, message in heapq.merge(tagged(ra, 0), tagged(rb, 1), key=itemgetter(0, 1)):
             key = (side, channel.id)
             if key not in channel_ids:
                 skey = (side, schema.id)

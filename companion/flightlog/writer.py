@@ -13,7 +13,7 @@ Writing is synchronous (~5 us a message) and done right after a tick's command h
 out, so it overlaps the flight controller's work instead of delaying the command. (A
 writer thread was tried: its GIL slices delayed ticks by up to the 5 ms switch interval,
 and lockstep runs got slower.) mcap's own `Writer.add_message` costs ~15 us a message in
-Python, more than the rest of a log write together, so `_Writer` adds messages to the
+Python, more than the rest of a log write together, so `ChunkWriter` adds messages to the
 chunk in one `struct.pack`, producing the same bytes (a test compares the files); chunks,
 compression, indexes and the summary stay mcap's.
 
@@ -65,7 +65,7 @@ class _MessageIndex(MessageIndex):
         stream.finish_record()
 
 
-class _Writer(Writer):
+class ChunkWriter(Writer):
     """mcap's chunked `Writer` with a faster `add_message`: the same bookkeeping (file
     statistics, the chunk's time range and message index) and the same record bytes as
     `Writer.add_message` + `ChunkBuilder.add_message` + `Message.write` of mcap 1.6,
@@ -122,7 +122,7 @@ class FlightLog:
             raise ValueError(f"epoch must be one of {EPOCHS}")
         self.path = Path(path)
         self._fh = open(self.path, "wb")
-        self._writer = _Writer(self._fh, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._writer = ChunkWriter(self._fh, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library="ehgo-companion")
         self._channels: dict[str, int] = {}
         self._seq: dict[int, int] = {}
