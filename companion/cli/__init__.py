@@ -21,6 +21,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "log": ("companion.review.log_cli", "flight-log utilities (recover a log cut off by a crash)"),
     "calibrate": ("companion.calibration.cli", "fit vehicle-file parameters from test-stand measurements"),
     "campaign": ("companion.cli.campaign", "run a matrix of simulated flights on all cores"),
+    "px4-params": ("companion.cli.px4_params", "write the PX4 parameter file (QGroundControl .params) for a vehicle"),
+    "doctor": ("companion.cli.doctor", "pre-flight check of the flight controller, mocap and companion computer"),
 }
 
 

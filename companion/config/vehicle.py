@@ -21,6 +21,7 @@ import numpy as np
 
 from companion.models import esc_map, mixer
 from companion.config.validated_toml import ConfigError, Table, load_toml_extending, with_base
+from companion.config.px4_settings import Px4Settings, parse_px4_table
 
 VEHICLE_DIR = Path(__file__).resolve().parents[1] / "vehicles"
 GRAVITY = 9.81  # m/s^2, spec section 1
@@ -109,6 +110,7 @@ class Vehicle:
     mixer: np.ndarray = field(repr=False)  # (4, n), spec 2.1
     path: Path | None = None  # the file it was loaded from (logged with every flight)
     px4_release: str = "1.16"  # [px4] release: the PX4 release whose uXRCE-DDS messages it speaks
+    px4: Px4Settings = field(default_factory=Px4Settings)  # the PX4 set-up ([px4], companion.config.px4_settings)
 
     @property
     def n_rotors(self) -> int:
@@ -270,9 +272,9 @@ def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
     )
     sat.finish()
     obs.finish()
-    px4 = top.table("px4", optional=True)
-    px4_release = px4.string("release", DEFAULT_PX4_RELEASE, choices=list(PX4_RELEASES))
-    px4.finish()
+    px4_table = top.table("px4", optional=True)
+    px4_release = px4_table.string("release", DEFAULT_PX4_RELEASE, choices=list(PX4_RELEASES))
+    px4 = parse_px4_table(px4_table, reversible=reversible, esc_min_us=pwm_min, esc_max_us=pwm_max)
     sensors = top.table("sensors", optional=True)
     attitude_std = math.radians(sensors.number("attitude_std_deg", 0.1, positive=True))
     sensors.finish()
@@ -304,6 +306,7 @@ def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
         airframe=airframe,
         mixer=M,
         px4_release=px4_release,
+        px4=px4,
     )
     if vehicle.hover_force_n >= vehicle.max_force_n:
         raise ConfigError(
