@@ -3,7 +3,7 @@
     sitl serve [SCENARIO] (--mavlink CONN | --dds [DOMAIN] [--px4 RELEASE]) --mocap CONN
                [--vehicle NAME|PATH] [--airframe NAME|PATH] [--seed N]
                [--lockstep | --realtime] [--log sitl.mcap] [--mocap-rate HZ] [--mocap-latency S]
-               [--lockstep-timeout S] [--busy-wait]
+               [--lockstep-timeout S] [--busy-wait] [--px4-params FILE]
 
 Serves a simulated PX4 flight controller and vehicle (docs/sitl.md). Prints one line,
 `sitl ready mavlink=... mocap=... mode=...` (`dds=domain:N px4=R` with --dds), on stdout when it serves, and nothing else
@@ -56,6 +56,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--busy-wait", action="store_true",
                    help="lockstep: poll for each motor command instead of sleeping (faster; burns a core while "
                         "it waits; only with two or more CPUs)")
+    p.add_argument("--px4-params", type=Path, metavar="FILE",
+                   help="PX4 parameters (QGroundControl .params, e.g. from `companion px4-params`) for the emulated "
+                        "flight controller (default: set up for the vehicle file)")
     return parser
 
 
@@ -100,10 +103,15 @@ def _server(args: argparse.Namespace):
     timeout = DEFAULT_LOCKSTEP_TIMEOUT_S if args.lockstep_timeout is None else args.lockstep_timeout
     if timeout <= 0:
         raise ValueError("--lockstep-timeout must be positive")
+    parameters = None
+    if args.px4_params is not None:
+        from sitl.flight_controller.parameters import Px4Parameters
+
+        parameters = Px4Parameters.from_file(args.px4_params)
     return SitlServer(ServerConfig(
         scenario=scenario, vehicle=vehicle, mavlink=args.mavlink, mocap=args.mocap,
         seed=scenario.seed, lockstep=args.lockstep,
-        log_path=args.log, lockstep_timeout_s=timeout, busy_wait=args.busy_wait,
+        log_path=args.log, lockstep_timeout_s=timeout, busy_wait=args.busy_wait, px4_params=parameters,
         dds_domain=args.dds, px4_release=args.px4 or vehicle.px4_release,
     ))
 

@@ -95,10 +95,10 @@ class _Companion:
             self.sim.handle(self.mav.vision_position_estimate_encode(round(t * 1e6), *sample.position, 0.0, 0.0, 0.0))
 
 
-def _warm_up(session: FlightSession, vehicle: Vehicle, scenario: Scenario, seed: int) -> None:
+def _warm_up(session: FlightSession, vehicle: Vehicle, scenario: Scenario, seed: int, parameters=None) -> None:
     """Load (or compile) the kernels first, so `wall_s` measures flying."""
     session.warm_up()
-    sim = Simulator(vehicle, scenario, seed, frozen=False)
+    sim = Simulator(vehicle, scenario, seed, frozen=False, parameters=parameters)
     sim.advance_to(sim.grid_us * 20)
     sim.plant.true_disturbances(0.0)  # what a /truth record adds
     copy.deepcopy(sim.plant)
@@ -111,11 +111,14 @@ def simulate(
     options: ControllerOptions | None = None,
     stop_on_crash: bool = True,
     log_path: str | Path | None = None,
+    parameters=None,
 ) -> SimResult:
     """Fly `scenario` in one loop; with `log_path`, record the flight to MCAP (sim epoch).
 
     `vehicle` is the companion's vehicle file (default the scenario's); the plant flies the
-    scenario's airframe (`sitl.scenario.airframe_for`), scaled by its mismatch."""
+    scenario's airframe (`sitl.scenario.airframe_for`), scaled by its mismatch. `parameters`:
+    the emulated PX4's (`sitl.flight_controller.parameters.Px4Parameters`; default: set up
+    for the vehicle)."""
     vehicle = vehicle or load_vehicle(scenario.vehicle)
     mission = scenario.mission
     options = options or controller_options(mission, vehicle)
@@ -124,7 +127,7 @@ def simulate(
     session = FlightSession(vehicle, mission, options)
     controller = session.controller
     T = session.period_s
-    _warm_up(session, vehicle, scenario, seed)
+    _warm_up(session, vehicle, scenario, seed, parameters)
 
     log = recorder = sitl_log = None
     if log_path is not None:
@@ -132,7 +135,7 @@ def simulate(
                            airframe_path=airframe_for(scenario, vehicle).path)
         recorder = FlightRecorder(log, session)
         sitl_log = SitlLog(log, owns_log=False)
-    sim = Simulator(vehicle, scenario, seed, frozen=True, log=sitl_log)
+    sim = Simulator(vehicle, scenario, seed, frozen=True, log=sitl_log, parameters=parameters)
     plant = sim.plant
     comp = _Companion(sim, vehicle)
 

@@ -76,6 +76,7 @@ class ServerConfig:
     busy_wait: bool = False  # lockstep: poll for the motor command instead of sleeping (companion.runtime.busy_wait)
     dds_domain: int | None = None  # speak PX4's uXRCE-DDS interface on this domain instead of MAVLink
     px4_release: str = "1.16"  # with dds: the release whose topics and types the emulated PX4 has
+    px4_params: object | None = None  # sitl.flight_controller.parameters.Px4Parameters (None: set up for the vehicle)
 
 
 class SitlServer:
@@ -93,7 +94,7 @@ class SitlServer:
             airframe = airframe_for(config.scenario, config.vehicle)
             self.log = SitlLog.open(config.log_path, config.scenario, config.vehicle, config.seed, airframe.path)
         self.sim = Simulator(config.vehicle, config.scenario, config.seed, frozen=config.lockstep, log=self.log,
-                             link=self._link_kind)
+                             link=self._link_kind, parameters=config.px4_params)
         if config.dds_domain is None:
             self.port = MavlinkPort(config.mavlink, self.sim)
         else:
@@ -126,7 +127,8 @@ class SitlServer:
     def _warm_up(self) -> None:
         """Load (or compile) every kernel on a throwaway simulator of this configuration, so
         the first steps are not slow."""
-        sim = Simulator(self.config.vehicle, self.config.scenario, self.config.seed, frozen=False, link=self._link_kind)
+        sim = Simulator(self.config.vehicle, self.config.scenario, self.config.seed, frozen=False, link=self._link_kind,
+                        parameters=self.config.px4_params)
         sim.advance_to(sim.grid_us * 20)
         sim.plant.true_disturbances(0.0)  # what a /truth record adds
 

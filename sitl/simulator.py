@@ -43,6 +43,7 @@ from sitl.flight_controller.autopilot import ATTITUDE_STREAMS, Autopilot, Flight
 from sitl.flight_controller.offboard import DirectActuatorOffboard, OutputRange
 from sitl.flight_controller.position_control import LAND_SPEED_M_S, FailsafeController, Setpoint
 from sitl.flight_controller.estimator import FcEstimate, FcEstimator
+from sitl.flight_controller.parameters import Px4Parameters
 from sitl.mocap_stream import MocapStream
 from sitl.plant.vehicle import SimulatedVehicle
 from sitl.scenario import Scenario, airframe_for, start_state
@@ -63,12 +64,14 @@ LINKS = ("mavlink", "dds")
 
 class Simulator:
     def __init__(self, vehicle: Vehicle, scenario: Scenario, seed: int, *, frozen: bool,
-                 log: SitlLog | None = None, link: str = "mavlink", offboard_loss_timeout_s: float = 1.0,
-                 loss_action: str = "hold") -> None:
+                 log: SitlLog | None = None, link: str = "mavlink", offboard_loss_timeout_s: float | None = None,
+                 loss_action: str | None = None, parameters: Px4Parameters | None = None) -> None:
         """`link`: which flight-controller interface the emulated PX4 has: "mavlink" (the
         motor-command dialect's bridge) or "dds" (PX4's offboard direct-actuator path,
         `offboard_loss_timeout_s` = COM_OF_LOSS_T). `loss_action`: what it does when companion
-        control is lost (`autopilot.LOSS_ACTIONS`)."""
+        control is lost (`autopilot.LOSS_ACTIONS`). `parameters`: the emulated PX4's parameters
+        (`sitl.flight_controller.parameters`; default: set up for `vehicle`); the two before
+        default to its COM_OF_LOSS_T and COM_OBL_RC_ACT."""
         if link not in LINKS:
             raise ValueError(f"link must be one of {LINKS}, not {link!r}")
         self.link = link
@@ -93,13 +96,18 @@ class Simulator:
         self.mocap = MocapStream(scenario.mocap, self.sensors,
                                  Sensors(0.0, scenario.attitude_noise_rad, np.random.default_rng(mocap_attitude_seed)),
                                  np.random.default_rng(loss_seed), self.grid_us)
-        self.estimator = FcEstimator(np.random.default_rng(fc_seed))
+        self.parameters = parameters if parameters is not None else Px4Parameters.for_vehicle(vehicle)
+        self.parameters.check_for(vehicle)
+        self.outputs = self.parameters.output_stage(vehicle)  # PWM_MAIN_*, CA_R_REV: control -> pulses
+        self.estimator = FcEstimator(np.random.default_rng(fc_seed), self.parameters.vision_horizontal)
         esc = vehicle.esc
         config = BridgeConfig(n_motors=vehicle.n_rotors, pwm_min_us=round(esc.pwm_min_us),
                               pwm_max_us=round(esc.pwm_max_us), reversible=esc.reversible)
         if link == "dds":
             bridge = DirectActuatorOffboard(OutputRange(vehicle.n_rotors, config.pwm_min_us, config.pwm_max_us,
-                                                        config.disarmed_us, esc.reversible), offboard_loss_timeout_s)
+                                                        config.disarmed_us, esc.reversible),
+                                            self.parameters.offboard_loss_timeout_s if offboard_loss_timeout_s is None
+                                            else offboard_loss_timeout_s)
         else:
             bridge = MotorBridge(config)
         self.counters = RxCounters()
@@ -107,11 +115,11 @@ class Simulator:
                                    land_after_s=scenario.failsafe_land_after_s, stream_grid_us=self.grid_us,
                                    min_interval_us=self.grid_us, counters=self.counters,
                                    stream_intervals_us=DDS_STREAM_INTERVALS_US if link == "dds" else None,
-                                   loss_action=loss_action)
+                                   loss_action=self.parameters.loss_action if loss_action is None else loss_action)
         # The autopilot flies on what a real flight controller knows: its own parameters (set
         # from the vehicle file), never the simulated airframe's truth; its velocity
         # integrator takes up the difference.
-        self.failsafe = FailsafeController(vehicle)
+        self.failsafe = FailsafeController(self.parameters.flight_controller_vehicle(vehicle))
 
         self.now_us = 0
         self.frozen = frozen
@@ -214,6 +222,12 @@ class Simulator:
                 self.handle_vision(np.array([msg.x, msg.y, msg.z]))
             else:
                 self.counters.nonfinite += 1
+        elif msg_id in (mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_LIST, mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_READ):
+            answers = self.parameters.handle(msg)
+            if answers is None:
+                self.counters.not_for_us += 1
+            else:
+                self._outbox += [(MAVLINK, m) for m in answers]
         elif msg_id == mavlink.MAVLINK_MSG_ID_ATT_POS_MOCAP:
             # accepted and dropped, as PX4 does: EKF2 does not read ATT_POS_MOCAP
             if not _finite(msg.x, msg.y, msg.z, *msg.q):
@@ -352,11 +366,13 @@ class Simulator:
         return self._setpoint
 
     def _motor_pwm(self) -> np.ndarray:
+        """The pulses the outputs drive: the bridge's or the autopilot's own, through PX4's
+        output stage (`self.outputs`)."""
         pwm = self.autopilot.bridge.outputs(self.now_s)
-        if pwm is not None:
-            return pwm
-        assert self._fc_pwm is not None, "the autopilot's controller has not run at this instant"
-        return self._fc_pwm
+        if pwm is None:
+            assert self._fc_pwm is not None, "the autopilot's controller has not run at this instant"
+            pwm = self._fc_pwm
+        return self.outputs.pulses(pwm, self.autopilot.armed)
 
 
 def _finite(*values: float) -> bool:

@@ -55,6 +55,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="lockstep: both processes sleep between messages instead of polling (slower; frees the cores)")
     p.add_argument("--timeout", type=float, default=600.0, help="give up after this many seconds of wall time")
     p.add_argument("--quiet", action="store_true", help="no progress and no summary on stdout")
+    p.add_argument("--px4-params", type=Path, metavar="FILE",
+                   help="PX4 parameters (.params, `companion px4-params`) for the simulated flight controller")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -87,7 +89,12 @@ def _in_process(scenario, vehicle, args):
     from sitl.inprocess import simulate
 
     log_path = None if args.no_log else args.log
-    metrics = simulate(scenario, vehicle=vehicle, log_path=log_path).metrics
+    parameters = None
+    if args.px4_params is not None:
+        from sitl.flight_controller.parameters import Px4Parameters
+
+        parameters = Px4Parameters.from_file(args.px4_params)
+    metrics = simulate(scenario, vehicle=vehicle, log_path=log_path, parameters=parameters).metrics
     metrics["runner"] = "in-process"
     return metrics, log_path
 
@@ -123,6 +130,8 @@ def _two_process(scenario, vehicle, args):
     sitl_log, companion_log, run_json = parts / "sitl.mcap", parts / "companion.mcap", parts / "run.json"
     mocap_port = _free_udp_port()
     overrides = _override_args(args)
+    if args.px4_params is not None:
+        overrides += ["--px4-params", str(args.px4_params)]
     with contextlib.ExitStack() as stack:
         release = ["--px4", args.px4] if args.px4 else []
         if dds:

@@ -47,14 +47,20 @@ class FcEstimate:
 
 
 class FcEstimator:
-    def __init__(self, rng: np.random.Generator) -> None:
+    def __init__(self, rng: np.random.Generator, vision_horizontal: bool = True) -> None:
+        """`vision_horizontal`: vision gives the horizontal position (EKF2_EV_CTRL bit 0)."""
         self._rng = rng
+        self._vision_horizontal = vision_horizontal
         self._boot_fix = True
         self._vision_xy: np.ndarray | None = None
         self._vision_at_s = -np.inf
 
     def vision(self, position_ned: np.ndarray, now_s: float) -> None:
-        """A VISION_POSITION_ESTIMATE (finite NED position, m) arrived at `now_s`."""
+        """A VISION_POSITION_ESTIMATE (finite NED position, m) arrived at `now_s` (not fused
+        without EKF2_EV_CTRL's horizontal bit)."""
+        if not self._vision_horizontal:
+            self._boot_fix = False
+            return
         self._vision_xy = np.array(position_ned[:2], dtype=float)
         self._vision_at_s = now_s
         self._boot_fix = False
