@@ -44,6 +44,7 @@ from sitl.flight_controller.offboard import DirectActuatorOffboard, OutputRange
 from sitl.flight_controller.position_control import LAND_SPEED_M_S, FailsafeController, Setpoint
 from sitl.flight_controller.estimator import FcEstimate, FcEstimator
 from sitl.flight_controller.parameters import Px4Parameters
+from sitl.flight_controller.timesync import timesync_answer
 from sitl.mocap_stream import MocapStream
 from sitl.plant.vehicle import SimulatedVehicle
 from sitl.scenario import Scenario, airframe_for, start_state
@@ -228,6 +229,10 @@ class Simulator:
                 self.counters.not_for_us += 1
             else:
                 self._outbox += [(MAVLINK, m) for m in answers]
+        elif msg_id == mavlink.MAVLINK_MSG_ID_TIMESYNC:
+            answer = timesync_answer(msg, self.now_us)
+            if answer is not None:
+                self._outbox.append((MAVLINK, answer))
         elif msg_id == mavlink.MAVLINK_MSG_ID_ATT_POS_MOCAP:
             # accepted and dropped, as PX4 does: EKF2 does not read ATT_POS_MOCAP
             if not _finite(msg.x, msg.y, msg.z, *msg.q):
