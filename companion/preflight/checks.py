@@ -1,0 +1,212 @@
+"""Pre-flight checks on measured facts: pure, whichever link measured them.
+
+`companion doctor` gathers `Facts` (over MAVLink: `companion.preflight.mavlink_facts`; a
+DDS link would fill the same fields from its topics, leaving `params` None when it cannot
+read parameters) and `host_facts`, then `run_checks` judges them against `Limits` and
+the expected PX4 parameters. Each `Result` is one line; a failed one names the fix.
+
+Units: rates Hz, times ms unless the name says otherwise, disk bytes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from companion.config.px4_params import TYPE_NAMES, ParamEntry, values_equal
+
+MIN_PX4_RELEASE = (1, 15)  # direct_actuator offboard and /fmu/in/actuator_motors (docs/deploy-pi.md)
+
+
+@dataclass(frozen=True)
+class Limits:
+    """What passes. Rates Hz, times ms, disk bytes."""
+
+    attitude_rate_hz: float  # the rate the companion asks for (the vehicle's control rate)
+    attitude_rate_tolerance: float = 0.1  # fraction below the asked rate still accepted
+    attitude_jitter_ms: float = 5.0  # p95 - min of (arrival - sample time)
+    mocap_rate_hz: float = 40.0  # at least the vision forwarding rate (companion.runtime.process.VISION_RATE_HZ)
+    mocap_age_ms: float = 50.0  # p95 age of the newest frame at an attitude sample
+    timesync_rtt_ms: float = 10.0  # a round trip on the FC link
+    clock_rate_tolerance: float = 0.02  # |FC clock rate / wall clock rate - 1|
+    min_free_bytes: int = 1 << 30  # free disk where the logs go
+
+
+@dataclass
+class Facts:
+    """What was measured; None where it could not be (the check then says why)."""
+
+    link: str  # the link's description (connection string)
+    heartbeat: bool = False  # a HEARTBEAT from the flight controller arrived
+    autopilot: int | None = None  # HEARTBEAT.autopilot (MAV_AUTOPILOT_PX4 = 12)
+    px4_release: tuple[int, int, int] | None = None  # AUTOPILOT_VERSION.flight_sw_version
+    window_s: float = 0.0  # how long the streams were watched (s)
+    attitude_rate_hz: float | None = None
+    attitude_jitter_ms: float | None = None
+    fc_clock_rate: float | None = None  # FC sample clock advance / wall clock advance (1 = running)
+    timesync_rtt_ms: float | None = None  # None: the FC did not answer TIMESYNC
+    clock_offset_ms: float | None = None  # FC clock - companion clock (TIMESYNC, or the arrival floor)
+    clock_offset_source: str = ""
+    mocap_source: str = ""  # where mocap frames were expected
+    mocap_rate_hz: float | None = None
+    mocap_age_ms: float | None = None  # p95 age at attitude samples (ClockMap)
+    params: dict[str, tuple[int | float, int]] | None = None  # name -> (value, MAV_PARAM_TYPE) read back
+    params_note: str = ""  # why params is None or incomplete
+    log_dir: str = ""
+    free_bytes: int | None = None
+    governors: dict[str, str] | None = None  # cpuN -> scaling_governor; None: not reported by the kernel
+
+
+@dataclass(frozen=True)
+class Result:
+    """One line of the report."""
+
+    name: str
+    ok: bool  # False: a failure (exit code 1)
+    detail: str
+    fix: str = ""
+    skipped: bool = False  # nothing to judge (e.g. no cpufreq); never a failure
+
+    def line(self) -> str:
+        status = "skip" if self.skipped else ("ok" if self.ok else "FAIL")
+        text = f"{status:4s}  {self.name:9s} {self.detail}"
+        return text + (f"; fix: {self.fix}" if not self.ok and self.fix else "")
+
+
+@dataclass
+class Expected:
+    """The parameters the flight controller must have (from the vehicle's .params)."""
+
+    params: dict[str, ParamEntry] = field(default_factory=dict)
+    source: str = ""  # the file name (or "vehicle NAME") named in the fixes
+
+
+def check_link(f: Facts) -> list[Result]:
+    if not f.heartbeat:
+        return [Result("link", False, f"no HEARTBEAT from the flight controller on {f.link}",
+                       "check the cable and --fc (port, baud), and that PX4 runs MAVLink on that port (MAV_n_CONFIG)")]
+    if f.autopilot != 12:
+        return [Result("link", False, f"the autopilot on {f.link} is not PX4 (MAV_AUTOPILOT {f.autopilot})",
+                       "connect the companion to a PX4 flight controller")]
+    out = [Result("link", True, f"PX4 heartbeat on {f.link}")]
+    if f.px4_release is None:
+        out.append(Result("px4", False, "no AUTOPILOT_VERSION answer (MAV_CMD_REQUEST_MESSAGE 148)",
+                          "update PX4 to v1.15 or later"))
+    else:
+        release = ".".join(map(str, f.px4_release))
+        ok = f.px4_release[:2] >= MIN_PX4_RELEASE
+        out.append(Result("px4", ok, f"PX4 v{release}", "flash PX4 v1.15 or later (direct_actuator offboard)"))
+    return out
+
+
+def check_attitude(f: Facts, lim: Limits) -> list[Result]:
+    if not f.heartbeat:
+        return []
+    if not f.attitude_rate_hz:
+        return [Result("attitude", False, f"no ATTITUDE in {f.window_s:.1f} s",
+                       "PX4 refused the stream: check MAV_n_MODE / MAV_n_RATE of this link")]
+    want = lim.attitude_rate_hz * (1.0 - lim.attitude_rate_tolerance)
+    out = [Result("attitude", f.attitude_rate_hz >= want,
+                  f"{f.attitude_rate_hz:.0f} Hz (asked {lim.attitude_rate_hz:.0f} Hz)"
+                  + (f", arrival jitter {f.attitude_jitter_ms:.1f} ms p95" if f.attitude_jitter_ms is not None else ""),
+                  "raise the link's bandwidth (baud, MAV_n_RATE) or lower [control] rate_hz")]
+    if f.attitude_jitter_ms is not None and f.attitude_jitter_ms > lim.attitude_jitter_ms:
+        out.append(Result("latency", False, f"attitude arrival jitter {f.attitude_jitter_ms:.1f} ms p95 "
+                          f"(limit {lim.attitude_jitter_ms:g} ms)",
+                          "a busy CPU or link: stop other load, set the CPU governor to performance"))
+    return out
+
+
+def check_clock(f: Facts, lim: Limits) -> list[Result]:
+    if not f.attitude_rate_hz:
+        return []
+    out = []
+    if f.fc_clock_rate is not None:
+        running = abs(f.fc_clock_rate - 1.0) <= lim.clock_rate_tolerance
+        out.append(Result("clock", running, f"FC clock runs at x{f.fc_clock_rate:.3f} of the wall clock",
+                          "the flight controller's sample time does not follow the wall clock (a lockstep "
+                          "SITL? run `sitl serve --realtime`)"))
+    if f.timesync_rtt_ms is not None:
+        out.append(Result("timesync", f.timesync_rtt_ms <= lim.timesync_rtt_ms,
+                          f"round trip {f.timesync_rtt_ms:.1f} ms, FC clock - companion clock "
+                          f"{_offset(f.clock_offset_ms)} ({f.clock_offset_source})",
+                          "a slow or congested FC link: check baud and cabling"))
+    elif f.clock_offset_ms is not None:
+        out.append(Result("timesync", True, f"no TIMESYNC answer; FC clock - companion clock "
+                          f"{_offset(f.clock_offset_ms)} ({f.clock_offset_source})", skipped=True))
+    return out
+
+
+def _offset(ms: float) -> str:
+    """A clock offset: in ms when small, in s when the clocks have different epochs (PX4
+    counts from boot, the companion from 1970)."""
+    return f"{ms:+.1f} ms" if abs(ms) < 1e4 else f"{ms * 1e-3:+.3f} s (different epochs)"
+
+
+def check_mocap(f: Facts, lim: Limits) -> list[Result]:
+    if not f.mocap_rate_hz:
+        return [Result("mocap", False, f"no motion-capture frames on {f.mocap_source} in {f.window_s:.1f} s",
+                       "start the mocap relay and check it sends to this address (mocap network, docs/deploy-pi.md)")]
+    out = [Result("mocap", f.mocap_rate_hz >= lim.mocap_rate_hz,
+                  f"{f.mocap_rate_hz:.0f} Hz on {f.mocap_source} (at least {lim.mocap_rate_hz:g} Hz)",
+                  "raise the mocap system's stream rate or fix frame loss on the mocap network")]
+    if f.mocap_age_ms is not None:
+        out.append(Result("mocap-age", f.mocap_age_ms <= lim.mocap_age_ms,
+                          f"newest frame {f.mocap_age_ms:.1f} ms old p95 at attitude samples "
+                          f"(limit {lim.mocap_age_ms:g} ms)", "reduce mocap latency: wired network, relay on the Pi"))
+    return out
+
+
+def check_params(f: Facts, expected: Expected) -> list[Result]:
+    """One line per wrong or missing parameter; one line when all match."""
+    if not expected.params:
+        return [Result("params", True, "no expected parameters given (--params FILE or --vehicle)", skipped=True)]
+    if f.params is None:
+        return [Result("params", False, f"parameters not read: {f.params_note or 'no answer'}",
+                       "connect a MAVLink link to the flight controller to read its parameters")]
+    load = f"load {expected.source} (QGroundControl: Parameters > Tools > Load from file) and reboot"
+    out = []
+    for name, e in expected.params.items():
+        got = f.params.get(name)
+        if got is None:
+            out.append(Result("params", False, f"{name} missing on the flight controller (expected {e.value})",
+                              f"a PX4 build without it? use a stock v1.15+ build, then {load}"))
+        elif not values_equal(e.value, got[0], e.type):
+            out.append(Result("params", False, f"{name} = {got[0]} on the flight controller, {e.value} expected "
+                              f"({expected.source})", f"param set {name} {e.value}, or {load}"))
+        elif got[1] != e.type:
+            out.append(Result("params", False, f"{name} is {TYPE_NAMES.get(got[1], got[1])} on the flight "
+                              f"controller, {TYPE_NAMES[e.type]} in {expected.source}",
+                              "the file was written for another PX4 release: regenerate it (companion px4-params)"))
+    if not out:
+        note = f" ({f.params_note})" if f.params_note else ""
+        out.append(Result("params", True, f"{len(expected.params)} parameters match {expected.source}{note}"))
+    return out
+
+
+def check_host(f: Facts, lim: Limits) -> list[Result]:
+    out = []
+    if f.free_bytes is None:
+        out.append(Result("disk", False, f"cannot read free space of {f.log_dir}", "create the log directory"))
+    else:
+        out.append(Result("disk", f.free_bytes >= lim.min_free_bytes,
+                          f"{f.free_bytes / 2**30:.1f} GiB free in {f.log_dir} (at least {lim.min_free_bytes / 2**30:.1f})",
+                          f"free space in {f.log_dir} (old flight logs) or log elsewhere (--log)"))
+    if f.governors is None:
+        out.append(Result("governor", True, "CPU frequency governor not reported by this kernel "
+                          "(no /sys/devices/system/cpu/cpu*/cpufreq): nothing to set", skipped=True))
+    else:
+        slow = {cpu: g for cpu, g in f.governors.items() if g != "performance"}
+        detail = ("performance on " + ", ".join(sorted(f.governors)) if not slow else
+                  ", ".join(f"{cpu} {g}" for cpu, g in sorted(slow.items())))
+        out.append(Result("governor", not slow, f"CPU governor {detail}",
+                          "sudo systemctl enable --now companion-governor (tools/pi/) or "
+                          "echo performance | sudo tee /sys/devices/system/cpu/cpu*/cpufreq/scaling_governor"))
+    return out
+
+
+def run_checks(f: Facts, lim: Limits, expected: Expected) -> list[Result]:
+    """Every check, in report order."""
+    out = check_link(f) + check_attitude(f, lim) + check_clock(f, lim) + check_mocap(f, lim)
+    if f.heartbeat:
+        out += check_params(f, expected)
+    return out + check_host(f, lim)

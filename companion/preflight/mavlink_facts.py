@@ -1,0 +1,215 @@
+"""Measuring the pre-flight facts over a MAVLink link to PX4 (and the mocap input).
+
+`gather(...)` opens the flight-controller link (`companion.links`: the same transport,
+framing and arrival stamps as the runtime) and the mocap input (`MocapInput`, the
+runtime's), then for `window_s` seconds of wall time:
+
+- sends a HEARTBEAT twice a second (so a UDP peer learns where to send), asks for ATTITUDE
+  at the vehicle's control rate (MAV_CMD_SET_MESSAGE_INTERVAL, as the runtime does), for
+  AUTOPILOT_VERSION (MAV_CMD_REQUEST_MESSAGE) and for every parameter
+  (PARAM_REQUEST_LIST; missing indices again with PARAM_REQUEST_READ), and sends TIMESYNC
+  requests every 0.2 s;
+- records each ATTITUDE's sample time against its arrival stamp, releases mocap frames
+  at attitude samples as the runtime does and records the newest frame's age there.
+
+From these: the attitude rate (arrivals per second), the arrival jitter (p95 minus
+minimum of arrival - sample time, ms), the FC clock rate (sample-time span / arrival
+span: 1 when its clock runs with the wall clock), the clock offset (TIMESYNC's answer
+with the shortest round trip; without TIMESYNC the runtime's own estimate, the minimum of
+sample time - arrival), the mocap rate and age. INT32 parameters arrive bytewise in the
+float field (PX4's encoding). Nothing here judges: `companion.preflight.checks` does.
+"""
+
+from __future__ import annotations
+
+import select
+import struct
+import time
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavcommon
+
+from companion.links.mavlink import MavlinkLink
+from companion.links.mocap_input import MocapInput
+from companion.links.transport import open_endpoint, parse_connection
+from companion.preflight.checks import Facts
+
+FC_SYSID, FC_COMPID = 1, 1
+OWN_COMPID = 191  # MAV_COMP_ID_ONBOARD_COMPUTER, as the runtime
+HEARTBEAT_WAIT_S = 3.0
+TIMESYNC_PERIOD_S = 0.2
+PARAM_RETRY_WAIT_S = 0.5
+PARAM_RETRIES = 2
+MSG_ID_ATTITUDE, MSG_ID_ATTITUDE_QUATERNION, MSG_ID_AUTOPILOT_VERSION = 30, 31, 148
+INT32 = mavcommon.MAV_PARAM_TYPE_INT32
+
+
+def _param_value(value: float, ptype: int) -> int | float:
+    """PARAM_VALUE.param_value decoded: INT32 (and the smaller integer types) bytewise."""
+    if ptype in (mavcommon.MAV_PARAM_TYPE_INT32, mavcommon.MAV_PARAM_TYPE_UINT32):
+        fmt = "<i" if ptype == INT32 else "<I"
+        return struct.unpack(fmt, struct.pack("<f", value))[0]
+    if ptype in (mavcommon.MAV_PARAM_TYPE_INT8, mavcommon.MAV_PARAM_TYPE_UINT8, mavcommon.MAV_PARAM_TYPE_INT16,
+                 mavcommon.MAV_PARAM_TYPE_UINT16):
+        return struct.unpack("<i", struct.pack("<f", value))[0]
+    return float(value)
+
+
+class _Session:
+    def __init__(self, fc: str, mocap: str | None) -> None:
+        self.link = MavlinkLink(open_endpoint(parse_connection(fc)), 1, OWN_COMPID)
+        self.mocap = MocapInput(mocap)
+        self.mav = self.link.mav
+
+    def close(self) -> None:
+        self.link.transport.close()
+        self.mocap.close()
+
+    def send(self, msg) -> None:
+        self.link.send(msg)
+        self.link.flush()
+
+    def heartbeat(self) -> None:
+        self.send(self.mav.heartbeat_encode(mavcommon.MAV_TYPE_ONBOARD_CONTROLLER, mavcommon.MAV_AUTOPILOT_INVALID,
+                                            0, 0, mavcommon.MAV_STATE_ACTIVE))
+
+    def command(self, command: int, *params: float) -> None:
+        p = list(params) + [0.0] * (7 - len(params))
+        self.send(self.mav.command_long_encode(FC_SYSID, FC_COMPID, command, 0, *p))
+
+    def receive(self, timeout_s: float) -> list:
+        readable, _, _ = select.select([self.link.fileno()], [], [], max(0.0, timeout_s))
+        return self.link.receive() if readable else []
+
+
+def gather(fc: str, mocap: str | None, *, rate_hz: float, window_s: float = 2.0,
+           read_params: bool = True) -> Facts:
+    """Measure the facts (see the module docstring). `mocap`: HOST:PORT to receive mocap
+    datagrams on, or None for VISION_POSITION_ESTIMATE / ATT_POS_MOCAP on the FC link."""
+    facts = Facts(link=fc, mocap_source=mocap or "the MAVLink link (VISION_POSITION_ESTIMATE)", window_s=window_s)
+    s = _Session(fc, mocap)
+    try:
+        _measure(s, facts, rate_hz, window_s, read_params)
+    finally:
+        s.close()
+    return facts
+
+
+def _measure(s: _Session, facts: Facts, rate_hz: float, window_s: float, read_params: bool) -> None:
+    attitude: list[tuple[float, float]] = []  # (sample time s, arrival s)
+    ages: list[float] = []
+    params: dict[int, tuple[str, int | float, int]] = {}
+    param_count: int | None = None
+    timesync: list[tuple[float, float]] = []  # (round trip s, offset s)
+    started = time.monotonic()
+    last_beat = last_sync = -1.0
+    asked_version_again = False
+
+    def handle(msg) -> None:
+        nonlocal param_count
+        if msg.get_srcSystem() != FC_SYSID or msg.get_srcComponent() != FC_COMPID:
+            if msg.get_type() in ("VISION_POSITION_ESTIMATE", "ATT_POS_MOCAP") and s.mocap.sock is None:
+                s.mocap.accept_mavlink(msg)
+            return
+        kind = msg.get_type()
+        if kind == "HEARTBEAT":
+            facts.heartbeat, facts.autopilot = True, msg.autopilot
+        elif kind == "ATTITUDE":
+            t, arrival = msg.time_boot_ms * 1e-3, msg._timestamp
+            attitude.append((t, arrival))
+            s.mocap.poll()
+            s.mocap.note_attitude(t, arrival)
+            if s.mocap.newest is not None:
+                ages.append(s.mocap.age(t))
+        elif kind == "AUTOPILOT_VERSION":
+            v = msg.flight_sw_version
+            facts.px4_release = (v >> 24 & 0xFF, v >> 16 & 0xFF, v >> 8 & 0xFF)
+        elif kind == "PARAM_VALUE":
+            param_count = msg.param_count
+            name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
+            params[msg.param_index] = (name.rstrip("\x00"), _param_value(msg.param_value, msg.param_type),
+                                       msg.param_type)
+        elif kind == "TIMESYNC" and msg.tc1 != 0:
+            now_ns = time.time_ns()
+            rtt = (now_ns - msg.ts1) * 1e-9
+            if 0 <= rtt < 5.0:
+                timesync.append((rtt, (msg.tc1 - (msg.ts1 + (now_ns - msg.ts1) / 2)) * 1e-9))
+        elif kind in ("VISION_POSITION_ESTIMATE", "ATT_POS_MOCAP") and s.mocap.sock is None:
+            s.mocap.accept_mavlink(msg)
+
+    # 1. the link: a heartbeat from the flight controller
+    deadline = time.monotonic() + HEARTBEAT_WAIT_S
+    while not facts.heartbeat and time.monotonic() < deadline:
+        now = time.monotonic()
+        if now - last_beat >= 0.5:
+            s.heartbeat()
+            last_beat = now
+        for msg in s.receive(0.05):
+            handle(msg)
+    if not facts.heartbeat:
+        return
+    # 2. ask for what is measured
+    s.command(mavcommon.MAV_CMD_SET_MESSAGE_INTERVAL, MSG_ID_ATTITUDE, round(1e6 / rate_hz))
+    s.command(mavcommon.MAV_CMD_REQUEST_MESSAGE, MSG_ID_AUTOPILOT_VERSION)
+    if read_params:
+        s.send(s.mav.param_request_list_encode(FC_SYSID, FC_COMPID))
+    attitude.clear()
+    rx0 = s.mocap.stats.rx
+    window_start = time.monotonic()
+    end = window_start + window_s
+    while (now := time.monotonic()) < end:
+        if now - last_beat >= 0.5:
+            s.heartbeat()
+            last_beat = now
+        if now - last_sync >= TIMESYNC_PERIOD_S:
+            s.send(s.mav.timesync_encode(0, time.time_ns()))
+            last_sync = now
+        if facts.px4_release is None and now - window_start > 1.0 and not asked_version_again:
+            s.command(mavcommon.MAV_CMD_REQUEST_MESSAGE, MSG_ID_AUTOPILOT_VERSION)  # UDP may lose one
+            asked_version_again = True
+        for msg in s.receive(min(0.02, end - now)):
+            handle(msg)
+    s.mocap.poll()
+    facts.mocap_rate_hz = (s.mocap.stats.rx - rx0) / window_s
+    # 3. parameters the list did not bring
+    if read_params:
+        for _ in range(PARAM_RETRIES):
+            if param_count is not None and len(params) >= param_count:
+                break
+            missing = range(param_count) if param_count is None else [i for i in range(param_count) if i not in params]
+            if param_count is None:
+                s.send(s.mav.param_request_list_encode(FC_SYSID, FC_COMPID))
+            else:
+                for i in missing:
+                    s.send(s.mav.param_request_read_encode(FC_SYSID, FC_COMPID, b"", i))
+            wait_end = time.monotonic() + PARAM_RETRY_WAIT_S
+            while time.monotonic() < wait_end:
+                for msg in s.receive(0.02):
+                    handle(msg)
+        if param_count is None:
+            facts.params_note = "the flight controller did not answer PARAM_REQUEST_LIST"
+        else:
+            facts.params = {name: (value, ptype) for name, value, ptype in params.values()}
+            if len(params) < param_count:
+                facts.params_note = f"{param_count - len(params)} of {param_count} parameters never arrived"
+            else:
+                facts.params_note = f"{param_count} read"
+    # 4. what the samples say
+    if len(attitude) >= 2:
+        t = np.array([a[0] for a in attitude])
+        arrival = np.array([a[1] for a in attitude])
+        span = arrival[-1] - arrival[0]
+        if span > 0:
+            facts.attitude_rate_hz = (len(attitude) - 1) / span
+            facts.fc_clock_rate = float((t[-1] - t[0]) / span)
+        delay = arrival - t
+        facts.attitude_jitter_ms = float(1e3 * (np.percentile(delay, 95) - delay.min()))
+        if not timesync:
+            facts.clock_offset_ms = float(1e3 * (t - arrival).max())
+            facts.clock_offset_source = "attitude arrival floor, as the runtime estimates it"
+    if timesync:
+        rtt, offset = min(timesync)
+        facts.timesync_rtt_ms, facts.clock_offset_ms = 1e3 * rtt, 1e3 * offset
+        facts.clock_offset_source = f"TIMESYNC, best of {len(timesync)}"
+    if ages:
+        facts.mocap_age_ms = float(1e3 * np.percentile(ages, 95))
