@@ -1,0 +1,131 @@
+"""`companion doctor` against the SITL (`sitl serve` in real time, real sockets, the doctor
+in its own process) with a good and with a wrong configuration, and its checks on facts."""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from companion.cli import main as companion_main
+from companion.config.px4_params import read_params
+from companion.config.vehicle import load_vehicle
+from companion.preflight import host_facts
+from companion.preflight.checks import Expected, Facts, Limits, run_checks
+from sitl.flight_controller.parameters import Px4Parameters
+from sitl.scenario import load_scenario
+from sitl.server import ServerConfig
+from test_sitl_harness import ServerThread
+
+PY = sys.executable
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def realtime_sitl(mocap_port: int, params: Px4Parameters | None) -> ServerThread:
+    return ServerThread(ServerConfig(scenario=load_scenario("mission-hover"), vehicle=load_vehicle("hex550"),
+                                     mavlink="udpin:127.0.0.1:0", mocap=f"127.0.0.1:{mocap_port}", seed=1,
+                                     lockstep=False, px4_params=params))
+
+
+def doctor(port: int, mocap_port: int, params: Path, log_dir: Path) -> subprocess.Popen:
+    return subprocess.Popen([PY, "-m", "companion", "doctor", "--fc", f"udpout:127.0.0.1:{port}", "--mocap",
+                             f"127.0.0.1:{mocap_port}", "--params", str(params), "--window", "1",
+                             "--log-dir", str(log_dir)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def test_doctor_passes_on_a_good_sitl_and_names_a_wrong_pwm_main_max_and_a_missing_mocap_stream(tmp_path):
+    good_file = tmp_path / "hex550.params"
+    assert companion_main(["px4-params", "hex550", "-o", str(good_file)]) == 0
+    wrong_file = tmp_path / "wrong.params"
+    wrong_file.write_text(good_file.read_text().replace("PWM_MAIN_MAX3\t2000\t", "PWM_MAIN_MAX3\t1900\t"))
+    good_mocap, wrong_mocap, silent_mocap = free_udp_port(), free_udp_port(), free_udp_port()
+    good = realtime_sitl(good_mocap, None)  # a flight controller set up for hex550
+    wrong = realtime_sitl(wrong_mocap, Px4Parameters.from_file(wrong_file))  # one output's range wrong
+    try:
+        runs = [doctor(good.port, good_mocap, good_file, tmp_path),
+                doctor(wrong.port, silent_mocap, good_file, tmp_path)]  # and nobody sends mocap there
+        (ok_out, ok_err), (bad_out, bad_err) = (p.communicate(timeout=60) for p in runs)
+    finally:
+        good.stop()
+        wrong.stop()
+    assert runs[0].returncode == 0, ok_out + ok_err
+    assert "FAIL" not in ok_out and "ready to fly" in ok_out
+    for line in ("ok    link", "ok    px4       PX4 v1.15", "ok    attitude  100 Hz", "ok    clock",
+                 "ok    timesync", "ok    mocap     100 Hz", f"ok    params    {len(read_params(good_file))} parameters "
+                 "match hex550.params", "ok    disk"):
+        assert line in ok_out, line
+    assert runs[1].returncode == 1, bad_out + bad_err
+    fails = [line for line in bad_out.splitlines() if line.startswith("FAIL")]
+    assert len(fails) == 2 and all("; fix: " in line for line in fails)
+    assert ("FAIL  params    PWM_MAIN_MAX3 = 1900 on the flight controller, 2000 expected (hex550.params); "
+            "fix: param set PWM_MAIN_MAX3 2000") in bad_out
+    assert f"FAIL  mocap     no motion-capture frames on 127.0.0.1:{silent_mocap}" in bad_out
+    assert "ok    attitude" in bad_out  # the rest of the wrong configuration is fine
+
+
+# -- the checks on facts (pure) --------------------------------------------------------------
+
+def good_facts() -> Facts:
+    return Facts(link="udpout:x", heartbeat=True, autopilot=12, px4_release=(1, 16, 0), window_s=1.0,
+                 attitude_rate_hz=100.0, attitude_jitter_ms=0.5, fc_clock_rate=1.0, timesync_rtt_ms=1.0,
+                 clock_offset_ms=-3.0, clock_offset_source="TIMESYNC", mocap_source="x:1", mocap_rate_hz=100.0,
+                 mocap_age_ms=2.0, params={"CA_R_REV": (63, 6), "COM_OF_LOSS_T": (0.1, 9)}, log_dir="/logs",
+                 free_bytes=10 << 30, governors={"cpu0": "performance", "cpu1": "performance"})
+
+
+def expected() -> Expected:
+    from companion.config.px4_params import parse_params
+
+    return Expected(parse_params("1\t1\tCA_R_REV\t63\t6\n1\t1\tCOM_OF_LOSS_T\t0.1\t9\n"), "v.params")
+
+
+def failures(facts: Facts) -> list[str]:
+    return [r.line() for r in run_checks(facts, Limits(attitude_rate_hz=100.0), expected()) if not r.ok]
+
+
+def test_good_facts_pass():
+    assert failures(good_facts()) == []
+
+
+@pytest.mark.parametrize(("change", "words"), [
+    (dict(heartbeat=False), "no HEARTBEAT from the flight controller on udpout:x; fix: check the cable"),
+    (dict(autopilot=3), "is not PX4"),
+    (dict(px4_release=(1, 14, 3)), "PX4 v1.14.3; fix: flash PX4 v1.15 or later"),
+    (dict(attitude_rate_hz=50.0), "attitude  50 Hz (asked 100 Hz)"),
+    (dict(attitude_jitter_ms=12.0), "attitude arrival jitter 12.0 ms"),
+    (dict(fc_clock_rate=0.0), "lockstep"),
+    (dict(mocap_rate_hz=None), "no motion-capture frames on x:1"),
+    (dict(mocap_rate_hz=20.0), "mocap     20 Hz"),
+    (dict(mocap_age_ms=120.0), "newest frame 120.0 ms old"),
+    (dict(params={"CA_R_REV": (0, 6), "COM_OF_LOSS_T": (0.1, 9)}), "CA_R_REV = 0 on the flight controller, 63 expected"),
+    (dict(params={"CA_R_REV": (63, 6)}), "COM_OF_LOSS_T missing on the flight controller"),
+    (dict(params=None, params_note="no answer to PARAM_REQUEST_LIST"), "parameters not read"),
+    (dict(free_bytes=100 << 20), "0.1 GiB free in /logs"),
+    (dict(governors={"cpu0": "performance", "cpu1": "ondemand"}), "CPU governor cpu1 ondemand; fix: sudo systemctl"),
+])
+def test_each_failure_is_one_line_naming_the_fix(change, words):
+    facts = good_facts()
+    for key, value in change.items():
+        setattr(facts, key, value)
+    lines = failures(facts)
+    assert len(lines) == 1 and words in lines[0] and "; fix: " in lines[0], lines
+
+
+def test_host_facts_read_the_governor_and_say_when_there_is_none(tmp_path):
+    assert host_facts.governors(tmp_path) is None  # no cpufreq: reported, not failed
+    for cpu, gov in (("cpu0", "performance"), ("cpu1", "schedutil")):
+        (tmp_path / cpu / "cpufreq").mkdir(parents=True)
+        (tmp_path / cpu / "cpufreq" / "scaling_governor").write_text(gov + "\n")
+    assert host_facts.governors(tmp_path) == {"cpu0": "performance", "cpu1": "schedutil"}
+    facts = good_facts()
+    facts.governors = None
+    assert failures(facts) == []
+    assert host_facts.free_bytes(tmp_path / "not" / "yet") > 0  # the nearest existing parent
