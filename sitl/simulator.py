@@ -100,6 +100,8 @@ class Simulator:
         self.parameters = parameters if parameters is not None else Px4Parameters.for_vehicle(vehicle)
         self.parameters.check_for(vehicle)
         self.outputs = self.parameters.output_stage(vehicle)  # PWM_MAIN_*, CA_R_REV: control -> pulses
+        if log is not None:
+            log.text(0, mavlink.MAV_SEVERITY_INFO, f"PX4 parameters: {self.parameters.describe()}")
         self.estimator = FcEstimator(np.random.default_rng(fc_seed), self.parameters.vision_horizontal)
         esc = vehicle.esc
         config = BridgeConfig(n_motors=vehicle.n_rotors, pwm_min_us=round(esc.pwm_min_us),

@@ -10,7 +10,9 @@ import time
 from pathlib import Path
 
 import numpy as np
+import orjson
 import pytest
+from mcap.reader import make_reader
 
 from companion.cli import main as companion_main
 from companion.config.px4_params import INT32, read_params
@@ -79,6 +81,9 @@ def test_companion_px4_params_output_loads_into_the_sitl_and_the_flight_passes(f
     assert companion_main(["sim", str(files["short"]), "--px4-params", str(files["good"]), "--log",
                            str(tmp_path / "f.mcap"), "--metrics", str(out), "--quiet", "--timeout", "120"]) == 0
     m = json.loads(out.read_text())
+    with open(tmp_path / "f.mcap", "rb") as fh:  # the SITL says which parameters it flew with
+        texts = [orjson.loads(msg.data)["message"] for _, _, msg in make_reader(fh).iter_messages(topics=["/sitl/log"])]
+    assert any(t.startswith("PX4 parameters: hex550.params, ") for t in texts), texts
     assert m["landed"] and not m["crashed"] and m["watchdog_events"] == 0 and m["link_rx_errors"] == 0
     # the file sets the flight controller up exactly as the vehicle file describes it
     ref = simulate(load_scenario(files["short"])).metrics
