@@ -98,6 +98,7 @@ def test_good_facts_pass():
 @pytest.mark.parametrize(("change", "words"), [
     (dict(heartbeat=False), "no HEARTBEAT from the flight controller on udpout:x; fix: check the cable"),
     (dict(autopilot=3), "is not PX4"),
+    (dict(armed=True), "the flight controller is armed; fix: land and disarm first"),
     (dict(px4_release=(1, 14, 3)), "PX4 v1.14.3; fix: flash PX4 v1.15 or later"),
     (dict(attitude_rate_hz=50.0), "attitude  50 Hz (asked 100 Hz)"),
     (dict(attitude_jitter_ms=12.0), "attitude arrival jitter 12.0 ms"),

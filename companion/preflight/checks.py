@@ -38,6 +38,7 @@ class Facts:
     link: str  # the link's description (connection string)
     heartbeat: bool = False  # a HEARTBEAT from the flight controller arrived
     autopilot: int | None = None  # HEARTBEAT.autopilot (MAV_AUTOPILOT_PX4 = 12)
+    armed: bool = False  # HEARTBEAT.base_mode SAFETY_ARMED
     px4_release: tuple[int, int, int] | None = None  # AUTOPILOT_VERSION.flight_sw_version
     window_s: float = 0.0  # how long the streams were watched (s)
     attitude_rate_hz: float | None = None
@@ -88,6 +89,9 @@ def check_link(f: Facts) -> list[Result]:
         return [Result("link", False, f"the autopilot on {f.link} is not PX4 (MAV_AUTOPILOT {f.autopilot})",
                        "connect the companion to a PX4 flight controller")]
     out = [Result("link", True, f"PX4 heartbeat on {f.link}")]
+    if f.armed:
+        out.append(Result("armed", False, "the flight controller is armed",
+                          "land and disarm first: the companion arms the vehicle itself when the flight starts"))
     if f.px4_release is None:
         out.append(Result("px4", False, "no AUTOPILOT_VERSION answer (MAV_CMD_REQUEST_MESSAGE 148)",
                           "update PX4 to v1.15 or later"))

@@ -114,6 +114,7 @@ def _measure(s: _Session, facts: Facts, rate_hz: float, window_s: float, read_pa
         kind = msg.get_type()
         if kind == "HEARTBEAT":
             facts.heartbeat, facts.autopilot = True, msg.autopilot
+            facts.armed = bool(msg.base_mode & mavcommon.MAV_MODE_FLAG_SAFETY_ARMED)
         elif kind == "ATTITUDE":
             t, arrival = msg.time_boot_ms * 1e-3, msg._timestamp
             attitude.append((t, arrival))
