@@ -137,6 +137,10 @@ def vehicle_params(vehicle: "Vehicle", *, arm_without_rc: bool = False) -> list[
              "Micro XRCE-DDS Agent on the companion over this port"),
         _int(baud_param, px4.dds_baud, f"[px4] dds_baud: {px4.dds_baud} baud, as MicroXRCEAgent serial -b"),
         _int("UXRCE_DDS_DOM_ID", px4.dds_domain, "[px4] dds_domain: the DDS domain the companion joins"),
+        _int("UXRCE_DDS_PTCFG", 1 if px4.dds_localhost else 0,
+             "[px4] dds_localhost: the agent's participant stays on localhost (the companion's DDS binds to "
+             "127.0.0.1; no DDS traffic on the mocap network)" if px4.dds_localhost else
+             "[px4] dds_localhost = false: the agent's participant on every interface"),
     ]
     if px4.dds_port == "TELEM2":
         out.append(_int("MAV_1_CONFIG", 0, "TELEM2 belongs to the uXRCE-DDS client: no MAVLink instance on it"))

@@ -50,6 +50,7 @@ class Px4Settings:
     dds_port: str = DEFAULT_DDS_PORT  # UXRCE_DDS_CFG: the serial port of the uXRCE-DDS client
     dds_baud: int = DEFAULT_DDS_BAUD  # SER_TELn_BAUD of that port
     dds_domain: int = 0  # UXRCE_DDS_DOM_ID
+    dds_localhost: bool = True  # UXRCE_DDS_PTCFG = 1: the agent's DDS participant stays on localhost
     vision_yaw: bool = True  # EKF2_EV_CTRL bit 3: fuse the mocap heading (no magnetometer indoors)
     vision_height: bool = True  # EKF2_HGT_REF = vision (3) rather than the barometer (0)
     vision_delay_ms: float = 0.0  # EKF2_EV_DELAY: mocap capture to arrival at PX4 (ms)
@@ -103,11 +104,12 @@ def parse_px4_table(px4: Table, *, reversible: bool, esc_min_us: float, esc_max_
     port = px4.string("dds_port", d.dds_port, choices=SERIAL_PORTS)
     baud = px4.integer("dds_baud", d.dds_baud, lo=9600, hi=3_000_000)
     domain = px4.integer("dds_domain", d.dds_domain, lo=0, hi=232)
+    localhost = px4.boolean("dds_localhost", d.dds_localhost)
     vision_yaw = px4.boolean("vision_yaw", d.vision_yaw)
     vision_height = px4.boolean("vision_height", d.vision_height)
     delay = px4.number("vision_delay_ms", d.vision_delay_ms, lo=0.0, hi=300.0)
     px4.finish()
     return Px4Settings(sys_id=sys_id, pwm_min_us=lo, pwm_max_us=hi, disarmed_us=dis, failsafe_us=fail,
                        offboard_loss_timeout_s=loss_t, offboard_loss_action=action, dds_port=port, dds_baud=baud,
-                       dds_domain=domain, vision_yaw=vision_yaw, vision_height=vision_height,
+                       dds_domain=domain, dds_localhost=localhost, vision_yaw=vision_yaw, vision_height=vision_height,
                        vision_delay_ms=delay)
