@@ -37,7 +37,7 @@ def realtime_sitl(mocap_port: int, params: Px4Parameters | None) -> ServerThread
 
 def doctor(port: int, mocap_port: int, params: Path, log_dir: Path) -> subprocess.Popen:
     return subprocess.Popen([PY, "-m", "companion", "doctor", "--fc", f"udpout:127.0.0.1:{port}", "--mocap",
-                             f"127.0.0.1:{mocap_port}", "--params", str(params), "--window", "1",
+                             f"127.0.0.1:{mocap_port}", "--params", str(params), "--window", "0.8",
                              "--log-dir", str(log_dir)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -71,6 +71,15 @@ def test_doctor_passes_on_a_good_sitl_and_names_a_wrong_pwm_main_max_and_a_missi
     assert "ok    attitude" in bad_out  # the rest of the wrong configuration is fine
 
 
+def test_a_link_that_cannot_be_opened_is_one_line_naming_the_fix(tmp_path, capsys):
+    assert companion_main(["doctor", "--fc", "/dev/ttyNOPE0,921600", "--mocap", "127.0.0.1:0", "--window", "0.5",
+                           "--log-dir", str(tmp_path)]) == 1
+    out = capsys.readouterr().out
+    fails = [line for line in out.splitlines() if line.startswith("FAIL")]
+    assert len(fails) == 1 and fails[0].startswith("FAIL  link      cannot open /dev/ttyNOPE0,921600: ")
+    assert "; fix: check --fc: the device path" in fails[0]
+
+
 # -- the checks on facts (pure) --------------------------------------------------------------
 
 def good_facts() -> Facts:
@@ -101,14 +110,17 @@ def test_good_facts_pass():
     (dict(armed=True), "the flight controller is armed; fix: land and disarm first"),
     (dict(px4_release=(1, 14, 3)), "PX4 v1.14.3; fix: flash PX4 v1.15 or later"),
     (dict(attitude_rate_hz=50.0), "attitude  50 Hz (asked 100 Hz)"),
-    (dict(attitude_jitter_ms=12.0), "attitude arrival jitter 12.0 ms"),
+    (dict(attitude_jitter_ms=12.0), "attitude arrival jitter 12.0 ms p95 (limit 10 ms: one control period)"),
     (dict(fc_clock_rate=0.0), "lockstep"),
     (dict(mocap_rate_hz=None), "no motion-capture frames on x:1"),
     (dict(mocap_rate_hz=20.0), "mocap     20 Hz"),
     (dict(mocap_age_ms=120.0), "newest frame 120.0 ms old"),
     (dict(params={"CA_R_REV": (0, 6), "COM_OF_LOSS_T": (0.1, 9)}), "CA_R_REV = 0 on the flight controller, 63 expected"),
     (dict(params={"CA_R_REV": (63, 6)}), "COM_OF_LOSS_T missing on the flight controller"),
-    (dict(params=None, params_note="no answer to PARAM_REQUEST_LIST"), "parameters not read"),
+    (dict(params=None), "parameters not read: no MAVLink parameter protocol"),
+    (dict(params={}, params_note="0 of 2 read by name"), "no parameter answered (0 of 2 read by name)"),
+    (dict(link_error="No such file or directory"), "cannot open udpout:x: No such file or directory"),
+    (dict(mocap_error="Address already in use"), "cannot receive on x:1: Address already in use"),
     (dict(free_bytes=100 << 20), "0.1 GiB free in /logs"),
     (dict(governors={"cpu0": "performance", "cpu1": "ondemand"}), "CPU governor cpu1 ondemand; fix: sudo systemctl"),
 ])

@@ -53,7 +53,7 @@ def main(args: argparse.Namespace) -> int:
             expected = Expected(entries, f"`companion px4-params {vehicle.name}`")
     facts = mavlink_facts.gather(args.fc, None if args.mocap == "mavlink" else args.mocap,
                                  rate_hz=vehicle.control.rate_hz, window_s=args.window,
-                                 read_params=not args.no_params)
+                                 param_names=list(expected.params))
     facts.log_dir = str(args.log_dir)
     facts.free_bytes = host_facts.free_bytes(args.log_dir)
     facts.governors = host_facts.governors()

@@ -23,7 +23,7 @@ class Limits:
 
     attitude_rate_hz: float  # the rate the companion asks for (the vehicle's control rate)
     attitude_rate_tolerance: float = 0.1  # fraction below the asked rate still accepted
-    attitude_jitter_ms: float = 5.0  # p95 - min of (arrival - sample time)
+    attitude_jitter_ms: float | None = None  # p95 - min of (arrival - sample time); None: one attitude period
     mocap_rate_hz: float = 40.0  # at least the vision forwarding rate (companion.runtime.process.VISION_RATE_HZ)
     mocap_age_ms: float = 50.0  # p95 age of the newest frame at an attitude sample
     timesync_rtt_ms: float = 10.0  # a round trip on the FC link
@@ -36,6 +36,8 @@ class Facts:
     """What was measured; None where it could not be (the check then says why)."""
 
     link: str  # the link's description (connection string)
+    link_error: str = ""  # the link could not be opened (why)
+    mocap_error: str = ""  # the mocap port could not be opened (why)
     heartbeat: bool = False  # a HEARTBEAT from the flight controller arrived
     autopilot: int | None = None  # HEARTBEAT.autopilot (MAV_AUTOPILOT_PX4 = 12)
     armed: bool = False  # HEARTBEAT.base_mode SAFETY_ARMED
@@ -82,6 +84,10 @@ class Expected:
 
 
 def check_link(f: Facts) -> list[Result]:
+    if f.link_error:
+        return [Result("link", False, f"cannot open {f.link}: {f.link_error}",
+                       "check --fc: the device path (ls /dev/ttyACM* /dev/serial0), the user in group dialout, "
+                       "or the UDP address")]
     if not f.heartbeat:
         return [Result("link", False, f"no HEARTBEAT from the flight controller on {f.link}",
                        "check the cable and --fc (port, baud), and that PX4 runs MAVLink on that port (MAV_n_CONFIG)")]
@@ -113,9 +119,10 @@ def check_attitude(f: Facts, lim: Limits) -> list[Result]:
                   f"{f.attitude_rate_hz:.0f} Hz (asked {lim.attitude_rate_hz:.0f} Hz)"
                   + (f", arrival jitter {f.attitude_jitter_ms:.1f} ms p95" if f.attitude_jitter_ms is not None else ""),
                   "raise the link's bandwidth (baud, MAV_n_RATE) or lower [control] rate_hz")]
-    if f.attitude_jitter_ms is not None and f.attitude_jitter_ms > lim.attitude_jitter_ms:
+    jitter_limit = lim.attitude_jitter_ms if lim.attitude_jitter_ms is not None else 1e3 / lim.attitude_rate_hz
+    if f.attitude_jitter_ms is not None and f.attitude_jitter_ms > jitter_limit:
         out.append(Result("latency", False, f"attitude arrival jitter {f.attitude_jitter_ms:.1f} ms p95 "
-                          f"(limit {lim.attitude_jitter_ms:g} ms)",
+                          f"(limit {jitter_limit:g} ms: one control period)",
                           "a busy CPU or link: stop other load, set the CPU governor to performance"))
     return out
 
@@ -147,6 +154,10 @@ def _offset(ms: float) -> str:
 
 
 def check_mocap(f: Facts, lim: Limits) -> list[Result]:
+    if f.mocap_error:
+        return [Result("mocap", False, f"cannot receive on {f.mocap_source}: {f.mocap_error}",
+                       "another process holds the port (a companion already running?) or the address is not this "
+                       "computer's")]
     if not f.mocap_rate_hz:
         return [Result("mocap", False, f"no motion-capture frames on {f.mocap_source} in {f.window_s:.1f} s",
                        "start the mocap relay and check it sends to this address (mocap network, docs/deploy-pi.md)")]
@@ -165,8 +176,11 @@ def check_params(f: Facts, expected: Expected) -> list[Result]:
     if not expected.params:
         return [Result("params", True, "no expected parameters given (--params FILE or --vehicle)", skipped=True)]
     if f.params is None:
-        return [Result("params", False, f"parameters not read: {f.params_note or 'no answer'}",
+        return [Result("params", False, f"parameters not read: {f.params_note or 'no MAVLink parameter protocol'}",
                        "connect a MAVLink link to the flight controller to read its parameters")]
+    if expected.params and not f.params:
+        return [Result("params", False, f"no parameter answered ({f.params_note})",
+                       "the flight controller does not answer PARAM_REQUEST_READ on this link: check MAV_n_MODE")]
     load = f"load {expected.source} (QGroundControl: Parameters > Tools > Load from file) and reboot"
     out = []
     for name, e in expected.params.items():
@@ -210,7 +224,13 @@ def check_host(f: Facts, lim: Limits) -> list[Result]:
 
 def run_checks(f: Facts, lim: Limits, expected: Expected) -> list[Result]:
     """Every check, in report order."""
-    out = check_link(f) + check_attitude(f, lim) + check_clock(f, lim) + check_mocap(f, lim)
+    out = check_link(f)
+    if f.heartbeat:
+        out += check_attitude(f, lim) + check_clock(f, lim)
+    if f.link_error:
+        out.append(Result("mocap", True, "not watched: the flight-controller link did not open", skipped=True))
+    else:
+        out += check_mocap(f, lim)
     if f.heartbeat:
         out += check_params(f, expected)
     return out + check_host(f, lim)

@@ -6,9 +6,10 @@ runtime's), then for `window_s` seconds of wall time:
 
 - sends a HEARTBEAT twice a second (so a UDP peer learns where to send), asks for ATTITUDE
   at the vehicle's control rate (MAV_CMD_SET_MESSAGE_INTERVAL, as the runtime does), for
-  AUTOPILOT_VERSION (MAV_CMD_REQUEST_MESSAGE) and for every parameter
-  (PARAM_REQUEST_LIST; missing indices again with PARAM_REQUEST_READ), and sends TIMESYNC
-  requests every 0.2 s;
+  AUTOPILOT_VERSION (MAV_CMD_REQUEST_MESSAGE) and for each expected parameter by name
+  (PARAM_REQUEST_READ: a stock PX4 has over a thousand, the list would take seconds on a
+  serial link; unanswered names are asked again), waits `SETTLE_S` for the new rate, and
+  sends TIMESYNC requests every 0.2 s while it watches;
 - records each ATTITUDE's sample time against its arrival stamp, releases mocap frames
   at attitude samples as the runtime does and records the newest frame's age there.
 
@@ -37,6 +38,7 @@ from companion.preflight.checks import Facts
 FC_SYSID, FC_COMPID = 1, 1
 OWN_COMPID = 191  # MAV_COMP_ID_ONBOARD_COMPUTER, as the runtime
 HEARTBEAT_WAIT_S = 3.0
+SETTLE_S = 0.25  # after asking for the attitude rate, before measuring it
 TIMESYNC_PERIOD_S = 0.2
 PARAM_RETRY_WAIT_S = 0.5
 PARAM_RETRIES = 2
@@ -58,7 +60,11 @@ def _param_value(value: float, ptype: int) -> int | float:
 class _Session:
     def __init__(self, fc: str, mocap: str | None) -> None:
         self.link = MavlinkLink(open_endpoint(parse_connection(fc)), 1, OWN_COMPID)
-        self.mocap = MocapInput(mocap)
+        try:
+            self.mocap = MocapInput(mocap)
+        except OSError:
+            self.link.transport.close()
+            raise
         self.mav = self.link.mav
 
     def close(self) -> None:
@@ -77,36 +83,49 @@ class _Session:
         p = list(params) + [0.0] * (7 - len(params))
         self.send(self.mav.command_long_encode(FC_SYSID, FC_COMPID, command, 0, *p))
 
+    def read_param(self, name: str) -> None:
+        self.send(self.mav.param_request_read_encode(FC_SYSID, FC_COMPID, name.encode(), -1))
+
     def receive(self, timeout_s: float) -> list:
         readable, _, _ = select.select([self.link.fileno()], [], [], max(0.0, timeout_s))
         return self.link.receive() if readable else []
 
 
 def gather(fc: str, mocap: str | None, *, rate_hz: float, window_s: float = 2.0,
-           read_params: bool = True) -> Facts:
+           param_names: list[str] | None = None) -> Facts:
     """Measure the facts (see the module docstring). `mocap`: HOST:PORT to receive mocap
-    datagrams on, or None for VISION_POSITION_ESTIMATE / ATT_POS_MOCAP on the FC link."""
+    datagrams on, or None for VISION_POSITION_ESTIMATE / ATT_POS_MOCAP on the FC link.
+    `param_names`: the parameters to read (PARAM_REQUEST_READ by name); None: none. A link
+    or mocap port that cannot be opened is a fact too (`link_error`, `mocap_error`)."""
     facts = Facts(link=fc, mocap_source=mocap or "the MAVLink link (VISION_POSITION_ESTIMATE)", window_s=window_s)
-    s = _Session(fc, mocap)
     try:
-        _measure(s, facts, rate_hz, window_s, read_params)
+        s = _Session(fc, mocap)
+    except (OSError, ValueError) as exc:
+        reason = getattr(exc, "strerror", None) or str(exc)
+        try:  # which of the two failed
+            open_endpoint(parse_connection(fc)).close()
+        except (OSError, ValueError):
+            facts.link_error = reason
+            return facts
+        facts.mocap_error = reason
+        return facts
+    try:
+        _measure(s, facts, rate_hz, window_s, param_names or [])
     finally:
         s.close()
     return facts
 
 
-def _measure(s: _Session, facts: Facts, rate_hz: float, window_s: float, read_params: bool) -> None:
+def _measure(s: _Session, facts: Facts, rate_hz: float, window_s: float, param_names: list[str]) -> None:
     attitude: list[tuple[float, float]] = []  # (sample time s, arrival s)
     ages: list[float] = []
-    params: dict[int, tuple[str, int | float, int]] = {}
-    param_count: int | None = None
+    params: dict[str, tuple[int | float, int]] = {}
     timesync: list[tuple[float, float]] = []  # (round trip s, offset s)
-    started = time.monotonic()
     last_beat = last_sync = -1.0
     asked_version_again = False
+    measuring = False  # attitude is recorded once the requested rate is in force
 
     def handle(msg) -> None:
-        nonlocal param_count
         if msg.get_srcSystem() != FC_SYSID or msg.get_srcComponent() != FC_COMPID:
             if msg.get_type() in ("VISION_POSITION_ESTIMATE", "ATT_POS_MOCAP") and s.mocap.sock is None:
                 s.mocap.accept_mavlink(msg)
@@ -117,19 +136,18 @@ def _measure(s: _Session, facts: Facts, rate_hz: float, window_s: float, read_pa
             facts.armed = bool(msg.base_mode & mavcommon.MAV_MODE_FLAG_SAFETY_ARMED)
         elif kind == "ATTITUDE":
             t, arrival = msg.time_boot_ms * 1e-3, msg._timestamp
-            attitude.append((t, arrival))
             s.mocap.poll()
             s.mocap.note_attitude(t, arrival)
-            if s.mocap.newest is not None:
-                ages.append(s.mocap.age(t))
+            if measuring:
+                attitude.append((t, arrival))
+                if s.mocap.newest is not None:
+                    ages.append(s.mocap.age(t))
         elif kind == "AUTOPILOT_VERSION":
             v = msg.flight_sw_version
             facts.px4_release = (v >> 24 & 0xFF, v >> 16 & 0xFF, v >> 8 & 0xFF)
         elif kind == "PARAM_VALUE":
-            param_count = msg.param_count
             name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
-            params[msg.param_index] = (name.rstrip("\x00"), _param_value(msg.param_value, msg.param_type),
-                                       msg.param_type)
+            params[name.rstrip("\x00")] = (_param_value(msg.param_value, msg.param_type), msg.param_type)
         elif kind == "TIMESYNC" and msg.tc1 != 0:
             now_ns = time.time_ns()
             rtt = (now_ns - msg.ts1) * 1e-9
@@ -138,63 +156,57 @@ def _measure(s: _Session, facts: Facts, rate_hz: float, window_s: float, read_pa
         elif kind in ("VISION_POSITION_ESTIMATE", "ATT_POS_MOCAP") and s.mocap.sock is None:
             s.mocap.accept_mavlink(msg)
 
+    def pump(seconds: float) -> None:
+        nonlocal last_beat, last_sync
+        end = time.monotonic() + seconds
+        while (now := time.monotonic()) < end:
+            if now - last_beat >= 0.5:
+                s.heartbeat()
+                last_beat = now
+            if measuring and now - last_sync >= TIMESYNC_PERIOD_S:
+                s.send(s.mav.timesync_encode(0, time.time_ns()))
+                last_sync = now
+            for msg in s.receive(min(0.02, end - now)):
+                handle(msg)
+
     # 1. the link: a heartbeat from the flight controller
     deadline = time.monotonic() + HEARTBEAT_WAIT_S
     while not facts.heartbeat and time.monotonic() < deadline:
-        now = time.monotonic()
-        if now - last_beat >= 0.5:
-            s.heartbeat()
-            last_beat = now
-        for msg in s.receive(0.05):
-            handle(msg)
+        pump(0.05)
     if not facts.heartbeat:
         return
-    # 2. ask for what is measured
+    # 2. ask for what is measured, let the new rate take effect, then watch
     s.command(mavcommon.MAV_CMD_SET_MESSAGE_INTERVAL, MSG_ID_ATTITUDE, round(1e6 / rate_hz))
     s.command(mavcommon.MAV_CMD_REQUEST_MESSAGE, MSG_ID_AUTOPILOT_VERSION)
-    if read_params:
-        s.send(s.mav.param_request_list_encode(FC_SYSID, FC_COMPID))
-    attitude.clear()
+    for name in param_names:
+        s.read_param(name)
+    pump(SETTLE_S)
+    measuring = True
     rx0 = s.mocap.stats.rx
     window_start = time.monotonic()
-    end = window_start + window_s
-    while (now := time.monotonic()) < end:
-        if now - last_beat >= 0.5:
-            s.heartbeat()
-            last_beat = now
-        if now - last_sync >= TIMESYNC_PERIOD_S:
-            s.send(s.mav.timesync_encode(0, time.time_ns()))
-            last_sync = now
-        if facts.px4_release is None and now - window_start > 1.0 and not asked_version_again:
-            s.command(mavcommon.MAV_CMD_REQUEST_MESSAGE, MSG_ID_AUTOPILOT_VERSION)  # UDP may lose one
-            asked_version_again = True
-        for msg in s.receive(min(0.02, end - now)):
-            handle(msg)
+    pump(window_s / 2)
+    if facts.px4_release is None:
+        s.command(mavcommon.MAV_CMD_REQUEST_MESSAGE, MSG_ID_AUTOPILOT_VERSION)  # UDP may lose one
+    for name in param_names:
+        if name not in params:
+            s.read_param(name)
+    pump(window_start + window_s - time.monotonic())
     s.mocap.poll()
-    facts.mocap_rate_hz = (s.mocap.stats.rx - rx0) / window_s
-    # 3. parameters the list did not bring
-    if read_params:
-        for _ in range(PARAM_RETRIES):
-            if param_count is not None and len(params) >= param_count:
-                break
-            missing = range(param_count) if param_count is None else [i for i in range(param_count) if i not in params]
-            if param_count is None:
-                s.send(s.mav.param_request_list_encode(FC_SYSID, FC_COMPID))
-            else:
-                for i in missing:
-                    s.send(s.mav.param_request_read_encode(FC_SYSID, FC_COMPID, b"", i))
-            wait_end = time.monotonic() + PARAM_RETRY_WAIT_S
-            while time.monotonic() < wait_end:
-                for msg in s.receive(0.02):
-                    handle(msg)
-        if param_count is None:
-            facts.params_note = "the flight controller did not answer PARAM_REQUEST_LIST"
-        else:
-            facts.params = {name: (value, ptype) for name, value, ptype in params.values()}
-            if len(params) < param_count:
-                facts.params_note = f"{param_count - len(params)} of {param_count} parameters never arrived"
-            else:
-                facts.params_note = f"{param_count} read"
+    facts.window_s = time.monotonic() - window_start
+    facts.mocap_rate_hz = (s.mocap.stats.rx - rx0) / facts.window_s
+    measuring = False
+    # 3. parameters that did not answer: once more
+    for _ in range(PARAM_RETRIES):
+        missing = [name for name in param_names if name not in params]
+        if not missing:
+            break
+        for name in missing:
+            s.read_param(name)
+        pump(PARAM_RETRY_WAIT_S)
+    if param_names:
+        facts.params = params
+        answered = sum(name in params for name in param_names)
+        facts.params_note = f"{answered} of {len(param_names)} read by name"
     # 4. what the samples say
     if len(attitude) >= 2:
         t = np.array([a[0] for a in attitude])
