@@ -46,7 +46,7 @@ def test_a_value_for_each_reason_hex550_reversible():
     expect = {
         "CA_AIRFRAME": 0, "CA_ROTOR_COUNT": 6, "CA_R_REV": 0b111111, "THR_MDL_FAC": 0.0,
         "UXRCE_DDS_CFG": 102, "SER_TEL2_BAUD": 921600, "UXRCE_DDS_DOM_ID": 0, "MAV_1_CONFIG": 0, "UXRCE_DDS_PTCFG": 1,
-        "EKF2_EV_CTRL": 1 | 2 | 8, "EKF2_HGT_REF": 3, "COM_OF_LOSS_T": 0.1, "COM_OBL_RC_ACT": 5,
+        "EKF2_EV_CTRL": 1 | 2 | 8, "EKF2_HGT_REF": 3, "COM_OF_LOSS_T": 0.5, "COM_OBL_RC_ACT": 5,
         "MAV_SYS_ID": 1, "COM_ARM_WO_GPS": 1,
     }
     for name, value in expect.items():

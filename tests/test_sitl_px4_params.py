@@ -5,6 +5,7 @@ parameters act, and the parameters can be read over MAVLink's parameter protocol
 from __future__ import annotations
 
 import json
+import math
 import struct
 import time
 from pathlib import Path
@@ -18,7 +19,7 @@ from companion.cli import main as companion_main
 from companion.config.px4_params import INT32, read_params
 from companion.config.vehicle import load_vehicle
 from firmware_bridge.generated import ehgo_bridge as mavlink
-from firmware_bridge.protocol import MotorCommand, make_mavlink
+from firmware_bridge.protocol import MotorCommand, make_mavlink, setpoint_from_pwm
 from sitl import cli as sitl_cli
 from sitl.flight_controller import px4
 from sitl.flight_controller.parameters import Px4Parameters
@@ -67,10 +68,10 @@ def files(tmp_path_factory) -> dict[str, Path]:
         "max1900": variant("max1900.params", *((f"PWM_MAIN_MAX{j}\t2000\t", f"PWM_MAIN_MAX{j}\t1900\t")
                                                for j in range(1, 7))),
         "norev": variant("norev.params", ("CA_R_REV\t63\t", "CA_R_REV\t0\t")),
-        "loss": variant("loss.params", ("COM_OF_LOSS_T\t0.1\t", "COM_OF_LOSS_T\t0.3\t"),
+        "loss": variant("loss.params", ("COM_OF_LOSS_T\t0.5\t", "COM_OF_LOSS_T\t0.2\t"),
                         ("COM_OBL_RC_ACT\t5\t", "COM_OBL_RC_ACT\t4\t")),
         "noev": variant("noev.params", ("EKF2_EV_CTRL\t11\t", "EKF2_EV_CTRL\t0\t")),
-        "return": variant("return.params", ("COM_OBL_RC_ACT\t5\t", "COM_OBL_RC_ACT\t3\t")),
+        "badaction": variant("badaction.params", ("COM_OBL_RC_ACT\t5\t", "COM_OBL_RC_ACT\t9\t")),
         "quadcount": variant("quadcount.params", ("CA_ROTOR_COUNT\t6\t", "CA_ROTOR_COUNT\t4\t")),
         "short": d / "short.toml",
     }
@@ -98,21 +99,28 @@ def test_a_wrong_pwm_main_max_changes_the_flight(files):
     assert wrong["position_rms_m"] > 1.5 * good["position_rms_m"]
 
 
-# -- the emulated PX4 on the simulation clock, fed real MAVLink frames -------------------------
+# -- the emulated PX4 on the simulation clock, fed real MAVLink frames or DDS samples ---------
 
 class Fc:
-    """A Simulator on the ground, armed and in OFFBOARD by COMMAND_LONGs, fed MOTOR_COMMANDs."""
+    """A Simulator on the ground, armed and in OFFBOARD, fed motor commands: MOTOR_COMMANDs
+    through the real MAVLink framing ("mavlink"), or OffboardControlMode + ActuatorMotors
+    samples as its DDS port hands them over ("dds": the heartbeat runs 1.1 s first, as PX4
+    wants before OFFBOARD)."""
 
-    def __init__(self, params_file: Path | None) -> None:
+    def __init__(self, params_file: Path | None, link: str = "mavlink") -> None:
         self.vehicle = load_vehicle("hex550")
+        self.link = link
         params = None if params_file is None else Px4Parameters.from_file(params_file)
-        self.sim = Simulator(self.vehicle, load_scenario("mission-hover"), 1, frozen=False, parameters=params)
+        self.sim = Simulator(self.vehicle, load_scenario("mission-hover"), 1, frozen=False, link=link,
+                             parameters=params)
         self.mav = make_mavlink(srcSystem=1, srcComponent=191)
         self.seq = 0
-        self.send(self.mav.command_long_encode(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
-        self.send(self.mav.command_long_encode(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0,
-                                               mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, px4.MAIN_OFFBOARD,
-                                               0, 0, 0, 0, 0))
+        if link == "dds":
+            for _ in range(110):
+                self.heartbeat()
+                self.sim.advance_to(self.sim.now_us + 10_000)
+        self.vehicle_command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, 0)
+        self.vehicle_command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, px4.MAIN_OFFBOARD)
         assert self.sim.autopilot.armed and self.sim.autopilot.mode is px4.OFFBOARD
 
     def send(self, msg) -> None:
@@ -120,26 +128,44 @@ class Fc:
         (parsed,) = self.mav.parse_buffer(msg.pack(self.mav))
         self.sim.handle(parsed)
 
+    def vehicle_command(self, command: int, p1: float, p2: float) -> None:
+        if self.link == "dds":
+            self.sim.handle_vehicle_command(command, (p1, p2, 0.0, 0.0), 1, 1, 1, 191)
+        else:
+            self.send(self.mav.command_long_encode(1, 1, command, 0, p1, p2, 0, 0, 0, 0, 0))
+
+    def heartbeat(self) -> None:
+        self.sim.handle_offboard_control_mode({"direct_actuator": True})
+
     def command(self, pwm_us: float, seconds: float) -> None:
+        """The pulse `pwm_us` on every motor, as the companion sends it (MAVLink: the pulse;
+        DDS: its normalized control with the vehicle file's output range), every 10 ms."""
+        n = self.vehicle.n_rotors
+        esc = self.vehicle.esc
         for _ in range(round(seconds / 0.01)):
             self.seq += 1
-            n = self.vehicle.n_rotors
-            cmd = MotorCommand.build(target_system=1, target_component=1, seq=self.seq,
-                                     time_usec=self.sim.now_us, setpoint=np.zeros(n), pwm=np.full(n, pwm_us))
-            self.send(cmd.encode(self.mav))
+            if self.link == "dds":
+                u = float(setpoint_from_pwm(np.array([pwm_us]), esc.pwm_min_us, esc.pwm_max_us, esc.reversible)[0])
+                self.heartbeat()
+                assert self.sim.handle_actuator_motors([u] * n + [math.nan] * (12 - n), (1 << n) - 1)
+            else:
+                cmd = MotorCommand.build(target_system=1, target_component=1, seq=self.seq,
+                                         time_usec=self.sim.now_us, setpoint=np.zeros(n), pwm=np.full(n, pwm_us))
+                self.send(cmd.encode(self.mav))
             self.sim.advance_to(self.sim.now_us + 10_000)
 
-    def events(self) -> list[str]:
+    def texts(self) -> list[str]:
         return [m.text for kind, m in self.sim.take_outputs() if kind == "mavlink" and m.get_type() == "STATUSTEXT"]
 
 
+@pytest.mark.parametrize("link", ["mavlink", "dds"])
 @pytest.mark.parametrize(("variant", "expected_pulse_us"), [
     ("good", 1700.0),  # the pulse the companion asked for
     ("max1900", 1450.0 + 0.4 * 450.0),  # command 0.4 of 1000..2000 mapped onto 1000..1900
     ("norev", 1000.0 + 0.4 * 1000.0),  # CA_R_REV clear: [0, 1] onto 1000..2000: a reverse pulse for a 3D ESC
 ])
-def test_the_escs_see_the_pulse_px4s_output_mapping_gives(files, variant, expected_pulse_us):
-    fc = Fc(files[variant])
+def test_the_escs_see_the_pulse_px4s_output_mapping_gives(files, variant, expected_pulse_us, link):
+    fc = Fc(files[variant], link)
     fc.command(1700.0, 0.5)  # 8 ESC time constants: the rotors have settled
     speed = fc.vehicle.esc.speed(np.array([expected_pulse_us]))[0]
     np.testing.assert_allclose(fc.sim.plant.rotor_speeds, speed, rtol=0.01)
@@ -148,19 +174,19 @@ def test_the_escs_see_the_pulse_px4s_output_mapping_gives(files, variant, expect
 
 
 def test_offboard_loss_timeout_and_action_come_from_the_parameters(files):
-    default, loaded = Fc(files["good"]), Fc(files["loss"])
+    """DDS: PX4 leaves OFFBOARD when OffboardControlMode is COM_OF_LOSS_T old (0.5 s from
+    the vehicle file; 0.2 s in the file) and then runs COM_OBL_RC_ACT (hold; land)."""
+    default, loaded = Fc(files["good"], "dds"), Fc(files["loss"], "dds")
     for fc in (default, loaded):
         fc.command(1500.0, 0.05)
-        fc.events()  # drain what the commands produced
-    t0 = default.sim.now_s
-    for fc in (default, loaded):
-        fc.sim.advance_to(fc.sim.now_us + 150_000)
-    assert default.sim.autopilot.mode is px4.AUTO_LOITER  # 0.1 s, hold
-    assert "Failsafe: companion stream lost, holding position" in default.events()
-    assert loaded.sim.autopilot.mode is px4.OFFBOARD  # COM_OF_LOSS_T 0.3 s: still holding the last command
-    loaded.sim.advance_to(loaded.sim.floor_to_step((t0 - 0.01 + 0.3 + 0.02) * 1e6))
-    assert loaded.sim.autopilot.mode is px4.AUTO_LAND  # COM_OBL_RC_ACT 4: land at once
-    assert "Failsafe: companion stream lost, landing" in loaded.events()
+        fc.texts()  # what came before
+        fc.sim.advance_to(fc.sim.now_us + 250_000)  # 0.26 s after the last heartbeat
+    assert default.sim.autopilot.mode is px4.OFFBOARD  # still holding the last command
+    assert loaded.sim.autopilot.mode is px4.AUTO_LAND
+    assert "Failsafe: companion stream lost, landing" in loaded.texts()
+    default.sim.advance_to(default.sim.now_us + 250_000)  # 0.51 s
+    assert default.sim.autopilot.mode is px4.AUTO_LOITER
+    assert "Failsafe: companion stream lost, holding position" in default.texts()
 
 
 def test_vision_not_fused_without_ekf2_ev_ctrl(files):
@@ -171,7 +197,7 @@ def test_vision_not_fused_without_ekf2_ev_ctrl(files):
 
 
 @pytest.mark.parametrize(("variant", "words"), [
-    ("return", "COM_OBL_RC_ACT = 3: offboard-loss action 3 (return) has no equivalent"),
+    ("badaction", "COM_OBL_RC_ACT = 9: not an offboard-loss action of PX4 (0 position, "),
     ("quadcount", "CA_ROTOR_COUNT = 4: the vehicle file hex550.toml has 6 rotors"),
 ])
 def test_sitl_serve_refuses_parameters_it_cannot_emulate_naming_them(files, capsys, variant, words):

@@ -154,7 +154,8 @@ def vehicle_params(vehicle: "Vehicle", *, arm_without_rc: bool = False) -> list[
              "([px4] vision_height = false)"),
         _real("EKF2_EV_DELAY", px4.vision_delay_ms, "[px4] vision_delay_ms: mocap capture to arrival at PX4 (ms)"),
         _real("COM_OF_LOSS_T", px4.offboard_loss_timeout_s, "[px4] offboard_loss_timeout_s: PX4 holds the last motor "
-              "command until then, so as short as the link allows (the bridge's stale timeout is 0.1 s)"),
+              "command until the offboard stream is this old, so short, yet several periods of the 10 Hz "
+              "pre-flight keepalive"),
         _int("COM_OBL_RC_ACT", px4.offboard_loss_action_code,
              f"[px4] offboard_loss_action = {px4.offboard_loss_action}: PX4's own controller takes over"),
         _int("COM_ARM_WO_GPS", 1, "indoor flight on motion capture: arm without GPS"),

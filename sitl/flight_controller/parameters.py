@@ -142,7 +142,7 @@ class Px4Parameters:
         return (f"{self.source}, {len(self)} parameters; outputs PWM_MAIN_MIN1..MAX1 {self.value('PWM_MAIN_MIN1')}.."
                 f"{self.value('PWM_MAIN_MAX1')} us, CA_R_REV {self.value('CA_R_REV')}, COM_OF_LOSS_T "
                 f"{float(self.value('COM_OF_LOSS_T')):g} s, COM_OBL_RC_ACT {self.value('COM_OBL_RC_ACT')} "
-                f"({self.offboard_loss_action})")
+                f"({self.loss_action})")
 
     def _error(self, name: str, reason: str) -> ConfigError:
         return ConfigError(f"{self.source}: {name} = {self.value(name)!r}: {reason}")
