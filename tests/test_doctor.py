@@ -36,8 +36,9 @@ def realtime_sitl(mocap_port: int, params: Px4Parameters | None) -> ServerThread
 
 
 def doctor(port: int, mocap_port: int, params: Path, log_dir: Path) -> subprocess.Popen:
+    """The doctor against a MAVLink SITL (a bridge firmware: any release from 1.15 on)."""
     return subprocess.Popen([PY, "-m", "companion", "doctor", "--fc", f"udpout:127.0.0.1:{port}", "--mocap",
-                             f"127.0.0.1:{mocap_port}", "--params", str(params), "--window", "0.8",
+                             f"127.0.0.1:{mocap_port}", "--params", str(params), "--window", "0.8", "--px4", "any",
                              "--log-dir", str(log_dir)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -97,7 +98,8 @@ def expected() -> Expected:
 
 
 def failures(facts: Facts) -> list[str]:
-    return [r.line() for r in run_checks(facts, Limits(attitude_rate_hz=100.0), expected()) if not r.ok]
+    return [r.line() for r in run_checks(facts, Limits(attitude_rate_hz=100.0, px4_release="1.16"), expected())
+            if not r.ok]
 
 
 def test_good_facts_pass():
@@ -109,6 +111,7 @@ def test_good_facts_pass():
     (dict(autopilot=3), "is not PX4"),
     (dict(armed=True), "the flight controller is armed; fix: land and disarm first"),
     (dict(px4_release=(1, 14, 3)), "PX4 v1.14.3; fix: flash PX4 v1.15 or later"),
+    (dict(px4_release=(1, 17, 1)), 'PX4 v1.17.1, the companion\'s DDS messages are for 1.16; fix: set [px4] release = "1.17"'),
     (dict(attitude_rate_hz=50.0), "attitude  50 Hz (asked 100 Hz)"),
     (dict(attitude_jitter_ms=12.0), "attitude arrival jitter 12.0 ms p95 (limit 10 ms: one control period)"),
     (dict(fc_clock_rate=0.0), "lockstep"),

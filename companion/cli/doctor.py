@@ -31,6 +31,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-params", action="store_true", help="do not read and compare the PX4 parameters")
     p.add_argument("--log-dir", type=Path, default=Path("."), help="where flight logs go (free disk; default .)")
     p.add_argument("--window", type=float, default=2.0, help="seconds to watch the streams (default 2)")
+    p.add_argument("--px4", default=None, metavar="RELEASE|any",
+                   help="the PX4 release the flight's DDS messages are for (default: the vehicle file's [px4] release); "
+                        "'any': v1.15 or later (a MAVLink bridge firmware)")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -57,7 +60,9 @@ def main(args: argparse.Namespace) -> int:
     facts.log_dir = str(args.log_dir)
     facts.free_bytes = host_facts.free_bytes(args.log_dir)
     facts.governors = host_facts.governors()
-    results = run_checks(facts, Limits(attitude_rate_hz=vehicle.control.rate_hz), expected)
+    release = args.px4 or vehicle.px4_release
+    results = run_checks(facts, Limits(attitude_rate_hz=vehicle.control.rate_hz,
+                                       px4_release=None if release == "any" else release), expected)
     for r in results:
         print(r.line())
     failed = [r for r in results if not r.ok]

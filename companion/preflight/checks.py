@@ -29,6 +29,7 @@ class Limits:
     timesync_rtt_ms: float = 10.0  # a round trip on the FC link
     clock_rate_tolerance: float = 0.02  # |FC clock rate / wall clock rate - 1|
     min_free_bytes: int = 1 << 30  # free disk where the logs go
+    px4_release: str | None = None  # "1.16": the release the companion's DDS messages are for; None: any >= 1.15
 
 
 @dataclass
@@ -83,7 +84,7 @@ class Expected:
     source: str = ""  # the file name (or "vehicle NAME") named in the fixes
 
 
-def check_link(f: Facts) -> list[Result]:
+def check_link(f: Facts, lim: Limits | None = None) -> list[Result]:
     if f.link_error:
         return [Result("link", False, f"cannot open {f.link}: {f.link_error}",
                        "check --fc: the device path (ls /dev/ttyACM* /dev/serial0), the user in group dialout, "
@@ -103,8 +104,15 @@ def check_link(f: Facts) -> list[Result]:
                           "update PX4 to v1.15 or later"))
     else:
         release = ".".join(map(str, f.px4_release))
-        ok = f.px4_release[:2] >= MIN_PX4_RELEASE
-        out.append(Result("px4", ok, f"PX4 v{release}", "flash PX4 v1.15 or later (direct_actuator offboard)"))
+        want = None if lim is None else lim.px4_release
+        if f.px4_release[:2] < MIN_PX4_RELEASE:
+            out.append(Result("px4", False, f"PX4 v{release}", "flash PX4 v1.15 or later (direct_actuator offboard)"))
+        elif want is not None and ".".join(map(str, f.px4_release[:2])) != want:
+            out.append(Result("px4", False, f"PX4 v{release}, the companion's DDS messages are for {want}",
+                              f"set [px4] release = \"{f.px4_release[0]}.{f.px4_release[1]}\" in the vehicle file "
+                              f"(or --px4), or flash PX4 {want}"))
+        else:
+            out.append(Result("px4", True, f"PX4 v{release}" + (f" (the DDS messages' release {want})" if want else "")))
     return out
 
 
@@ -224,7 +232,7 @@ def check_host(f: Facts, lim: Limits) -> list[Result]:
 
 def run_checks(f: Facts, lim: Limits, expected: Expected) -> list[Result]:
     """Every check, in report order."""
-    out = check_link(f)
+    out = check_link(f, lim)
     if f.heartbeat:
         out += check_attitude(f, lim) + check_clock(f, lim)
     if f.link_error:
