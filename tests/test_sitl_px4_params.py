@@ -77,6 +77,7 @@ def files(tmp_path_factory) -> dict[str, Path]:
     }
 
 
+@pytest.mark.xdist_group("wall_clock")  # two processes in lockstep (see conftest.py)
 def test_companion_px4_params_output_loads_into_the_sitl_and_the_flight_passes(files, tmp_path):
     out = tmp_path / "m.json"
     assert companion_main(["sim", str(files["short"]), "--px4-params", str(files["good"]), "--log",
