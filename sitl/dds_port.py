@@ -20,8 +20,10 @@ topic by default). Timestamps are the simulation clock in us, as PX4's with
 UXRCE_DDS_SYNCT = 0; inbound 0 means "stamp on receipt".
 
 Input that PX4 would drop is counted and dropped: samples that do not deserialize
-(`rx_undecodable`: garbage or another layout under the type name), ActuatorMotors with values
-outside [-1, 1] (`rx_rejected`), non-finite commands or vision.
+(`rx_undecodable`: garbage or another layout under the type name, where DDS's own type
+matching lets them through), ActuatorMotors with fewer controls than motors
+(`rx_rejected`), non-finite commands or vision. Motor values outside [-1, 1] are clamped,
+as PX4 does (`motors_out_of_range`).
 """
 
 from __future__ import annotations
@@ -159,6 +161,7 @@ class DdsPort:
     def counters(self) -> dict[str, int]:
         return {"rx_msgs": self.rx_samples, "rx_errors": self._inbox.undecodable + self.rx_rejected,
                 "rx_undecodable": self._inbox.undecodable, "rx_rejected": self.rx_rejected,
+                "motors_out_of_range": self.sim.autopilot.bridge.counters.out_of_range,
                 "tx_msgs": self.tx_samples, "tx_not_bridged": self.tx_not_bridged}
 
     def close(self) -> None:

@@ -27,6 +27,7 @@ from cyclonedds.pub import DataWriter  # noqa: E402
 from cyclonedds.topic import Topic  # noqa: E402
 
 from companion.cli import main as companion_main  # noqa: E402
+from companion.config.vehicle import load_vehicle  # noqa: E402
 from companion.links.dds.participant import QOS, Inbox, participant  # noqa: E402
 from sitl.inprocess import simulate  # noqa: E402
 from sitl.scenario import load_scenario  # noqa: E402
@@ -196,9 +197,8 @@ def test_a_companion_of_another_release_is_refused_by_name(tmp_path):
 
 
 def test_killed_companion_makes_px4_leave_offboard_within_loss_timeout(tmp_path):
-    """COM_OF_LOSS_T = 1 s: the SITL's vehicle_status leaves OFFBOARD at most 1.2 s after the
-    companion dies; out-of-range motor samples a stranger publishes meanwhile are rejected
-    and counted, and do not move the motors."""
+    """COM_OF_LOSS_T (the vehicle file's [px4] offboard_loss_timeout_s): the SITL's
+    vehicle_status leaves OFFBOARD at most COM_OF_LOSS_T + 0.2 s after the companion dies."""
     domain = private_domain()
     log = tmp_path / "sitl.mcap"
     sitl = Sitl("mission-hover", domain, "--realtime", log=log)
@@ -213,8 +213,6 @@ def test_killed_companion_makes_px4_leave_offboard_within_loss_timeout(tmp_path)
         Status = px4_type("1.16", "VehicleStatus")
         inbox.subscribe(topic_name("1.16", "vehicle_status", "out", "VehicleStatus"), Status,
                         lambda s, t: status.append((time.monotonic(), s.nav_state)))
-        Motors = px4_type("1.16", "ActuatorMotors")
-        stranger = DataWriter(dp, Topic(dp, "rt/fmu/in/actuator_motors", Motors, qos=QOS), qos=QOS)
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:  # until the companion tracks in the air
             ready, _, _ = select.select([companion.stdout], [], [], 1.0)
@@ -224,9 +222,6 @@ def test_killed_companion_makes_px4_leave_offboard_within_loss_timeout(tmp_path)
             inbox.drain()
         else:
             pytest.fail("the companion never reached the track phase")
-        for _ in range(100):  # paced: PX4's readers keep the newest sample only
-            stranger.write(zero(Motors, timestamp_sample=1, control=[5.0] * 12))
-            time.sleep(0.003)
         time.sleep(0.5)
         inbox.drain()
         assert status and status[-1][1] == 14  # still OFFBOARD, flying
@@ -237,14 +232,12 @@ def test_killed_companion_makes_px4_leave_offboard_within_loss_timeout(tmp_path)
             inbox.drain()
         left = next((t for t, nav in status if t > killed and nav != 14), None)
         assert left is not None, "the SITL never left OFFBOARD"
-        assert left - killed <= 1.0 + 0.2
+        assert left - killed <= load_vehicle("hex550").px4.offboard_loss_timeout_s + 0.2
         inbox.close()
     finally:
         companion.kill()
         companion.wait(timeout=10)
         sitl.stop()
-    links = [d for _, _, d in messages(log, "/link")]  # the SITL's own log
-    assert links[-1]["rx_rejected"] >= 50  # best effort, keep-last-1: most of the 100 are taken
     sitl_events = [d for _, _, d in messages(log, "/event")]
     assert not any(d["kind"] == "crash" for d in sitl_events)
     failsafe = [d for d in sitl_events if d["kind"] == "failsafe"]

@@ -59,13 +59,15 @@ def test_reversible_mapping_is_linear_over_the_range():
     assert ob.counters.reversible_mismatch == 1  # flags disagreeing with CA_R_REV are counted
 
 
-def test_out_of_range_or_short_samples_are_rejected_and_change_nothing():
+def test_out_of_range_values_are_clamped_as_px4_does_and_short_samples_dropped():
     ob = flying(UNI)
     ob.actuator_motors([0.5] * 6, 0, 1.01)
-    assert not ob.actuator_motors([5.0] * 6, 0, 1.02)
-    assert not ob.actuator_motors([0.5] * 3, 0, 1.02)
-    assert ob.counters.rejected == 2
+    assert not ob.actuator_motors([0.5] * 3, 0, 1.02)  # fewer controls than motors: dropped
+    assert ob.counters.rejected == 1
     np.testing.assert_allclose(ob.outputs(1.02), [1500] * 6)
+    assert ob.actuator_motors([5.0, -5.0, 1.5, 0.2, 0.2, 0.2], 0, 1.03)  # PX4 trusts its bus: clamped
+    assert ob.counters.out_of_range == 1
+    np.testing.assert_allclose(ob.outputs(1.03), [1900, 1000, 1900, 1260, 1260, 1260])
 
 
 def test_a_stalled_motor_stream_with_a_live_heartbeat_holds_the_last_command():

@@ -15,8 +15,9 @@ PX4's rules, as this emulation keeps them:
   is clear in `reversible_flags` takes values < 0 as NaN and maps [0, 1] onto
   [PWM_MAIN_MIN, PWM_MAIN_MAX]; a reversible one maps [-1, 1] linearly onto that range
   (`firmware_bridge.protocol.output_scale`). Pulses are clamped to the range.
-- A sample with a non-finite timestamp or more controls than the vehicle has motors set
-  to values outside [-1, 1] is counted and dropped (`rejected`).
+- PX4 trusts its DDS bus: a value outside [-1, 1] is clamped, as PX4's output stage does
+  (and counted, `out_of_range`); only a sample with fewer controls than motors is dropped
+  (`rejected`). Guarding what goes out is the companion's job (its session watchdog).
 Pure logic: every call takes the simulation time `now_s`.
 """
 
@@ -49,7 +50,8 @@ class OffboardCounters:
     heartbeats: int = 0
     other_modes: int = 0  # OffboardControlMode selecting another offboard mode
     motor_samples: int = 0
-    rejected: int = 0  # malformed ActuatorMotors
+    rejected: int = 0  # malformed ActuatorMotors (fewer controls than motors)
+    out_of_range: int = 0  # samples with a value outside [-1, 1] (clamped)
     reversible_mismatch: int = 0  # reversible_flags differing from CA_R_REV
 
 
@@ -99,10 +101,13 @@ class DirectActuatorOffboard:
         """An ActuatorMotors sample received at `now_s`; False when rejected."""
         n = self._range.n_motors
         values = np.asarray(control[:n], dtype=np.float64)
-        finite = values[np.isfinite(values)]
-        if len(control) < n or (finite.size and (finite.min() < -1.0 - 1e-6 or finite.max() > 1.0 + 1e-6)):
+        if len(control) < n:
             self.counters.rejected += 1
             return False
+        finite = values[np.isfinite(values)]
+        if finite.size and (finite.min() < -1.0 - 1e-6 or finite.max() > 1.0 + 1e-6):
+            self.counters.out_of_range += 1
+            values = np.where(np.isfinite(values), np.clip(values, -1.0, 1.0), values)
         own_mask = (1 << n) - 1 if self._range.reversible else 0
         if (reversible_flags & ((1 << n) - 1)) != own_mask:
             self.counters.reversible_mismatch += 1

@@ -44,7 +44,7 @@ import numpy as np
 from companion.config.vehicle import Vehicle
 from companion.links.dds import px4_msgs as msgs
 from companion.links.dds.participant import QOS, QOS_QUEUE, Inbox, participant
-from companion.links.fc_link import FC_COMPID, FC_SYSID, OWN_COMPID, OWN_SYSID, FcEvents, FcLinkStats
+from companion.links.fc_link import FC_COMPID, OWN_COMPID, OWN_SYSID, FcEvents, FcLinkStats
 from companion.models.rotation import euler_from_quat
 from firmware_bridge.protocol import output_scale
 
@@ -75,8 +75,12 @@ class DdsFcLink:
         self.conn = f"dds:{domain} (PX4 {self.release.name})"
         self._dp = participant(domain)
         esc = vehicle.esc
+        # PX4's output range for the motors (PWM_MAIN_MIN/MAX, what `companion px4-params` writes):
+        # normalized with it, the calibrated pulse is the pulse the ESC sees
+        out = vehicle.px4.resolved(esc.reversible, esc.pwm_min_us, esc.pwm_max_us)
         self._n = vehicle.n_rotors
-        self._offset, self._scale = output_scale(esc.reversible, esc.pwm_min_us, esc.pwm_max_us)
+        self._offset, self._scale = output_scale(esc.reversible, out.pwm_min_us, out.pwm_max_us)
+        self._target_system = out.sys_id
         self._reversible_flags = (1 << self._n) - 1 if esc.reversible else 0
         self._pad = [NAN] * (msgs.ACTUATOR_MOTORS_NUM_CONTROLS - self._n)
         r = self.release
@@ -142,7 +146,7 @@ class DdsFcLink:
         p = [float(x) for x in params] + [0.0] * (7 - len(params))
         self._w_command.write(msgs.VehicleCommand(
             timestamp=0, param1=p[0], param2=p[1], param3=p[2], param4=p[3], param5=p[4], param6=p[5], param7=p[6],
-            command=command, target_system=FC_SYSID, target_component=FC_COMPID, source_system=OWN_SYSID,
+            command=command, target_system=self._target_system, target_component=FC_COMPID, source_system=OWN_SYSID,
             source_component=OWN_COMPID, confirmation=0, from_external=True))
         self.counters.tx_msgs += 1
 
