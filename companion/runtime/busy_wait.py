@@ -10,31 +10,50 @@ states), so a 1 ms lockstep step spent most of its time waking up (docs/design-n
 
 It is for lockstep simulation on a machine with a core for each process: it burns a
 core while it waits, so it is never on by default for a real flight, it is only used
-when the process may run on two or more CPUs of which about two are idle (the 1-minute
-load average leaves `FREE_CORES` or more: two spinning processes on a busy machine take
-the CPU from each other and from the answer they wait for, and a step then costs
-milliseconds instead of microseconds), and each wait spins for at most `SPIN_WINDOW_S`
-before it sleeps in `select` as usual (a peer that stopped answering costs no more than
-that).
+when the process may run on two or more CPUs of which about two are free when it starts
+(`FREE_CORES`; two spinning processes on a busy machine take the CPU from each other and
+from the answer they wait for, and a step then costs milliseconds instead of
+microseconds), and each wait spins for at most `SPIN_WINDOW_S` before it sleeps in
+`select` as usual (a peer that stopped answering costs no more than that). Free is idle
+or running niced work (which a spinning process at normal priority displaces), sampled
+over `SAMPLE_S` from /proc/stat; the load average would count the flight's own spinning
+peer of a moment ago.
 """
 
 from __future__ import annotations
 
 import os
+import time
 
 SPIN_WINDOW_S = 0.005  # longest spin before falling back to a sleeping wait (s)
-FREE_CORES = 1.5  # idle cores (CPUs minus the 1-minute load average) below which nobody spins
+FREE_CORES = 1.5  # free cores (idle or niced work) below which nobody spins
+SAMPLE_S = 0.05
+
+
+def _cpu_times() -> tuple[float, float] | None:
+    """(total, free) jiffies of all CPUs so far (free: idle, iowait and nice), None off Linux."""
+    try:
+        fields = [float(v) for v in open("/proc/stat").readline().split()[1:]]
+    except (OSError, ValueError):
+        return None
+    user, nice, system, idle, iowait = fields[:5]
+    return sum(fields[:8]), idle + iowait + nice
 
 
 def busy_wait_possible() -> bool:
-    """True when this process may run on two or more CPUs and about two of them are idle (a
-    spinning waiter without a free core only takes the time its peer needs to answer)."""
+    """True when this process may run on two or more CPUs and about two of them are free now
+    (a spinning waiter without a free core only takes the time its peer needs to answer)."""
     try:
         cpus = len(os.sched_getaffinity(0))
     except AttributeError:  # no sched_getaffinity (macOS)
         cpus = os.cpu_count() or 1
-    try:
-        load = os.getloadavg()[0]
-    except OSError:  # no load average: assume idle
-        load = 0.0
-    return cpus >= 2 and cpus - load >= FREE_CORES
+    if cpus < 2:
+        return False
+    before = _cpu_times()
+    if before is None:
+        return True
+    time.sleep(SAMPLE_S)
+    after = _cpu_times()
+    total = after[0] - before[0]
+    free = cpus * (after[1] - before[1]) / total if total > 0 else cpus
+    return free >= FREE_CORES
