@@ -42,7 +42,7 @@ SIMULATION_ONLY = {
     "seed": "the random seed drives simulated noise",
     "mission": "a simulation scenario names its mission; a mission file is one",
 }
-RECOVERY_STRATEGIES = ("yaw-free", "yaw-free-reversed", "seed", "bidirectional", "none")
+RECOVERY_STRATEGIES = ("auto", "yaw-free", "yaw-free-reversed", "seed", "bidirectional", "none")
 
 
 @dataclass(frozen=True)
@@ -64,7 +64,7 @@ class FailureOptions:
     adaptive_threshold: bool = True
     a0: float = 2.0
     isolation: str = "signature"  # or the seed's "argmin"
-    recovery: str = "yaw-free"  # companion.fault.recovery.STRATEGIES, or "none" (detect only)
+    recovery: str = "auto"  # companion.fault.recovery.STRATEGIES, or "none" (detect only)
     baseline: bool = False  # also run the EKF rotor-health baseline (companion.fault.health_ekf)
 
 
@@ -173,7 +173,7 @@ def parse_mission(data: dict, source: str = "<mission>") -> Mission:
         adaptive_threshold=fo.string("threshold", "adaptive", choices=["adaptive", "fixed"]) == "adaptive",
         a0=fo.number("a0", 2.0, positive=True),
         isolation=fo.string("isolation", "signature", choices=["signature", "argmin"]),
-        recovery=fo.string("recovery", "yaw-free", choices=RECOVERY_STRATEGIES),
+        recovery=fo.string("recovery", "auto", choices=RECOVERY_STRATEGIES),
         baseline=fo.boolean("baseline", False),
     )
     fo.finish()

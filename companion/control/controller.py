@@ -257,7 +257,7 @@ class ControllerOptions:
     use_disturbance_estimates: bool = True
     rate_hz: float | None = None  # default: the vehicle's control rate
     modes: tuple[int, ...] = (0,)  # failure modes of the family; (0,) = single model
-    recovery: str = "yaw-free"  # reconfiguration of the failure modes (companion.fault.recovery)
+    recovery: str = "auto"  # reconfiguration of the failure modes (companion.fault.recovery)
     wls_lambda: float = 1.0e4
     yaw_track_w: float = 4.0  # rad/s: how fast a yaw-free mode's yaw reference follows the yaw
 

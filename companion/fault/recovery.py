@@ -6,7 +6,13 @@ rotor, WLS weights `w_v` on (thrust, roll, pitch, yaw), and whether yaw is contr
 Mode 0 (nominal) is the pseudo-inverse with clipping to [idle, max]. For failure mode i
 (rotor i lost; j its opposite) the strategies are:
 
-- "yaw-free" (default; works with real ESCs): rotor i and its opposite j both at 0 N, the
+- "auto" (default): chosen from the remaining rotors' attainable wrench
+  (`companion.fault.reconfiguration.for_vehicle`): where they can hold yaw both ways at
+  hover (an octorotor), every rotor but i stays in [idle, max] and yaw is controlled
+  (weight `YAW_WEIGHT`); otherwise yaw is given up and the rotors that choice stops (the
+  hexrotor: i and j, as "yaw-free"; the quadrotor: i alone) are held at 0 N. A yaw-free
+  mode flies the reduced attitude (`companion.control.reduced_attitude`).
+- "yaw-free" (works with real ESCs on the hexrotor): rotor i and its opposite j both at 0 N, the
   other four span thrust, roll and pitch (rank 3) and the yaw torque is whatever they
   make, `tau_z = (b/r)(tau_x - sqrt3 tau_y)` for the hexrotor; yaw weight 0 and the yaw
   reference follows the measured yaw. The vehicle holds position while it turns slowly
@@ -28,8 +34,9 @@ import numpy as np
 
 from companion.models.mixer import opposite_rotor
 from companion.config.vehicle import Vehicle
+from companion.fault.reconfiguration import for_vehicle
 
-STRATEGIES = ("yaw-free", "yaw-free-reversed", "seed", "bidirectional")
+STRATEGIES = ("auto", "yaw-free", "yaw-free-reversed", "seed", "bidirectional")
 ALLOC_CLIP, ALLOC_WLS = 0, 1
 YAW_WEIGHT = 0.1  # w_v on yaw where yaw is kept: below thrust, roll and pitch [3.6]
 
@@ -56,6 +63,14 @@ def mode_config(vehicle: Vehicle, mode: int, strategy: str) -> ModeConfig:
         return ModeConfig(f_min, f_max, ALLOC_CLIP, np.array([1.0, 1.0, 1.0, 1.0]), False)
     failed = mode - 1
     f_min[failed] = f_max[failed] = 0.0
+    if strategy == "auto":
+        choice = for_vehicle(vehicle, mode)
+        if choice.keep_yaw:
+            return ModeConfig(f_min, f_max, ALLOC_WLS, np.array([1.0, 1.0, 1.0, YAW_WEIGHT]), False)
+        for j in choice.stopped:
+            f_min[j - 1] = f_max[j - 1] = 0.0
+        f_min[f_max > 0.0] = 0.0  # a rotor may slow to a stop (level hover of a quadrotor needs one at 0)
+        return ModeConfig(f_min, f_max, ALLOC_WLS, np.array([1.0, 1.0, 1.0, 0.0]), True)
     opp = opposite_rotor(mode, n) - 1
     if strategy == "yaw-free":
         f_min[opp] = f_max[opp] = 0.0

@@ -52,7 +52,7 @@ def controller_options(mission: Mission, vehicle: Vehicle, **overrides) -> Contr
         use_disturbance_estimates=o.estimates_in_control,
         rate_hz=mission.control_rate_hz or vehicle.control.rate_hz,
         modes=tuple(range(vehicle.n_rotors + 1)) if f.detection else (0,),
-        recovery=f.recovery if f.recovery != "none" else "yaw-free",
+        recovery=f.recovery if f.recovery != "none" else "auto",
     )
     base.update(overrides)
     return ControllerOptions(**base)
