@@ -66,6 +66,11 @@ class FailureOptions:
     isolation: str = "signature"  # or the seed's "argmin"
     recovery: str = "auto"  # companion.fault.recovery.STRATEGIES, or "none" (detect only)
     baseline: bool = False  # also run the EKF rotor-health baseline (companion.fault.health_ekf)
+    # recovery landing after a confirmed failure (companion.flight.plan.recovery_landing)
+    land_hold_s: float = 2.0  # hold over the point where the failure was isolated, to stabilise
+    land_speed_m_s: float = 0.6  # peak descent speed (the descent is rest to rest)
+    safe_point_m: tuple[float, float] | None = None  # [north, east] to land at instead (NED, m)
+    on_stop: str = "terminate"  # a watchdog stop with a rotor out: the FC is told to "terminate" or "land"
 
 
 @dataclass(frozen=True)
@@ -175,6 +180,10 @@ def parse_mission(data: dict, source: str = "<mission>") -> Mission:
         isolation=fo.string("isolation", "signature", choices=["signature", "argmin"]),
         recovery=fo.string("recovery", "auto", choices=RECOVERY_STRATEGIES),
         baseline=fo.boolean("baseline", False),
+        land_hold_s=fo.number("land_hold_s", 2.0, nonnegative=True),
+        land_speed_m_s=fo.number("land_speed_m_s", 0.6, positive=True),
+        safe_point_m=tuple(float(v) for v in fo.vector("safe_point_m", 2)) if fo.has("safe_point_m") else None,
+        on_stop=fo.string("on_stop", "terminate", choices=["terminate", "land"]),
     )
     fo.finish()
     top.finish()

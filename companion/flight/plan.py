@@ -7,6 +7,11 @@ mission's duration, a rest-to-rest descent to a point just below the ground unde
 trajectory's end (so the vehicle settles on its feet instead of hovering a centimetre
 up), and a hold there. Every flight ends on the ground.
 
+`recovery_landing` replaces the plan when a rotor failure is confirmed (docs/fault-tolerance.md):
+hold over the point where the vehicle is (or fly to a configured safe point at that height),
+then descend rest to rest at a bounded peak speed to just below the ground, and hold there.
+The flight then ends as every flight does: landed, idle, disarmed.
+
 `LandedDetector` says when the vehicle is down: during the descent's last part, the
 estimated height is within `z_tol` of the ground and the vertical speed below `v_tol`
 for `hold_s`. Then the runner commands idle and disarms.
@@ -30,16 +35,19 @@ class Phase(str, Enum):
     TAKEOFF = "takeoff"
     TRACK = "track"
     LAND = "land"
+    RECOVERY = "recovery"  # a rotor failure confirmed: stabilise, descend, land (recovery_landing)
     LANDED = "landed"  # down: idle and disarm
     DONE = "done"
     FAILSAFE = "failsafe"  # the companion stopped commanding; the flight controller flies
 
     @property
     def commanding(self) -> bool:
-        return self in (Phase.TAKEOFF, Phase.TRACK, Phase.LAND, Phase.LANDED)
+        return self in (Phase.TAKEOFF, Phase.TRACK, Phase.LAND, Phase.RECOVERY, Phase.LANDED)
 
 
 LAND_BELOW_GROUND_M = 0.05
+PEAK_OVER_MEAN_SPEED = 630.0 / 256.0  # the rest-to-rest profile's peak h'(1/2) over its mean speed
+MIN_MOVE_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -75,6 +83,33 @@ class MissionPlan:
         if tau < self.track_end_s:
             return Phase.TRACK
         return Phase.LAND
+
+
+def recovery_landing(plan: MissionPlan, tau: float, position: np.ndarray, yaw: float, hold_s: float,
+                     speed_m_s: float, safe_point: tuple[float, float] | None = None) -> MissionPlan:
+    """The plan after a confirmed rotor failure at mission time `tau` (s), the vehicle at
+    `position` (NED, m, its estimate) with heading `yaw` (rad): hold there for `hold_s`
+    (or move rest to rest to `safe_point` [north, east] at the same height), then descend
+    rest to rest to `LAND_BELOW_GROUND_M` below `plan.ground_z` with a peak vertical speed
+    of `speed_m_s` (m/s), and hold. `track_end_s` marks the start of the descent and
+    `land_end_s` its end, so the landed detector watches its second half as in a normal
+    landing."""
+    here = np.asarray(position, float).copy()
+    segments: list = [traj.Hold(here, yaw, tau)]  # (sampled only from tau on)
+    over = here
+    if safe_point is not None:
+        over = np.array([safe_point[0], safe_point[1], here[2]])
+        dist = float(np.linalg.norm(over - here))
+        move_s = max(MIN_MOVE_S, PEAK_OVER_MEAN_SPEED * dist / speed_m_s, hold_s)
+        segments.append(traj.RestToRest(here, over, move_s, yaw, yaw))
+    else:
+        segments.append(traj.Hold(here, yaw, hold_s))
+    touchdown = np.array([over[0], over[1], plan.ground_z + LAND_BELOW_GROUND_M])
+    descent_s = max(MIN_MOVE_S, PEAK_OVER_MEAN_SPEED * abs(touchdown[2] - over[2]) / speed_m_s)
+    segments += [traj.RestToRest(over, touchdown, descent_s, yaw, yaw), traj.Hold(touchdown, yaw)]
+    reference = traj.Sequence(segments)
+    descent_start = float(reference.starts[2])
+    return MissionPlan(reference, min(plan.takeoff_end_s, tau), descent_start, descent_start + descent_s, plan.ground_z)
 
 
 class LandedDetector:

@@ -34,7 +34,7 @@ from companion.models.rotor import force_from_speed
 from companion.config.mission import Mission
 from companion.config.vehicle import Vehicle
 from companion.flight.metrics import SETTLE_S
-from companion.flight.plan import LandedDetector, MissionPlan, Phase
+from companion.flight.plan import LandedDetector, MissionPlan, Phase, recovery_landing
 
 ATTITUDE_GAP_PERIODS = 3.0
 REFERENCE_REUSE_S = 1e-9  # a precomputed reference is used for a tau this close (float rounding of sample times)
@@ -98,6 +98,7 @@ class FlightSession:
         self._model_limit = c.model_disturbance_limit
         self.model_disturbance = 0.0  # that running mean (rad/s^2)
         self.stop_reason: str | None = None
+        self.recovery_started_at: float | None = None  # tau at which the recovery landing began
         esc = vehicle.esc
         self._idle = esc.pwm(np.zeros(vehicle.n_rotors))
         self._pwm_limits = (esc.pwm_min_us, esc.pwm_max_us)
@@ -129,6 +130,7 @@ class FlightSession:
         self._t_last = None
         self._next_reference = None
         self.model_disturbance = 0.0
+        self.recovery_started_at = None
         yaw0 = self.pattern.sample(0.0)[1]
         phases = self.mission.phases
         self.plan = MissionPlan.build(self.pattern, self.mission.duration_s, position, phases)
@@ -222,6 +224,21 @@ class FlightSession:
         self._decision = self.detector.update(tau, out.detector_stat, out.sigma_abs, out.signatures, out.sigma_norms)
         if self._decision.isolated_rotor and self.recover and c.mode == 0:
             c.switch_to(self._decision.isolated_rotor)
+            self._begin_recovery(tau)
+
+    def _begin_recovery(self, tau: float) -> None:
+        """A confirmed failure: the mission becomes a recovery landing under the
+        reconfigured controller, over where the vehicle is now (its active model's
+        position estimate) or the mission's safe point. It is never handed back."""
+        f = self.mission.failure
+        c = self.controller
+        here = c.state.Xt[c.active, :, 0].copy()
+        yaw = float(self.reference(tau)[1])
+        self.plan = recovery_landing(self.plan, tau, here, yaw, f.land_hold_s, f.land_speed_m_s, f.safe_point_m)
+        self._landed = LandedDetector(self.plan.ground_z)
+        self._next_reference = None
+        self.phase = Phase.RECOVERY
+        self.recovery_started_at = tau
 
     @property
     def decision(self) -> Decision | None:
@@ -232,7 +249,7 @@ class FlightSession:
     def _advance_phase(self, tau: float) -> None:
         if self.phase in (Phase.TAKEOFF, Phase.TRACK):
             self.phase = self.plan.phase_at(tau)
-        if self.phase == Phase.LAND and tau > self.plan.track_end_s + 0.5 * (self.plan.land_end_s - self.plan.track_end_s):
+        if self.phase in (Phase.LAND, Phase.RECOVERY) and tau > self.plan.track_end_s + 0.5 * (self.plan.land_end_s - self.plan.track_end_s):
             X = self.controller.state.Xt[self.controller.active]
             if self._landed.update(tau, X[2, 0], X[2, 1]):
                 self.phase = Phase.LANDED
