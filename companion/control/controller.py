@@ -33,6 +33,7 @@ rotor speeds rad/s, pulses us.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 import numpy as np
 
@@ -50,8 +51,11 @@ from companion.control.position_control import (
     attitude_reference,
     attitude_reference_rate,
     limit_tilt,
+    MIN_THRUST_FRACTION,
 )
-from companion.models.rotation import euler_rate_matrix, matvec3, wrap_angle
+from companion.models.rotation import (body_rate_matrix, euler_rate_matrix, matvec3, rotation_from_euler, thrust_axis,
+                                      wrap_angle)
+from companion.control.reduced_attitude import reduced_attitude_command
 from companion.fault.detector import lyapunov_blocks
 from companion.fault.recovery import mode_config
 from companion.models.rotor import force_from_speed, speed_from_force
@@ -163,6 +167,8 @@ def control_tick(
             thrust_now += P.effectiveness[k, 0, j] * f_now[j]
         acc_model = translational_known_part(thrust_now, P.mass, eta, P.gravity) + dist * sig
         f_t_dot = acceleration_command_rate(rho2, acc_model, ref[2], ref[3], dist * sig_rate, P.gamma1, P.gamma2)
+        O.f_t[k] = f_t
+        O.f_t_dot[k] = f_t_dot
         rates = attitude_reference_rate(f_t, f_t_dot, heading, heading_rate)
         rates[2] = psi_dot_k
         O.eta_r[k, 0] = att[0]
@@ -192,15 +198,38 @@ def control_tick(
     _detector_signals(P, S, O, eta, f_now, T)
 
     # 3: the active model's attitude law and allocation
-    xi1, xi2, vs, _ = _saturated_block(S.Xr[active], P.sat_r, 0.0, False)
-    if P.yaw_free[active]:
-        # No yaw demand: the yaw acceleration is whatever the tied yaw torque makes it, and
-        # a fictitious demand would leak into roll and pitch through W (by sin(theta) ...).
-        xi1[2] = xi2[2] = vs[2] = 0.0
-    tau = torque_command(xi1, xi2, dist * vs, eta, O.eta_r_dot[active], P.inertia, P.beta1, P.beta2)
-    O.torque[:] = tau
     u = np.empty(4)
-    u[0] = O.thrust_ref[active] + S.trim
+    Wb = body_rate_matrix(eta[0], eta[1])
+    omega_hat = matvec3(Wb, S.Xa[:, 1])  # body rates from the absolute chain (Omega = W eta')
+    O.spin_rate = omega_hat[2]
+    if P.yaw_free[active] and P.reduced_attitude:
+        # Yaw given up: the thrust direction on S^2 (companion.control.reduced_attitude),
+        # from R and the absolute chain's rates and disturbance, sigma_b = W sigma_eta.
+        sig_eta = np.empty(3)
+        for a in range(3):
+            sig_eta[a] = ehgo.saturate(S.Xa[a, 2], P.sat_r[2])
+        sigma_b = matvec3(Wb, sig_eta)
+        R = rotation_from_euler(eta[0], eta[1], eta[2])
+        ra = reduced_attitude_command(R, omega_hat, O.f_t[active], O.f_t_dot[active], dist * sigma_b,
+                                      P.inertia, P.mass, P.beta1[0] / P.beta2[0], P.beta2[0],
+                                      MIN_THRUST_FRACTION * P.mass * P.gravity)
+        tau = ra[:3].copy()
+        O.tilt_error = ra[4]
+        u[0] = ra[3] + S.trim
+        O.thrust_ref[active] = ra[3]
+    else:
+        xi1, xi2, vs, _ = _saturated_block(S.Xr[active], P.sat_r, 0.0, False)
+        if P.yaw_free[active]:
+            # No yaw demand: the yaw acceleration is whatever the tied yaw torque makes it, and
+            # a fictitious demand would leak into roll and pitch through W (by sin(theta) ...).
+            xi1[2] = xi2[2] = vs[2] = 0.0
+        tau = torque_command(xi1, xi2, dist * vs, eta, O.eta_r_dot[active], P.inertia, P.beta1, P.beta2)
+        b3 = thrust_axis(eta[0], eta[1], eta[2])
+        ft = O.f_t[active]
+        nf = math.sqrt(ft[0] * ft[0] + ft[1] * ft[1] + ft[2] * ft[2])
+        O.tilt_error = math.acos(min(1.0, max(-1.0, -(ft[0] * b3[0] + ft[1] * b3[1] + ft[2] * b3[2]) / nf)))
+        u[0] = O.thrust_ref[active] + S.trim
+    O.torque[:] = tau
     u[1:] = tau
     iterations = 0
     if P.alloc_method[active] == ALLOC_WLS:
@@ -243,7 +272,7 @@ def control_tick(
         phi_r = rotational_known_part(eta, eta2, u_bar[1:], P.inertia)
         ehgo.propagate(S.Xt[k], phi_t, P.Phi_t, P.Gamma_t)
         ehgo.propagate(S.Xr[k], phi_r, P.Phi_r, P.Gamma_r)
-        if k == 0:
+        if k == active:  # the absolute chain runs on the active model's known part
             phi_a = rotational_known_part(eta, S.Xa[:, 1].copy(), u_bar[1:], P.inertia)
             ehgo.propagate(S.Xa, phi_a, P.Phi_r, P.Gamma_r)
 
@@ -260,6 +289,7 @@ class ControllerOptions:
     recovery: str = "auto"  # reconfiguration of the failure modes (companion.fault.recovery)
     wls_lambda: float = 1.0e4
     yaw_track_w: float = 4.0  # rad/s: how fast a yaw-free mode's yaw reference follows the yaw
+    reduced_attitude: bool = True  # a yaw-free mode flies the thrust direction on S^2 (reduced_attitude)
 
 
 class FlightController:
@@ -311,7 +341,7 @@ class FlightController:
             alloc_method=np.array([c.method for c in configs], dtype=np.int64), wls_weights=w_v,
             # (numba records cannot hold boolean arrays: 0/1 integers)
             wls_lambda=options.wls_lambda, yaw_free=np.array([c.yaw_free for c in configs], dtype=np.int64),
-            yaw_track_w=options.yaw_track_w, period=self.period_s,
+            yaw_track_w=options.yaw_track_w, period=self.period_s, reduced_attitude=options.reduced_attitude,
             p11=np.array([p[0] for p in P_xi]), p12=np.array([p[1] for p in P_xi]), p22=np.array([p[2] for p in P_xi]),
             c_fwd=vehicle.thrust_coeff_fwd, c_rev=max(vehicle.thrust_coeff_rev, 1e-12),
             esc_decay=esc.decay, esc_k1=esc.k1, esc_k2=esc.k2,
@@ -328,6 +358,7 @@ class FlightController:
         )
         self.output = Record(
             eta_r=np.zeros((K, 3)), eta_r_dot=np.zeros((K, 3)), thrust_ref=np.zeros(K), torque=np.zeros(3),
+            f_t=np.zeros((K, 3)), f_t_dot=np.zeros((K, 3)), spin_rate=0.0, tilt_error=0.0,
             forces=np.zeros(n), w_cmd=np.zeros(n), pwm=np.zeros(n), w_applied=np.zeros(n), wls_iterations=0,
             detector_stat=0.0, vdot=0.0, xi_norm_sq=0.0, sigma_abs=np.zeros(3), sigma_norms=np.zeros(K), signatures=np.zeros((n, 3)),
         )

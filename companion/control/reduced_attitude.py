@@ -1,0 +1,98 @@
+"""Reduced-attitude control on S^2 for a vehicle that has given up yaw (docs/fault-tolerance.md).
+
+When the rotors left after a failure cannot hold the heading (`companion.fault.reconfiguration`),
+the vehicle turns, and fast under a large yaw disturbance. An Euler-angle attitude loop around
+the measured heading then fails: its reference lives in a frame that turns with the body, and
+its rates grow with the spin. What a multirotor needs to fly is only the direction of its
+thrust, a point on the sphere S^2 (Mueller and D'Andrea, "Stability and control of a
+quadrocopter despite the complete loss of one, two, or three propellers", ICRA 2014, sec. III-IV:
+the primary axis and the relaxed hover; Sun, de Visser, Chu, Mueller, Kampen, "Incremental
+nonlinear fault-tolerant control of a quadrotor with complete loss of two opposing rotors",
+IEEE T-RO 37(1), 2021, eqs. (12)-(20): reduced-attitude control with the spin left free).
+This module is that law in the body frame, written for the feedback linearization and the
+EHGO disturbance estimates of the rest of the controller. It uses the rotation matrix R
+(body FRD -> NED), so it has no singularity and no preferred heading.
+
+Notation (NED, FRD, SI): `b3 = R e3` the body z axis in NED (thrust acts along -b3);
+`f_t` the desired specific thrust from the translational law (spec 4 [2.17], m/s^2,
+`-(u/m) b3 = f_t` wanted) and `f_t'` its rate; `Omega` the body angular velocity (rad/s);
+`sigma_b` the body angular-acceleration disturbance (rad/s^2).
+
+1. Desired thrust axis and its rate (spec 9 [2.63] with F = m f_t):
+       b3d = -f_t / |f_t|,   b3d' = -(I - n n^T) f_t' / |f_t|,  n = f_t / |f_t|.
+2. Reduced-attitude error and the desired angular velocity normal to b3 (the kinematics
+   `b3' = omega x b3`, omega = R Omega; Chaturvedi, Sanyal, McClamroch, "Rigid-body attitude
+   control", IEEE CSM 31(3), 2011, sec. "Reduced attitude", and Sun et al. eq. (14)):
+       e = b3 x b3d                                    (|e| = sin of the tilt error)
+       omega_d = k_p e + b3d x b3d'                    (NED)
+   With omega's normal part = omega_d, `d/dt (1 - b3.b3d) = -k_p |e|^2` near alignment.
+3. Body frame: `Omega_d = R^T omega_d`; its rate, neglecting b3d'',
+       Omega_d' = -Omega x Omega_d + R^T k_p e',  e' = (omega x b3) x b3d + b3 x b3d'.
+   The first term is what a spinning body sees of a fixed desired axis; without it the rate
+   loop lags the spin.
+4. Rate loop on the two components normal to the body z axis (x, y), the spin (z) free:
+       Omega'_des,xy = Omega_d,xy' + k_d (Omega_d - Omega)_xy,   Omega'_des,z = 0,
+   and the feedback linearization of `J Omega' = tau - Omega x J Omega + J sigma_b` (spec 3):
+       tau = J (Omega'_des - sigma_b) + Omega x J Omega.
+   The yaw torque is left to the allocation (yaw weight 0: it is whatever the rotors'
+   roll and pitch torques make it).
+5. Collective thrust: the part of the wanted force along the actual axis,
+       u = max(-m f_t . b3, u_min)      (N).
+
+Gains: `k_d = beta2`, `k_p = beta1 / beta2`, so the linearised tilt error obeys
+`e'' + beta2 e' + beta1 e = 0`, the same poles as the Euler law (spec 4).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from companion._kernels.jit import kernel
+from companion.models.rotation import cross, matvec3
+
+
+@kernel
+def _mat_t_vec(R: np.ndarray, v: np.ndarray) -> np.ndarray:
+    out = np.empty(3)
+    for i in range(3):
+        out[i] = R[0, i] * v[0] + R[1, i] * v[1] + R[2, i] * v[2]
+    return out
+
+
+@kernel
+def reduced_attitude_command(
+    R: np.ndarray, omega: np.ndarray, f_t: np.ndarray, f_t_dot: np.ndarray, sigma_b: np.ndarray,
+    inertia: np.ndarray, mass: float, k_p: float, k_d: float, u_min: float,
+) -> np.ndarray:
+    """`[tau_x, tau_y, tau_z, u, tilt_error]`: body torque (N m, FRD), collective thrust
+    (N) and the angle between b3 and b3d (rad). `R` body -> NED, `omega` body rates
+    (rad/s), `f_t`, `f_t_dot` (m/s^2, m/s^3, NED), `sigma_b` (rad/s^2, body), `inertia`
+    diag(J) (kg m^2). See the module docstring for the equations (1-5)."""
+    b3 = np.empty(3)
+    for a in range(3):
+        b3[a] = R[a, 2]
+    norm = math.sqrt(f_t[0] * f_t[0] + f_t[1] * f_t[1] + f_t[2] * f_t[2])
+    n = f_t / norm
+    b3d = -n
+    along = n[0] * f_t_dot[0] + n[1] * f_t_dot[1] + n[2] * f_t_dot[2]
+    b3d_dot = -(f_t_dot - along * n) / norm  # (1)
+    e = cross(b3, b3d)  # (2)
+    w_ff = cross(b3d, b3d_dot)
+    omega_d_i = k_p * e + w_ff
+    w_i = matvec3(R, omega)  # inertial angular velocity
+    b3_dot = cross(w_i, b3)
+    e_dot = cross(b3_dot, b3d) + cross(b3, b3d_dot)
+    omega_d = _mat_t_vec(R, omega_d_i)  # (3)
+    omega_d_dot = -cross(omega, omega_d) + _mat_t_vec(R, k_p * e_dot)
+    acc = np.zeros(3)  # (4): x, y only; the spin is free
+    for a in range(2):
+        acc[a] = omega_d_dot[a] + k_d * (omega_d[a] - omega[a]) - sigma_b[a]
+    tau = inertia * acc + cross(omega, inertia * omega)
+    out = np.empty(5)
+    out[0], out[1], out[2] = tau[0], tau[1], 0.0
+    out[3] = max(-mass * (f_t[0] * b3[0] + f_t[1] * b3[1] + f_t[2] * b3[2]), u_min)  # (5)
+    cos_err = -(n[0] * b3[0] + n[1] * b3[1] + n[2] * b3[2])
+    out[4] = math.acos(min(1.0, max(-1.0, cos_err)))
+    return out
