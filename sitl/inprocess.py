@@ -229,6 +229,7 @@ def simulate(
     else:
         stop = f"not landed {MISSION_SLACK_S:g} s after the plan's end"
     if stop is not None and stop != "crash":
+        _request_failsafe(session, comp)
         _fly_failsafe(sim, comp)
     wall = time.perf_counter() - wall0
     if log is not None:
@@ -267,6 +268,17 @@ def simulate(
         metrics["baseline_false_alarms"] = int(b.failed_at is not None and (failure_time is None or b.failed_at < failure_time
                                                                             or b.failed_rotor != scenario.failures[0].rotor))
     return SimResult(metrics, rec)
+
+
+def _request_failsafe(session: FlightSession, comp: _Companion) -> None:
+    """What the runtime tells the flight controller when it stops with a rotor out
+    (`FlightSession.failsafe_request`): terminate (a forced disarm) or land."""
+    if session.failsafe_request == "terminate":
+        comp.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, px4.DISARM_FORCE_MAGIC)
+    elif session.failsafe_request == "land":
+        comp.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, px4.MAIN_AUTO,
+                     px4.SUB_AUTO_LAND)
+    comp.deliver()
 
 
 def _fly_failsafe(sim: Simulator, comp: _Companion) -> None:

@@ -9,7 +9,7 @@ Mode 0 (nominal) is the pseudo-inverse with clipping to [idle, max]. For failure
 - "auto" (default): chosen from the remaining rotors' attainable wrench
   (`companion.fault.reconfiguration.for_vehicle`): where they can hold yaw both ways at
   hover (an octorotor), every rotor but i stays in [idle, max] and yaw is controlled
-  (weight `YAW_WEIGHT`); otherwise yaw is given up and the rotors that choice stops (the
+  (weight `YAW_PRIORITY r / b`); otherwise yaw is given up and the rotors that choice stops (the
   hexrotor: i and j, as "yaw-free"; the quadrotor: i alone) are held at 0 N. A yaw-free
   mode flies the reduced attitude (`companion.control.reduced_attitude`).
 - "yaw-free" (works with real ESCs on the hexrotor): rotor i and its opposite j both at 0 N, the
@@ -39,6 +39,7 @@ from companion.fault.reconfiguration import for_vehicle
 STRATEGIES = ("auto", "yaw-free", "yaw-free-reversed", "seed", "bidirectional")
 ALLOC_CLIP, ALLOC_WLS = 0, 1
 YAW_WEIGHT = 0.1  # w_v on yaw where yaw is kept: below thrust, roll and pitch [3.6]
+YAW_PRIORITY = 0.3  # "auto": yaw's weight relative to roll and pitch per unit of rotor force
 
 
 @dataclass(frozen=True)
@@ -66,7 +67,12 @@ def mode_config(vehicle: Vehicle, mode: int, strategy: str) -> ModeConfig:
     if strategy == "auto":
         choice = for_vehicle(vehicle, mode)
         if choice.keep_yaw:
-            return ModeConfig(f_min, f_max, ALLOC_WLS, np.array([1.0, 1.0, 1.0, YAW_WEIGHT]), False)
+            # yaw weighted in its own units: a newton of rotor force makes r N m of roll or
+            # pitch torque but only b N m of yaw, so w_yaw = YAW_PRIORITY r / b keeps yaw a
+            # little below roll and pitch whatever the drag ratio (with the fixed 0.1 of
+            # "seed", an octo's b = 0.016 would make yaw effectively unweighted)
+            w_yaw = YAW_PRIORITY * vehicle.arm_length_m / vehicle.drag_ratio_m
+            return ModeConfig(f_min, f_max, ALLOC_WLS, np.array([1.0, 1.0, 1.0, w_yaw]), False)
         for j in choice.stopped:
             f_min[j - 1] = f_max[j - 1] = 0.0
         f_min[f_max > 0.0] = 0.0  # a rotor may slow to a stop (level hover of a quadrotor needs one at 0)

@@ -10,7 +10,12 @@ Safety rules (checked every tick, before and after the controller):
   or a mocap sample older than `MOCAP_TIMEOUT_S` on the flight controller's clock, or a
   controller output that is not finite or outside the pulse limits, makes the session
   stop commanding for good (phase FAILSAFE) with the reason; the flight controller's own
-  failsafe then flies (the bridge hands back when the command stream stops);
+  failsafe then flies (the bridge hands back when the command stream stops); with a
+  rotor out the FC's position hold cannot fly, so `failsafe_request` says what the runner
+  must tell it: terminate or land (mission [failure_handling] on_stop);
+- a confirmed rotor failure switches the mission to a recovery landing under the
+  reconfigured controller (phase RECOVERY: hold, descend, touch down, idle, disarm); the
+  companion never hands back voluntarily while a rotor is out;
 - so does a vehicle that does not behave like its model: with every rotor healthy, the
   active model's rotational disturbance estimate |varsigma_xi| averaged over
   `control.model_disturbance_window_s` above `control.model_disturbance_limit_rad_s2`
@@ -99,6 +104,10 @@ class FlightSession:
         self.model_disturbance = 0.0  # that running mean (rad/s^2)
         self.stop_reason: str | None = None
         self.recovery_started_at: float | None = None  # tau at which the recovery landing began
+        # what the flight controller's failsafe must do when the companion stops with a rotor out:
+        # "terminate" (motors off: parachute or drop) or "land" (mission [failure_handling] on_stop);
+        # None: its own failsafe as configured (every rotor healthy)
+        self.failsafe_request: str | None = None
         esc = vehicle.esc
         self._idle = esc.pwm(np.zeros(vehicle.n_rotors))
         self._pwm_limits = (esc.pwm_min_us, esc.pwm_max_us)
@@ -131,6 +140,7 @@ class FlightSession:
         self._next_reference = None
         self.model_disturbance = 0.0
         self.recovery_started_at = None
+        self.failsafe_request = None
         yaw0 = self.pattern.sample(0.0)[1]
         phases = self.mission.phases
         self.plan = MissionPlan.build(self.pattern, self.mission.duration_s, position, phases)
@@ -264,6 +274,11 @@ class FlightSession:
 
     def _stop(self, reason: str) -> TickResult:
         self.phase = Phase.FAILSAFE
+        if self.controller.mode != 0:
+            rotor = self.controller.mode
+            self.failsafe_request = self.mission.failure.on_stop
+            reason += (f"; rotor {rotor} is out, so the flight controller's position hold cannot fly: "
+                       f"it is told to {self.failsafe_request}")
         self.stop_reason = reason
         return TickResult(None, reason)
 

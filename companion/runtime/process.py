@@ -478,8 +478,22 @@ class CompanionRuntime:
                 self._event("mission_complete", logging.INFO, "landed and disarmed")
                 return
             self._stop_commanding("disarm refused after landing")
+        await self._request_failsafe()
         while self.fc_armed:  # the flight controller's failsafe flies until it disarms
             await asyncio.sleep(0.05)
+
+    FORCE_DISARM_PARAM2 = 21196  # PX4 commander: MAV_CMD_COMPONENT_ARM_DISARM param2 forcing a disarm in the air
+
+    async def _request_failsafe(self) -> None:
+        """Stopped with a rotor out (FlightSession.failsafe_request): the flight controller's
+        position hold cannot fly it, so tell it to terminate (forced disarm) or land."""
+        request = self.session.failsafe_request
+        if request == "terminate":
+            await self._command(mavcommon.MAV_CMD_COMPONENT_ARM_DISARM, 0, self.FORCE_DISARM_PARAM2,
+                                what="flight termination (rotor out)")
+        elif request == "land":
+            await self._command(mavcommon.MAV_CMD_DO_SET_MODE, mavcommon.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                px4_modes.MAIN_AUTO, px4_modes.SUB_AUTO_LAND, what="land (rotor out)")
 
     def _abort(self, reason: str) -> None:
         self.reason = reason
