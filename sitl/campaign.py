@@ -4,6 +4,7 @@ A campaign file (`sitl/campaigns/*.toml`) names base scenarios and the axes to s
 
     name = "failure-matrix"
     scenarios = ["seed-ch2", "seed-ch3"]     # disturbance sets (any scenario)
+    vehicles = ["hex550", "octo-x"]          # optional: companion vehicle files (default: the scenario's)
     rotors = [1, 2, 3, 4, 5, 6]              # 0 = no failure (false-alarm flights)
     failure_times_s = [8.0, 14.0, 20.0]
     seeds = [1, 2, 3]
@@ -53,6 +54,7 @@ class Run:
     switching: bool = True
     control_rate_hz: float | None = None
     noise_free: bool = False
+    vehicle: str | None = None  # the companion's vehicle file (None: the scenario's); the plant flies its airframe
 
     def key(self) -> dict:
         return dataclasses.asdict(self)
@@ -81,15 +83,18 @@ def load_campaign(name_or_path: str) -> Campaign:
     switching = [bool(s) for s in t._get("switching", [True])]
     ratio = t.number("ratio_T_eps", 0.4, positive=True)
     noise_free = t.boolean("noise_free", False)
+    vehicles = [str(v) for v in t._get("vehicles", [None])]
     t.finish()
     runs = []
-    for sc, rotor, tf, seed, noise, rec, eps, sw in itertools.product(
-            scenarios, rotors, times, seeds, noises, recoveries, eps_values, switching):
+    for veh, sc, rotor, tf, seed, noise, rec, eps, sw in itertools.product(
+            vehicles, scenarios, rotors, times, seeds, noises, recoveries, eps_values, switching):
+        if veh is not None and rotor > load_vehicle(veh).n_rotors:
+            continue  # rotor 5 of a quadrotor: no such run
         rate = None
         if eps is not None:
             rate = max(100.0, _round_rate(1.0 / (ratio * eps)))  # the sample rate this eps needs
         runs.append(Run(sc, rotor, tf if rotor else 0.0, seed, noise, rec, duration, reversal, baseline,
-                        eps, sw, rate, noise_free))
+                        eps, sw, rate, noise_free, veh))
     for sc in scenarios:
         load_scenario(sc)  # fail early on a bad name
     return Campaign(name, tuple(runs))
@@ -126,7 +131,7 @@ def run_one(run: Run) -> dict:
         mission_changes["control_rate_hz"] = run.control_rate_hz
         changes["plant_rate_hz"] = max(scenario.plant_rate_hz, run.control_rate_hz)
     scenario = scenario.with_overrides(mission=mission.with_overrides(**mission_changes), **changes)
-    vehicle = load_vehicle(scenario.vehicle)
+    vehicle = load_vehicle(run.vehicle or scenario.vehicle)
     if run.eps is not None:
         obs = vehicle.observer
         vehicle = vehicle.with_changes(observer=dataclasses.replace(
@@ -139,7 +144,9 @@ def run_one(run: Run) -> dict:
         metrics = {"error": f"{type(exc).__name__}: {exc}"}
     metrics["run_wall_s"] = time.perf_counter() - started
     metrics["flown_s"] = metrics.pop("duration_s", None)  # keep the run's own duration_s
-    return {**metrics, **run.key()}
+    row = {**metrics, **run.key()}
+    row["vehicle"] = run.vehicle or vehicle.name
+    return row
 
 
 def execute(campaign: Campaign, jobs: int | None = None, progress=sys.stderr) -> list[dict]:
@@ -171,7 +178,7 @@ def _progress(out, done: int, total: int, elapsed: float) -> None:
     out.flush()
 
 
-SUMMARY_GROUP = ("scenario", "position_noise_m", "recovery", "reversal", "eps", "switching")
+SUMMARY_GROUP = ("vehicle", "scenario", "position_noise_m", "recovery", "reversal", "eps", "switching")
 
 
 def summarise(rows: list[dict]) -> list[dict]:
@@ -186,6 +193,10 @@ def summarise(rows: list[dict]) -> list[dict]:
         delays = [r["detection_delay_s"] for r in fail if r.get("detection_delay_s") is not None]
         dev = [r["max_deviation_after_failure_m"] for r in fail if r.get("max_deviation_after_failure_m") is not None]
         rec = [r["recovery_time_s"] for r in fail if r.get("recovery_time_s") is not None]
+        td = [r["touchdown_speed_m_s"] for r in fail if r.get("touchdown_speed_m_s") is not None]
+        ld = [r["landing_distance_from_failure_m"] for r in fail if r.get("landing_distance_from_failure_m") is not None]
+        yd = [r["yaw_deviation_after_failure_deg"] for r in fail if r.get("yaw_deviation_after_failure_deg") is not None]
+        sp = [r["spin_rate_max_rad_s"] for r in fail if r.get("spin_rate_max_rad_s") is not None]
         s = dict(zip(SUMMARY_GROUP, key))
         s.update({
             "runs": len(rs), "failures": len(fail),
@@ -201,6 +212,13 @@ def summarise(rows: list[dict]) -> list[dict]:
             "nominal_runs": len(nominal),
             "baseline_false_alarms": sum(int(r.get("baseline_false_alarms") or 0) for r in rs),
             "baseline_right": sum(r.get("baseline_detected_rotor") == r["rotor"] for r in fail),
+            "landed": sum(bool(r.get("landed")) for r in fail),
+            "recovered_and_landed": sum(bool(r.get("recovered")) and bool(r.get("landed")) for r in fail),
+            "touchdown_median_m_s": _median(td), "touchdown_max_m_s": max(td) if td else None,
+            "landing_distance_max_m": max(ld) if ld else None,
+            "yaw_deviation_max_deg": max(yd) if yd else None,
+            "spin_max_rad_s": max(sp) if sp else None,
+            "ended_on_own": sum("stop_reason" not in r or r.get("stop_reason") is None for r in rs),
             "errors": sum("error" in r for r in rs),
         })
         out.append(s)

@@ -163,6 +163,7 @@ def simulate(
     rec = {
         "t": np.zeros(n_ticks), "position": np.zeros((n_ticks, 3)), "position_ref": np.zeros((n_ticks, 3)),
         "euler": np.zeros((n_ticks, 3)), "euler_ref": np.zeros((n_ticks, 3)), "tilt": np.zeros(n_ticks),
+        "yaw_ref": np.zeros(n_ticks), "spin_rate": np.zeros(n_ticks), "tilt_error": np.zeros(n_ticks),
         "sigma_rho": np.zeros((n_ticks, 3)), "varsigma_xi": np.zeros((n_ticks, 3)),
         "pwm": np.zeros((n_ticks, n)), "w_model": np.zeros((n_ticks, n)), "w_true": np.zeros((n_ticks, n)),
     }
@@ -202,6 +203,9 @@ def simulate(
         rec["euler"][k] = euler
         rec["euler_ref"][k] = out.eta_r[a]
         rec["tilt"][k] = tilt
+        rec["yaw_ref"][k] = res.yaw
+        rec["spin_rate"][k] = out.spin_rate
+        rec["tilt_error"][k] = out.tilt_error
         rec["sigma_rho"][k] = X_t[a, :, 2]
         rec["varsigma_xi"][k] = X_r[a, :, 2]
         rec["pwm"][k] = res.pwm
@@ -258,7 +262,8 @@ def simulate(
         d = session.detector
         error = np.linalg.norm(rec["position"] - rec["position_ref"], axis=1)
         metrics.update(failure_metrics(rec["t"], error, failure_time, d.detected_at, d.isolated_at,
-                                       d.isolated_rotor, metrics["crashed"]))
+                                       d.isolated_rotor, metrics["crashed"], position=rec["position"],
+                                       yaw=rec["euler"][:, 2], yaw_ref=rec["yaw_ref"]))
         metrics["seed_isolated_rotor"] = d.argmin_at_detection or None
         metrics["lyapunov_detected_at_s"] = d.lyapunov_detected_at
     if session.baseline is not None:

@@ -112,7 +112,7 @@ def _fly_attitude(spin: float, tilt0_deg: float, sigma: np.ndarray, t_end: float
     dt = 1e-3
     err = math.nan
     for _ in range(int(t_end / dt)):
-        out = reduced_attitude_command(R, omega, f_t, np.zeros(3), sigma, J, 1.8, 2.0, 20.0, 1.0)
+        out = reduced_attitude_command(R, omega, f_t, np.zeros(3), sigma, J, 1.8, 2.0, 20.0, 1.0, np.zeros(3))
         tau = out[:3]
         err = math.degrees(out[4])
         omega = omega + dt * ((tau - np.cross(omega, J * omega)) / J + sigma)
@@ -137,7 +137,7 @@ def test_reduced_attitude_levels_the_thrust_axis_at_any_spin(spin):
 def test_reduced_attitude_thrust_is_the_wanted_force_along_the_actual_axis():
     R = rotation_from_euler(math.radians(30.0), 0.0, 1.0).copy()
     f_t = np.array([0.0, 0.0, -GRAVITY])
-    out = reduced_attitude_command(R, np.zeros(3), f_t, np.zeros(3), np.zeros(3), np.ones(3), 2.0, 2.0, 20.0, 1.0)
+    out = reduced_attitude_command(R, np.zeros(3), f_t, np.zeros(3), np.zeros(3), np.ones(3), 2.0, 2.0, 20.0, 1.0, np.zeros(3))
     assert out[3] == pytest.approx(2.0 * GRAVITY * math.cos(math.radians(30.0)))
     assert math.degrees(out[4]) == pytest.approx(30.0)
 

@@ -17,13 +17,17 @@ import sys
 from pathlib import Path
 
 COLUMNS = [
-    ("scenario", "scenario", "{}"), ("noise", "position_noise_m", "{:g}"), ("strategy", "recovery", "{}"),
+    ("vehicle", "vehicle", "{}"), ("scenario", "scenario", "{}"), ("noise", "position_noise_m", "{:g}"), ("strategy", "recovery", "{}"),
     ("eps", "eps", "{}"), ("switch", "switching", "{}"),
     ("runs", "runs", "{}"), ("detected", "detected", "{}"), ("delay med/max ms", ("delay_median_ms", "delay_max_ms"), "{}/{}"),
     ("isolated", "isolated_right", "{}"), ("seed argmin", "seed_argmin_right", "{}"), ("recovered", "recovered", "{}"),
     ("crashed", "crashed", "{}"), ("dev med/max m", ("deviation_median_m", "deviation_max_m"), "{}/{}"),
     ("recovery med/max s", ("recovery_median_s", "recovery_max_s"), "{}/{}"), ("false alarms", "false_alarms", "{}"),
     ("EKF false alarms", "baseline_false_alarms", "{}"), ("EKF right", "baseline_right", "{}"),
+    ("landed", "landed", "{}"), ("recovered+landed", "recovered_and_landed", "{}"),
+    ("touchdown med/max m/s", ("touchdown_median_m_s", "touchdown_max_m_s"), "{}/{}"),
+    ("landing from failure max m", "landing_distance_max_m", "{}"), ("yaw dev max deg", "yaw_deviation_max_deg", "{}"),
+    ("spin max rad/s", "spin_max_rad_s", "{}"), ("ended on own", "ended_on_own", "{}"),
 ]
 
 

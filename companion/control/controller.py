@@ -129,6 +129,43 @@ def _detector_signals(P, S, O, eta: np.ndarray, f_now: np.ndarray, T: float) -> 
         O.signatures[j] = matvec3(Psi, body)
 
 
+SPIN_GAIN = 1.0  # rad/s: how fast a spin outside its band is brought back
+SPIN_BAND_RAD_S = 6.0  # yaw given up without a relaxed-hover rate: the spin is let free within +-this
+CONE_LIMIT_RAD = 0.3  # the static torque never tilts the body rates further from b3 than this
+
+
+@kernel
+def _relaxed_torque(P, active: int, omega: np.ndarray, f_t: np.ndarray) -> np.ndarray:
+    """The static body torque (N m) that regulates the spin of a yaw-free mode
+    (companion.control.reduced_attitude, 6). The tied yaw torque `c0 u + c_xy . tau_s` is
+    made equal to the demand `J_z SPIN_GAIN (r_goal - r)`, with `r_goal` the spin clamped
+    to the mode's band around its relaxed-hover rate r* (`spin_target`, `spin_band`): inside
+    the band nothing is asked. (Feeding the EHGO's yaw disturbance estimate here as well,
+    to cancel the yaw disturbance, made the static torque swing with it and doubled the
+    peak deviation under chapter 3: 45/54 recovered against 54/54.) `tau_s` lies along
+    `c_xy`, its size limited to what the gyroscopic torque balances within
+    `CONE_LIMIT_RAD` at the present spin (`|J_z - J_xy| r^2 tan`), so it is small while
+    the spin is small."""
+    out = np.zeros(3)
+    c = P.tied_yaw[active]
+    cxy2 = c[1] * c[1] + c[2] * c[2]
+    if cxy2 < 1e-12:
+        return out
+    r = omega[2]
+    target, band = P.spin_target[active], P.spin_band[active]
+    goal = min(target + band, max(target - band, r))
+    u = P.mass * math.sqrt(f_t[0] * f_t[0] + f_t[1] * f_t[1] + f_t[2] * f_t[2])
+    need = P.inertia[2] * SPIN_GAIN * (goal - r) - c[0] * u
+    out[0] = c[1] * need / cxy2
+    out[1] = c[2] * need / cxy2
+    size = math.sqrt(out[0] * out[0] + out[1] * out[1])
+    limit = math.tan(CONE_LIMIT_RAD) * abs(P.inertia[2] - 0.5 * (P.inertia[0] + P.inertia[1])) * r * r
+    if size > limit:
+        out[0] *= limit / size
+        out[1] *= limit / size
+    return out
+
+
 @kernel
 def control_tick(
     params: np.ndarray, state: np.ndarray, output: np.ndarray, active: int,
@@ -210,9 +247,10 @@ def control_tick(
             sig_eta[a] = ehgo.saturate(S.Xa[a, 2], P.sat_r[2])
         sigma_b = matvec3(Wb, sig_eta)
         R = rotation_from_euler(eta[0], eta[1], eta[2])
+        tau_s = _relaxed_torque(P, active, omega_hat, O.f_t[active])
         ra = reduced_attitude_command(R, omega_hat, O.f_t[active], O.f_t_dot[active], dist * sigma_b,
                                       P.inertia, P.mass, P.beta1[0] / P.beta2[0], P.beta2[0],
-                                      MIN_THRUST_FRACTION * P.mass * P.gravity)
+                                      MIN_THRUST_FRACTION * P.mass * P.gravity, tau_s)
         tau = ra[:3].copy()
         O.tilt_error = ra[4]
         u[0] = ra[3] + S.trim
@@ -342,6 +380,8 @@ class FlightController:
             # (numba records cannot hold boolean arrays: 0/1 integers)
             wls_lambda=options.wls_lambda, yaw_free=np.array([c.yaw_free for c in configs], dtype=np.int64),
             yaw_track_w=options.yaw_track_w, period=self.period_s, reduced_attitude=options.reduced_attitude,
+            tied_yaw=np.array([c.tied_yaw for c in configs]), spin_target=np.array([c.spin_rate_rad_s for c in configs]),
+            spin_band=np.array([0.2 * abs(c.spin_rate_rad_s) if c.spin_rate_rad_s else SPIN_BAND_RAD_S for c in configs]),
             p11=np.array([p[0] for p in P_xi]), p12=np.array([p[1] for p in P_xi]), p22=np.array([p[2] for p in P_xi]),
             c_fwd=vehicle.thrust_coeff_fwd, c_rev=max(vehicle.thrust_coeff_rev, 1e-12),
             esc_decay=esc.decay, esc_k1=esc.k1, esc_k2=esc.k2,

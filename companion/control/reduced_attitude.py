@@ -39,6 +39,16 @@ Notation (NED, FRD, SI): `b3 = R e3` the body z axis in NED (thrust acts along -
 5. Collective thrust: the part of the wanted force along the actual axis,
        u = max(-m f_t . b3, u_min)      (N).
 
+6. Relaxed hover (Mueller and D'Andrea 2014, sec. IV; the quadrotor after a rotor loss):
+   where the rotors left cannot hover level without a yaw torque (`c0 u` of
+   `companion.fault.reconfiguration`), the spin is regulated to the rate r* of a hover without
+   yaw torque by a static body torque `tau_s` (the controller's `_relaxed_torque`), which the
+   gyroscopic torque balances when the body rates are tilted from the body z axis:
+       Omega_bar = [tau_s,y / ((J_x - J_z) r), tau_s,x / ((J_z - J_y) r), r],  Omega_bar x J Omega_bar = tau_s,
+   and the controlled axis becomes the spin axis `n_B = Omega_bar / |Omega_bar|` (its NED
+   direction `R n_B` takes b3's place in (2)-(3), and `Omega_bar_xy` is added to `Omega_d`);
+   the thrust is divided by `n_B,z`, the cosine of the cone the thrust axis sweeps.
+
 Gains: `k_d = beta2`, `k_p = beta1 / beta2`, so the linearised tilt error obeys
 `e'' + beta2 e' + beta1 e = 0`, the same poles as the Euler law (spec 4).
 """
@@ -64,27 +74,40 @@ def _mat_t_vec(R: np.ndarray, v: np.ndarray) -> np.ndarray:
 @kernel
 def reduced_attitude_command(
     R: np.ndarray, omega: np.ndarray, f_t: np.ndarray, f_t_dot: np.ndarray, sigma_b: np.ndarray,
-    inertia: np.ndarray, mass: float, k_p: float, k_d: float, u_min: float,
+    inertia: np.ndarray, mass: float, k_p: float, k_d: float, u_min: float, tau_static: np.ndarray,
 ) -> np.ndarray:
     """`[tau_x, tau_y, tau_z, u, tilt_error]`: body torque (N m, FRD), collective thrust
-    (N) and the angle between b3 and b3d (rad). `R` body -> NED, `omega` body rates
-    (rad/s), `f_t`, `f_t_dot` (m/s^2, m/s^3, NED), `sigma_b` (rad/s^2, body), `inertia`
-    diag(J) (kg m^2). See the module docstring for the equations (1-5)."""
-    b3 = np.empty(3)
-    for a in range(3):
-        b3[a] = R[a, 2]
+    (N) and the angle between the controlled axis and b3d (rad). `R` body -> NED, `omega`
+    body rates (rad/s), `f_t`, `f_t_dot` (m/s^2, m/s^3, NED), `sigma_b` (rad/s^2, body),
+    `inertia` diag(J) (kg m^2), `tau_static` the relaxed hover's static body torque (N m;
+    zero: the controlled axis is b3). See the module docstring for the equations (1-6)."""
+    # (6) relaxed hover: the spin axis n_B the static torque tilts the body rates to
+    r = omega[2]
+    n_b = np.zeros(3)
+    n_b[2] = 1.0
+    bar = np.zeros(3)
+    if (tau_static[0] != 0.0 or tau_static[1] != 0.0) and abs(r) > 1.0:
+        bar[0] = tau_static[1] / ((inertia[0] - inertia[2]) * r)
+        bar[1] = tau_static[0] / ((inertia[2] - inertia[1]) * r)
+        bar[2] = r
+        nb = math.sqrt(bar[0] * bar[0] + bar[1] * bar[1] + r * r)
+        n_b = bar / nb
+        if r < 0.0:
+            n_b = -n_b
+        bar[2] = 0.0
+    axis = matvec3(R, n_b)  # the controlled axis in NED (b3 without a static torque)
     norm = math.sqrt(f_t[0] * f_t[0] + f_t[1] * f_t[1] + f_t[2] * f_t[2])
     n = f_t / norm
     b3d = -n
     along = n[0] * f_t_dot[0] + n[1] * f_t_dot[1] + n[2] * f_t_dot[2]
     b3d_dot = -(f_t_dot - along * n) / norm  # (1)
-    e = cross(b3, b3d)  # (2)
+    e = cross(axis, b3d)  # (2)
     w_ff = cross(b3d, b3d_dot)
     omega_d_i = k_p * e + w_ff
     w_i = matvec3(R, omega)  # inertial angular velocity
-    b3_dot = cross(w_i, b3)
-    e_dot = cross(b3_dot, b3d) + cross(b3, b3d_dot)
-    omega_d = _mat_t_vec(R, omega_d_i)  # (3)
+    axis_dot = cross(w_i, axis)
+    e_dot = cross(axis_dot, b3d) + cross(axis, b3d_dot)
+    omega_d = _mat_t_vec(R, omega_d_i) + bar  # (3)
     omega_d_dot = -cross(omega, omega_d) + _mat_t_vec(R, k_p * e_dot)
     acc = np.zeros(3)  # (4): x, y only; the spin is free
     for a in range(2):
@@ -92,7 +115,11 @@ def reduced_attitude_command(
     tau = inertia * acc + cross(omega, inertia * omega)
     out = np.empty(5)
     out[0], out[1], out[2] = tau[0], tau[1], 0.0
-    out[3] = max(-mass * (f_t[0] * b3[0] + f_t[1] * b3[1] + f_t[2] * b3[2]), u_min)  # (5)
-    cos_err = -(n[0] * b3[0] + n[1] * b3[1] + n[2] * b3[2])
+    b3 = np.empty(3)
+    for a in range(3):
+        b3[a] = R[a, 2]
+    # (5): the wanted force along the thrust axis, divided by the cone's cosine in relaxed hover
+    out[3] = max(-mass * (f_t[0] * b3[0] + f_t[1] * b3[1] + f_t[2] * b3[2]), u_min) / max(n_b[2], 0.5)
+    cos_err = -(n[0] * axis[0] + n[1] * axis[1] + n[2] * axis[2])
     out[4] = math.acos(min(1.0, max(-1.0, cos_err)))
     return out

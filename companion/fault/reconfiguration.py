@@ -40,6 +40,8 @@ from scipy.optimize import linprog
 from companion.config.vehicle import GRAVITY, Vehicle
 
 YAW_AUTHORITY_RAD_S2 = 3.0  # yaw acceleration both ways at hover needed to keep yaw (rad/s^2)
+RELAXED_HOVER_MIN_RAD_S2 = 1.0  # a level hover leaving more yaw acceleration than this must spin (relaxed hover)
+CONE_ANGLE_RAD = 0.15  # design angle between the spin axis and the thrust axis in relaxed hover
 HOVER_TOL = 1e-7
 
 
@@ -61,6 +63,8 @@ class Reconfiguration:
     yaw_range: YawRange  # of every rotor but the failed one
     hover_yaw_accel_rad_s2: float  # |tau_z| / J_z of the chosen level-hover allocation (0 when yaw is kept)
     reason: str
+    tied_yaw: tuple[float, float, float] = (0.0, 0.0, 0.0)  # yaw given up: tau_z = c . [u_f, tau_x, tau_y]
+    spin_rate_rad_s: float = 0.0  # relaxed hover: the spin rate flown (signed, body z); 0: no spin sought
 
     def describe(self) -> str:
         return self.reason
@@ -97,11 +101,29 @@ def level_hover(M: np.ndarray, f_max: np.ndarray, thrust_n: float) -> np.ndarray
     return f
 
 
+def relaxed_hover_spin(c: np.ndarray, thrust_n: float, inertia_xy: float, inertia_z: float,
+                       cone_rad: float = CONE_ANGLE_RAD) -> float:
+    """The spin rate (rad/s, signed) of a relaxed hover without yaw torque (Mueller and
+    D'Andrea 2014, sec. IV, with no aerodynamic yaw drag): the tied yaw torque
+    `c0 u + c_xy . tau_xy` is zero for a static body torque `|tau_s| = |c0| u / |c_xy|`,
+    which the gyroscopic torque balances, `Omega x J Omega = tau_s`, with the body rates
+    tilted from the body z axis by `cone_rad`: `|tau_s| = |J_z - J_xy| r^2 tan(cone)`. The
+    spin has the sign the level-hover yaw torque `c0 u` gives it."""
+    cxy = float(np.hypot(c[1], c[2]))
+    dj = abs(inertia_z - inertia_xy)
+    if cxy < 1e-12 or dj < 1e-9:
+        return 0.0
+    tau_s = abs(c[0]) * thrust_n / cxy
+    return float(np.sign(c[0]) * np.sqrt(tau_s / (dj * np.tan(cone_rad))))
+
+
 def choose(M: np.ndarray, inertia_z: float, mass_kg: float, f_min: np.ndarray, f_max: np.ndarray,
-           failed_rotor: int, yaw_authority_rad_s2: float = YAW_AUTHORITY_RAD_S2) -> Reconfiguration:
+           failed_rotor: int, yaw_authority_rad_s2: float = YAW_AUTHORITY_RAD_S2,
+           inertia_xy: float | None = None) -> Reconfiguration:
     """The reconfiguration for losing `failed_rotor` (1-based) of mixer `M` (4 x n), rotors
     bounded by `f_min`, `f_max` (forward only, N), body yaw inertia `inertia_z` (kg m^2)."""
     n = M.shape[1]
+    inertia_xy = inertia_z / 2.0 if inertia_xy is None else inertia_xy
     i = failed_rotor - 1
     lo, hi = np.array(f_min, float), np.array(f_max, float)
     lo[i] = hi[i] = 0.0
@@ -129,12 +151,20 @@ def choose(M: np.ndarray, inertia_z: float, mass_kg: float, f_min: np.ndarray, f
         return Reconfiguration(failed_rotor, False, (failed_rotor,), full, float("inf"),
                                f"rotor {failed_rotor} lost: the rest cannot hover level; yaw given up")
     accel, _, stopped = best
+    active = np.ones(n, bool)
+    active[[j - 1 for j in stopped]] = False
+    c = M[3, active] @ np.linalg.pinv(M[:3, active])  # the yaw torque the yaw-free allocation makes
+    spin = 0.0
+    if accel > RELAXED_HOVER_MIN_RAD_S2:
+        spin = relaxed_hover_spin(c, thrust, inertia_xy, inertia_z)
     why = ("cannot hover" if not full.feasible else
            f"yaw torque at hover only {full.tau_min:+.3f} .. {full.tau_max:+.3f} N m, +-{need:.3f} N m needed")
     return Reconfiguration(failed_rotor, False, stopped, full, accel,
                            f"rotor {failed_rotor} lost: yaw given up ({why}); rotors "
                            f"{', '.join(map(str, stopped))} stopped, level hover leaves "
-                           f"{accel:.2f} rad/s^2 of yaw acceleration")
+                           f"{accel:.2f} rad/s^2 of yaw acceleration"
+                           + (f"; relaxed hover spinning at {spin:+.1f} rad/s" if spin else ""),
+                           tuple(float(x) for x in c), spin)
 
 
 def for_vehicle(vehicle: Vehicle, failed_rotor: int, yaw_authority_rad_s2: float = YAW_AUTHORITY_RAD_S2) -> Reconfiguration:
@@ -143,4 +173,4 @@ def for_vehicle(vehicle: Vehicle, failed_rotor: int, yaw_authority_rad_s2: float
     n = vehicle.n_rotors
     return choose(vehicle.mixer, float(vehicle.inertia[2]), vehicle.mass_kg,
                   np.full(n, vehicle.min_force_n), np.full(n, vehicle.max_force_n), failed_rotor,
-                  yaw_authority_rad_s2)
+                  yaw_authority_rad_s2, float(np.mean(vehicle.inertia[:2])))

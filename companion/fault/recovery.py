@@ -49,6 +49,8 @@ class ModeConfig:
     method: int  # ALLOC_CLIP or ALLOC_WLS
     weights: np.ndarray  # (4,) w_v on thrust, roll, pitch, yaw
     yaw_free: bool
+    tied_yaw: tuple[float, float, float] = (0.0, 0.0, 0.0)  # yaw-free: tau_z = c . [u_f, tau_x, tau_y]
+    spin_rate_rad_s: float = 0.0  # relaxed hover's spin rate (0: none; companion.fault.reconfiguration)
 
 
 def mode_config(vehicle: Vehicle, mode: int, strategy: str) -> ModeConfig:
@@ -76,7 +78,8 @@ def mode_config(vehicle: Vehicle, mode: int, strategy: str) -> ModeConfig:
         for j in choice.stopped:
             f_min[j - 1] = f_max[j - 1] = 0.0
         f_min[f_max > 0.0] = 0.0  # a rotor may slow to a stop (level hover of a quadrotor needs one at 0)
-        return ModeConfig(f_min, f_max, ALLOC_WLS, np.array([1.0, 1.0, 1.0, 0.0]), True)
+        return ModeConfig(f_min, f_max, ALLOC_WLS, np.array([1.0, 1.0, 1.0, 0.0]), True,
+                          choice.tied_yaw, choice.spin_rate_rad_s)
     opp = opposite_rotor(mode, n) - 1
     if strategy == "yaw-free":
         f_min[opp] = f_max[opp] = 0.0

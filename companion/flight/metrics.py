@@ -49,6 +49,7 @@ RECOVERY_BOUND_M = 0.6  # "back within 0.6 m of the trajectory"
 def failure_metrics(
     t: np.ndarray, error: np.ndarray, failure_time_s: float | None, detected_at_s: float | None,
     isolated_at_s: float | None, isolated_rotor: int, crashed: bool, bound_m: float = RECOVERY_BOUND_M,
+    position: np.ndarray | None = None, yaw: np.ndarray | None = None, yaw_ref: np.ndarray | None = None,
 ) -> dict:
     """Detection, isolation and recovery figures of one flight (spec 7, issue 4).
 
@@ -56,6 +57,11 @@ def failure_metrics(
     in a flight without one) is a false alarm. `recovered`: no crash and, from some time
     after the failure on, the error stays under `bound_m` to the end of the flight;
     `recovery_time_s` is when that starts (0 when the bound was never exceeded).
+    With the true `position` (NED, m), yaw and the trajectory's yaw reference (rad) also:
+    `landing_distance_from_failure_m` (horizontal, from where the vehicle was when the
+    rotor failed to where the flight ended), `yaw_deviation_after_failure_deg` (largest
+    |yaw - yaw_ref|: small where yaw is held) and `spin_rate_max_rad_s` (largest |yaw rate|,
+    from the yaw's finite differences: large where yaw is given up).
     """
     out: dict = {
         "failure_time_s": failure_time_s,
@@ -81,6 +87,14 @@ def failure_metrics(
         return out
     e, ta = error[after], t[after]
     out["max_deviation_after_failure_m"] = float(e.max())
+    if position is not None:
+        k = int(np.argmax(after))
+        out["landing_distance_from_failure_m"] = float(np.linalg.norm(position[-1, :2] - position[k, :2]))
+    if yaw is not None and yaw_ref is not None:
+        out["yaw_deviation_after_failure_deg"] = float(np.degrees(np.abs(wrap(yaw[after] - yaw_ref[after])).max()))
+        if after.sum() > 1:
+            rate = np.diff(np.unwrap(yaw[after])) / np.maximum(np.diff(ta), 1e-9)
+            out["spin_rate_max_rad_s"] = float(np.abs(rate).max())
     outside = np.nonzero(e >= bound_m)[0]
     if crashed:
         out["recovered"] = False
