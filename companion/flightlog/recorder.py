@@ -45,6 +45,10 @@ class FlightRecorder:
                                      "torque_nm": O.torque, "forces_n": O.forces, "rotor_speed_cmd": O.w_cmd,
                                      "pwm_us": O.pwm, "normalized": setpoint_from_pwm(O.pwm, *self._esc), "sent": sent})
         log.write("/rotor_speed/model", t_ns, {"t": t, "rad_s": S.w_model})
+        if c.mode != 0:  # after a failure: what the reduced-attitude mode flies (docs/fault-tolerance.md)
+            log.write("/recovery", t_ns, {"t": t, "mode": c.mode, "yaw_free": bool(c.params.yaw_free[a]),
+                                          "spin_rate_rad_s": float(O.spin_rate), "tilt_error_rad": float(O.tilt_error),
+                                          "thrust_n": float(O.thrust_ref[a])})
         d = self.session.decision
         if d is not None:
             self._detector(t_ns, t, d)

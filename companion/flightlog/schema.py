@@ -98,6 +98,13 @@ CHANNELS: dict[str, dict] = {
         "mode": INT, "detected": BOOL, "isolated_rotor": INT, "argmin_rotor": INT,
         "health": _vec(None, "EKF baseline rotor health per rotor"),
     }),
+    "/recovery": _obj("ehgo.Recovery", {
+        "mode": {"type": "integer", "description": "the active failure mode (the rotor lost)"},
+        "yaw_free": BOOL,
+        "spin_rate_rad_s": {"type": "number", "description": "body z rate from the absolute chain (rad/s)"},
+        "tilt_error_rad": {"type": "number", "description": "angle between the controlled axis and the wanted thrust direction (rad)"},
+        "thrust_n": NUM,
+    }),
     "/mission": _obj("ehgo.MissionPhase", {"phase": STR}),
     "/event": _obj("ehgo.Event", {"kind": STR, "detail": {"type": "object"}}),
 }

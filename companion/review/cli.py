@@ -35,7 +35,7 @@ REVIEW_FIELDS: dict[str, tuple[str, ...] | None] = {
     "/rotor_speed/model": ("rad_s",),
     "/truth": ("position", "velocity", "quaternion", "euler", "rotor_speeds", "disturbance_rotation", "disturbance_translation",
                "failed_rotor"),
-    "/timing": None, "/link": None, "/bridge_status": None, "/detector": None,
+    "/timing": None, "/link": None, "/bridge_status": None, "/detector": None, "/recovery": None,
     "/mission": None, "/event": None, "/log": None,
 }
 

@@ -38,7 +38,7 @@ FLIGHT_STYLES = ("-", "--")
 AXIS_NAMES = ("N", "E", "D")
 EULER_NAMES = ("roll", "pitch", "yaw")
 PHASE_COLORS = {"preflight": "#d9d9d9", "takeoff": "#c6dbef", "track": "#ffffff", "hold": "#e5f5e0",
-                "land": "#fdd0a2", "failsafe": "#fcbba1", "landed": "#bdbdbd"}
+                "land": "#fdd0a2", "failsafe": "#fcbba1", "landed": "#bdbdbd", "recovery": "#fde0ef"}
 EVENT_COLORS = {"rotor_failure_injected": "red", "failure_detected": "darkorange", "rotor_isolated": "purple",
                 "mode_switch": "green", "baseline_failure_declared": "gray", "crash": "black", "stopped": "black",
                 "touchdown": "saddlebrown"}
@@ -627,6 +627,42 @@ def _pct(x: np.ndarray, q: float) -> float:
     return float(np.nanpercentile(x, q)) if len(x) else math.nan
 
 
+def section_recovery(views: list[FlightView]) -> Section:
+    """After a rotor failure: the spin rate, the reduced-attitude error and the landing
+    (the `/recovery` channel, docs/fault-tolerance.md)."""
+    s = Section("recovery", "Recovery after a rotor failure")
+    have = [(v, v.get("/recovery")) for v in views]
+    have = [(v, ch) for v, ch in have if ch is not None and ch.has("spin_rate_rad_s")]
+    if not have:
+        s.notes.append("no /recovery channel: no failure mode was active in this flight.")
+        return s
+    fig, ax = _figure(3, 1)
+    rows = []
+    for v, ch in have:
+        t = v.t(ch)
+        spin = ch.num("spin_rate_rad_s")
+        err = np.degrees(ch.num("tilt_error_rad"))
+        _line(ax[0, 0], t, spin, color=v.color, lw=1, label=f"spin rate{_suffix(views, v)}")
+        _line(ax[1, 0], t, err, color=v.color, lw=1, label=f"thrust-direction error{_suffix(views, v)}")
+        src = next((c for c in (v.get("/truth"), v.get("/measurement")) if c is not None and c.has("position")), None)
+        if src is not None:
+            p = src.num("position")
+            _line(ax[2, 0], v.t(src), -p[:, 2], color=v.color, lw=1, label=f"height ({src.topic}){_suffix(views, v)}")
+        yaw_free = bool(ch.flag("yaw_free")[-1]) if ch.has("yaw_free") else None
+        rows.append([v.label, str(int(ch.num("mode")[0])), {True: "given up", False: "held", None: "?"}[yaw_free],
+                     f"{np.max(np.abs(spin)):.1f}", f"{np.percentile(err, 50):.1f}", f"{np.max(err):.1f}"])
+    ax[0, 0].set_ylabel("spin (rad/s)", fontsize=9)
+    ax[1, 0].set_ylabel("tilt error (deg)", fontsize=9)
+    ax[2, 0].set_ylabel("up (m)", fontsize=9)
+    _legend(ax[0, 0], loc="lower left")
+    _decorate_time(ax, views)
+    s.figures.append(Figure("recovery", "Spin rate, reduced-attitude (thrust-direction) error and height after the failure",
+                            _png(fig)))
+    s.tables.append(Table("Recovery", ["flight", "rotor lost", "yaw", "spin max (rad/s)", "tilt error median (deg)",
+                                       "tilt error max (deg)"], rows))
+    return s
+
+
 def section_timing(views: list[FlightView]) -> Section:
     s = Section("timing", "Loop timing")
     hist, rows = [], []
@@ -826,7 +862,7 @@ def _limited(table: Table) -> Table:
     return table
 
 
-SECTIONS = (section_trajectory, section_attitude, section_disturbances, section_rotors, section_detector,
+SECTIONS = (section_trajectory, section_attitude, section_disturbances, section_rotors, section_detector, section_recovery,
             section_timing, section_link, section_events, section_channels)
 
 
