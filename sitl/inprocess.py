@@ -232,9 +232,13 @@ def simulate(
             break
     else:
         stop = f"not landed {MISSION_SLACK_S:g} s after the plan's end"
+    fc_disarmed_after = None
     if stop is not None and stop != "crash":
+        stopped_at = sim.now_s
         _request_failsafe(session, comp)
         _fly_failsafe(sim, comp)
+        if not sim.autopilot.armed:
+            fc_disarmed_after = sim.now_s - stopped_at
     wall = time.perf_counter() - wall0
     if log is not None:
         t_end = round(sim.now_s * 1e9)
@@ -257,6 +261,7 @@ def simulate(
     })
     if stop and stop != "crash":
         metrics["stop_reason"] = stop
+        metrics["fc_disarmed_after_stop_s"] = fc_disarmed_after  # None: still armed at the failsafe horizon
     failure_time = scenario.failures[0].time_s if scenario.failures else None
     if session.detector is not None:
         d = session.detector

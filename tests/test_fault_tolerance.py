@@ -214,3 +214,5 @@ def test_a_watchdog_stop_with_a_rotor_out_tells_the_flight_controller_to_termina
     assert m["isolated_rotor"] == 2
     assert "mocap stale" in m["stop_reason"] and "told to terminate" in m["stop_reason"]
     assert not m["landed"]
+    # terminated at once, not after its position hold's time-out (5 s) and a landing
+    assert m["fc_disarmed_after_stop_s"] is not None and m["fc_disarmed_after_stop_s"] < 0.2

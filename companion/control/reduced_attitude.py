@@ -4,13 +4,16 @@ When the rotors left after a failure cannot hold the heading (`companion.fault.r
 the vehicle turns, and fast under a large yaw disturbance. An Euler-angle attitude loop around
 the measured heading then fails: its reference lives in a frame that turns with the body, and
 its rates grow with the spin. What a multirotor needs to fly is only the direction of its
-thrust, a point on the sphere S^2 (Mueller and D'Andrea, "Stability and control of a
-quadrocopter despite the complete loss of one, two, or three propellers", ICRA 2014, sec. III-IV:
-the primary axis and the relaxed hover; Sun, de Visser, Chu, Mueller, Kampen, "Incremental
-nonlinear fault-tolerant control of a quadrotor with complete loss of two opposing rotors",
-IEEE T-RO 37(1), 2021, eqs. (12)-(20): reduced-attitude control with the spin left free).
-This module is that law in the body frame, written for the feedback linearization and the
-EHGO disturbance estimates of the rest of the controller. It uses the rotation matrix R
+thrust, a point on the sphere S^2: the idea of Mueller and D'Andrea ("Stability and control
+of a quadrocopter despite the complete loss of one, two, or three propellers", ICRA 2014; the
+"relaxed hover" of "Relaxed hover solutions for multicopters", IJRR 35(8), 2016, doi
+10.1177/0278364915596233: a constant body angular velocity parallel to gravity, the primary
+axis) and of Sun et al. ("Incremental nonlinear fault-tolerant control of a quadrotor with
+complete loss of two opposing rotors", IEEE T-RO 37(1), 2021: reduced-attitude control with the
+spin left free). This module is such a law in the body frame, written for the feedback
+linearization and the EHGO disturbance estimates of the rest of the controller; the
+equation numbers (1)-(6) below are this project's (docs/fault-tolerance.md, RA-1 to RA-6),
+derived here, not copied from those papers. It uses the rotation matrix R
 (body FRD -> NED), so it has no singularity and no preferred heading.
 
 Notation (NED, FRD, SI): `b3 = R e3` the body z axis in NED (thrust acts along -b3);
@@ -21,8 +24,8 @@ Notation (NED, FRD, SI): `b3 = R e3` the body z axis in NED (thrust acts along -
 1. Desired thrust axis and its rate (spec 9 [2.63] with F = m f_t):
        b3d = -f_t / |f_t|,   b3d' = -(I - n n^T) f_t' / |f_t|,  n = f_t / |f_t|.
 2. Reduced-attitude error and the desired angular velocity normal to b3 (the kinematics
-   `b3' = omega x b3`, omega = R Omega; Chaturvedi, Sanyal, McClamroch, "Rigid-body attitude
-   control", IEEE CSM 31(3), 2011, sec. "Reduced attitude", and Sun et al. eq. (14)):
+   `b3' = omega x b3`, omega = R Omega; the reduced-attitude error of Chaturvedi, Sanyal,
+   McClamroch, "Rigid-body attitude control", IEEE Control Systems 31(3), 2011):
        e = b3 x b3d                                    (|e| = sin of the tilt error)
        omega_d = k_p e + b3d x b3d'                    (NED)
    With omega's normal part = omega_d, `d/dt (1 - b3.b3d) = -k_p |e|^2` near alignment.
@@ -39,7 +42,8 @@ Notation (NED, FRD, SI): `b3 = R e3` the body z axis in NED (thrust acts along -
 5. Collective thrust: the part of the wanted force along the actual axis,
        u = max(-m f_t . b3, u_min)      (N).
 
-6. Relaxed hover (Mueller and D'Andrea 2014, sec. IV; the quadrotor after a rotor loss):
+6. Relaxed hover (Mueller and D'Andrea; the quadrotor after a rotor loss, with no
+   aerodynamic yaw drag in the model, so the spin is held by the allocation, not by drag):
    where the rotors left cannot hover level without a yaw torque (`c0 u` of
    `companion.fault.reconfiguration`), the spin is regulated to the rate r* of a hover without
    yaw torque by a static body torque `tau_s` (the controller's `_relaxed_torque`), which the

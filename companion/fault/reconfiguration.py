@@ -104,7 +104,7 @@ def level_hover(M: np.ndarray, f_max: np.ndarray, thrust_n: float) -> np.ndarray
 def relaxed_hover_spin(c: np.ndarray, thrust_n: float, inertia_xy: float, inertia_z: float,
                        cone_rad: float = CONE_ANGLE_RAD) -> float:
     """The spin rate (rad/s, signed) of a relaxed hover without yaw torque (Mueller and
-    D'Andrea 2014, sec. IV, with no aerodynamic yaw drag): the tied yaw torque
+    D'Andrea's relaxed hover, with no aerodynamic yaw drag; docs/fault-tolerance.md, RH): the tied yaw torque
     `c0 u + c_xy . tau_xy` is zero for a static body torque `|tau_s| = |c0| u / |c_xy|`,
     which the gyroscopic torque balances, `Omega x J Omega = tau_s`, with the body rates
     tilted from the body z axis by `cone_rad`: `|tau_s| = |J_z - J_xy| r^2 tan(cone)`. The
