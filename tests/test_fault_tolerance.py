@@ -192,6 +192,10 @@ def test_hexrotor_under_chapter3_spins_and_lands_under_reduced_attitude(hex_ch3)
     yaw = np.unwrap(rec["euler"][after, 2])
     assert abs(yaw[-1] - yaw[0]) > 2 * math.pi  # it turned through every heading
     assert "stop_reason" not in m
+    # the recovery landing: from the switch on the reference stands over one point and descends
+    ref = rec["position_ref"][rec["t"] > 14.2]
+    assert np.ptp(ref[:, 0]) < 1e-9 and np.ptp(ref[:, 1]) < 1e-9 and ref[-1, 2] > 0.0
+    assert m["landing_distance_from_failure_m"] < 1.0
 
 
 def test_octorotor_keeps_yaw_and_lands(octo_ch2):

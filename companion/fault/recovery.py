@@ -39,7 +39,7 @@ from companion.fault.reconfiguration import for_vehicle
 STRATEGIES = ("auto", "yaw-free", "yaw-free-reversed", "seed", "bidirectional")
 ALLOC_CLIP, ALLOC_WLS = 0, 1
 YAW_WEIGHT = 0.1  # w_v on yaw where yaw is kept: below thrust, roll and pitch [3.6]
-YAW_PRIORITY = 0.3  # "auto": yaw's weight relative to roll and pitch per unit of rotor force
+YAW_PRIORITY = 0.1  # "auto": yaw's weight relative to roll and pitch per unit of rotor force
 
 
 @dataclass(frozen=True)
