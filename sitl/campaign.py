@@ -83,7 +83,7 @@ def load_campaign(name_or_path: str) -> Campaign:
     switching = [bool(s) for s in t._get("switching", [True])]
     ratio = t.number("ratio_T_eps", 0.4, positive=True)
     noise_free = t.boolean("noise_free", False)
-    vehicles = [str(v) for v in t._get("vehicles", [None])]
+    vehicles = [str(v) for v in t._get("vehicles", [])] or [None]
     t.finish()
     runs = []
     for veh, sc, rotor, tf, seed, noise, rec, eps, sw in itertools.product(

@@ -18,3 +18,17 @@ def test_tiny_campaign_runs_on_two_processes_and_summarises(tmp_path, capsys):
     assert summary[0]["runs"] == 2 and summary[0]["detected"] == 1 and summary[0]["recovered"] == 1
     assert "recovered" in capsys.readouterr().out
     assert out.with_suffix(".csv").read_text().count("\n") == 3
+
+
+def test_campaign_vehicle_axis_skips_rotors_an_airframe_does_not_have(tmp_path):
+    from sitl.campaign import load_campaign
+
+    spec = tmp_path / "v.toml"
+    spec.write_text('name = "v"\nvehicles = ["quad-x", "octo-x"]\nscenarios = ["hover"]\n'
+                    'rotors = [1, 2, 3, 4, 5, 6, 7, 8]\nfailure_times_s = [8.0]\n')
+    runs = load_campaign(str(spec)).runs
+    assert sorted(r.rotor for r in runs if r.vehicle == "quad-x") == [1, 2, 3, 4]
+    assert sorted(r.rotor for r in runs if r.vehicle == "octo-x") == list(range(1, 9))
+    plain = tmp_path / "p.toml"
+    plain.write_text('name = "p"\nscenarios = ["hover"]\nrotors = [4]\n')
+    assert [r.vehicle for r in load_campaign(str(plain)).runs] == [None]
