@@ -151,8 +151,8 @@ def test_recovery_landing_holds_then_descends_to_the_ground_at_the_bounded_speed
     p = recovery_landing(plan, 12.0, here, 0.5, 2.0, 0.6)
     assert np.allclose(p.reference.sample(12.0)[0][0], here)
     assert np.allclose(p.reference.sample(13.9)[0][0], here)  # the hold
-    assert p.track_end_s == pytest.approx(14.0)
-    ts = np.linspace(p.track_end_s, p.land_end_s, 400)
+    assert p.track_end_s == pytest.approx(12.0)
+    ts = np.linspace(14.0, p.land_end_s, 400)
     v = np.array([p.reference.sample(t)[0][1, 2] for t in ts])
     assert v.max() == pytest.approx(0.6, rel=0.02) and v.min() >= -1e-9
     end = p.reference.sample(p.land_end_s + 5.0)[0][0]

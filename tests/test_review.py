@@ -54,8 +54,11 @@ def logs(tmp_path_factory) -> dict[str, tuple[Path, dict]]:
     for name in ("hover", "seed-ch2", "seed-ch3", "rotor-failure", "mission-ch3"):
         r = simulate(load_scenario(name), log_path=d / f"{name}.mcap")
         out[name] = (d / f"{name}.mcap", r.metrics)
-    data = tomllib.loads((SCENARIO_DIR / "seed-ch3.toml").read_text())
-    data["name"] = "seed-ch3-rotor4"
+    # a failure flight that crashes: the quadrotor cannot catch a rotor loss (docs/fault-tolerance.md,
+    # section 4); the hexrotor now recovers from this one under chapter 3
+    data = tomllib.loads((SCENARIO_DIR / "seed-ch2.toml").read_text())
+    data["name"] = "seed-ch2-quad-rotor4"
+    data["vehicle"] = "quad-x"
     data["failure"] = [{"rotor": 4, "time_s": 14.0}]
     r = simulate(parse_scenario(data), log_path=d / "rotor4.mcap")
     out["rotor4"] = (d / "rotor4.mcap", r.metrics)
@@ -100,7 +103,7 @@ def test_review_metrics_agree_with_the_simulator(logs, name, tmp_path, capsys):
             assert got[k] == pytest.approx(v, rel=APPROXIMATE[k]), k
         else:
             assert _close(got[k], v), (k, got[k], v)
-    if name == "rotor4":  # rotor 4 fails on seed-ch3 and the vehicle crashes
+    if name == "rotor4":  # rotor 4 of the quadrotor fails and it crashes
         assert got["crashed"] and got["recovered"] is False and got["failure_time_s"] == pytest.approx(14.0)
 
 

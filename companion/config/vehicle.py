@@ -85,6 +85,7 @@ class ControlParams:
     thrust_trim_s: float  # time constant of the collective-thrust trim; 0 = off
     model_disturbance_limit: float  # rad/s^2: a rotational disturbance estimate this large, held, means a wrong model
     model_disturbance_window_s: float  # ... averaged over this long
+    attitude_law: str = "euler"  # "reduced": thrust direction on S^2 plus a heading loop (docs/fault-tolerance.md)
 
 
 @dataclass(frozen=True)
@@ -234,6 +235,7 @@ def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
     thrust_trim = ctl.number("thrust_trim_s", 0.0, nonnegative=True)
     model_limit = ctl.number("model_disturbance_limit_rad_s2", 40.0, positive=True)
     model_window = ctl.number("model_disturbance_window_s", 1.0, positive=True)
+    attitude_law = ctl.string("attitude_law", "euler", choices=["euler", "reduced"])
     ctl.finish()
 
     obs = top.table("observer")
@@ -289,7 +291,8 @@ def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
         thrust_coeff_fwd=c_fwd,
         thrust_coeff_rev=c_rev if reversible else 0.0,
         esc=esc,
-        control=ControlParams(rate, beta, beta_yaw, gamma, max_tilt, thrust_trim, model_limit, model_window),
+        control=ControlParams(rate, beta, beta_yaw, gamma, max_tilt, thrust_trim, model_limit, model_window,
+                              attitude_law),
         observer=observer,
         attitude_std_rad=attitude_std,
         airframe=airframe,

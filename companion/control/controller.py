@@ -239,7 +239,7 @@ def control_tick(
     Wb = body_rate_matrix(eta[0], eta[1])
     omega_hat = matvec3(Wb, S.Xa[:, 1])  # body rates from the absolute chain (Omega = W eta')
     O.spin_rate = omega_hat[2]
-    if P.yaw_free[active] and P.reduced_attitude:
+    if (P.yaw_free[active] or P.reduced_heading[active]) and P.reduced_attitude:
         # Yaw given up: the thrust direction on S^2 (companion.control.reduced_attitude),
         # from R and the absolute chain's rates and disturbance, sigma_b = W sigma_eta.
         sig_eta = np.empty(3)
@@ -252,6 +252,12 @@ def control_tick(
                                       P.inertia, P.mass, P.beta1[0] / P.beta2[0], P.beta2[0],
                                       MIN_THRUST_FRACTION * P.mass * P.gravity, tau_s)
         tau = ra[:3].copy()
+        if not P.yaw_free[active]:
+            # yaw kept on top of the thrust direction: a heading loop about body z, second in
+            # the allocation's priorities (yaw weight below roll and pitch)
+            e_psi = wrap_angle(psi_r - eta[2])
+            acc_z = P.beta1[2] * e_psi + P.beta2[2] * (psi_r_dot - omega_hat[2]) - dist * sigma_b[2]
+            tau[2] = P.inertia[2] * acc_z + (P.inertia[1] - P.inertia[0]) * omega_hat[0] * omega_hat[1]
         O.tilt_error = ra[4]
         u[0] = ra[3] + S.trim
         O.thrust_ref[active] = ra[3]
@@ -328,6 +334,7 @@ class ControllerOptions:
     wls_lambda: float = 1.0e4
     yaw_track_w: float = 4.0  # rad/s: how fast a yaw-free mode's yaw reference follows the yaw
     reduced_attitude: bool = True  # a yaw-free mode flies the thrust direction on S^2 (reduced_attitude)
+    heading_law: str = "euler"  # "reduced": modes that keep yaw fly the thrust direction plus a heading loop
 
 
 class FlightController:
@@ -352,7 +359,7 @@ class FlightController:
         K = len(modes)
         effectiveness = np.array([allocation.mode_effectiveness(vehicle.mixer, m) for m in modes])
         pinv = np.array([allocation.mode_inverse(vehicle.mixer, m) for m in modes])
-        configs = [mode_config(vehicle, m, options.recovery) for m in modes]
+        configs = [mode_config(vehicle, m, options.recovery, options.heading_law == "reduced") for m in modes]
         w_v = np.array([c.weights for c in configs])
         hessian = np.array([allocation.wls_problem(B, w, options.wls_lambda) for B, w in zip(effectiveness, w_v)])
         P_xi = [lyapunov_blocks(b1, b2) for b1, b2 in ((vehicle.control.beta[0], vehicle.control.beta[1]),) * 2
@@ -380,6 +387,7 @@ class FlightController:
             # (numba records cannot hold boolean arrays: 0/1 integers)
             wls_lambda=options.wls_lambda, yaw_free=np.array([c.yaw_free for c in configs], dtype=np.int64),
             yaw_track_w=options.yaw_track_w, period=self.period_s, reduced_attitude=options.reduced_attitude,
+            reduced_heading=np.array([int(options.heading_law == "reduced" and not c.yaw_free) for c in configs], dtype=np.int64),
             tied_yaw=np.array([c.tied_yaw for c in configs]), spin_target=np.array([c.spin_rate_rad_s for c in configs]),
             spin_band=np.array([0.2 * abs(c.spin_rate_rad_s) if c.spin_rate_rad_s else SPIN_BAND_RAD_S for c in configs]),
             p11=np.array([p[0] for p in P_xi]), p12=np.array([p[1] for p in P_xi]), p22=np.array([p[2] for p in P_xi]),

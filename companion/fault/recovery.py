@@ -53,7 +53,7 @@ class ModeConfig:
     spin_rate_rad_s: float = 0.0  # relaxed hover's spin rate (0: none; companion.fault.reconfiguration)
 
 
-def mode_config(vehicle: Vehicle, mode: int, strategy: str) -> ModeConfig:
+def mode_config(vehicle: Vehicle, mode: int, strategy: str, prioritised_nominal: bool = False) -> ModeConfig:
     if strategy not in STRATEGIES:
         raise ValueError(f"unknown recovery strategy '{strategy}'; expected one of {', '.join(STRATEGIES)}")
     n = vehicle.n_rotors
@@ -63,6 +63,9 @@ def mode_config(vehicle: Vehicle, mode: int, strategy: str) -> ModeConfig:
     if mode == 0:
         if strategy == "bidirectional":  # every rotor reverses freely, in every mode
             f_min[:] = reverse
+        if prioritised_nominal:  # yaw second to thrust, roll and pitch (the reduced-attitude heading law)
+            w_yaw = YAW_PRIORITY * vehicle.arm_length_m / vehicle.drag_ratio_m
+            return ModeConfig(f_min, f_max, ALLOC_WLS, np.array([1.0, 1.0, 1.0, w_yaw]), False)
         return ModeConfig(f_min, f_max, ALLOC_CLIP, np.array([1.0, 1.0, 1.0, 1.0]), False)
     failed = mode - 1
     f_min[failed] = f_max[failed] = 0.0

@@ -91,9 +91,9 @@ def recovery_landing(plan: MissionPlan, tau: float, position: np.ndarray, yaw: f
     `position` (NED, m, its estimate) with heading `yaw` (rad): hold there for `hold_s`
     (or move rest to rest to `safe_point` [north, east] at the same height), then descend
     rest to rest to `LAND_BELOW_GROUND_M` below `plan.ground_z` with a peak vertical speed
-    of `speed_m_s` (m/s), and hold. `track_end_s` marks the start of the descent and
-    `land_end_s` its end, so the landed detector watches its second half as in a normal
-    landing."""
+    of `speed_m_s` (m/s), and hold. `track_end_s` is `tau` (the tracking scored by the
+    metrics ends where the recovery begins, as the logged phases say) and `land_end_s` the
+    end of the descent; the landed detector watches the second half of that span."""
     here = np.asarray(position, float).copy()
     segments: list = [traj.Hold(here, yaw, tau)]  # (sampled only from tau on)
     over = here
@@ -109,7 +109,7 @@ def recovery_landing(plan: MissionPlan, tau: float, position: np.ndarray, yaw: f
     segments += [traj.RestToRest(over, touchdown, descent_s, yaw, yaw), traj.Hold(touchdown, yaw)]
     reference = traj.Sequence(segments)
     descent_start = float(reference.starts[2])
-    return MissionPlan(reference, min(plan.takeoff_end_s, tau), descent_start, descent_start + descent_s, plan.ground_z)
+    return MissionPlan(reference, min(plan.takeoff_end_s, tau), tau, descent_start + descent_s, plan.ground_z)
 
 
 class LandedDetector:

@@ -58,6 +58,7 @@ def controller_options(mission: Mission, vehicle: Vehicle, **overrides) -> Contr
         rate_hz=mission.control_rate_hz or vehicle.control.rate_hz,
         modes=tuple(range(vehicle.n_rotors + 1)) if f.detection else (0,),
         recovery=f.recovery if f.recovery != "none" else "auto",
+        heading_law=vehicle.control.attitude_law,
     )
     base.update(overrides)
     return ControllerOptions(**base)
@@ -201,7 +202,10 @@ class FlightSession:
                 or not all(lo <= v <= hi for v in pwm.tolist()):  # a NaN fails both comparisons
             return self._stop("controller output not finite or outside the pulse limits")
         if self.controller.mode == 0 and self.phase != Phase.LANDED:
-            s = self.controller.state.Xr[self.controller.active, :, 2]
+            c = self.controller
+            # the Euler chain's estimate, or with the reduced-attitude heading law (whose yaw may
+            # be far from its reference when the rotors cannot hold it) the absolute chain's
+            s = c.state.Xa[:, 2] if c.options.heading_law == "reduced" else c.state.Xr[c.active, :, 2]
             self.model_disturbance += self._model_gain * (math.sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2])
                                                           - self.model_disturbance)
             if self.model_disturbance > self._model_limit:

@@ -52,6 +52,8 @@ class FlightRecorder:
         d = self.session.decision
         if d is not None:
             self._detector(t_ns, t, d)
+        else:
+            self._baseline_event(t_ns)
 
     def _detector(self, t_ns: int, t: float, d) -> None:
         log, c, O, seen = self.log, self.controller, self.controller.output, self._seen
@@ -75,9 +77,15 @@ class FlightRecorder:
         if c.mode != seen["mode"]:
             seen["mode"] = c.mode
             log.event(t_ns, "mode_switch", mode=c.mode)
+        self._baseline_event(t_ns)
+
+    def _baseline_event(self, t_ns: int) -> None:
+        """The EKF baseline's declaration, whenever it comes (it keeps running in the
+        recovery landing, where the detector no longer does)."""
+        baseline, seen = self.session.baseline, self._seen
         if baseline is not None and baseline.failed_rotor and not seen["baseline"]:
             seen["baseline"] = baseline.failed_rotor
-            log.event(t_ns, "baseline_failure_declared", rotor=baseline.failed_rotor)
+            self.log.event(t_ns, "baseline_failure_declared", rotor=baseline.failed_rotor)
 
 
 

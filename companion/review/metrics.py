@@ -90,6 +90,7 @@ class Tracking:
     position_source: str
     attitude_source: str
     period_s: float
+    yaw_ref: np.ndarray | None = None  # the trajectory's yaw reference (/reference yaw), rad
 
     @property
     def error(self) -> np.ndarray:
@@ -133,6 +134,7 @@ def tracking(flight: FlightData) -> Tracking | None:
     return Tracking(
         t=t, position=pos_ch.num("position")[at[id(pos_ch)], :3], position_ref=ref.num("position")[at[id(ref)], :3],
         euler=euler, euler_ref=ref.num("euler")[at[id(ref)], :3], tilt=tilt,
+        yaw_ref=ref.num("yaw")[at[id(ref)]] if ref.has("yaw") else None,
         position_source=pos_ch.topic, attitude_source=att_ch.topic, period_s=period,
     )
 
@@ -388,7 +390,7 @@ def review_metrics(flight: FlightData) -> dict:
             isolated_at, isolated_rotor = None, 0
         if tr is not None and len(tr.t):
             m.update(failure_metrics(tr.t, tr.error, failure_time, detected_at, isolated_at, isolated_rotor,
-                                     bool(m["crashed"])))
+                                     bool(m["crashed"]), position=tr.position, yaw=tr.euler[:, 2], yaw_ref=tr.yaw_ref))
         argmin = _int(det[1].get("argmin_rotor")) if det else None
         m["seed_isolated_rotor"] = argmin or None
         m["lyapunov_detected_at_s"] = lyapunov_exceeded_at(flight, detected_at)
