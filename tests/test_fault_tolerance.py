@@ -220,3 +220,16 @@ def test_a_watchdog_stop_with_a_rotor_out_tells_the_flight_controller_to_termina
     assert not m["landed"]
     # terminated at once, not after its position hold's time-out (5 s) and a landing
     assert m["fc_disarmed_after_stop_s"] is not None and m["fc_disarmed_after_stop_s"] < 0.2
+
+
+def test_octorotor_under_chapter3_gives_up_heading_not_attitude():
+    """Chapter 3's 12 rad/s^2 on yaw is 1.02 N m on octo-x, its eight rotors make 0.39 N m:
+    with the Euler law and the clipped pseudo-inverse it crashes at 1.75 s; with the
+    reduced-attitude law and yaw second in the allocation (`attitude_law = "reduced"`) the
+    heading goes and the flight does not."""
+    s = load_scenario("seed-ch3")
+    s = s.with_overrides(mission=s.mission.with_overrides(duration_s=5.0))
+    m = simulate(s, vehicle=load_vehicle("octo-x"), seed=1).metrics
+    assert load_vehicle("octo-x").control.attitude_law == "reduced"
+    assert not m["crashed"] and m["landed"] and m["position_rms_m"] < 0.3
+    assert "stop_reason" not in m  # nor does the model-consistency watchdog stop it
