@@ -226,10 +226,9 @@ def test_octorotor_under_chapter3_gives_up_heading_not_attitude():
     """Chapter 3's 12 rad/s^2 on yaw is 1.02 N m on octo-x, its eight rotors make 0.39 N m:
     with the Euler law and the clipped pseudo-inverse it crashes at 1.75 s; with the
     reduced-attitude law and yaw second in the allocation (`attitude_law = "reduced"`) the
-    heading goes and the flight does not."""
+    heading goes and the flight does not (octo-x-reduced: octo-x with that law)."""
     s = load_scenario("seed-ch3")
     s = s.with_overrides(mission=s.mission.with_overrides(duration_s=5.0))
-    m = simulate(s, vehicle=load_vehicle("octo-x"), seed=1).metrics
-    assert load_vehicle("octo-x").control.attitude_law == "reduced"
+    m = simulate(s, vehicle=load_vehicle("octo-x-reduced"), seed=1).metrics
     assert not m["crashed"] and m["landed"] and m["position_rms_m"] < 0.3
     assert "stop_reason" not in m  # nor does the model-consistency watchdog stop it
