@@ -167,6 +167,7 @@ def simulate(
     rec = {
         "t": np.zeros(n_ticks), "position": np.zeros((n_ticks, 3)), "position_ref": np.zeros((n_ticks, 3)),
         "euler": np.zeros((n_ticks, 3)), "euler_ref": np.zeros((n_ticks, 3)), "tilt": np.zeros(n_ticks),
+        "yaw_ref": np.zeros(n_ticks), "spin_rate": np.zeros(n_ticks), "tilt_error": np.zeros(n_ticks),
         "sigma_rho": np.zeros((n_ticks, 3)), "varsigma_xi": np.zeros((n_ticks, 3)),
         "pwm": np.zeros((n_ticks, n)), "w_model": np.zeros((n_ticks, n)), "w_true": np.zeros((n_ticks, n)),
     }
@@ -206,6 +207,9 @@ def simulate(
         rec["euler"][k] = euler
         rec["euler_ref"][k] = out.eta_r[a]
         rec["tilt"][k] = tilt
+        rec["yaw_ref"][k] = res.yaw
+        rec["spin_rate"][k] = out.spin_rate
+        rec["tilt_error"][k] = out.tilt_error
         rec["sigma_rho"][k] = X_t[a, :, 2]
         rec["varsigma_xi"][k] = X_r[a, :, 2]
         rec["pwm"][k] = res.pwm
@@ -232,8 +236,13 @@ def simulate(
             break
     else:
         stop = f"not landed {MISSION_SLACK_S:g} s after the plan's end"
+    fc_disarmed_after = None
     if stop is not None and stop != "crash":
+        stopped_at = sim.now_s
+        _request_failsafe(session, comp)
         _fly_failsafe(sim, comp)
+        if not sim.autopilot.armed:
+            fc_disarmed_after = sim.now_s - stopped_at
     wall = time.perf_counter() - wall0
     if log is not None:
         t_end = round(sim.now_s * 1e9)
@@ -256,12 +265,14 @@ def simulate(
     })
     if stop and stop != "crash":
         metrics["stop_reason"] = stop
+        metrics["fc_disarmed_after_stop_s"] = fc_disarmed_after  # None: still armed at the failsafe horizon
     failure_time = scenario.failures[0].time_s if scenario.failures else None
     if session.detector is not None:
         d = session.detector
         error = np.linalg.norm(rec["position"] - rec["position_ref"], axis=1)
         metrics.update(failure_metrics(rec["t"], error, failure_time, d.detected_at, d.isolated_at,
-                                       d.isolated_rotor, metrics["crashed"]))
+                                       d.isolated_rotor, metrics["crashed"], position=rec["position"],
+                                       yaw=rec["euler"][:, 2], yaw_ref=rec["yaw_ref"]))
         metrics["seed_isolated_rotor"] = d.argmin_at_detection or None
         metrics["lyapunov_detected_at_s"] = d.lyapunov_detected_at
     if session.baseline is not None:
@@ -271,6 +282,17 @@ def simulate(
         metrics["baseline_false_alarms"] = int(b.failed_at is not None and (failure_time is None or b.failed_at < failure_time
                                                                             or b.failed_rotor != scenario.failures[0].rotor))
     return SimResult(metrics, rec)
+
+
+def _request_failsafe(session: FlightSession, comp: _Companion) -> None:
+    """What the runtime tells the flight controller when it stops with a rotor out
+    (`FlightSession.failsafe_request`): terminate (a forced disarm) or land."""
+    if session.failsafe_request == "terminate":
+        comp.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, px4.DISARM_FORCE_MAGIC)
+    elif session.failsafe_request == "land":
+        comp.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, px4.MAIN_AUTO,
+                     px4.SUB_AUTO_LAND)
+    comp.deliver()
 
 
 def _fly_failsafe(sim: Simulator, comp: _Companion) -> None:

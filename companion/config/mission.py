@@ -42,7 +42,7 @@ SIMULATION_ONLY = {
     "seed": "the random seed drives simulated noise",
     "mission": "a simulation scenario names its mission; a mission file is one",
 }
-RECOVERY_STRATEGIES = ("yaw-free", "yaw-free-reversed", "seed", "bidirectional", "none")
+RECOVERY_STRATEGIES = ("auto", "yaw-free", "yaw-free-reversed", "seed", "bidirectional", "none")
 
 
 @dataclass(frozen=True)
@@ -64,8 +64,13 @@ class FailureOptions:
     adaptive_threshold: bool = True
     a0: float = 2.0
     isolation: str = "signature"  # or the seed's "argmin"
-    recovery: str = "yaw-free"  # companion.fault.recovery.STRATEGIES, or "none" (detect only)
+    recovery: str = "auto"  # companion.fault.recovery.STRATEGIES, or "none" (detect only)
     baseline: bool = False  # also run the EKF rotor-health baseline (companion.fault.health_ekf)
+    # recovery landing after a confirmed failure (companion.flight.plan.recovery_landing)
+    land_hold_s: float = 2.0  # hold over the point where the failure was isolated, to stabilise
+    land_speed_m_s: float = 0.6  # peak descent speed (the descent is rest to rest)
+    safe_point_m: tuple[float, float] | None = None  # [north, east] to land at instead (NED, m)
+    on_stop: str = "terminate"  # a watchdog stop with a rotor out: the FC is told to "terminate" or "land"
 
 
 @dataclass(frozen=True)
@@ -173,8 +178,12 @@ def parse_mission(data: dict, source: str = "<mission>") -> Mission:
         adaptive_threshold=fo.string("threshold", "adaptive", choices=["adaptive", "fixed"]) == "adaptive",
         a0=fo.number("a0", 2.0, positive=True),
         isolation=fo.string("isolation", "signature", choices=["signature", "argmin"]),
-        recovery=fo.string("recovery", "yaw-free", choices=RECOVERY_STRATEGIES),
+        recovery=fo.string("recovery", "auto", choices=RECOVERY_STRATEGIES),
         baseline=fo.boolean("baseline", False),
+        land_hold_s=fo.number("land_hold_s", 2.0, nonnegative=True),
+        land_speed_m_s=fo.number("land_speed_m_s", 0.6, positive=True),
+        safe_point_m=tuple(float(v) for v in fo.vector("safe_point_m", 2)) if fo.has("safe_point_m") else None,
+        on_stop=fo.string("on_stop", "terminate", choices=["terminate", "land"]),
     )
     fo.finish()
     top.finish()

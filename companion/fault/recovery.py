@@ -6,7 +6,13 @@ rotor, WLS weights `w_v` on (thrust, roll, pitch, yaw), and whether yaw is contr
 Mode 0 (nominal) is the pseudo-inverse with clipping to [idle, max]. For failure mode i
 (rotor i lost; j its opposite) the strategies are:
 
-- "yaw-free" (default; works with real ESCs): rotor i and its opposite j both at 0 N, the
+- "auto" (default): chosen from the remaining rotors' attainable wrench
+  (`companion.fault.reconfiguration.for_vehicle`): where they can hold yaw both ways at
+  hover (an octorotor), every rotor but i stays in [idle, max] and yaw is controlled
+  (weight `YAW_PRIORITY r / b`); otherwise yaw is given up and the rotors that choice stops (the
+  hexrotor: i and j, as "yaw-free"; the quadrotor: i alone) are held at 0 N. A yaw-free
+  mode flies the reduced attitude (`companion.control.reduced_attitude`).
+- "yaw-free" (works with real ESCs on the hexrotor): rotor i and its opposite j both at 0 N, the
   other four span thrust, roll and pitch (rank 3) and the yaw torque is whatever they
   make, `tau_z = (b/r)(tau_x - sqrt3 tau_y)` for the hexrotor; yaw weight 0 and the yaw
   reference follows the measured yaw. The vehicle holds position while it turns slowly
@@ -28,10 +34,12 @@ import numpy as np
 
 from companion.models.mixer import opposite_rotor
 from companion.config.vehicle import Vehicle
+from companion.fault.reconfiguration import for_vehicle
 
-STRATEGIES = ("yaw-free", "yaw-free-reversed", "seed", "bidirectional")
+STRATEGIES = ("auto", "yaw-free", "yaw-free-reversed", "seed", "bidirectional")
 ALLOC_CLIP, ALLOC_WLS = 0, 1
 YAW_WEIGHT = 0.1  # w_v on yaw where yaw is kept: below thrust, roll and pitch [3.6]
+YAW_PRIORITY = 0.1  # "auto": yaw's weight relative to roll and pitch per unit of rotor force
 
 
 @dataclass(frozen=True)
@@ -41,9 +49,11 @@ class ModeConfig:
     method: int  # ALLOC_CLIP or ALLOC_WLS
     weights: np.ndarray  # (4,) w_v on thrust, roll, pitch, yaw
     yaw_free: bool
+    tied_yaw: tuple[float, float, float] = (0.0, 0.0, 0.0)  # yaw-free: tau_z = c . [u_f, tau_x, tau_y]
+    spin_rate_rad_s: float = 0.0  # relaxed hover's spin rate (0: none; companion.fault.reconfiguration)
 
 
-def mode_config(vehicle: Vehicle, mode: int, strategy: str) -> ModeConfig:
+def mode_config(vehicle: Vehicle, mode: int, strategy: str, prioritised_nominal: bool = False) -> ModeConfig:
     if strategy not in STRATEGIES:
         raise ValueError(f"unknown recovery strategy '{strategy}'; expected one of {', '.join(STRATEGIES)}")
     n = vehicle.n_rotors
@@ -53,9 +63,26 @@ def mode_config(vehicle: Vehicle, mode: int, strategy: str) -> ModeConfig:
     if mode == 0:
         if strategy == "bidirectional":  # every rotor reverses freely, in every mode
             f_min[:] = reverse
+        if prioritised_nominal:  # yaw second to thrust, roll and pitch (the reduced-attitude heading law)
+            w_yaw = YAW_PRIORITY * vehicle.arm_length_m / vehicle.drag_ratio_m
+            return ModeConfig(f_min, f_max, ALLOC_WLS, np.array([1.0, 1.0, 1.0, w_yaw]), False)
         return ModeConfig(f_min, f_max, ALLOC_CLIP, np.array([1.0, 1.0, 1.0, 1.0]), False)
     failed = mode - 1
     f_min[failed] = f_max[failed] = 0.0
+    if strategy == "auto":
+        choice = for_vehicle(vehicle, mode)
+        if choice.keep_yaw:
+            # yaw weighted in its own units: a newton of rotor force makes r N m of roll or
+            # pitch torque but only b N m of yaw, so w_yaw = YAW_PRIORITY r / b keeps yaw a
+            # little below roll and pitch whatever the drag ratio (with the fixed 0.1 of
+            # "seed", an octo's b = 0.016 would make yaw effectively unweighted)
+            w_yaw = YAW_PRIORITY * vehicle.arm_length_m / vehicle.drag_ratio_m
+            return ModeConfig(f_min, f_max, ALLOC_WLS, np.array([1.0, 1.0, 1.0, w_yaw]), False)
+        for j in choice.stopped:
+            f_min[j - 1] = f_max[j - 1] = 0.0
+        f_min[f_max > 0.0] = 0.0  # a rotor may slow to a stop (level hover of a quadrotor needs one at 0)
+        return ModeConfig(f_min, f_max, ALLOC_WLS, np.array([1.0, 1.0, 1.0, 0.0]), True,
+                          choice.tied_yaw, choice.spin_rate_rad_s)
     opp = opposite_rotor(mode, n) - 1
     if strategy == "yaw-free":
         f_min[opp] = f_max[opp] = 0.0

@@ -10,7 +10,12 @@ Safety rules (checked every tick, before and after the controller):
   or a mocap sample older than `MOCAP_TIMEOUT_S` on the flight controller's clock, or a
   controller output that is not finite or outside the pulse limits, makes the session
   stop commanding for good (phase FAILSAFE) with the reason; the flight controller's own
-  failsafe then flies (the bridge hands back when the command stream stops);
+  failsafe then flies (the bridge hands back when the command stream stops); with a
+  rotor out the FC's position hold cannot fly, so `failsafe_request` says what the runner
+  must tell it: terminate or land (mission [failure_handling] on_stop);
+- a confirmed rotor failure switches the mission to a recovery landing under the
+  reconfigured controller (phase RECOVERY: hold, descend, touch down, idle, disarm); the
+  companion never hands back voluntarily while a rotor is out;
 - so does a vehicle that does not behave like its model: with every rotor healthy, the
   active model's rotational disturbance estimate |varsigma_xi| averaged over
   `control.model_disturbance_window_s` above `control.model_disturbance_limit_rad_s2`
@@ -34,7 +39,7 @@ from companion.models.rotor import force_from_speed
 from companion.config.mission import Mission
 from companion.config.vehicle import Vehicle
 from companion.flight.metrics import SETTLE_S
-from companion.flight.plan import LandedDetector, MissionPlan, Phase
+from companion.flight.plan import LandedDetector, MissionPlan, Phase, recovery_landing
 
 ATTITUDE_GAP_PERIODS = 3.0
 REFERENCE_REUSE_S = 1e-9  # a precomputed reference is used for a tau this close (float rounding of sample times)
@@ -52,7 +57,8 @@ def controller_options(mission: Mission, vehicle: Vehicle, **overrides) -> Contr
         use_disturbance_estimates=o.estimates_in_control,
         rate_hz=mission.control_rate_hz or vehicle.control.rate_hz,
         modes=tuple(range(vehicle.n_rotors + 1)) if f.detection else (0,),
-        recovery=f.recovery if f.recovery != "none" else "yaw-free",
+        recovery=f.recovery if f.recovery != "none" else "auto",
+        heading_law=vehicle.control.attitude_law,
     )
     base.update(overrides)
     return ControllerOptions(**base)
@@ -98,6 +104,11 @@ class FlightSession:
         self._model_limit = c.model_disturbance_limit
         self.model_disturbance = 0.0  # that running mean (rad/s^2)
         self.stop_reason: str | None = None
+        self.recovery_started_at: float | None = None  # tau at which the recovery landing began
+        # what the flight controller's failsafe must do when the companion stops with a rotor out:
+        # "terminate" (motors off: parachute or drop) or "land" (mission [failure_handling] on_stop);
+        # None: its own failsafe as configured (every rotor healthy)
+        self.failsafe_request: str | None = None
         esc = vehicle.esc
         self._idle = esc.pwm(np.zeros(vehicle.n_rotors))
         self._pwm_limits = (esc.pwm_min_us, esc.pwm_max_us)
@@ -129,6 +140,8 @@ class FlightSession:
         self._t_last = None
         self._next_reference = None
         self.model_disturbance = 0.0
+        self.recovery_started_at = None
+        self.failsafe_request = None
         yaw0 = self.pattern.sample(0.0)[1]
         phases = self.mission.phases
         self.plan = MissionPlan.build(self.pattern, self.mission.duration_s, position, phases)
@@ -189,7 +202,10 @@ class FlightSession:
                 or not all(lo <= v <= hi for v in pwm.tolist()):  # a NaN fails both comparisons
             return self._stop("controller output not finite or outside the pulse limits")
         if self.controller.mode == 0 and self.phase != Phase.LANDED:
-            s = self.controller.state.Xr[self.controller.active, :, 2]
+            c = self.controller
+            # the Euler chain's estimate, or with the reduced-attitude heading law (whose yaw may
+            # be far from its reference when the rotors cannot hold it) the absolute chain's
+            s = c.state.Xa[:, 2] if c.options.heading_law == "reduced" else c.state.Xr[c.active, :, 2]
             self.model_disturbance += self._model_gain * (math.sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2])
                                                           - self.model_disturbance)
             if self.model_disturbance > self._model_limit:
@@ -222,6 +238,21 @@ class FlightSession:
         self._decision = self.detector.update(tau, out.detector_stat, out.sigma_abs, out.signatures, out.sigma_norms)
         if self._decision.isolated_rotor and self.recover and c.mode == 0:
             c.switch_to(self._decision.isolated_rotor)
+            self._begin_recovery(tau)
+
+    def _begin_recovery(self, tau: float) -> None:
+        """A confirmed failure: the mission becomes a recovery landing under the
+        reconfigured controller, over where the vehicle is now (its active model's
+        position estimate) or the mission's safe point. It is never handed back."""
+        f = self.mission.failure
+        c = self.controller
+        here = c.state.Xt[c.active, :, 0].copy()
+        yaw = float(self.reference(tau)[1])
+        self.plan = recovery_landing(self.plan, tau, here, yaw, f.land_hold_s, f.land_speed_m_s, f.safe_point_m)
+        self._landed = LandedDetector(self.plan.ground_z)
+        self._next_reference = None
+        self.phase = Phase.RECOVERY
+        self.recovery_started_at = tau
 
     @property
     def decision(self) -> Decision | None:
@@ -232,7 +263,7 @@ class FlightSession:
     def _advance_phase(self, tau: float) -> None:
         if self.phase in (Phase.TAKEOFF, Phase.TRACK):
             self.phase = self.plan.phase_at(tau)
-        if self.phase == Phase.LAND and tau > self.plan.track_end_s + 0.5 * (self.plan.land_end_s - self.plan.track_end_s):
+        if self.phase in (Phase.LAND, Phase.RECOVERY) and tau > self.plan.track_end_s + 0.5 * (self.plan.land_end_s - self.plan.track_end_s):
             X = self.controller.state.Xt[self.controller.active]
             if self._landed.update(tau, X[2, 0], X[2, 1]):
                 self.phase = Phase.LANDED
@@ -247,6 +278,11 @@ class FlightSession:
 
     def _stop(self, reason: str) -> TickResult:
         self.phase = Phase.FAILSAFE
+        if self.controller.mode != 0:
+            rotor = self.controller.mode
+            self.failsafe_request = self.mission.failure.on_stop
+            reason += (f"; rotor {rotor} is out, so the flight controller's position hold cannot fly: "
+                       f"it is told to {self.failsafe_request}")
         self.stop_reason = reason
         return TickResult(None, reason)
 

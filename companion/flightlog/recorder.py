@@ -45,9 +45,15 @@ class FlightRecorder:
                                      "torque_nm": O.torque, "forces_n": O.forces, "rotor_speed_cmd": O.w_cmd,
                                      "pwm_us": O.pwm, "normalized": setpoint_from_pwm(O.pwm, *self._esc), "sent": sent})
         log.write("/rotor_speed/model", t_ns, {"t": t, "rad_s": S.w_model})
+        if c.mode != 0:  # after a failure: what the reduced-attitude mode flies (docs/fault-tolerance.md)
+            log.write("/recovery", t_ns, {"t": t, "mode": c.mode, "yaw_free": bool(c.params.yaw_free[a]),
+                                          "spin_rate_rad_s": float(O.spin_rate), "tilt_error_rad": float(O.tilt_error),
+                                          "thrust_n": float(O.thrust_ref[a])})
         d = self.session.decision
         if d is not None:
             self._detector(t_ns, t, d)
+        else:
+            self._baseline_event(t_ns)
 
     def _detector(self, t_ns: int, t: float, d) -> None:
         log, c, O, seen = self.log, self.controller, self.controller.output, self._seen
@@ -71,9 +77,15 @@ class FlightRecorder:
         if c.mode != seen["mode"]:
             seen["mode"] = c.mode
             log.event(t_ns, "mode_switch", mode=c.mode)
+        self._baseline_event(t_ns)
+
+    def _baseline_event(self, t_ns: int) -> None:
+        """The EKF baseline's declaration, whenever it comes (it keeps running in the
+        recovery landing, where the detector no longer does)."""
+        baseline, seen = self.session.baseline, self._seen
         if baseline is not None and baseline.failed_rotor and not seen["baseline"]:
             seen["baseline"] = baseline.failed_rotor
-            log.event(t_ns, "baseline_failure_declared", rotor=baseline.failed_rotor)
+            self.log.event(t_ns, "baseline_failure_declared", rotor=baseline.failed_rotor)
 
 
 
