@@ -146,6 +146,7 @@ def _serve(tmp_path, scenario, mavlink, mocap_port, *extra):
     return sitl, ready
 
 
+@pytest.mark.exclusive
 def test_killed_companion_hands_back_within_150ms_and_its_log_recovers(tmp_path):
     mocap = free_port()
     sitl, ready = _serve(tmp_path, "mission-hover", "udpin:127.0.0.1:0", mocap, "--realtime")
@@ -252,6 +253,7 @@ def test_10mb_of_garbage_into_both_ends_is_counted_and_the_flight_continues(tmp_
     assert link["rx_errors"] > 1000 and link.get("rx_handler_errors", 0) == 0
 
 
+@pytest.mark.exclusive
 def test_a_companion_stalled_in_flight_pairs_its_backlog_right_and_raises_no_false_alarm(tmp_path):
     # The companion stopped (SIGSTOP) for 40 ms, six times, while it tracks the chapter 3
     # trajectory in real time: on resuming it reads four attitude samples and four mocap
@@ -269,6 +271,7 @@ def test_a_companion_stalled_in_flight_pairs_its_backlog_right_and_raises_no_fal
     assert max(d["latency_s"] for d in timing) >= 0.03  # the stalls did happen
 
 
+@pytest.mark.exclusive
 def test_a_companion_stalled_past_the_handback_stops_commanding_and_says_why(tmp_path):
     # Stopped for 200 ms, the companion misses the bridge's 100 ms staleness limit: the
     # flight controller's failsafe takes the vehicle (loiter, then land) and its bridge
@@ -345,6 +348,7 @@ def _udp_port_of(pid: int, exclude: int) -> int:
     return port
 
 
+@pytest.mark.exclusive
 def test_serial_pty_real_time_ticks_at_100hz_with_low_latency(tmp_path):
     log, out = tmp_path / "flight.mcap", tmp_path / "m.json"
     assert companion_main(["sim", "mission-hover", "--serial", "--realtime", "--log", str(log), "--metrics", str(out),
