@@ -9,7 +9,6 @@ The IDL is written here from the px4_msgs digest (the module and struct naming R
 
 import json
 import math
-import os
 import shutil
 import subprocess
 import time

@@ -12,7 +12,6 @@ from __future__ import annotations
 import os
 import threading
 import time
-from collections import deque
 from typing import Callable
 
 from companion.links.dds import require_cyclonedds
