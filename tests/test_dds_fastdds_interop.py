@@ -17,8 +17,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-pytest.importorskip("cyclonedds")
-
 from companion.config.vehicle import load_vehicle  # noqa: E402
 from companion.links.dds.link import DdsFcLink  # noqa: E402
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-px4_msgs = pytest.importorskip("companion.links.dds.px4_msgs", exc_type=ImportError)
+from companion.links.dds import px4_msgs  # cyclonedds is a declared test dependency: missing, it fails
 
 DIGEST = json.loads((Path(__file__).parent / "data/px4_msgs_layouts.json").read_text())
 CASES = [(rel, name) for rel in px4_msgs.RELEASES for name in px4_msgs.RELEASES[rel].types]

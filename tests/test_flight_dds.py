@@ -7,7 +7,6 @@ import json
 import os
 import select
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -15,11 +14,8 @@ import types
 from dataclasses import dataclass
 from pathlib import Path
 
-import orjson
 import pytest
 from mcap.reader import make_reader
-
-pytest.importorskip("cyclonedds")
 
 from cyclonedds.idl import IdlStruct  # noqa: E402
 from cyclonedds.idl import types as idl  # noqa: E402
@@ -31,6 +27,7 @@ from companion.config.vehicle import load_vehicle  # noqa: E402
 from companion.links.dds.participant import QOS, Inbox, participant  # noqa: E402
 from sitl.inprocess import simulate  # noqa: E402
 from sitl.scenario import load_scenario  # noqa: E402
+from test_sitl_harness import free_port, messages  # noqa: E402
 
 # Wall-clock flights (real time, or lockstep with a 250 ms answer timeout): one xdist worker
 # runs them one after another, so no two of them compete for the cores (pyproject: -n 2).
@@ -44,17 +41,6 @@ _domain_counter = iter(range(1000))
 def private_domain() -> int:
     """A domain no other flight on this machine uses (pids and a counter)."""
     return 201 + (os.getpid() * 7 + next(_domain_counter)) % 30
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def messages(path: Path, *topics: str) -> list[tuple[str, int, dict]]:
-    with open(path, "rb") as fh:
-        return [(c.topic, m.log_time, orjson.loads(m.data)) for _, c, m in make_reader(fh).iter_messages(topics=list(topics))]
 
 
 def px4_type(release: str, name: str) -> type:

@@ -23,6 +23,7 @@ from companion.cli import main as companion_main
 from sitl.scenario import load_scenario
 from firmware_bridge.protocol import make_mavlink
 from sitl.inprocess import simulate
+from test_sitl_harness import free_port, messages
 
 # Wall-clock flights (real time, or lockstep with a 250 ms answer timeout): one xdist worker
 # runs them one after another, so no two of them compete for the cores (pyproject: -n 2).
@@ -30,17 +31,6 @@ pytestmark = pytest.mark.xdist_group("wall_clock")
 
 ROOT = Path(__file__).resolve().parent.parent
 PY = sys.executable
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def messages(path: Path, *topics: str) -> list[tuple[str, int, dict]]:
-    with open(path, "rb") as fh:
-        return [(c.topic, m.log_time, orjson.loads(m.data)) for _, c, m in make_reader(fh).iter_messages(topics=list(topics))]
 
 
 def events(path: Path) -> list[tuple[float, str, dict]]:

@@ -13,12 +13,7 @@ from companion.links.mavlink import AsyncLink
 from companion.links.transport import UdpIn
 from companion.links.mocap_input import MocapInput
 from firmware_bridge.protocol import make_mavlink
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from test_sitl_harness import free_port
 
 
 def test_mocap_datagram_round_trip_and_rejections():

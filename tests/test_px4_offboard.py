@@ -5,7 +5,6 @@ import math
 import time
 
 import numpy as np
-import pytest
 
 from firmware_bridge.protocol import BridgeState
 from sitl.flight_controller.offboard import DirectActuatorOffboard, OutputRange
@@ -92,7 +91,6 @@ def test_disarmed_outputs_are_the_disarmed_pulse():
 def test_the_companion_link_streams_the_heartbeat_only_with_its_ticks_once_it_commands():
     """Before the first motor command the link keeps OffboardControlMode alive on its own; after
     it, only a tick sends it, so a stalled tick stops both streams together."""
-    pytest.importorskip("cyclonedds")
     from companion.config.vehicle import load_vehicle
     from companion.links.dds import px4_msgs as msgs
     from companion.links.dds.link import DdsFcLink

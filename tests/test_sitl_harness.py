@@ -15,6 +15,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+import orjson
+from mcap.reader import make_reader
 
 from companion.links import mocap_datagram
 from sitl.scenario import Scenario, load_scenario
@@ -25,6 +27,19 @@ from sitl.server import ServerConfig, SitlServer
 
 COMPANION_SYS, COMPANION_COMP = 1, 191
 MODE_FLAG = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+
+
+def free_port() -> int:
+    """A UDP port on loopback nobody holds now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def messages(path: Path, *topics: str) -> list[tuple[str, int, dict]]:
+    """(topic, log time ns, message) of the records of `topics` in an MCAP flight log, read with mcap's reader."""
+    with open(path, "rb") as fh:
+        return [(c.topic, m.log_time, orjson.loads(m.data)) for _, c, m in make_reader(fh).iter_messages(topics=list(topics))]
 
 
 def scenario_from(text: str, tmp_path: Path, name: str = "test") -> Scenario:

@@ -69,7 +69,6 @@ class DirectActuatorOffboard:
         self._run_last: float | None = None
         self._lead_ok = False
         self._pwm: np.ndarray | None = None  # the pulses of the newest ActuatorMotors
-        self._last_motors_s: float | None = None
         self._handed_back = False
         self.stale_handbacks = 0
         self.counters = OffboardCounters()
@@ -118,7 +117,6 @@ class DirectActuatorOffboard:
         # unidirectional output still maps [0, 1] from the minimum (the ESC decides the direction)
         pwm = np.clip(self._offset + np.where(off, 0.0, values) * self._scale, r.pwm_min_us, r.pwm_max_us)
         self._pwm = np.where(off, r.disarmed_us, pwm)
-        self._last_motors_s = now_s
         self.counters.motor_samples += 1
         return True
 

@@ -13,7 +13,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from companion.links.px4_modes import (MAIN_AUTO, MAIN_MANUAL, MAIN_OFFBOARD, MAIN_POSCTL,  # noqa: F401 (used as px4.*)
-                                       SUB_AUTO_LAND, SUB_AUTO_LOITER, custom_mode)
+                                       NAV_STATE_AUTO_LAND, NAV_STATE_AUTO_LOITER, NAV_STATE_OFFBOARD,
+                                       NAV_STATE_POSCTL, SUB_AUTO_LAND, SUB_AUTO_LOITER, custom_mode)
 from firmware_bridge.generated import ehgo_bridge as mavlink
 
 SYSTEM_ID = 1
@@ -41,10 +42,10 @@ class Px4Mode:
         return custom_mode(self.main, self.sub)
 
 
-POSCTL = Px4Mode(MAIN_POSCTL, 0, "POSCTL", _MANUAL_POSITION_FLAGS, 2)
-OFFBOARD = Px4Mode(MAIN_OFFBOARD, 0, "OFFBOARD", _AUTO_FLAGS, 14)
-AUTO_LOITER = Px4Mode(MAIN_AUTO, SUB_AUTO_LOITER, "AUTO.LOITER", _AUTO_FLAGS, 4)
-AUTO_LAND = Px4Mode(MAIN_AUTO, SUB_AUTO_LAND, "AUTO.LAND", _AUTO_FLAGS, 18)
+POSCTL = Px4Mode(MAIN_POSCTL, 0, "POSCTL", _MANUAL_POSITION_FLAGS, NAV_STATE_POSCTL)
+OFFBOARD = Px4Mode(MAIN_OFFBOARD, 0, "OFFBOARD", _AUTO_FLAGS, NAV_STATE_OFFBOARD)
+AUTO_LOITER = Px4Mode(MAIN_AUTO, SUB_AUTO_LOITER, "AUTO.LOITER", _AUTO_FLAGS, NAV_STATE_AUTO_LOITER)
+AUTO_LAND = Px4Mode(MAIN_AUTO, SUB_AUTO_LAND, "AUTO.LAND", _AUTO_FLAGS, NAV_STATE_AUTO_LAND)
 
 EMULATED_MODES: dict[tuple[int, int], Px4Mode] = {(m.main, m.sub): m for m in (POSCTL, OFFBOARD, AUTO_LOITER, AUTO_LAND)}
 

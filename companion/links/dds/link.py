@@ -42,6 +42,7 @@ import time
 import numpy as np
 
 from companion.config.vehicle import Vehicle
+from companion.links import px4_modes
 from companion.links.dds import px4_msgs as msgs
 from companion.links.dds.participant import QOS, QOS_QUEUE, Inbox, participant
 from companion.links.fc_link import FC_COMPID, OWN_COMPID, OWN_SYSID, FcEvents, FcLinkStats
@@ -57,15 +58,6 @@ OFFBOARD_LEAD_S = 1.0  # OffboardControlMode runs this long before the switch to
 LEAD_MARGIN_S = 0.2  # ... and this much more: the first samples after matching may still be lost
 DDS_ATTITUDE_MAX_HZ = 100.0  # PX4's uxrce_dds_client caps every out topic at 100 Hz
 NAN = float("nan")
-
-_NAV_STATE_NAMES = {msgs.NAVIGATION_STATE_OFFBOARD: "OFFBOARD", msgs.NAVIGATION_STATE_AUTO_LAND: "AUTO.LAND",
-                    msgs.NAVIGATION_STATE_AUTO_LOITER: "AUTO.LOITER", msgs.NAVIGATION_STATE_POSCTL: "POSCTL",
-                    msgs.NAVIGATION_STATE_TERMINATION: "TERMINATION"}
-
-
-def nav_state_name(nav_state: int) -> str:
-    return _NAV_STATE_NAMES.get(nav_state, f"nav_state {nav_state}")
-
 
 class DdsFcLink:
     def __init__(self, domain: int, vehicle: Vehicle, px4_release: str | None = None) -> None:
@@ -215,9 +207,9 @@ class DdsFcLink:
     def _status(self, s, rx_wall: float) -> None:
         self.counters.rx_msgs += 1
         armed = s.arming_state == msgs.ARMING_STATE_ARMED
-        self._offboard = armed and s.nav_state == msgs.NAVIGATION_STATE_OFFBOARD
-        self._events.on_status(armed, s.nav_state == msgs.NAVIGATION_STATE_OFFBOARD,
-                               f"vehicle_status: {nav_state_name(s.nav_state)}", rx_wall)
+        offboard = s.nav_state == px4_modes.NAV_STATE_OFFBOARD
+        self._offboard = armed and offboard
+        self._events.on_status(armed, offboard, f"vehicle_status: {px4_modes.nav_state_name(s.nav_state)}", rx_wall)
 
     def _ack(self, s, rx_wall: float) -> None:
         if s.target_component not in (0, OWN_COMPID):

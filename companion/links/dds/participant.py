@@ -73,7 +73,6 @@ class Inbox:
         self._closing = False
         self._watcher: threading.Thread | None = None
         self.undecodable = 0
-        self.received = 0
 
     def subscribe(self, topic: str, cls: type, handler: Callable[[object, float], None], qos: Qos = QOS,
                   wakes: bool = True) -> DataReader:
@@ -132,7 +131,6 @@ class Inbox:
                     break
             if got:
                 now = time.time()
-                self.received += len(got)
                 for sample in got:
                     handler(sample, now)
                 handled += len(got)
