@@ -60,9 +60,10 @@ class DdsPort:
                               ("vehicle_command", "VehicleCommand"),
                               ("vehicle_visual_odometry", "VehicleOdometry")):
             # lockstep waits for the motor command (or a command): the keep-alive sent just before
-            # the motors must not wake it on its own
-            self._inbox.subscribe(r.topic(name, "in", message), r.types[message], collect(name),
-                                  QOS_QUEUE if name == "vehicle_command" else QOS,
+            # the motors must not wake it on its own. Queued, not keep-last 1: PX4's agent hands
+            # the client every sample in arrival order, so a sample that is not one (another
+            # writer's garbage) arriving just after a command must not displace it.
+            self._inbox.subscribe(r.topic(name, "in", message), r.types[message], collect(name), QOS_QUEUE,
                                   wakes=name in ("actuator_motors", "vehicle_command"))
 
         def writer(name: str, message: str) -> DataWriter:

@@ -1,16 +1,19 @@
 """Interoperability with eProsima Fast DDS, the DDS of the Micro XRCE-DDS Agent that bridges
 PX4 (issue 12): a peer program built against Fast DDS (Debian's libfastrtps-dev and
 fastddsgen, installed by .ci/run) from an IDL of the px4_msgs layouts exchanges
-VehicleAttitude, VehicleStatus and ActuatorMotors with the companion's DDS link over loopback.
+VehicleAttitude, VehicleStatus and ActuatorMotors with the companion's DDS link over loopback;
+a hostile Fast DDS peer floods PX4's in topics with bytes that are not samples while the
+companion flies the SITL.
 
 The IDL is written here from the px4_msgs digest (the module and struct naming ROS 2 uses:
 `px4_msgs::msg::dds_::Name_`); fastddsgen turns it into Fast DDS type support; g++ builds
-`tests/interop/fastdds_peer.cpp` against it."""
+`tests/interop/fastdds_peer.cpp` against it, and `tests/interop/fastdds_flood.cpp`."""
 
 import json
 import math
 import shutil
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -18,7 +21,18 @@ import numpy as np
 import pytest
 
 from companion.config.vehicle import load_vehicle  # noqa: E402
+from companion.flightlog.merge import merge_logs  # noqa: E402
+from companion.links.dds import px4_msgs  # noqa: E402
 from companion.links.dds.link import DdsFcLink  # noqa: E402
+from companion.review.metrics import review_metrics  # noqa: E402
+from companion.review.reader import read_flight  # noqa: E402
+from sitl.inprocess import simulate  # noqa: E402
+from sitl.scenario import load_scenario  # noqa: E402
+from test_flight_dds import Sitl, private_domain  # noqa: E402
+from test_sitl_harness import messages  # noqa: E402
+
+# real-time exchanges and a real-time flight: on the wall-clock worker (pyproject: -n 2)
+pytestmark = pytest.mark.xdist_group("wall_clock")
 
 
 HERE = Path(__file__).parent
@@ -38,12 +52,16 @@ def px4_idl(release: str) -> str:
     return "module px4_msgs { module msg { module dds_ {\n" + "".join(structs) + "}; }; };\n"
 
 
-@pytest.fixture(scope="module")
-def peer(tmp_path_factory) -> Path:
+def require_fast_dds() -> None:
     missing = [tool for tool in ("fastddsgen", "g++") if shutil.which(tool) is None]
     if missing or not Path("/usr/include/fastdds").is_dir():
         pytest.fail("Fast DDS is not installed (Debian: apt-get install libfastrtps-dev libfastcdr-dev fastddsgen; "
                     ".ci/run does it): " + ", ".join(missing or ["/usr/include/fastdds"]))
+
+
+@pytest.fixture(scope="module")
+def peer(tmp_path_factory) -> Path:
+    require_fast_dds()
     d = tmp_path_factory.mktemp("fastdds")
     (d / "px4.idl").write_text(px4_idl("1.16"))
     subprocess.run(["fastddsgen", "-replace", "px4.idl"], cwd=d, check=True, capture_output=True, timeout=120)
@@ -116,3 +134,54 @@ def test_companion_and_a_fast_dds_peer_exchange_attitude_status_and_motors(peer)
         assert reversible_flags == flags
         np.testing.assert_allclose(control[:vehicle.n_rotors], (sent[t_us] - offset) / scale, atol=1e-6)
         assert all(math.isnan(c) for c in control[vehicle.n_rotors:])
+
+
+@pytest.fixture(scope="module")
+def flood(tmp_path_factory) -> Path:
+    require_fast_dds()
+    d = tmp_path_factory.mktemp("flood")
+    subprocess.run(["g++", "-O1", "-std=c++17", "-o", "flood", str(HERE / "interop/fastdds_flood.cpp"), "-lfastrtps",
+                    "-lfastcdr"], cwd=d, check=True, capture_output=True, timeout=300)
+    return d / "flood"
+
+
+def test_a_flood_of_non_samples_on_px4s_in_topics_is_dropped_and_the_flight_goes_on(flood, tmp_path):
+    """10 MB on actuator_motors, offboard_control_mode and vehicle_command while the companion
+    flies mission-hover in real time: half random bytes (no valid encapsulation: Cyclone's
+    receiver drops them before any reader), half XCDR1 samples of a wrong size (they reach
+    the emulated PX4's readers and are counted as undecodable). None of it is taken for a
+    command: the flight is the flight without the flood."""
+    release = px4_msgs.release("1.16")
+    targets = [f"{release.topic(name, 'in')}=px4_msgs::msg::dds_::{message}_="
+               f"{len(px4_msgs.default_sample(release.types[message]).serialize()) - 4}"
+               for name, message in (("actuator_motors", "ActuatorMotors"),
+                                     ("offboard_control_mode", "OffboardControlMode"),
+                                     ("vehicle_command", "VehicleCommand"))]
+    domain = private_domain()
+    sitl_log, companion_log, run_json = tmp_path / "sitl.mcap", tmp_path / "companion.mcap", tmp_path / "run.json"
+    sitl = Sitl("mission-hover", domain, "--realtime", log=sitl_log)
+    hostile = subprocess.Popen([str(flood), str(domain), "10", "8", "7", *targets], stdout=subprocess.PIPE, text=True)
+    try:
+        code = subprocess.run([sys.executable, "-m", "companion", "run", "--fc", f"dds:{domain}", "--mocap",
+                               sitl.ready.split("mocap=")[1].split()[0], "--mission", "mission-hover", "--log",
+                               str(companion_log), "--metrics", str(run_json), "--timeout", "60"],
+                              capture_output=True, timeout=90).returncode
+        out, _ = hostile.communicate(timeout=60)
+    finally:
+        hostile.kill()
+        sitl.stop()
+    sent = dict(item.split("=") for item in out.split()[1:])
+    assert sent["matched"] == "1" and float(sent["bytes"]) >= 10e6
+    run = json.loads(run_json.read_text())
+    assert code == 0 and run["phase"] == "done" and run["watchdog_events"] == 0
+    merge_logs(companion_log, sitl_log, tmp_path / "flight.mcap")
+    m = review_metrics(read_flight(tmp_path / "flight.mcap"))
+    ref = simulate(load_scenario("mission-hover")).metrics
+    assert m["landed"] and not m["crashed"]
+    assert m["position_rms_m"] < 1.5 * ref["position_rms_m"]  # real time: timing noise, no flood effect
+    link = [d for _, _, d in messages(sitl_log, "/link")][-1]
+    # the wrong-size samples that reached a reader (best effort on loopback: nearly all) were counted
+    assert link["rx_undecodable"] >= 0.8 * int(sent["wrong_layout"])
+    assert link["rx_rejected"] == 0 and link["motors_out_of_range"] == 0
+    events = [d for _, _, d in messages(sitl_log, "/event")]
+    assert not any(d["kind"] in ("failsafe", "crash") for d in events)

@@ -108,14 +108,15 @@ def test_mission_over_dds_lands_and_agrees_with_in_process(dds_flight):
 
 
 def test_dds_flight_log_is_the_same_mcap_log(dds_flight):
-    _, _, log, _ = dds_flight
+    _, m, log, _ = dds_flight
     with open(log, "rb") as fh:
         reader = make_reader(fh)
         topics = {c.topic for c in reader.get_summary().channels.values()}
     assert {"/truth", "/command", "/estimate/rotation", "/timing", "/link", "/sitl/event", "/sitl/link"} <= topics
     links = [d for _, _, d in messages(log, "/sitl/link")]
     # the SITL took every motor command the companion sent, and rejected none
-    assert links[-1]["rx_rejected"] == 0 and links[-1]["rx_undecodable"] == 0 and links[-1]["rx_msgs"] > 2000
+    assert links[-1]["rx_rejected"] == 0 and links[-1]["rx_undecodable"] == 0
+    assert links[-1]["rx_msgs"] > m["commands_sent"]  # motors, the keep-alive, vision, commands
     kinds = [d["kind"] for _, _, d in messages(log, "/sitl/event")]
     assert "arming" in kinds and "mode_change" in kinds
 

@@ -13,8 +13,9 @@ and this link as a plain DDS participant (Cyclone DDS) on the agent's domain (sp
 
 Rules kept here, so the runtime needs no DDS knowledge:
 - OffboardControlMode goes out at `KEEPALIVE_HZ` from the start (PX4 wants it for about a
-  second before OFFBOARD: `prepare_companion_control` waits for that), then with every
-  motor command and only with them; `stop_motors` ends it for good, so PX4 leaves OFFBOARD after COM_OF_LOSS_T
+  second before OFFBOARD: `prepare_companion_control` waits for that), then with the motor
+  commands and only with them, once per `MODE_PERIOD_US` of the flight controller's clock
+  (PX4 asks for more than 2 Hz; one DDS write per tick instead of two); `stop_motors` ends it for good, so PX4 leaves OFFBOARD after COM_OF_LOSS_T
   (PX4 judges offboard loss from this stream only: a motor stream that stalls with a live
   heartbeat would hold the last command, so both stop together).
 - ActuatorMotors only while the last VehicleStatus said armed in OFFBOARD (outside it the
@@ -54,6 +55,7 @@ from cyclonedds.pub import DataWriter
 from cyclonedds.topic import Topic
 
 KEEPALIVE_HZ = 10.0  # OffboardControlMode while no tick sends it (PX4 needs > 2 Hz)
+MODE_PERIOD_US = 50_000  # OffboardControlMode with the ticks: 20 Hz, on the tick's clock (the FC's)
 OFFBOARD_LEAD_S = 1.0  # OffboardControlMode runs this long before the switch to OFFBOARD
 LEAD_MARGIN_S = 0.2  # ... and this much more: the first samples after matching may still be lost
 DDS_ATTITUDE_MAX_HZ = 100.0  # PX4's uxrce_dds_client caps every out topic at 100 Hz
@@ -97,6 +99,7 @@ class DdsFcLink:
         self._loop: asyncio.AbstractEventLoop | None = None
         self._offboard = False  # the last VehicleStatus: armed in OFFBOARD
         self._last_mode_sent = -math.inf
+        self._last_mode_tick_us: int | None = None  # FC time of the last tick that sent it
         self._stopped = False
         self._ticking = False  # a tick has sent a motor command: the keep-alive is the tick's from now on
         self._refused: str | None = None
@@ -146,7 +149,10 @@ class DdsFcLink:
         if self._stopped:
             return
         self._ticking = True
-        self._send_mode(t_us)
+        last = self._last_mode_tick_us
+        if last is None or not 0 <= t_us - last < MODE_PERIOD_US:  # (a clock that went back: send)
+            self._send_mode(t_us)
+            self._last_mode_tick_us = t_us
         if not self._offboard:
             self.motors_withheld += 1
             return

@@ -9,6 +9,7 @@ which carries no multicast, still discovers peers.
 
 from __future__ import annotations
 
+import ctypes
 import os
 import threading
 import time
@@ -18,8 +19,9 @@ from companion.links.dds import require_cyclonedds
 
 require_cyclonedds()
 
-from cyclonedds.core import InstanceState, Policy, Qos, ReadCondition, SampleState, ViewState, WaitSet  # noqa: E402
+from cyclonedds.core import DDSException, InstanceState, Policy, Qos, ReadCondition, SampleState, ViewState, WaitSet  # noqa: E402
 from cyclonedds.domain import Domain, DomainParticipant  # noqa: E402
+from cyclonedds.internal import load_cyclonedds  # noqa: E402
 from cyclonedds.sub import DataReader  # noqa: E402
 from cyclonedds.topic import Topic  # noqa: E402
 
@@ -28,8 +30,7 @@ LOOPBACK_CONFIG = (
     "<AllowMulticast>false</AllowMulticast></General><Discovery><ParticipantIndex>auto</ParticipantIndex>"
     "<MaxAutoParticipantIndex>60</MaxAutoParticipantIndex><Peers><Peer address=\"127.0.0.1\"/></Peers>"
     "</Discovery></Domain></CycloneDDS>")
-TAKE_BATCH = 32
-MAX_TAKE = 8  # batches taken from one reader in one drain (the rest wait for the next)
+MAX_TAKE_SAMPLES = 256  # taken from one reader in one drain (the rest wait for the next)
 WATCH_TIMEOUT_NS = 200_000_000  # the watcher thread looks at `closing` this often
 MAX_DOMAIN_ID = 232  # DDS port mapping: 7400 + 250 * domain must stay a valid port
 
@@ -39,12 +40,29 @@ QOS = Qos(Policy.Reliability.BestEffort, Policy.Durability.Volatile, Policy.Hist
 QOS_QUEUE = Qos(Policy.Reliability.BestEffort, Policy.Durability.Volatile, Policy.History.KeepLast(16))
 
 _domains: dict[int, Domain] = {}  # a Domain configured here must outlive its participants
+DDS_LC_FATAL, DDS_LC_ERROR = 1, 2  # Cyclone's log categories (dds/ddsrt/log.h)
+_quiet = False
+
+
+def _quiet_warnings() -> None:
+    """Cyclone writes a warning line to stderr for every malformed packet it drops (an invalid
+    encapsulation never reaches a reader): a flood of garbage becomes a flood of log lines,
+    and a stderr pipe nobody drains would block Cyclone's receive thread. Its log keeps
+    errors and fatal messages only; samples that do reach a reader and fail to deserialize are
+    counted (`Inbox.undecodable`)."""
+    global _quiet
+    if not _quiet:
+        lib = load_cyclonedds()
+        if lib is not None:
+            lib.dds_set_log_mask(ctypes.c_uint32(DDS_LC_FATAL | DDS_LC_ERROR))
+        _quiet = True
 
 
 def participant(domain: int) -> DomainParticipant:
     """A participant on `domain` (0..232), on loopback unless CYCLONEDDS_URI is set."""
     if not 0 <= domain <= MAX_DOMAIN_ID:
         raise ValueError(f"DDS domain {domain} is outside 0..{MAX_DOMAIN_ID}")
+    _quiet_warnings()
     if "CYCLONEDDS_URI" not in os.environ and domain not in _domains:
         _domains[domain] = Domain(domain, LOOPBACK_CONFIG)
     return DomainParticipant(domain)
@@ -114,21 +132,7 @@ class Inbox:
             pass
         handled = 0
         for reader, cls, handler in self._readers:
-            got = []
-            for _ in range(MAX_TAKE):  # one batch; a sample that does not deserialize costs only itself
-                try:
-                    batch = reader.take(N=TAKE_BATCH)
-                except Exception:
-                    self.undecodable += 1
-                    batch = self._take_singly(reader)
-                    got += [x for x in batch if isinstance(x, cls)]
-                    break
-                if not batch:
-                    break
-                # a writer that leaves delivers an invalid sample (no data, only its state): skipped
-                got += [x for x in batch if isinstance(x, cls)]
-                if len(batch) < TAKE_BATCH:
-                    break
+            got = self._take(reader, cls)
             if got:
                 now = time.time()
                 for sample in got:
@@ -137,18 +141,23 @@ class Inbox:
         self._drained.set()
         return handled
 
-    def _take_singly(self, reader: DataReader) -> list:
-        """After a batch failed to deserialize: the rest one at a time, counting the bad ones."""
+    def _take(self, reader: DataReader, cls: type) -> list:
+        """Up to MAX_TAKE_SAMPLES samples of `reader`, one `take` each: the binding deserializes
+        a whole batch and raises on its first bad sample, so a batch would lose the good
+        samples beside a bad one. A sample that does not deserialize is counted and dropped."""
         out = []
-        for _ in range(TAKE_BATCH * MAX_TAKE):
+        for _ in range(MAX_TAKE_SAMPLES):
             try:
                 batch = reader.take(N=1)
-            except Exception:
+            except DDSException:
+                raise  # the reader itself failed, not a sample
+            except Exception:  # the binding's deserialization of this sample failed
                 self.undecodable += 1
                 continue
             if not batch:
                 break
-            out += batch
+            if isinstance(batch[0], cls):  # a writer that leaves delivers an invalid sample: state only
+                out.append(batch[0])
         return out
 
     def close(self) -> None:

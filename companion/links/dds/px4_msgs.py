@@ -80,13 +80,29 @@ def layout(cls: type) -> list[Field]:
     return out
 
 
+class MalformedSample(ValueError):
+    """Bytes under a px4_msgs type name that are not a sample of it."""
+
+
+def _check_xcdr1(cls: type, data: bytes, size: int) -> None:
+    """Refuse anything but an XCDR1 encapsulation (CDR, either byte order; the options' two low
+    bits count end padding) of exactly `size` bytes plus at most 3 of padding. Cyclone's own
+    deserializer reads whatever bytes it is given as long as there are enough: random bytes
+    under the ActuatorMotors type name would come out as motor commands."""
+    extra = len(data) - 4 - size
+    if len(data) < 4 or data[0] != 0 or data[1] > 1 or data[2] != 0 or data[3] > 3 or not 0 <= extra <= 3:
+        raise MalformedSample(f"{len(data)} bytes (header {data[:4].hex()}) are not an XCDR1 {cls.__name__} "
+                              f"of {size} bytes")
+
+
 def fixed_cdr(cls: type) -> type:
     """XCDR1 little-endian (de)serialization of a fixed-size final struct with one precompiled
     `struct.Struct`, installed on `cls` (a decorator, not a base class: Cyclone reads a base
     as IDL inheritance). Cyclone's pure-Python serializer takes 30-100 us a message, which a
     100 Hz control tick pays three or four times (companion.links.dds.link). Each primitive is
     aligned to its own size (at most 8) from the start of the payload, arrays by their
-    element, as XCDR1 lays out a final struct without a DHEADER. Anything else (XCDR2,
+    element, as XCDR1 lays out a final struct without a DHEADER. Reading refuses what is not
+    an XCDR1 sample of the struct's size (`MalformedSample`). Anything else (XCDR2,
     big-endian, a caller's buffer) goes to Cyclone's implementation;
     `tests/test_dds_layouts.py` checks the bytes against it for every type."""
     fmt, offset, shape = "<", 0, []
@@ -111,8 +127,11 @@ def fixed_cdr(cls: type) -> type:
         return _CDR_LE + codec.pack(*values)
 
     def deserialize(klass, data: bytes, has_header: bool = True, use_version_2=None):
-        if not has_header or use_version_2 or data[:2] != _CDR_LE[:2] or len(data) < 4 + codec.size:
+        if not has_header or use_version_2:
             return klass.__idl__.deserialize(data, has_header=has_header, use_version_2=use_version_2)
+        _check_xcdr1(klass, data, codec.size)
+        if data[1] != _CDR_LE[1]:  # big-endian: Cyclone's implementation
+            return klass.__idl__.deserialize(data, has_header=has_header)
         flat = codec.unpack_from(data, 4)
         kwargs, i = {}, 0
         for name, length in shape:
