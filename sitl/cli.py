@@ -1,6 +1,6 @@
 """`sitl` command line.
 
-    sitl serve [SCENARIO] (--mavlink CONN | --dds [DOMAIN] [--px4 RELEASE]) --mocap CONN
+    sitl serve [SCENARIO] (--mavlink CONN | --dds [DOMAIN] [--px4 RELEASE] [--mavlink CONN]) --mocap CONN
                [--vehicle NAME|PATH] [--airframe NAME|PATH] [--seed N]
                [--lockstep | --realtime] [--log sitl.mcap] [--mocap-rate HZ] [--mocap-latency S]
                [--lockstep-timeout S] [--busy-wait] [--px4-params FILE]
@@ -32,12 +32,11 @@ def build_parser() -> argparse.ArgumentParser:
                        description="serve a simulated PX4 + vehicle over MAVLink and mocap UDP")
     p.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO,
                    help=f"scenario name or path (default {DEFAULT_SCENARIO})")
-    fc = p.add_mutually_exclusive_group(required=True)
-    fc.add_argument("--mavlink",
-                    help="udpin:HOST:PORT (listen), udpout:HOST:PORT (send to) or a serial device PATH[,BAUD]")
-    fc.add_argument("--dds", nargs="?", type=int, const=0, metavar="DOMAIN",
-                    help="speak PX4's uXRCE-DDS interface (as PX4 with its client and agent) on DDS domain DOMAIN "
-                         "(default 0)")
+    p.add_argument("--mavlink",
+                   help="udpin:HOST:PORT (listen), udpout:HOST:PORT (send to) or a serial device PATH[,BAUD]")
+    p.add_argument("--dds", nargs="?", type=int, const=0, metavar="DOMAIN",
+                   help="speak PX4's uXRCE-DDS interface (as PX4 with its client and agent) on DDS domain DOMAIN "
+                        "(default 0); with --mavlink too, PX4 with both links (motors over DDS, MAVLink streams)")
     p.add_argument("--px4", default=None, metavar="RELEASE",
                    help="with --dds: the PX4 release whose topics and types to speak (1.16, 1.17, 1.18; "
                         "default: the vehicle file's)")
@@ -98,6 +97,8 @@ def _server(args: argparse.Namespace):
         mocap = replace(mocap, latency_s=args.mocap_latency)
     scenario = scenario.with_overrides(mocap=mocap)
     vehicle = load_vehicle(args.vehicle or scenario.vehicle)
+    if args.mavlink is None and args.dds is None:
+        raise ValueError("give --mavlink CONN, --dds [DOMAIN], or both")
     if args.px4 is not None and args.dds is None:
         raise ValueError("--px4 is for --dds (the MAVLink link does not depend on the PX4 release)")
     timeout = DEFAULT_LOCKSTEP_TIMEOUT_S if args.lockstep_timeout is None else args.lockstep_timeout

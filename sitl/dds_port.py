@@ -41,6 +41,7 @@ from cyclonedds.pub import DataWriter
 from cyclonedds.topic import Topic
 
 VEHICLE_TYPE_ROTARY_WING = 1  # vehicle_status.vehicle_type
+ATTITUDE_MIN_INTERVAL_US = 10_000  # uxrce_dds_client: 100 Hz at most on every out topic
 
 
 class DdsPort:
@@ -76,6 +77,7 @@ class DdsPort:
         self._status_type = r.types["VehicleStatus"]
         self._status_fields = {f.name for f in msgs.layout(self._status_type)}
         self._nav_state_since_us = 0
+        self._attitude_sent_us = -ATTITUDE_MIN_INTERVAL_US
         self._last_nav_state: int | None = None
         self.rx_samples = 0
         self.rx_rejected = 0
@@ -122,6 +124,10 @@ class DdsPort:
         now_us = self.sim.now_us
         if msg_id == mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
             t_us = msg.time_boot_ms * 1000
+            if t_us - self._attitude_sent_us < ATTITUDE_MIN_INTERVAL_US:
+                self.tx_not_bridged += 1  # PX4's client caps the topic (MAVLink may stream it faster)
+                return
+            self._attitude_sent_us = t_us
             self._w_attitude.write(msgs.VehicleAttitude(timestamp=now_us, timestamp_sample=t_us,
                                                         q=[msg.q1, msg.q2, msg.q3, msg.q4],
                                                         delta_q_reset=[0.0] * 4, quat_reset_counter=0))

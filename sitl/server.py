@@ -82,12 +82,13 @@ class ServerConfig:
 class SitlServer:
     def __init__(self, config: ServerConfig) -> None:
         self.config = config
-        if (config.mavlink is None) == (config.dds_domain is None):
-            raise ValueError("give exactly one of a MAVLink connection and a DDS domain")
+        if config.mavlink is None and config.dds_domain is None:
+            raise ValueError("give a MAVLink connection, a DDS domain, or both (PX4 with both links)")
         if config.mavlink is not None:
             parse_connection(config.mavlink)  # a bad string fails before anything is opened
         mocap_destination = parse_udp_destination(config.mocap)
-        self._link_kind = "mavlink" if config.dds_domain is None else "dds"
+        self._link_kind = ("mavlink" if config.dds_domain is None else "dds" if config.mavlink is None
+                           else "dds+mavlink")
         self._warm_up()  # also rejects a configuration the simulator cannot run, before anything is opened
         self.log = None
         if config.log_path:
@@ -97,10 +98,14 @@ class SitlServer:
                              link=self._link_kind, parameters=config.px4_params)
         if config.dds_domain is None:
             self.port = MavlinkPort(config.mavlink, self.sim)
-        else:
+        elif config.mavlink is None:
             from sitl.dds_port import DdsPort
 
             self.port = DdsPort(config.dds_domain, config.px4_release, self.sim)
+        else:
+            from sitl.dual_port import DualPort
+
+            self.port = DualPort(config.mavlink, config.dds_domain, config.px4_release, self.sim)
         self.mocap = UdpSender(*mocap_destination)
         self.mocap_sent = 0
         self.handler_errors = 0
@@ -253,10 +258,11 @@ class SitlServer:
             if self.port.wait(min(timeout_s, STOP_CHECK_S)):
                 return True, self.port.receive()
             return self._stop.is_set(), []
-        readable, _, _ = select.select([self.port.fileno(), self._wake_r], [], [], timeout_s)
+        fds = self.port.filenos() if hasattr(self.port, "filenos") else [self.port.fileno()]
+        readable, _, _ = select.select([*fds, self._wake_r], [], [], timeout_s)
         if self._wake_r in readable:
             os.read(self._wake_r, 4096)
-        if self.port.fileno() not in readable:
+        if not any(fd in readable for fd in fds):
             return bool(readable), []
         return True, self.port.receive()
 

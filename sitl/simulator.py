@@ -39,7 +39,8 @@ from companion.models.rotation import euler_from_quat
 from firmware_bridge.bridge import BridgeConfig, MotorBridge
 from firmware_bridge.generated import ehgo_bridge as mavlink
 from firmware_bridge.protocol import MSG_ID_BRIDGE_STATUS, MSG_ID_MOTOR_COMMAND
-from sitl.flight_controller.autopilot import ATTITUDE_STREAMS, Autopilot, FlightTask, Outputs, RxCounters, VehicleContext
+from sitl.flight_controller.autopilot import (ATTITUDE_STREAMS, DEFAULT_STREAM_INTERVALS_US, Autopilot, FlightTask, Outputs,
+                                            RxCounters, VehicleContext)
 from sitl.flight_controller.offboard import DirectActuatorOffboard, OutputRange
 from sitl.flight_controller.position_control import LAND_SPEED_M_S, FailsafeController, Setpoint
 from sitl.flight_controller.estimator import FcEstimate, FcEstimator
@@ -60,7 +61,14 @@ FC_RATE_HZ = 250.0  # the autopilot's own control loop
 # change, and here at 5 Hz besides: rendered from HEARTBEAT); BRIDGE_STATUS does not exist.
 DDS_STREAM_INTERVALS_US: dict[int, int] = {mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 10_000,
                                            mavlink.MAVLINK_MSG_ID_HEARTBEAT: 200_000}
-LINKS = ("mavlink", "dds")
+# PX4 with both links ("dds+mavlink", `sitl.dual_port`): the DDS streams and the MAVLink
+# instance's own (ATTITUDE at the rate the companion asks, up to the grid), no BRIDGE_STATUS
+DUAL_STREAM_INTERVALS_US: dict[int, int] = {
+    **DDS_STREAM_INTERVALS_US,
+    **{mid: us for mid, us in DEFAULT_STREAM_INTERVALS_US.items()
+       if mid not in DDS_STREAM_INTERVALS_US and mid != MSG_ID_BRIDGE_STATUS}}
+STREAM_INTERVALS_US = {"mavlink": None, "dds": DDS_STREAM_INTERVALS_US, "dds+mavlink": DUAL_STREAM_INTERVALS_US}
+LINKS = tuple(STREAM_INTERVALS_US)
 
 
 class Simulator:
@@ -68,8 +76,9 @@ class Simulator:
                  log: SitlLog | None = None, link: str = "mavlink", offboard_loss_timeout_s: float | None = None,
                  loss_action: str | None = None, parameters: Px4Parameters | None = None) -> None:
         """`link`: which flight-controller interface the emulated PX4 has: "mavlink" (the
-        motor-command dialect's bridge) or "dds" (PX4's offboard direct-actuator path,
-        `offboard_loss_timeout_s` = COM_OF_LOSS_T). `loss_action`: what it does when companion
+        motor-command dialect's bridge), "dds" (PX4's offboard direct-actuator path,
+        `offboard_loss_timeout_s` = COM_OF_LOSS_T) or "dds+mavlink" (that, and the streams
+        of a MAVLink instance). `loss_action`: what it does when companion
         control is lost (`autopilot.LOSS_ACTIONS`). `parameters`: the emulated PX4's parameters
         (`sitl.flight_controller.parameters`; default: set up for `vehicle`); the two before
         default to its COM_OF_LOSS_T and COM_OBL_RC_ACT."""
@@ -106,7 +115,7 @@ class Simulator:
         esc = vehicle.esc
         config = BridgeConfig(n_motors=vehicle.n_rotors, pwm_min_us=round(esc.pwm_min_us),
                               pwm_max_us=round(esc.pwm_max_us), reversible=esc.reversible)
-        if link == "dds":
+        if link != "mavlink":
             bridge = DirectActuatorOffboard(OutputRange(vehicle.n_rotors, config.pwm_min_us, config.pwm_max_us,
                                                         config.disarmed_us, esc.reversible),
                                             self.parameters.offboard_loss_timeout_s if offboard_loss_timeout_s is None
@@ -117,7 +126,7 @@ class Simulator:
         self.autopilot = Autopilot(vehicle.n_rotors, bridge, armed=not on_ground,
                                    land_after_s=scenario.failsafe_land_after_s, stream_grid_us=self.grid_us,
                                    min_interval_us=self.grid_us, counters=self.counters,
-                                   stream_intervals_us=DDS_STREAM_INTERVALS_US if link == "dds" else None,
+                                   stream_intervals_us=STREAM_INTERVALS_US[link],
                                    loss_action=self.parameters.loss_action if loss_action is None else loss_action)
         # The autopilot flies on what a real flight controller knows: its own parameters (set
         # from the vehicle file), never the simulated airframe's truth; its velocity
@@ -207,7 +216,7 @@ class Simulator:
     def _release(self) -> None:
         self.frozen = False
         self.autopilot.streams.restart(self.now_us)
-        if self.link == "dds":
+        if self.link != "mavlink":
             self.autopilot.bridge.restart_lead_clock(self.now_s)
 
     # -- input --------------------------------------------------------------------------

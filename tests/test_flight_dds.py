@@ -24,6 +24,7 @@ from cyclonedds.topic import Topic  # noqa: E402
 
 from companion.cli import main as companion_main  # noqa: E402
 from companion.config.vehicle import load_vehicle  # noqa: E402
+from companion.links.dds.link import DdsFcLink  # noqa: E402
 from companion.links.dds.participant import QOS, Inbox, participant  # noqa: E402
 from sitl.inprocess import simulate  # noqa: E402
 from sitl.scenario import load_scenario  # noqa: E402
@@ -229,3 +230,28 @@ def test_killed_companion_makes_px4_leave_offboard_within_loss_timeout(tmp_path)
     assert not any(d["kind"] == "crash" for d in sitl_events)
     failsafe = [d for d in sitl_events if d["kind"] == "failsafe"]
     assert failsafe and failsafe[0]["detail"]["reason"] == "command stream lost"
+
+
+def test_mavlink_attitude_at_200_hz_with_dds_motors(tmp_path):
+    """A user with both links (`--link dds+mavlink`: `companion run --fc dds --attitude CONN`
+    against `sitl serve --dds --mavlink`): MAVLink ATTITUDE drives 200 Hz ticks, which DDS
+    alone (100 Hz) refuses, and the motors go over DDS; the flight is the in-process one."""
+    mission = tmp_path / "hover-200.toml"
+    mission.write_text((Path(__file__).parents[1] / "companion/missions/mission-hover.toml").read_text()
+                       .replace('name = "mission-hover"', 'name = "hover-200"') + "\n[control]\nrate_hz = 200\n")
+    scenario = tmp_path / "hover-200-scenario.toml"
+    scenario.write_text((Path(__file__).parents[1] / "sitl/scenarios/mission-hover.toml").read_text()
+                        .replace('mission = "mission-hover"', f'mission = "{mission}"'))
+    with pytest.raises(ValueError, match="200 Hz needs attitude faster"):
+        DdsFcLink(private_domain(), load_vehicle("hex550")).stream_requests(1 / 200)
+    log, out = tmp_path / "flight.mcap", tmp_path / "m.json"
+    code = companion_main(["sim", str(scenario), "--link", "dds+mavlink", "--log", str(log), "--metrics", str(out),
+                           "--timeout", "120", "--quiet"])
+    m = json.loads(out.read_text())
+    ref = simulate(load_scenario(scenario)).metrics
+    assert code == 0 and m["landed"] and m["transport"] == "dds+mavlink" and m["link_rx_errors"] == 0
+    assert m["ticks"] == pytest.approx(ref["ticks"], rel=0.01) and m["ticks"] > 2000  # 200 Hz over ~12 s
+    assert abs(m["position_rms_m"] / ref["position_rms_m"] - 1) < 0.02
+    link = [d for _, _, d in messages(log, "/sitl/link")][-1]
+    # the motors came over DDS; nothing was taken from the MAVLink side as a motor command
+    assert link["dds_rx_msgs"] > m["commands_sent"] > 2000 and link["rx_ignored"] == 0

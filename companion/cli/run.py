@@ -1,12 +1,14 @@
 """`companion run`: fly a mission with a flight controller over MAVLink or PX4's uXRCE-DDS.
 
-    companion run --fc CONN --mocap HOST:PORT [--px4 RELEASE] [--vehicle NAME|PATH] [--mission MISSION]
-                  [--log flight.mcap] [--tlog flight.tlog] [--metrics out.json]
+    companion run --fc CONN --mocap HOST:PORT [--px4 RELEASE] [--attitude CONN] [--vehicle NAME|PATH]
+                  [--mission MISSION] [--log flight.mcap] [--tlog flight.tlog] [--metrics out.json]
 
 CONN is `udpin:0.0.0.0:14540`, `udpout:HOST:PORT` or a serial device `/dev/ttyAMA0,921600`
 (MAVLink with the project's motor-command dialect), or `dds` / `dds:DOMAIN` (a stock PX4
 v1.16+ through the Micro XRCE-DDS Agent on this computer; `--px4` or the vehicle file's
-`[px4] release` names the release, and a PX4 of another release is refused).
+`[px4] release` names the release, and a PX4 of another release is refused). With
+`--fc dds --attitude CONN` the ticks come from PX4's MAVLink ATTITUDE on CONN (up to about
+200 Hz; DDS gives 100 Hz) and the motors go over DDS (`companion.links.split_link`).
 `--mocap` is where mocap datagrams arrive (`docs/interfaces.md`); `--mocap mavlink` takes
 VISION_POSITION_ESTIMATE / ATT_POS_MOCAP from the flight-controller link instead. The
 mission file (`companion/missions/`, `companion.config.mission`) says what to fly; the
@@ -38,6 +40,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                                 "or dds[:DOMAIN] (PX4 uXRCE-DDS)")
     p.add_argument("--px4", default=None, metavar="RELEASE",
                    help="with --fc dds: the PX4 release (1.16, 1.17, 1.18; default: the vehicle file's [px4] release)")
+    p.add_argument("--attitude", default=None, metavar="CONN",
+                   help="with --fc dds: take the attitude from PX4's MAVLink on CONN (udpin:/udpout:/DEVICE,BAUD; "
+                        "ATTITUDE up to about 200 Hz, where DDS gives 100 Hz); motors, commands and status stay on DDS")
     p.add_argument("--mocap", help="HOST:PORT to receive mocap datagrams on, or 'mavlink'")
     p.add_argument("--vehicle", default=None, help="vehicle name or path (default: the mission's)")
     p.add_argument("--mission", default=DEFAULT_MISSION, help=f"mission name or path (default {DEFAULT_MISSION})")
@@ -80,13 +85,16 @@ def main(args: argparse.Namespace) -> int:
 
         if args.px4 not in PX4_RELEASES:
             raise ConfigError(f"--px4 {args.px4}: the DDS link speaks PX4 {', '.join(PX4_RELEASES)}")
-    if dds and args.mocap == "mavlink":
-        raise ConfigError("--mocap mavlink needs a MAVLink flight-controller link; with --fc dds give HOST:PORT")
-    tlog = None if dds else args.tlog or args.log.with_suffix(".tlog")
+    if args.attitude is not None and not dds:
+        raise ConfigError("--attitude is for --fc dds: a MAVLink flight-controller link carries the attitude itself")
+    mavlink = not dds or args.attitude is not None
+    if not mavlink and args.mocap == "mavlink":
+        raise ConfigError("--mocap mavlink needs a MAVLink link to PX4; with --fc dds give HOST:PORT (or --attitude)")
+    tlog = args.tlog or args.log.with_suffix(".tlog") if mavlink else None
     runtime = CompanionRuntime(args.fc, None if args.mocap == "mavlink" else args.mocap, vehicle, mission,
                                controller_options(mission, vehicle), args.log, tlog, timeout_s=args.timeout,
                                progress=sys.stdout if args.progress else None, busy_wait=args.busy_wait,
-                               px4_release=args.px4)
+                               px4_release=args.px4, attitude_conn=args.attitude)
     result = asyncio.run(runtime.run())
     if args.metrics:
         args.metrics.write_text(json.dumps({"phase": result.phase, "reason": result.reason, **result.stats}, indent=2) + "\n")

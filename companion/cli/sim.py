@@ -43,8 +43,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--in-process", action="store_true", help="controller and plant in one process, no MAVLink")
     p.add_argument("--realtime", action="store_true", help="SITL on the wall clock instead of lockstep")
     p.add_argument("--serial", action="store_true", help="MAVLink over a pseudo-terminal pair (921600 baud) instead of UDP")
-    p.add_argument("--link", choices=("mavlink", "dds"), default="mavlink",
-                   help="flight-controller link of the two processes: MAVLink (default) or PX4's uXRCE-DDS topics")
+    p.add_argument("--link", choices=("mavlink", "dds", "dds+mavlink"), default="mavlink",
+                   help="flight-controller link of the two processes: MAVLink (default), PX4's uXRCE-DDS topics, "
+                        "or both (motors over DDS, attitude from MAVLink ATTITUDE: control above 100 Hz)")
     p.add_argument("--px4", default=None, metavar="RELEASE", help="with --link dds: the PX4 release (default: the vehicle's)")
     p.add_argument("--vehicle", help="vehicle name or path (overrides the scenario's)")
     add_override_arguments(p)
@@ -66,9 +67,9 @@ def main(args: argparse.Namespace) -> int:
     scenario = with_cli_overrides(load_scenario(args.scenario), args.fail_rotor, args.fail_at, args.position_noise,
                                   args.seed, args.airframe)
     vehicle = load_vehicle(args.vehicle or scenario.vehicle)
-    if args.link == "dds" and (args.serial or args.in_process):
-        raise ConfigError("--link dds is a two-process link of its own: not with --serial or --in-process")
-    if args.px4 is not None and args.link != "dds":
+    if args.link != "mavlink" and (args.serial or args.in_process):
+        raise ConfigError(f"--link {args.link} is a two-process link of its own: not with --serial or --in-process")
+    if args.px4 is not None and args.link == "mavlink":
         raise ConfigError("--px4 is for --link dds")
     if args.in_process:
         metrics, log_path = _in_process(scenario, vehicle, args)
@@ -124,8 +125,9 @@ def _two_process(scenario, vehicle, args):
     scenario_arg = str(scenario.path) if scenario.path else args.scenario
     vehicle_arg = str(vehicle.path) if vehicle.path else vehicle.name
     log_path: Path = args.log
-    dds = args.link == "dds"
-    tlog_path = None if dds else log_path.with_suffix(".tlog")
+    dds = args.link != "mavlink"
+    split = args.link == "dds+mavlink"  # motors over DDS, attitude over MAVLink UDP
+    tlog_path = log_path.with_suffix(".tlog") if split or not dds else None
     parts = Path(tempfile.mkdtemp(prefix="companion-sim-", dir=log_path.parent if log_path.parent.exists() else None))
     sitl_log, companion_log, run_json = parts / "sitl.mcap", parts / "companion.mcap", parts / "run.json"
     mocap_port = _free_udp_port()
@@ -134,9 +136,14 @@ def _two_process(scenario, vehicle, args):
         overrides += ["--px4-params", str(args.px4_params)]
     with contextlib.ExitStack() as stack:
         release = ["--px4", args.px4] if args.px4 else []
+        attitude = []
         if dds:
             domain = _private_dds_domain()
             sitl_fc, companion_fc = ["--dds", str(domain), *release], f"dds:{domain}"
+            if split:
+                port = _free_udp_port()
+                sitl_fc += ["--mavlink", f"udpin:127.0.0.1:{port}"]
+                attitude = ["--attitude", f"udpout:127.0.0.1:{port}"]
         elif args.serial:
             from sitl.pty_pair import PtyPair
 
@@ -154,8 +161,9 @@ def _two_process(scenario, vehicle, args):
         mission = scenario.mission
         mission_arg = str(mission.path) if mission.path else mission.name
         companion_cmd = [sys.executable, "-m", "companion", "run", "--fc", companion_fc, "--mocap", f"127.0.0.1:{mocap_port}",
-                         "--mission", mission_arg, "--vehicle", vehicle_arg, "--log", str(companion_log),
-                         *(["--tlog", str(tlog_path)] if tlog_path else release), "--metrics", str(run_json),
+                         "--mission", mission_arg, "--vehicle", vehicle_arg, "--log", str(companion_log), *attitude,
+                         *(["--tlog", str(tlog_path)] if tlog_path else []), *(release if dds else []),
+                         "--metrics", str(run_json),
                          "--timeout", str(args.timeout), "--progress", *busy_wait]
         # both start at once (each loads its kernels in about a second); the companion waits
         # for the flight controller's first message, which comes once the SITL serves
@@ -175,7 +183,7 @@ def _two_process(scenario, vehicle, args):
     metrics = review_metrics(read_flight(log_path))
     metrics.update({
         "scenario": scenario.name, "vehicle": vehicle.name, "seed": scenario.seed, "runner": "two-process",
-        "transport": "dds" if dds else "serial" if args.serial else "udp", "pacing": "real time" if args.realtime else "lockstep",
+        "transport": args.link if dds else "serial" if args.serial else "udp", "pacing": "real time" if args.realtime else "lockstep",
         "wall_s": wall, "flight_wall_s": run.get("flight_wall_s"), "realtime_factor": run.get("realtime_factor"),
         "link_rx_msgs": run["link_rx_msgs"], "link_rx_errors": run["link_rx_errors"],
         "commands_sent": run["commands_sent"], "watchdog_events": run["watchdog_events"],

@@ -113,15 +113,22 @@ class FcLink(Protocol):
 
 
 def open_fc_link(conn: str, vehicle: Vehicle, tlog_path: str | Path | None = None,
-                 px4_release: str | None = None) -> FcLink:
-    """The link `conn` names: `dds[:DOMAIN]` (PX4 uXRCE-DDS, release `px4_release`) or MAVLink."""
+                 px4_release: str | None = None, attitude_conn: str | None = None) -> FcLink:
+    """The link `conn` names: `dds[:DOMAIN]` (PX4 uXRCE-DDS, release `px4_release`) or MAVLink;
+    with `attitude_conn` (DDS only), attitude from PX4's MAVLink there (`companion.links.split_link`)."""
     if conn == "dds" or conn.startswith("dds:"):
-        from companion.links.dds.link import DdsFcLink
-
         domain = conn.partition(":")[2]
         if domain and not domain.isdigit():
             raise ValueError(f"--fc {conn}: the DDS domain must be a number (dds:0)")
+        if attitude_conn is not None:
+            from companion.links.split_link import SplitFcLink
+
+            return SplitFcLink(int(domain or 0), attitude_conn, vehicle, px4_release, tlog_path)
+        from companion.links.dds.link import DdsFcLink
+
         return DdsFcLink(int(domain or 0), vehicle, px4_release)
+    if attitude_conn is not None:
+        raise ValueError("--attitude is for --fc dds: a MAVLink flight-controller link carries the attitude itself")
     return MavlinkFcLink(conn, vehicle, tlog_path)
 
 

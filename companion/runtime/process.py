@@ -91,13 +91,14 @@ class CompanionRuntime:
     def __init__(self, fc: str | FcLink, mocap: str | None, vehicle: Vehicle, mission: Mission,
                  options: ControllerOptions, log_path: str | Path | None, tlog_path: str | Path | None,
                  timeout_s: float = 600.0, progress=None, busy_wait: bool = False,
-                 px4_release: str | None = None) -> None:
-        """`fc`: a connection string (`open_fc_link`) or a link; `px4_release`: for `dds`."""
+                 px4_release: str | None = None, attitude_conn: str | None = None) -> None:
+        """`fc`: a connection string (`open_fc_link`) or a link; `px4_release`: for `dds`;
+        `attitude_conn`: with `dds`, PX4's MAVLink link the attitude comes from."""
         self.vehicle = vehicle
         self.mission = mission
         self.session = FlightSession(vehicle, mission, options)
         self.period_s = self.session.period_s
-        self.link = open_fc_link(fc, vehicle, tlog_path, px4_release) if isinstance(fc, str) else fc
+        self.link = open_fc_link(fc, vehicle, tlog_path, px4_release, attitude_conn) if isinstance(fc, str) else fc
         self.mocap = MocapInput(mocap)
         self.timeout_s = timeout_s
         self.busy_wait = busy_wait and busy_wait_possible()

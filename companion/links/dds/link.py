@@ -62,8 +62,13 @@ DDS_ATTITUDE_MAX_HZ = 100.0  # PX4's uxrce_dds_client caps every out topic at 10
 NAN = float("nan")
 
 class DdsFcLink:
-    def __init__(self, domain: int, vehicle: Vehicle, px4_release: str | None = None) -> None:
-        """PX4 on DDS `domain`, speaking release `px4_release` (default: the vehicle file's)."""
+    def __init__(self, domain: int, vehicle: Vehicle, px4_release: str | None = None,
+                 foreign_clock: bool = False) -> None:
+        """PX4 on DDS `domain`, speaking release `px4_release` (default: the vehicle file's).
+        `foreign_clock`: the ticks' times are not PX4's DDS clock (attitude from MAVLink, on
+        PX4's boot clock: `companion.links.split_link`): OffboardControlMode and ActuatorMotors
+        then carry timestamp 0 (PX4 stamps them on receipt); ActuatorMotors.timestamp_sample,
+        which PX4 only logs, keeps the tick's sample time."""
         self.release = msgs.release(px4_release or vehicle.px4_release)
         self.domain = domain
         self.conn = f"dds:{domain} (PX4 {self.release.name})"
@@ -103,6 +108,7 @@ class DdsFcLink:
         self._stopped = False
         self._ticking = False  # a tick has sent a motor command: the keep-alive is the tick's from now on
         self._refused: str | None = None
+        self._foreign_clock = foreign_clock
         self.counters = FcLinkStats()
         self.motors_withheld = 0  # motor commands not sent: PX4 was not (yet) reporting OFFBOARD
 
@@ -149,15 +155,16 @@ class DdsFcLink:
         if self._stopped:
             return
         self._ticking = True
+        stamp = 0 if self._foreign_clock else t_us
         last = self._last_mode_tick_us
         if last is None or not 0 <= t_us - last < MODE_PERIOD_US:  # (a clock that went back: send)
-            self._send_mode(t_us)
+            self._send_mode(stamp)
             self._last_mode_tick_us = t_us
         if not self._offboard:
             self.motors_withheld += 1
             return
         control = [(p - self._offset) / self._scale for p in pwm.tolist()] + self._pad
-        self._w_motors.write(msgs.ActuatorMotors(timestamp=t_us, timestamp_sample=t_us,
+        self._w_motors.write(msgs.ActuatorMotors(timestamp=stamp, timestamp_sample=t_us,
                                                  reversible_flags=self._reversible_flags, control=control))
         self.counters.tx_msgs += 1
 
