@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from companion.links import px4_modes
 from companion.links.dds import px4_msgs as msgs
 from companion.links.dds.participant import QOS, QOS_QUEUE, Inbox, participant
 from firmware_bridge.generated import ehgo_bridge as mavlink
@@ -41,7 +42,7 @@ from cyclonedds.pub import DataWriter
 from cyclonedds.topic import Topic
 
 VEHICLE_TYPE_ROTARY_WING = 1  # vehicle_status.vehicle_type
-ATTITUDE_MIN_INTERVAL_US = 10_000  # uxrce_dds_client: 100 Hz at most on every out topic
+ATTITUDE_MIN_INTERVAL_US = round(1e6 / px4_modes.DDS_OUT_TOPIC_MAX_HZ)  # PX4's uxrce_dds_client cap
 
 
 class DdsPort:

@@ -95,7 +95,8 @@ class SitlServer:
             airframe = airframe_for(config.scenario, config.vehicle)
             self.log = SitlLog.open(config.log_path, config.scenario, config.vehicle, config.seed, airframe.path)
         self.sim = Simulator(config.vehicle, config.scenario, config.seed, frozen=config.lockstep, log=self.log,
-                             link=self._link_kind, parameters=config.px4_params)
+                             link=self._link_kind, parameters=config.px4_params,
+                             px4_release=None if config.dds_domain is None else config.px4_release)
         if config.dds_domain is None:
             self.port = MavlinkPort(config.mavlink, self.sim)
         elif config.mavlink is None:

@@ -39,6 +39,7 @@ from companion.models.rotation import euler_from_quat
 from firmware_bridge.bridge import BridgeConfig, MotorBridge
 from firmware_bridge.generated import ehgo_bridge as mavlink
 from firmware_bridge.protocol import MSG_ID_BRIDGE_STATUS, MSG_ID_MOTOR_COMMAND
+from sitl.flight_controller import px4
 from sitl.flight_controller.autopilot import (ATTITUDE_STREAMS, DEFAULT_STREAM_INTERVALS_US, Autopilot, FlightTask, Outputs,
                                             RxCounters, VehicleContext)
 from sitl.flight_controller.offboard import DirectActuatorOffboard, OutputRange
@@ -74,14 +75,16 @@ LINKS = tuple(STREAM_INTERVALS_US)
 class Simulator:
     def __init__(self, vehicle: Vehicle, scenario: Scenario, seed: int, *, frozen: bool,
                  log: SitlLog | None = None, link: str = "mavlink", offboard_loss_timeout_s: float | None = None,
-                 loss_action: str | None = None, parameters: Px4Parameters | None = None) -> None:
+                 loss_action: str | None = None, parameters: Px4Parameters | None = None,
+                 px4_release: str | None = None) -> None:
         """`link`: which flight-controller interface the emulated PX4 has: "mavlink" (the
         motor-command dialect's bridge), "dds" (PX4's offboard direct-actuator path,
         `offboard_loss_timeout_s` = COM_OF_LOSS_T) or "dds+mavlink" (that, and the streams
         of a MAVLink instance). `loss_action`: what it does when companion
         control is lost (`autopilot.LOSS_ACTIONS`). `parameters`: the emulated PX4's parameters
         (`sitl.flight_controller.parameters`; default: set up for `vehicle`); the two before
-        default to its COM_OF_LOSS_T and COM_OBL_RC_ACT."""
+        default to its COM_OF_LOSS_T and COM_OBL_RC_ACT. `px4_release`: the release whose DDS
+        interface is emulated, reported in AUTOPILOT_VERSION (None: the MAVLink bridge firmware's)."""
         if link not in LINKS:
             raise ValueError(f"link must be one of {LINKS}, not {link!r}")
         self.link = link
@@ -127,7 +130,8 @@ class Simulator:
                                    land_after_s=scenario.failsafe_land_after_s, stream_grid_us=self.grid_us,
                                    min_interval_us=self.grid_us, counters=self.counters,
                                    stream_intervals_us=STREAM_INTERVALS_US[link],
-                                   loss_action=self.parameters.loss_action if loss_action is None else loss_action)
+                                   loss_action=self.parameters.loss_action if loss_action is None else loss_action,
+                                   firmware_version=px4.firmware_version(px4_release))
         # The autopilot flies on what a real flight controller knows: its own parameters (set
         # from the vehicle file), never the simulated airframe's truth; its velocity
         # integrator takes up the difference.

@@ -150,3 +150,52 @@ def test_host_facts_read_the_governor_and_say_when_there_is_none(tmp_path):
     facts.governors = None
     assert failures(facts) == []
     assert host_facts.free_bytes(tmp_path / "not" / "yet") > 0  # the nearest existing parent
+
+
+def dds_doctor(domain: int, mocap: str, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([PY, "-m", "companion", "doctor", "--fc", f"dds:{domain}", "--mocap", mocap, "--window", "0.8",
+                           *args], capture_output=True, text=True, timeout=60)
+
+
+@pytest.mark.xdist_group("wall_clock")
+def test_doctor_over_dds_passes_names_a_release_mismatch_and_reads_parameters_over_mavlink_beside_it(tmp_path):
+    from test_flight_dds import Sitl, private_domain
+
+    domain = private_domain()
+    sitl = Sitl("mission-hover", domain, "--realtime")
+    mocap = sitl.ready.split("mocap=")[1].split()[0]
+    try:
+        good = dds_doctor(domain, mocap, "--no-params", "--log-dir", str(tmp_path))
+        mismatch = dds_doctor(domain, mocap, "--no-params", "--px4", "1.18")
+        no_params = dds_doctor(domain, mocap)
+    finally:
+        sitl.stop()
+    assert good.returncode == 0, good.stdout + good.stderr
+    for line in (f"ok    link      PX4 rt/fmu/out/vehicle_status_v1 on dds:{domain}", "ok    px4       ",
+                 "ok    attitude  100 Hz (asked 100 Hz)", "ok    clock", "ok    mocap     "):
+        assert line in good.stdout, line
+    assert mismatch.returncode == 1
+    assert ("FAIL  px4       PX4 publishes rt/fmu/out/vehicle_status_v1 (release 1.16), the companion's DDS messages "
+            "are for 1.18; fix: set [px4] release = \"1.16\"") in mismatch.stdout
+    assert no_params.returncode == 1
+    assert "FAIL  params    parameters not read: PX4 has no parameter topics on DDS; fix: " in no_params.stdout
+    # both links: the attitude, the version and the parameters over MAVLink, the rest over DDS
+    port = free_udp_port()
+    sitl = Sitl("mission-hover", domain, "--realtime", "--mavlink", f"udpin:127.0.0.1:{port}")
+    mocap = sitl.ready.split("mocap=")[1].split()[0]
+    try:
+        both = dds_doctor(domain, mocap, "--attitude", f"udpout:127.0.0.1:{port}", "--log-dir", str(tmp_path))
+    finally:
+        sitl.stop()
+    assert both.returncode == 0, both.stdout + both.stderr
+    for line in ("ok    link      PX4 rt/fmu/out/vehicle_status_v1 on dds:", "ok    px4       PX4 v1.16.0",
+                 "ok    timesync", "parameters match `companion px4-params hex550`"):
+        assert line in both.stdout, line
+
+
+def test_a_control_rate_above_what_dds_sends_fails_with_the_fix():
+    facts = Facts(link="dds:0", link_kind="dds", heartbeat=True, autopilot=12, status_topic="rt/fmu/out/vehicle_status_v1",
+                  attitude_rate_hz=100.0)
+    (attitude,) = [r for r in run_checks(facts, Limits(attitude_rate_hz=200.0, px4_release="1.16"), Expected())
+                   if r.name == "attitude"]
+    assert not attitude.ok and "--attitude CONN" in attitude.fix

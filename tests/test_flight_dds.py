@@ -74,7 +74,7 @@ def zero(cls: type, **values):
 
 
 class Sitl:
-    """`sitl serve SCENARIO --dds DOMAIN` as a process."""
+    """`sitl serve SCENARIO --dds DOMAIN [ARGS]` as a process (ARGS may add --mavlink CONN)."""
 
     def __init__(self, scenario: str, domain: int, *args: str, log: Path | None = None) -> None:
         cmd = [PY, "-m", "sitl.cli", "serve", scenario, "--dds", str(domain), "--mocap", f"127.0.0.1:{free_port()}",
@@ -82,7 +82,8 @@ class Sitl:
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         ready, _, _ = select.select([self.proc.stdout], [], [], 60)
         line = self.proc.stdout.readline() if ready else ""
-        assert line.startswith("sitl ready dds="), line + self.proc.stderr.read() if not ready or not line else line
+        assert line.startswith("sitl ready ") and " dds=" in line, \
+            line + self.proc.stderr.read() if not ready or not line else line
         self.ready = line
 
     def stop(self) -> None:

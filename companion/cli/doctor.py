@@ -2,6 +2,7 @@
 
     companion doctor --fc CONN --mocap HOST:PORT|mavlink [--vehicle NAME|PATH]
                      [--params FILE] [--log-dir DIR] [--window S] [--no-params]
+    companion doctor --fc dds[:DOMAIN] [--attitude CONN] --mocap HOST:PORT [--px4 RELEASE] ...
 
 Checks, one line each (`ok`, `FAIL ...; fix: ...`, or `skip` where there is nothing to
 judge): the link to PX4 and its release (AUTOPILOT_VERSION, v1.15 or later), the attitude
@@ -11,7 +12,10 @@ PX4 parameters that matter against the vehicle's expected set (`--params FILE`, 
 default `companion px4-params VEHICLE`'s), free disk where the logs go, and the CPU
 frequency governor. Exit code 0 when nothing failed, 1 when something did, 2 for bad
 arguments or files. The facts are measured over MAVLink (`companion.preflight.mavlink_facts`)
-and judged by pure checks (`companion.preflight.checks`).
+or PX4's uXRCE-DDS topics (`companion.preflight.dds_facts`: vehicle_status of the release,
+another release named, vehicle_attitude; no parameters over DDS: `--attitude CONN` measures
+the attitude, version and parameters on a MAVLink link beside it, as `companion run --attitude`
+flies) and judged by pure checks (`companion.preflight.checks`).
 """
 
 from __future__ import annotations
@@ -24,7 +28,10 @@ DEFAULT_VEHICLE = "hex550"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--fc", required=True, help="flight-controller link: udpin:HOST:PORT, udpout:HOST:PORT or DEVICE,BAUD")
+    p.add_argument("--fc", required=True, help="flight-controller link: udpin:HOST:PORT, udpout:HOST:PORT or DEVICE,BAUD "
+                                               "(MAVLink), or dds[:DOMAIN] (PX4 uXRCE-DDS)")
+    p.add_argument("--attitude", default=None, metavar="CONN",
+                   help="with --fc dds: PX4's MAVLink link the flight takes its attitude from (companion run --attitude)")
     p.add_argument("--mocap", required=True, help="HOST:PORT mocap datagrams arrive on, or 'mavlink'")
     p.add_argument("--vehicle", default=DEFAULT_VEHICLE, help=f"vehicle name or path (default {DEFAULT_VEHICLE})")
     p.add_argument("--params", type=Path, help="the expected PX4 parameters (.params; default: the vehicle's own set)")
@@ -54,13 +61,29 @@ def main(args: argparse.Namespace) -> int:
             entries = {p.name: ParamEntry(vehicle.px4.sys_id, 1, p.name, p.value, p.type, 0)
                        for p in vehicle_params(vehicle)}
             expected = Expected(entries, f"`companion px4-params {vehicle.name}`")
-    facts = mavlink_facts.gather(args.fc, None if args.mocap == "mavlink" else args.mocap,
-                                 rate_hz=vehicle.control.rate_hz, window_s=args.window,
-                                 param_names=list(expected.params))
+    mocap = None if args.mocap == "mavlink" else args.mocap
+    release = args.px4 or vehicle.px4_release
+    if args.fc == "dds" or args.fc.startswith("dds:"):
+        from companion.preflight import dds_facts
+
+        domain = args.fc.partition(":")[2]
+        if domain and not domain.isdigit():
+            raise ConfigError(f"--fc {args.fc}: the DDS domain must be a number (dds:0)")
+        if release == "any":
+            raise ConfigError("--px4 any is for a MAVLink link; over DDS name the release (1.16, 1.17, 1.18)")
+        if mocap is None and args.attitude is None:
+            raise ConfigError("--mocap mavlink needs a MAVLink link to PX4; with --fc dds give HOST:PORT (or --attitude)")
+        facts = dds_facts.gather(int(domain or 0), mocap, release=release, rate_hz=vehicle.control.rate_hz,
+                                 window_s=args.window, attitude_conn=args.attitude,
+                                 param_names=list(expected.params) if args.attitude else None)
+    else:
+        if args.attitude is not None:
+            raise ConfigError("--attitude is for --fc dds: a MAVLink link carries the attitude itself")
+        facts = mavlink_facts.gather(args.fc, mocap, rate_hz=vehicle.control.rate_hz, window_s=args.window,
+                                     param_names=list(expected.params))
     facts.log_dir = str(args.log_dir)
     facts.free_bytes = host_facts.free_bytes(args.log_dir)
     facts.governors = host_facts.governors()
-    release = args.px4 or vehicle.px4_release
     results = run_checks(facts, Limits(attitude_rate_hz=vehicle.control.rate_hz,
                                        px4_release=None if release == "any" else release), expected)
     for r in results:

@@ -21,6 +21,10 @@ _NAV_STATE_NAMES = {NAV_STATE_POSCTL: "POSCTL", NAV_STATE_AUTO_LOITER: "AUTO.LOI
                     NAV_STATE_TERMINATION: "TERMINATION", NAV_STATE_OFFBOARD: "OFFBOARD", NAV_STATE_AUTO_LAND: "AUTO.LAND"}
 
 
+# PX4's uxrce_dds_client publishes every out topic (vehicle_attitude among them) at 100 Hz at most
+DDS_OUT_TOPIC_MAX_HZ = 100.0
+
+
 def nav_state_name(nav_state: int) -> str:
     """PX4's name of a vehicle_status.nav_state."""
     return _NAV_STATE_NAMES.get(nav_state, f"nav_state {nav_state}")

@@ -1,8 +1,8 @@
 """Pre-flight checks on measured facts: pure, whichever link measured them.
 
-`companion doctor` gathers `Facts` (over MAVLink: `companion.preflight.mavlink_facts`; a
-DDS link would fill the same fields from its topics, leaving `params` None when it cannot
-read parameters) and `host_facts`, then `run_checks` judges them against `Limits` and
+`companion doctor` gathers `Facts` (over MAVLink: `companion.preflight.mavlink_facts`; over
+DDS: `companion.preflight.dds_facts`, which leaves `params` None unless a MAVLink link is
+given beside it) and `host_facts`, then `run_checks` judges them against `Limits` and
 the expected PX4 parameters. Each `Result` is one line; a failed one names the fix.
 
 Units: rates Hz, times ms unless the name says otherwise, disk bytes.
@@ -10,9 +10,10 @@ Units: rates Hz, times ms unless the name says otherwise, disk bytes.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from companion.config.px4_params import TYPE_NAMES, ParamEntry, values_equal
+from companion.links.px4_modes import DDS_OUT_TOPIC_MAX_HZ
 
 MIN_PX4_RELEASE = (1, 15)  # direct_actuator offboard and /fmu/in/actuator_motors (docs/deploy-pi.md)
 
@@ -37,9 +38,12 @@ class Facts:
     """What was measured; None where it could not be (the check then says why)."""
 
     link: str  # the link's description (connection string)
+    link_kind: str = "mavlink"  # "mavlink", "dds" or "dds+mavlink" (DDS with the attitude over MAVLink)
     link_error: str = ""  # the link could not be opened (why)
     mocap_error: str = ""  # the mocap port could not be opened (why)
-    heartbeat: bool = False  # a HEARTBEAT from the flight controller arrived
+    heartbeat: bool = False  # a HEARTBEAT (DDS: vehicle_status of the expected release) arrived
+    other_release: str = ""  # DDS: only another release's vehicle_status arrived (that release)
+    status_topic: str = ""  # DDS: the vehicle_status topic seen
     autopilot: int | None = None  # HEARTBEAT.autopilot (MAV_AUTOPILOT_PX4 = 12)
     armed: bool = False  # HEARTBEAT.base_mode SAFETY_ARMED
     px4_release: tuple[int, int, int] | None = None  # AUTOPILOT_VERSION.flight_sw_version
@@ -85,6 +89,8 @@ class Expected:
 
 
 def check_link(f: Facts, lim: Limits | None = None) -> list[Result]:
+    if f.link_kind != "mavlink" and not f.link_error:
+        return _check_dds_link(f, lim)
     if f.link_error:
         return [Result("link", False, f"cannot open {f.link}: {f.link_error}",
                        "check --fc: the device path (ls /dev/ttyACM* /dev/serial0), the user in group dialout, "
@@ -116,10 +122,43 @@ def check_link(f: Facts, lim: Limits | None = None) -> list[Result]:
     return out
 
 
+def _check_dds_link(f: Facts, lim: Limits | None) -> list[Result]:
+    """PX4's uXRCE-DDS topics: vehicle_status of the release the companion's messages are for."""
+    want = None if lim is None else lim.px4_release
+    if f.other_release:
+        return [Result("px4", False, f"PX4 publishes {f.status_topic} (release {f.other_release}), the companion's "
+                       f"DDS messages are for {want}",
+                       f"set [px4] release = \"{f.other_release}\" in the vehicle file (or --px4 {f.other_release}), "
+                       f"or flash PX4 {want}")]
+    if not f.heartbeat:
+        return [Result("link", False, f"no vehicle_status on {f.link}",
+                       "start the Micro XRCE-DDS Agent (v2.x) and check PX4's client: `uxrce_dds_client status` in "
+                       "the PX4 shell, UXRCE_DDS_CFG on the port wired to this computer, UXRCE_DDS_DOM_ID = the "
+                       "domain of --fc dds:N")]
+    out = [Result("link", True, f"PX4 {f.status_topic} on {f.link}")]
+    if f.armed:
+        out.append(Result("armed", False, "the flight controller is armed",
+                          "land and disarm first: the companion arms the vehicle itself when the flight starts"))
+    if f.link_kind == "dds+mavlink":  # AUTOPILOT_VERSION over the MAVLink side
+        out += [r for r in check_link(replace(f, link_kind="mavlink"), lim) if r.name == "px4"]
+    else:
+        out.append(Result("px4", True, f"{f.status_topic}: the message versions of PX4 {want} (the DDS link has no "
+                                       "version message; `ver all` in the PX4 shell tells the patch release)"))
+    return out
+
+
 def check_attitude(f: Facts, lim: Limits) -> list[Result]:
+    if f.link_kind == "dds" and lim.attitude_rate_hz > DDS_OUT_TOPIC_MAX_HZ:
+        return [Result("attitude", False, f"[control] rate_hz {lim.attitude_rate_hz:.0f} Hz: over DDS PX4 sends "
+                       f"vehicle_attitude at {DDS_OUT_TOPIC_MAX_HZ:.0f} Hz at most",
+                       "lower [control] rate_hz to 100, or take the attitude from MAVLink (--attitude CONN)")]
     if not f.heartbeat:
         return []
     if not f.attitude_rate_hz:
+        if f.link_kind == "dds":
+            return [Result("attitude", False, f"no vehicle_attitude in {f.window_s:.1f} s",
+                           "PX4's client does not publish it: check its topic list (dds_topics.yaml) and "
+                           "`uxrce_dds_client status`")]
         return [Result("attitude", False, f"no ATTITUDE in {f.window_s:.1f} s",
                        "PX4 refused the stream: check MAV_n_MODE / MAV_n_RATE of this link")]
     want = lim.attitude_rate_hz * (1.0 - lim.attitude_rate_tolerance)
@@ -185,7 +224,8 @@ def check_params(f: Facts, expected: Expected) -> list[Result]:
         return [Result("params", True, "no expected parameters given (--params FILE or --vehicle)", skipped=True)]
     if f.params is None:
         return [Result("params", False, f"parameters not read: {f.params_note or 'no MAVLink parameter protocol'}",
-                       "connect a MAVLink link to the flight controller to read its parameters")]
+                       "give a MAVLink link to the flight controller to read them (--attitude CONN with --fc dds), "
+                       "or check them in QGroundControl and pass --no-params")]
     if expected.params and not f.params:
         return [Result("params", False, f"no parameter answered ({f.params_note})",
                        "the flight controller does not answer PARAM_REQUEST_READ on this link: check MAV_n_MODE")]

@@ -122,7 +122,6 @@ def _measure(s: _Session, facts: Facts, rate_hz: float, window_s: float, param_n
     params: dict[str, tuple[int | float, int]] = {}
     timesync: list[tuple[float, float]] = []  # (round trip s, offset s)
     last_beat = last_sync = -1.0
-    asked_version_again = False
     measuring = False  # attitude is recorded once the requested rate is in force
 
     def handle(msg) -> None:

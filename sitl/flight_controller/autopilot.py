@@ -125,13 +125,14 @@ LOSS_ACTIONS = {0: "hold", 1: "hold", 2: "hold", 3: "land", 4: "land", 5: "hold"
 class Autopilot:
     def __init__(self, n_rotors: int, bridge: MotorBridge | DirectActuatorOffboard, *, armed: bool,
                  land_after_s: float, stream_grid_us: int, min_interval_us: int, counters: RxCounters,
-                 stream_intervals_us: dict[int, int] | None = None, loss_action: str = "hold") -> None:
+                 stream_intervals_us: dict[int, int] | None = None, loss_action: str = "hold",
+                 firmware_version: tuple[int, int, int] = px4.FIRMWARE_VERSION) -> None:
         """`bridge`: where companion commands come from (the MAVLink dialect's bridge, or PX4's
         DDS offboard path). `armed`: the state at boot (an airborne start is armed, flying in
         AUTO.LOITER). `stream_grid_us`, `min_interval_us`: see `StreamSchedule`
         (`stream_intervals_us`: the streams and their default intervals). `counters` is shared
         with the message router, which counts what never reaches the autopilot. `loss_action`:
-        one of LOSS_ACTIONS' values."""
+        one of LOSS_ACTIONS' values. `firmware_version`: what AUTOPILOT_VERSION reports."""
         if loss_action not in set(LOSS_ACTIONS.values()):
             raise ValueError(f"loss_action must be one of {sorted(set(LOSS_ACTIONS.values()))}, not {loss_action!r}")
         self._mav = make_mavlink(srcSystem=px4.SYSTEM_ID, srcComponent=px4.COMPONENT_ID)
@@ -143,6 +144,7 @@ class Autopilot:
         self.streams = StreamSchedule(stream_intervals_us or DEFAULT_STREAM_INTERVALS_US, stream_grid_us,
                                       min_interval_us)
         self.loss_action = loss_action
+        self.firmware_version = firmware_version
         self.counters = counters
         self.mode_selected = False  # a client has selected a flight mode since boot
         self._failsafe_since_s: float | None = None  # failsafe loiter started (s)
@@ -246,7 +248,7 @@ class Autopilot:
         if msg_id == MSG_ID_BRIDGE_STATUS:
             return self.bridge.status_message(m, now_s)
         if msg_id == MSG_ID_AUTOPILOT_VERSION:
-            version = px4.flight_sw_version()
+            version = px4.flight_sw_version(self.firmware_version)
             return m.autopilot_version_encode(px4.CAPABILITIES, version, version, 0, 0, [0] * 8, [0] * 8, [0] * 8,
                                               0, 0, 0)
         raise ValueError(f"no telemetry message {msg_id}")

@@ -77,12 +77,22 @@ CAPABILITIES = (
     | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
     | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
 )
-FIRMWARE_VERSION = (1, 15, 4)  # reported as an official release, PX4's (major, minor, patch, type) packing
+# the MAVLink bridge firmware's (reported as an official release, PX4's (major, minor, patch,
+# type) packing); a SITL emulating a release's DDS interface reports that release
+FIRMWARE_VERSION = (1, 15, 4)
 
 
-def flight_sw_version() -> int:
+def firmware_version(release: str | None) -> tuple[int, int, int]:
+    """The version reported for `release` ("1.16": 1.16.0), or the bridge firmware's."""
+    if release is None:
+        return FIRMWARE_VERSION
+    major, minor = (int(x) for x in release.split("."))
+    return major, minor, 0
+
+
+def flight_sw_version(version: tuple[int, int, int] = FIRMWARE_VERSION) -> int:
     """AUTOPILOT_VERSION.flight_sw_version: major << 24 | minor << 16 | patch << 8 | FIRMWARE_VERSION_TYPE."""
-    major, minor, patch = FIRMWARE_VERSION
+    major, minor, patch = version
     return (major << 24) | (minor << 16) | (patch << 8) | mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL
 
 

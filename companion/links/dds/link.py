@@ -58,7 +58,6 @@ KEEPALIVE_HZ = 10.0  # OffboardControlMode while no tick sends it (PX4 needs > 2
 MODE_PERIOD_US = 50_000  # OffboardControlMode with the ticks: 20 Hz, on the tick's clock (the FC's)
 OFFBOARD_LEAD_S = 1.0  # OffboardControlMode runs this long before the switch to OFFBOARD
 LEAD_MARGIN_S = 0.2  # ... and this much more: the first samples after matching may still be lost
-DDS_ATTITUDE_MAX_HZ = 100.0  # PX4's uxrce_dds_client caps every out topic at 100 Hz
 NAN = float("nan")
 
 class DdsFcLink:
@@ -128,9 +127,9 @@ class DdsFcLink:
         self._inbox.drain()
 
     def stream_requests(self, period_s: float) -> list[tuple[int, tuple[float, ...], str]]:
-        if period_s < 1.0 / DDS_ATTITUDE_MAX_HZ - 1e-9:
+        if period_s < 1.0 / px4_modes.DDS_OUT_TOPIC_MAX_HZ - 1e-9:
             raise ValueError(f"a control rate of {1 / period_s:.0f} Hz needs attitude faster than the "
-                             f"{DDS_ATTITUDE_MAX_HZ:.0f} Hz PX4's uXRCE-DDS client sends: use a MAVLink attitude link")
+                             f"{px4_modes.DDS_OUT_TOPIC_MAX_HZ:.0f} Hz PX4's uXRCE-DDS client sends: use a MAVLink attitude link")
         return []  # PX4's DDS topics and rates are fixed by its client configuration
 
     async def prepare_companion_control(self) -> None:
