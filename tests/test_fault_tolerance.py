@@ -194,7 +194,8 @@ def test_hexrotor_under_chapter3_spins_and_lands_under_reduced_attitude(hex_ch3)
     assert "stop_reason" not in m
     # the recovery landing: from the switch on the reference stands over one point and descends
     ref = rec["position_ref"][rec["t"] > 14.2]
-    assert np.ptp(ref[:, 0]) < 1e-9 and np.ptp(ref[:, 1]) < 1e-9 and ref[-1, 2] > 0.0
+    # (down to the ground: the vehicle may touch down a few cm ahead of it)
+    assert np.ptp(ref[:, 0]) < 1e-9 and np.ptp(ref[:, 1]) < 1e-9 and ref[-1, 2] > -0.1
     assert m["landing_distance_from_failure_m"] < 1.0
 
 

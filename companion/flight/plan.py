@@ -13,8 +13,12 @@ then descend rest to rest at a bounded peak speed to just below the ground, and 
 The flight then ends as every flight does: landed, idle, disarmed.
 
 `LandedDetector` says when the vehicle is down: during the descent's last part, the
-estimated height is within `z_tol` of the ground and the vertical speed below `v_tol`
-for `hold_s`. Then the runner commands idle and disarms.
+estimated height is within `z_tol` of the ground, not rising faster than `v_tol`, for
+`hold_s`. Then the runner commands idle and disarms. Contact ends the flight at once: a
+controller that kept flying on the ground would take the ground's reaction (the stop of
+the vehicle's horizontal drift, its levelling) for a disturbance, tilt against it and
+could lift off again (before: with 0.5 s of "still" asked, 2 of 18 nominal 200 s flights
+at 1 mm noise relaunched and crashed at touchdown).
 """
 
 from __future__ import annotations
@@ -113,13 +117,13 @@ def recovery_landing(plan: MissionPlan, tau: float, position: np.ndarray, yaw: f
 
 
 class LandedDetector:
-    def __init__(self, ground_z: float, z_tol: float = 0.03, v_tol: float = 0.1, hold_s: float = 0.5) -> None:
+    def __init__(self, ground_z: float, z_tol: float = 0.01, v_tol: float = 0.1, hold_s: float = 0.05) -> None:
         self.ground_z, self.z_tol, self.v_tol, self.hold_s = ground_z, z_tol, v_tol, hold_s
         self._since: float | None = None
 
     def update(self, tau: float, z: float, vz: float) -> bool:
         """Feed the estimated height z (m, NED, down positive) and vertical speed at tau."""
-        down = z > self.ground_z - self.z_tol and abs(vz) < self.v_tol
+        down = z > self.ground_z - self.z_tol and vz > -self.v_tol
         if not down:
             self._since = None
             return False
