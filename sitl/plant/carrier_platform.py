@@ -1,0 +1,305 @@
+"""The simulated carrier-platform vehicle: two rigid bodies and a rod constraint, integrated
+from the plant's own description (`sitl/airframes/multibody/*.toml`).
+
+It does not use the controller's model (`companion.models.carrier_platform`, the reduced
+coordinates of spec 10 / dissertation 4.1): it integrates the Newton-Euler equations of
+each body in maximal coordinates `z = [xP, yP, alpha, xQ, yQ, beta]` (vertical plane, y up,
+angles counter-clockwise; m, rad) with the joint as a holonomic constraint
+
+    c(z) = pQ - pP - L [-sin alpha, cos alpha] = 0                      (2 equations)
+
+enforced by a Lagrange multiplier (the force the rod carries), so the rod length is a
+consequence of the integration, not an assumption of the coordinates:
+
+    Mb z'' = F(z, u) + J^T lambda,   J z'' = -J' z' - 2 w c' - w^2 c    (Baumgarte, w > 0)
+
+`Mb = diag(mP, mP, IP, mQ, mQ, IQ)`, `J = dc/dz`. Forces: gravity on both bodies, the
+platform's rotor thrust u3 along `[cos alpha, sin alpha]` at its centre of mass (no
+moment), the carrier's thrust u1 along `[-sin beta, cos beta]` and its torque u2 (the
+joint sits at the carrier's centre of mass, so the rod puts no moment on the carrier).
+The multiplier comes from the 2x2 Schur complement `J Mb^-1 J^T` (Mb is diagonal).
+
+Disturbances (the seed's sigma_q, sigma_beta) are accelerations of the coordinates
+`q1 = [xP, yP, alpha]` and of beta. The plant applies them as the inertial forces that
+produce exactly those accelerations on each body: platform `mP sigma_xy` and `IP sigma_alpha`,
+carrier `mQ (sigma_xy + L [-cos alpha, -sin alpha] sigma_alpha)` (the acceleration of its
+point that sigma moves) and `IQ sigma_beta`. So `q1'' = (4.1's) + sigma_q` holds in the
+plant's own terms, with no mass matrix borrowed from the controller.
+
+Actuators: each command is clipped to its limit (u1 in [u1_min, u1_max], |u2| <= u2_max,
+|u3| <= u3_max) and reaches the body through a first-order lag (rotor spin-up,
+`time_constant_s`; 0 = at once). The state `s` (15) is `[z (6), z' (6), u delivered (3)]`;
+RK4 at the scenario's plant rate, the commands held over a control tick.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from companion._kernels.jit import kernel
+from companion._kernels.record import Record
+from companion.config.validated_toml import Table, load_toml_extending
+
+MULTIBODY_AIRFRAME_DIR = Path(__file__).resolve().parents[1] / "airframes" / "multibody"
+
+
+@dataclass(frozen=True)
+class CarrierPlatformAirframe:
+    """The carrier-platform as built (SI units)."""
+
+    name: str
+    source: str
+    description: str
+    carrier_mass_kg: float
+    carrier_inertia_kg_m2: float
+    platform_mass_kg: float
+    platform_inertia_kg_m2: float
+    rod_length_m: float
+    gravity_m_s2: float
+    u1_min_n: float
+    u1_max_n: float
+    u2_max_nm: float
+    u3_max_n: float
+    actuator_time_constant_s: float
+    baumgarte_rad_s: float
+    path: Path | None = None
+
+    def record(self) -> Record:
+        """The parameters as the plant kernel reads them."""
+        return Record(mP=self.platform_mass_kg, mQ=self.carrier_mass_kg, IP=self.platform_inertia_kg_m2,
+                      IQ=self.carrier_inertia_kg_m2, L=self.rod_length_m, g=self.gravity_m_s2,
+                      u1_min=self.u1_min_n, u1_max=self.u1_max_n, u2_max=self.u2_max_nm, u3_max=self.u3_max_n,
+                      tau_u=self.actuator_time_constant_s, wb=self.baumgarte_rad_s)
+
+
+def load_carrier_platform_airframe(name_or_path: str | Path) -> CarrierPlatformAirframe:
+    path, data = load_toml_extending(str(name_or_path), MULTIBODY_AIRFRAME_DIR, "carrier-platform airframe")
+    return parse_carrier_platform_airframe(data, path.name, path.resolve())
+
+
+def parse_carrier_platform_airframe(data: dict, source: str = "<airframe>", path: Path | None = None) -> CarrierPlatformAirframe:
+    top = Table(data, source)
+    top.string("kind", choices=["carrier-platform"])
+    name = top.string("name")
+    description = top.string("description", "")
+    g = top.number("gravity_m_s2", 9.81, positive=True)
+    carrier = top.table("carrier")
+    mQ = carrier.number("mass_kg", positive=True)
+    IQ = carrier.number("inertia_kg_m2", positive=True)
+    u1_min = carrier.number("thrust_min_n", 0.0, nonnegative=True)
+    u1_max = carrier.number("thrust_max_n", positive=True)
+    u2_max = carrier.number("torque_max_nm", positive=True)
+    carrier.finish()
+    platform = top.table("platform")
+    mP = platform.number("mass_kg", positive=True)
+    IP = platform.number("inertia_kg_m2", positive=True)
+    u3_max = platform.number("thrust_max_n", positive=True)
+    platform.finish()
+    rod = top.table("rod")
+    L = rod.number("length_m", positive=True)
+    rod.finish()
+    act = top.table("actuators", optional=True)
+    tau_u = act.number("time_constant_s", 0.0, nonnegative=True)
+    act.finish()
+    cons = top.table("constraint", optional=True)
+    wb = cons.number("baumgarte_rad_s", 20.0, positive=True)
+    cons.finish()
+    top.finish()
+    if u1_max <= u1_min:
+        raise carrier.error("thrust_max_n", f"must exceed thrust_min_n ({u1_min:g}), got {u1_max:g}")
+    hover = (mP + mQ) * g
+    if u1_max <= hover:
+        raise carrier.error("thrust_max_n", f"{u1_max:g} N cannot lift the {mP + mQ:g} kg of both bodies ({hover:.1f} N)")
+    return CarrierPlatformAirframe(name, source, description, mQ, IQ, mP, IP, L, g, u1_min, u1_max, u2_max, u3_max,
+                                   tau_u, wb, path)
+
+
+@kernel
+def disturbance_at(t: float, D) -> np.ndarray:
+    """`[sigma_xP, sigma_yP, sigma_alpha, sigma_beta]` (m/s^2, m/s^2, rad/s^2, rad/s^2):
+    per coordinate `amplitude sin(frequency t + phase) + constant`."""
+    d = D[0]
+    out = np.empty(4)
+    for i in range(4):
+        out[i] = d.amplitude[i] * math.sin(d.frequency[i] * t + d.phase[i]) + d.constant[i]
+    return out
+
+
+@kernel
+def clip_command(cmd: np.ndarray, P) -> np.ndarray:
+    """The commands the actuators can deliver: `[u1, u2, u3]` clipped to their limits."""
+    p = P[0]
+    out = np.empty(3)
+    out[0] = min(max(cmd[0], p.u1_min), p.u1_max)
+    out[1] = min(max(cmd[1], -p.u2_max), p.u2_max)
+    out[2] = min(max(cmd[2], -p.u3_max), p.u3_max)
+    return out
+
+
+@kernel
+def body_forces(s: np.ndarray, sigma: np.ndarray, P) -> np.ndarray:
+    """Applied forces and torques on the six maximal coordinates (N, N, N m, N, N, N m)."""
+    p = P[0]
+    ca, sa = math.cos(s[2]), math.sin(s[2])
+    cb, sb = math.cos(s[5]), math.sin(s[5])
+    u1, u2, u3 = s[12], s[13], s[14]
+    F = np.empty(6)
+    F[0] = u3 * ca + p.mP * sigma[0]
+    F[1] = u3 * sa - p.mP * p.g + p.mP * sigma[1]
+    F[2] = p.IP * sigma[2]
+    F[3] = -u1 * sb + p.mQ * (sigma[0] - p.L * ca * sigma[2])
+    F[4] = u1 * cb - p.mQ * p.g + p.mQ * (sigma[1] - p.L * sa * sigma[2])
+    F[5] = u2 + p.IQ * sigma[3]
+    return F
+
+
+@kernel
+def derivative(s: np.ndarray, cmd: np.ndarray, sigma: np.ndarray, P) -> np.ndarray:
+    """`s'` of the constrained two-body system (see the module docstring)."""
+    p = P[0]
+    out = np.zeros(15)
+    out[:6] = s[6:12]
+    minv = np.array([1.0 / p.mP, 1.0 / p.mP, 1.0 / p.IP, 1.0 / p.mQ, 1.0 / p.mQ, 1.0 / p.IQ])
+    F = body_forces(s, sigma, P)
+    ca, sa = math.cos(s[2]), math.sin(s[2])
+    w = s[8]  # alpha'
+    L = p.L
+    # constraint, its rate, and its Jacobian rows (only 4 non-zero entries each)
+    c0 = s[3] - s[0] + L * sa
+    c1 = s[4] - s[1] - L * ca
+    d0 = s[9] - s[6] + L * ca * w
+    d1 = s[10] - s[7] + L * sa * w
+    J = np.zeros((2, 6))
+    J[0, 0], J[0, 2], J[0, 3] = -1.0, L * ca, 1.0
+    J[1, 1], J[1, 2], J[1, 4] = -1.0, L * sa, 1.0
+    g0 = L * sa * w * w - 2.0 * p.wb * d0 - p.wb * p.wb * c0
+    g1 = -L * ca * w * w - 2.0 * p.wb * d1 - p.wb * p.wb * c1
+    # Schur complement A lambda = gamma - J Mb^-1 F
+    A00 = A01 = A11 = 0.0
+    b0, b1 = g0, g1
+    for k in range(6):
+        A00 += J[0, k] * minv[k] * J[0, k]
+        A01 += J[0, k] * minv[k] * J[1, k]
+        A11 += J[1, k] * minv[k] * J[1, k]
+        b0 -= J[0, k] * minv[k] * F[k]
+        b1 -= J[1, k] * minv[k] * F[k]
+    det = A00 * A11 - A01 * A01
+    lam0 = (A11 * b0 - A01 * b1) / det
+    lam1 = (A00 * b1 - A01 * b0) / det
+    for k in range(6):
+        out[6 + k] = minv[k] * (F[k] + J[0, k] * lam0 + J[1, k] * lam1)
+    if p.tau_u > 0.0:
+        target = clip_command(cmd, P)
+        for i in range(3):
+            out[12 + i] = (target[i] - s[12 + i]) / p.tau_u
+    return out
+
+
+@kernel
+def step_plant(s: np.ndarray, cmd: np.ndarray, t0: float, dt: float, n: int, P, D) -> None:
+    """In place: n RK4 steps of dt from time t0 with the command held."""
+    if P[0].tau_u <= 0.0:
+        s[12:15] = clip_command(cmd, P)
+    t = t0
+    for _ in range(n):
+        sig1 = disturbance_at(t, D)
+        sig2 = disturbance_at(t + 0.5 * dt, D)
+        sig3 = disturbance_at(t + dt, D)
+        k1 = derivative(s, cmd, sig1, P)
+        k2 = derivative(s + 0.5 * dt * k1, cmd, sig2, P)
+        k3 = derivative(s + 0.5 * dt * k2, cmd, sig2, P)
+        k4 = derivative(s + dt * k3, cmd, sig3, P)
+        for i in range(15):
+            s[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        t += dt
+
+
+def disturbance_record(amplitude, frequency, phase, constant) -> Record:
+    return Record(amplitude=np.asarray(amplitude, float), frequency=np.asarray(frequency, float),
+                  phase=np.asarray(phase, float), constant=np.asarray(constant, float))
+
+
+class CarrierPlatformPlant:
+    """The two bodies in flight; `advance(cmd, t, duration)` integrates over a control tick."""
+
+    def __init__(self, airframe: CarrierPlatformAirframe, disturbance: Record, rate_hz: float,
+                 q1: np.ndarray = np.zeros(3), beta: float = 0.0) -> None:
+        self.airframe = airframe
+        self.P = airframe.record().array
+        self.D = disturbance.array
+        self.dt = 1.0 / rate_hz
+        self.s = np.zeros(15)
+        self.place(np.asarray(q1, float), beta)
+
+    def place(self, q1: np.ndarray, beta: float, q1_dot: np.ndarray = np.zeros(3), beta_dot: float = 0.0,
+              u: np.ndarray | None = None) -> None:
+        """Put the bodies at a pose consistent with the rod; actuators at `u` (default: the
+        hover thrust of both bodies, no torque, no platform thrust)."""
+        L = self.airframe.rod_length_m
+        xP, yP, a = q1
+        s = self.s
+        s[0:3] = q1
+        s[3] = xP - L * math.sin(a)
+        s[4] = yP + L * math.cos(a)
+        s[5] = beta
+        s[6:9] = q1_dot
+        s[9] = q1_dot[0] - L * math.cos(a) * q1_dot[2]
+        s[10] = q1_dot[1] - L * math.sin(a) * q1_dot[2]
+        s[11] = beta_dot
+        hover = (self.airframe.platform_mass_kg + self.airframe.carrier_mass_kg) * self.airframe.gravity_m_s2
+        s[12:15] = u if u is not None else (hover, 0.0, 0.0)
+
+    def advance(self, cmd: np.ndarray, t0: float, duration: float) -> None:
+        n = int(round(duration / self.dt))
+        step_plant(self.s, np.asarray(cmd, float), t0, self.dt, n, self.P, self.D)
+
+    # -- truth ----------------------------------------------------------------------
+    @property
+    def q1(self) -> np.ndarray:
+        return self.s[0:3]
+
+    @property
+    def q1_dot(self) -> np.ndarray:
+        return self.s[6:9]
+
+    @property
+    def beta(self) -> float:
+        return float(self.s[5])
+
+    @property
+    def carrier_position(self) -> np.ndarray:
+        return self.s[3:5]
+
+    @property
+    def delivered(self) -> np.ndarray:
+        """`[u1, u2, u3]` the actuators deliver now (N, N m, N)."""
+        return self.s[12:15]
+
+    def disturbance(self, t: float) -> np.ndarray:
+        return disturbance_at(t, self.D)
+
+    def rod_length(self) -> float:
+        return float(math.hypot(self.s[3] - self.s[0], self.s[4] - self.s[1]))
+
+    def energy(self) -> float:
+        """Kinetic plus potential energy of both bodies (J)."""
+        a = self.airframe
+        v = self.s[6:12]
+        m = np.array([a.platform_mass_kg, a.platform_mass_kg, a.platform_inertia_kg_m2,
+                      a.carrier_mass_kg, a.carrier_mass_kg, a.carrier_inertia_kg_m2])
+        return float(0.5 * m @ (v * v) + a.gravity_m_s2 * (a.platform_mass_kg * self.s[1] + a.carrier_mass_kg * self.s[4]))
+
+    def input_power(self) -> float:
+        """Power the actuators put in now (W): `F_u . z'` over the delivered inputs."""
+        s = self.s
+        u1, u2, u3 = s[12:15]
+        return float(u3 * (math.cos(s[2]) * s[6] + math.sin(s[2]) * s[7])
+                     + u1 * (-math.sin(s[5]) * s[9] + math.cos(s[5]) * s[10]) + u2 * s[11])
+
+    def accelerations(self, t: float = 0.0) -> np.ndarray:
+        """`z''` (6) at the present state (for tests against the controller's model)."""
+        return derivative(self.s, self.s[12:15].copy(), disturbance_at(t, self.D), self.P)[6:12]
