@@ -61,7 +61,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from companion.config.vehicle import load_vehicle
+    from sitl.carrier_platform_scenario import find_carrier_platform_scenario
     from sitl.scenario import load_scenario
+
+    carrier_platform = find_carrier_platform_scenario(args.scenario)
+    if carrier_platform is not None:  # the chapter 4 vehicle: a kind of its own, in-process only
+        from companion.cli.sim_carrier_platform import main as carrier_platform_main
+
+        return carrier_platform_main(args, carrier_platform)
 
     scenario = with_cli_overrides(load_scenario(args.scenario), args.fail_rotor, args.fail_at, args.position_noise,
                                   args.seed, args.airframe)

@@ -119,3 +119,31 @@ FOXGLOVE_LOG_SCHEMA = {
         "message": STR, "name": STR, "file": STR, "line": INT,
     },
 }
+
+# The chapter 4 carrier-platform (spec 10; sitl.carrier_platform_sim, companion.review.carrier_platform):
+# vertical plane, y up, angles counter-clockwise; q1 = [xP, yP, alpha] (m, m, rad).
+CHANNELS.update({
+    "/carrier_platform/truth": _obj("ehgo.CarrierPlatformTruth", {
+        "q": _vec(3, "platform pose [xP, yP, alpha] (m, m, rad)"), "q_dot": _vec(3, "its rate"),
+        "beta": {"type": "number", "description": "carrier angle (rad)"},
+        "carrier_position": _vec(2, "carrier centre of mass [x, y] (m)"),
+        "sigma": _vec(4, "applied disturbance [sigma_xP, sigma_yP, sigma_alpha, sigma_beta] (m/s^2, rad/s^2)"),
+        "u_delivered": _vec(3, "inputs the actuators deliver [u1 (N), u2 (N m), u3 (N)]"),
+    }),
+    "/carrier_platform/measurement": _obj("ehgo.CarrierPlatformMeasurement", {
+        "q": _vec(3, "measured platform pose"), "beta": {"type": "number", "description": "measured carrier angle (rad)"},
+    }),
+    "/carrier_platform/reference": _obj("ehgo.CarrierPlatformReference", {
+        "q": _vec(3, "q_d"), "q_dot": _vec(3, "q_d'"), "q_ddot": _vec(3, "q_d''"),
+        "beta_c": {"type": "number", "description": "carrier angle command of the inverse map (rad)"},
+    }),
+    "/carrier_platform/estimate": _obj("ehgo.CarrierPlatformEstimate", {
+        "states_q": _matrix("per coordinate xP, yP, alpha: the chain [q, q', sigma_q, (sigma_q')]"),
+        "states_beta": _vec(None, "the carrier chain [beta, beta', sigma_beta]"),
+        "sigma_q": _vec(3, "sigma_q^ (m/s^2, m/s^2, rad/s^2)"), "sigma_beta": NUM,
+    }),
+    "/carrier_platform/command": _obj("ehgo.CarrierPlatformCommand", {
+        "u": _vec(3, "inputs sent [u1 (N), u2 (N m), u3 (N)], within the limits"),
+        "u_demand": _vec(3, "the law's inputs before the limits"),
+    }),
+})

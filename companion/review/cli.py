@@ -38,6 +38,11 @@ REVIEW_FIELDS: dict[str, tuple[str, ...] | None] = {
     "/timing": None, "/link": None, "/bridge_status": None, "/detector": None, "/recovery": None,
     "/mission": None, "/event": None, "/log": None,
 }
+REVIEW_FIELDS.update({  # the carrier-platform vehicle's (companion.review.carrier_platform)
+    "/carrier_platform/truth": ("q", "beta", "carrier_position", "sigma", "u_delivered"),
+    "/carrier_platform/reference": ("q", "beta_c"), "/carrier_platform/command": ("u", "u_demand"),
+    "/carrier_platform/estimate": ("sigma_q", "sigma_beta"), "/carrier_platform/measurement": ("q", "beta"),
+})
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -79,9 +84,11 @@ def review_files(paths: list[Path], html: Path | None = None, metrics: Path | No
     Raises LogError for a log that cannot be read. `out`/`err`: default stdout/stderr."""
     out = out or sys.stdout
     err = err or sys.stderr
-    from companion.review import figures, summary
+    from companion.review import carrier_platform
+    from companion.review.figures import build_sections, make_views
     from companion.review.html import render
     from companion.review.metrics import review_metrics
+    from companion.review.summary import summary_lines
 
     stages: dict[str, float] = {}
     t0 = time.perf_counter()
@@ -94,24 +101,30 @@ def review_files(paths: list[Path], html: Path | None = None, metrics: Path | No
                   file=err)
         for w in f.warnings:
             print(f"companion review: warning: {f.path}: {w}", file=err)
+    if any(carrier_platform.is_carrier_platform(f) for f in flights):  # the chapter 4 vehicle: its own review
+        if not all(carrier_platform.is_carrier_platform(f) for f in flights):
+            raise LogError("a carrier-platform log compares only with another carrier-platform log")
+        review_metrics, build_sections, summary_lines = (carrier_platform.review_metrics, carrier_platform.build_sections,
+                                                         carrier_platform.summary_lines)
     t0 = time.perf_counter()
     all_metrics = [review_metrics(f) for f in flights]
     stages["metrics"] = time.perf_counter() - t0
-    views = figures.make_views(flights)
-    lines = [summary.summary_lines(v, m) for v, m in zip(views, all_metrics)]
+    views = make_views(flights)
+    lines = [summary_lines(v, m) for v, m in zip(views, all_metrics)]
     if metrics is not None:
         data = _json_safe(all_metrics[0]) if len(flights) == 1 else {str(f.path): _json_safe(m) for f, m in zip(flights, all_metrics)}
         metrics.parent.mkdir(parents=True, exist_ok=True)
         metrics.write_text(json.dumps(data, indent=2) + "\n")
     if html is not None or png is not None:
         t0 = time.perf_counter()
-        sections = figures.build_sections(views)
+        sections = build_sections(views)
         stages["figures"] = time.perf_counter() - t0
         if png is not None:
             png.mkdir(parents=True, exist_ok=True)
             for s in sections:
                 for fig in s.figures:
-                    (png / f"{s.id}-{fig.name}.png").write_bytes(fig.png)
+                    suffix = ".svg" if fig.media_type == "image/svg+xml" else ".png"
+                    (png / f"{s.id}-{fig.name}{suffix}").write_bytes(fig.png)
         if html is not None:
             t0 = time.perf_counter()
             html.parent.mkdir(parents=True, exist_ok=True)

@@ -57,6 +57,7 @@ class Figure:
     title: str
     png: bytes = field(repr=False)
     caption: str = ""
+    media_type: str = "image/png"  # or "image/svg+xml" (an animation), embedded the same way
 
 
 @dataclass

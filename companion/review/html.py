@@ -120,7 +120,7 @@ def section_html(s: Section) -> str:
     for f in s.figures:
         b64 = base64.b64encode(f.png).decode("ascii")
         cap = _e(f.title) + (f" &mdash; {_e(f.caption)}" if f.caption else "")
-        parts.append(f'<figure id="{_e(s.id)}-{_e(f.name)}"><img alt="{_e(f.title)}" src="data:image/png;base64,{b64}">'
+        parts.append(f'<figure id="{_e(s.id)}-{_e(f.name)}"><img alt="{_e(f.title)}" src="data:{f.media_type};base64,{b64}">'
                      f"<figcaption>{cap}</figcaption></figure>")
     for t in s.tables:
         parts.append(table_html(t))
