@@ -71,3 +71,117 @@ def test_the_plants_own_equations_agree_with_the_controllers_model():
         plant_acc = plant.accelerations()
         model_acc = accelerations(q, qd, beta, u[0], u[1], u[2], P)
         np.testing.assert_allclose(plant_acc[[0, 1, 2, 5]], model_acc, rtol=1e-9, atol=1e-9)
+
+
+def test_the_inverse_map_gives_back_the_generalised_forces():
+    """(u1, u3, beta_c) of the inverse map, put through (4.1)'s input map, are tau again."""
+    from companion.control.carrier_platform import inverse_map
+    from companion.models.carrier_platform import input_map
+
+    P = model_params(0.3, 1.5, 0.004, 0.03, 0.8, 9.81).array
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        tau = np.array([rng.uniform(-5, 5), rng.uniform(5, 30), rng.uniform(-8, 8)])
+        alpha = rng.uniform(-1.2, 1.2)
+        u1, u3, beta_c = inverse_map(tau, alpha, 0.8)
+        assert u1 > 0
+        np.testing.assert_allclose(input_map(alpha, beta_c, u1, u3, P), tau, atol=1e-12)
+
+
+# -- flying the seed's task ----------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def seed_flights():
+    from sitl.carrier_platform_scenario import load_carrier_platform_scenario
+    from sitl.carrier_platform_sim import simulate_carrier_platform
+
+    return {name: simulate_carrier_platform(load_carrier_platform_scenario(name)).metrics
+            for name in ("carrier-platform", "carrier-platform-ablation")}
+
+
+def test_the_seed_task_meets_its_targets(seed_flights):
+    """Chapter 4's task under its disturbances and 0.1 mm / 0.1 deg noise: platform position
+    <= 2 cm RMS and angle <= 1 deg RMS after 0.5 s; the inputs sent stay within the limits,
+    and the law asks for more than a limit in under 2 % of the ticks."""
+    m = seed_flights["carrier-platform"]
+    assert not m["lost_control"] and m["ticks"] == 1001
+    assert m["position_rms_m"] <= 0.02
+    assert m["angle_rms_deg"] <= 1.0
+    assert m["u1_peak_n"] <= 36.0 and m["u2_peak_nm"] <= 2.0 and m["u3_peak_n"] <= 8.0 and m["u1_min_n"] >= 0.0
+    assert m["demand_over_limits_ticks"] < 0.02 * m["ticks"]
+
+
+def test_zeroing_the_disturbance_estimates_makes_it_at_least_five_times_worse(seed_flights):
+    ehgo, zeroed = seed_flights["carrier-platform"], seed_flights["carrier-platform-ablation"]
+    assert zeroed["zero_estimates"] and not ehgo["zero_estimates"]
+    assert zeroed["position_rms_m"] >= 5.0 * ehgo["position_rms_m"]
+    assert zeroed["angle_rms_deg"] >= 3.0 * ehgo["angle_rms_deg"]
+
+
+# -- the product: companion sim, the log, companion review -------------------------------
+
+def test_companion_sim_flies_it_in_process_and_review_reads_the_log(tmp_path, capsys):
+    """`companion sim carrier-platform --in-process` writes metrics and an MCAP log; the
+    review recomputes the same metrics from the log alone and embeds the figures and the
+    animation (an SVG, no script, nothing fetched)."""
+    import base64
+    import json
+    import re
+
+    from mcap.reader import make_reader
+
+    from companion.cli import main
+    from companion.review.cli import review_files
+
+    log, out = tmp_path / "cp.mcap", tmp_path / "m.json"
+    assert main(["sim", "carrier-platform", "--in-process", "--log", str(log), "--metrics", str(out), "--quiet",
+                 "--seed", "2"]) == 0
+    m = json.loads(out.read_text())
+    assert m["seed"] == 2 and m["position_rms_m"] <= 0.02
+    with open(log, "rb") as fh:
+        reader = make_reader(fh)
+        topics = {ch.topic for ch in reader.get_summary().channels.values()}
+        counts = reader.get_summary().statistics.channel_message_counts
+    assert {"/carrier_platform/truth", "/carrier_platform/command", "/carrier_platform/estimate"} <= topics
+    assert set(counts.values()) == {m["ticks"]}
+    html, review = tmp_path / "cp.html", tmp_path / "r.json"
+    review_files([log], html=html, metrics=review, quiet=True)
+    r = json.loads(review.read_text())
+    for key in ("position_rms_m", "angle_rms_deg", "u1_peak_n", "u2_peak_nm", "u3_peak_n"):
+        assert r[key] == pytest.approx(m[key], rel=1e-4), key
+    assert r["demand_over_limits_ticks"] == m["demand_over_limits_ticks"]
+    text = html.read_text()
+    assert "<script" not in text
+    for sid in ("cp-animation", "cp-pose", "cp-carrier", "cp-inputs", "cp-disturbances"):
+        assert f'id="{sid}"' in text
+    svg = base64.b64decode(re.search(r'data:image/svg\+xml;base64,([A-Za-z0-9+/=]+)', text).group(1)).decode()
+    assert svg.count("<animateTransform") == 6 and 'repeatCount="indefinite"' in svg
+    frames = len(re.search(r'type="translate" values="([^"]+)"', svg).group(1).split(";"))
+    assert frames == pytest.approx(10.0 * 25 + 1, abs=1)
+
+
+def test_the_two_process_run_is_refused_with_a_reason(capsys):
+    from companion.cli import main
+
+    assert main(["sim", "carrier-platform", "--no-log"]) == 2
+    assert "in-process only" in capsys.readouterr().err
+
+
+def test_bad_files_name_the_field_and_the_reason(tmp_path):
+    from companion.config.validated_toml import ConfigError
+    from sitl.carrier_platform_scenario import load_carrier_platform_scenario
+    from companion.config.carrier_platform import parse_carrier_platform_vehicle
+    from companion.config.validated_toml import load_toml
+    from companion.config.carrier_platform import MULTIBODY_VEHICLE_DIR
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text('kind = "carrier-platform"\nname = "x"\n[task]\nend = [1.0, 1.0, 2.0]\nduration_s = 5.0\n')
+    with pytest.raises(ConfigError, match=r"task\.end: the platform angle must stay within"):
+        load_carrier_platform_scenario(bad)
+    bad.write_text('kind = "carrier-platform"\nname = "x"\n[task]\nend = [1.0, 1.0, 1.0]\nduraton_s = 5.0\n')
+    with pytest.raises(ConfigError, match=r"task\.duration_s: missing"):
+        load_carrier_platform_scenario(bad)
+    data = load_toml(MULTIBODY_VEHICLE_DIR / "carrier-platform.toml")
+    data["carrier"]["thrust_max_n"] = 15.0
+    with pytest.raises(ConfigError, match=r"carrier\.thrust_max_n: 15 N cannot hold"):
+        parse_carrier_platform_vehicle(data, "v.toml")

@@ -40,13 +40,24 @@ from companion._kernels.jit import kernel
 from companion._kernels.record import Record
 from companion.config.carrier_platform import CarrierPlatformVehicle
 from companion.estimation.ehgo import correct, design_chain, propagate, saturate
-from companion.models.carrier_platform import bias_forces, input_map, mass_matrix, model_params
+from companion.models.carrier_platform import bias_forces, input_map, mass_matrix, model_params, solve3
 
 # out[] of `control_tick`
 U_SENT = slice(0, 3)  # u1 (N), u2 (N m), u3 (N) after the limits
 BETA_C = 3  # beta_c (rad)
 U_DEMAND = slice(4, 7)  # the same before the limits
 N_OUT = 7
+
+
+@kernel
+def inverse_map(tau: np.ndarray, alpha: float, L: float) -> tuple[float, float, float]:
+    """`(u1, u3, beta_c)` whose generalised forces (4.1) are `tau` (spec 10): the exact
+    inverse of `companion.models.carrier_platform.input_map` for u1 > 0."""
+    ca, sa = math.cos(alpha), math.sin(alpha)
+    u3 = tau[0] * ca + tau[1] * sa + tau[2] / L
+    a = u3 * ca - tau[0]
+    b = tau[1] - u3 * sa
+    return math.sqrt(a * a + b * b), u3, math.atan2(a, b)
 
 
 @kernel
@@ -69,12 +80,7 @@ def control_tick(Xq: np.ndarray, Xb: np.ndarray, Fb: np.ndarray, y: np.ndarray, 
         v[i] = -c.k1 * (q[i] - ref[0, i]) - c.k2 * (qd[i] - ref[1, i]) - sigma + ref[2, i]
     M = mass_matrix(q[2], P)
     tau = M @ v + bias_forces(q[2], qd[2], P)
-    ca, sa = math.cos(q[2]), math.sin(q[2])
-    u3 = tau[0] * ca + tau[1] * sa + tau[2] / p.L
-    a = u3 * ca - tau[0]
-    b = tau[1] - u3 * sa
-    u1 = math.sqrt(a * a + b * b)
-    beta_c = math.atan2(a, b)
+    u1, u3, beta_c = inverse_map(tau, q[2], p.L)
     # carrier attitude: beta_c through the command filter, then the beta chain
     r_acc = c.wf * c.wf * (beta_c - Fb[0]) - 2.0 * c.wf * Fb[1]
     yb = np.empty(1)
@@ -92,7 +98,7 @@ def control_tick(Xq: np.ndarray, Xb: np.ndarray, Fb: np.ndarray, y: np.ndarray, 
     out[3] = beta_c
     # propagate with the known parts of what is sent
     known = input_map(q[2], y[3], out[0], out[2], P) - bias_forces(q[2], qd[2], P)
-    phi_q = np.linalg.solve(M, known)
+    phi_q = solve3(M, known)
     propagate(Xq, phi_q, c.Phi_q, c.Gamma_q)
     phi_b = np.empty(1)
     phi_b[0] = out[1] / p.IQ

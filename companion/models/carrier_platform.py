@@ -83,11 +83,25 @@ def input_map(alpha: float, beta: float, u1: float, u3: float, P) -> np.ndarray:
 
 
 @kernel
+def solve3(M: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """`M^-1 b` for a 3x3 M by Cramer's rule (M is positive definite here: det > 0)."""
+    c00 = M[1, 1] * M[2, 2] - M[1, 2] * M[2, 1]
+    c01 = M[1, 2] * M[2, 0] - M[1, 0] * M[2, 2]
+    c02 = M[1, 0] * M[2, 1] - M[1, 1] * M[2, 0]
+    det = M[0, 0] * c00 + M[0, 1] * c01 + M[0, 2] * c02
+    out = np.empty(3)
+    out[0] = (b[0] * c00 + M[0, 1] * (b[2] * M[1, 2] - b[1] * M[2, 2]) + M[0, 2] * (b[1] * M[2, 1] - b[2] * M[1, 1])) / det
+    out[1] = (M[0, 0] * (b[1] * M[2, 2] - M[1, 2] * b[2]) + b[0] * c01 + M[0, 2] * (M[1, 0] * b[2] - b[1] * M[2, 0])) / det
+    out[2] = (M[0, 0] * (M[1, 1] * b[2] - b[1] * M[2, 1]) + M[0, 1] * (b[1] * M[2, 0] - M[1, 0] * b[2]) + b[0] * c02) / det
+    return out
+
+
+@kernel
 def accelerations(q: np.ndarray, qd: np.ndarray, beta: float, u1: float, u2: float, u3: float, P) -> np.ndarray:
     """`[xP'', yP'', alpha'', beta'']` of (4.1)-(4.2): `M^-1 (tau - C q1' - G)`, `u2 / IQ`."""
     M = mass_matrix(q[2], P)
     rhs = input_map(q[2], beta, u1, u3, P) - bias_forces(q[2], qd[2], P)
     out = np.empty(4)
-    out[:3] = np.linalg.solve(M, rhs)
+    out[:3] = solve3(M, rhs)
     out[3] = u2 / P[0].IQ
     return out

@@ -163,35 +163,33 @@ def derivative(s: np.ndarray, cmd: np.ndarray, sigma: np.ndarray, P) -> np.ndarr
     p = P[0]
     out = np.zeros(15)
     out[:6] = s[6:12]
-    minv = np.array([1.0 / p.mP, 1.0 / p.mP, 1.0 / p.IP, 1.0 / p.mQ, 1.0 / p.mQ, 1.0 / p.IQ])
     F = body_forces(s, sigma, P)
     ca, sa = math.cos(s[2]), math.sin(s[2])
     w = s[8]  # alpha'
     L = p.L
-    # constraint, its rate, and its Jacobian rows (only 4 non-zero entries each)
+    # constraint and its rate; Jacobian rows J0 = [-1, 0, L ca, 1, 0, 0], J1 = [0, -1, L sa, 0, 1, 0]
     c0 = s[3] - s[0] + L * sa
     c1 = s[4] - s[1] - L * ca
     d0 = s[9] - s[6] + L * ca * w
     d1 = s[10] - s[7] + L * sa * w
-    J = np.zeros((2, 6))
-    J[0, 0], J[0, 2], J[0, 3] = -1.0, L * ca, 1.0
-    J[1, 1], J[1, 2], J[1, 4] = -1.0, L * sa, 1.0
     g0 = L * sa * w * w - 2.0 * p.wb * d0 - p.wb * p.wb * c0
     g1 = -L * ca * w * w - 2.0 * p.wb * d1 - p.wb * p.wb * c1
-    # Schur complement A lambda = gamma - J Mb^-1 F
-    A00 = A01 = A11 = 0.0
-    b0, b1 = g0, g1
-    for k in range(6):
-        A00 += J[0, k] * minv[k] * J[0, k]
-        A01 += J[0, k] * minv[k] * J[1, k]
-        A11 += J[1, k] * minv[k] * J[1, k]
-        b0 -= J[0, k] * minv[k] * F[k]
-        b1 -= J[1, k] * minv[k] * F[k]
+    # Schur complement (J Mb^-1 J^T) lambda = gamma - J Mb^-1 F, written out (Mb diagonal)
+    im, ii, iq = 1.0 / p.mP + 1.0 / p.mQ, 1.0 / p.IP, 1.0 / p.mQ
+    A00 = im + L * L * ca * ca * ii
+    A01 = L * L * ca * sa * ii
+    A11 = im + L * L * sa * sa * ii
+    b0 = g0 - (-F[0] / p.mP + L * ca * F[2] * ii + F[3] * iq)
+    b1 = g1 - (-F[1] / p.mP + L * sa * F[2] * ii + F[4] * iq)
     det = A00 * A11 - A01 * A01
     lam0 = (A11 * b0 - A01 * b1) / det
     lam1 = (A00 * b1 - A01 * b0) / det
-    for k in range(6):
-        out[6 + k] = minv[k] * (F[k] + J[0, k] * lam0 + J[1, k] * lam1)
+    out[6] = (F[0] - lam0) / p.mP
+    out[7] = (F[1] - lam1) / p.mP
+    out[8] = (F[2] + L * ca * lam0 + L * sa * lam1) * ii
+    out[9] = (F[3] + lam0) * iq
+    out[10] = (F[4] + lam1) * iq
+    out[11] = F[5] / p.IQ
     if p.tau_u > 0.0:
         target = clip_command(cmd, P)
         for i in range(3):
