@@ -27,20 +27,20 @@ def write_carrier_platform_log(path: str | Path, scenario: CarrierPlatformScenar
         "limits": f"{vehicle.u1_min_n},{vehicle.u1_max_n},{vehicle.u2_max_nm},{vehicle.u3_max_n}",
     }) as log:
         log.attach_files(vehicle=vehicle.path, scenario=scenario.path, airframe=airframe.path)
-        for k, t in enumerate(rec["t"]):
-            t = float(t)
+        # float32 rows made once for the whole flight (the writer would convert each message's arrays)
+        r = {key: np.ascontiguousarray(value, dtype=np.float32) for key, value in rec.items() if key != "t"}
+        for k, t in enumerate(rec["t"].tolist()):
             t_ns = round(t * 1e9)
             log.write("/carrier_platform/truth", t_ns, {
-                "t": t, "q": rec["q"][k], "q_dot": rec["q_dot"][k], "beta": rec["beta"][k],
-                "carrier_position": rec["carrier"][k], "sigma": rec["sigma_true"][k], "u_delivered": rec["u_delivered"][k]})
-            log.write("/carrier_platform/measurement", t_ns, {"t": t, "q": rec["y"][k, :3], "beta": rec["y"][k, 3]})
-            ref = rec["q_ref"][k]
-            log.write("/carrier_platform/reference", t_ns, {"t": t, "q": ref[0], "q_dot": ref[1], "q_ddot": ref[2],
-                                                            "beta_c": rec["beta_c"][k]})
+                "t": t, "q": r["q"][k], "q_dot": r["q_dot"][k], "beta": float(r["beta"][k]),
+                "carrier_position": r["carrier"][k], "sigma": r["sigma_true"][k], "u_delivered": r["u_delivered"][k]})
+            log.write("/carrier_platform/measurement", t_ns, {"t": t, "q": r["y"][k, :3], "beta": float(r["y"][k, 3])})
+            log.write("/carrier_platform/reference", t_ns, {"t": t, "q": r["q_ref"][k, 0], "q_dot": r["q_ref"][k, 1],
+                                                            "q_ddot": r["q_ref"][k, 2], "beta_c": float(r["beta_c"][k])})
             log.write("/carrier_platform/estimate", t_ns, {
-                "t": t, "states_q": rec["q_hat"][k].tolist(), "states_beta": rec["beta_hat"][k],
-                "sigma_q": rec["sigma_hat"][k, :3], "sigma_beta": rec["sigma_hat"][k, 3]})
-            log.write("/carrier_platform/command", t_ns, {"t": t, "u": rec["u_sent"][k], "u_demand": rec["u_demand"][k]})
+                "t": t, "states_q": r["q_hat"][k], "states_beta": r["beta_hat"][k],
+                "sigma_q": r["sigma_hat"][k, :3], "sigma_beta": float(r["sigma_hat"][k, 3])})
+            log.write("/carrier_platform/command", t_ns, {"t": t, "u": r["u_sent"][k], "u_demand": r["u_demand"][k]})
         if metrics.get("stop_reason"):
             log.event(round(float(rec["t"][-1]) * 1e9), "stopped", reason=metrics["stop_reason"])
         log.metadata("metrics", {k: v for k, v in metrics.items() if k not in ("wall_s", "realtime_factor")})

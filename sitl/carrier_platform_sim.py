@@ -13,6 +13,7 @@ This vehicle kind flies in-process only (no MAVLink vehicle of its kind exists).
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,8 +24,8 @@ from companion.config.carrier_platform import CarrierPlatformVehicle, load_carri
 from companion.control.carrier_platform import BETA_C, U_DEMAND, U_SENT, CarrierPlatformController
 from companion.flight.carrier_platform_metrics import carrier_platform_metrics
 from sitl.carrier_platform_scenario import CarrierPlatformScenario
-from sitl.plant.carrier_platform import (CarrierPlatformAirframe, CarrierPlatformPlant, disturbance_record,
-                                         load_carrier_platform_airframe)
+from sitl.plant.carrier_platform import (CarrierPlatformAirframe, CarrierPlatformPlant, disturbance_at, disturbance_record,
+                                         load_carrier_platform_airframe, step_plant)
 
 LOSS_OF_CONTROL_M = 1.0  # platform 1 m off its reference (or a non-finite state): the flight stops
 
@@ -50,55 +51,55 @@ def simulate_carrier_platform(scenario: CarrierPlatformScenario, vehicle: Carrie
     plant = CarrierPlatformPlant(airframe, dist, scenario.plant_rate_hz, q1=np.array(scenario.start))
     trajectory = scenario.trajectory()
     n = int(round(scenario.flight_s / T)) + 1
+    t_all = np.arange(n) * T
+    refs = np.array([trajectory.sample(t)[0][:3] for t in t_all])  # the companion's reference, known ahead
     rng = np.random.default_rng(scenario.seed)
     noise = rng.standard_normal((n, 4)) * np.array([scenario.position_noise_m, scenario.position_noise_m,
                                                     scenario.angle_noise_rad, scenario.angle_noise_rad])
-    rec = {
-        "t": np.arange(n) * T, "q": np.zeros((n, 3)), "q_dot": np.zeros((n, 3)), "q_ref": np.zeros((n, 3, 3)),
-        "beta": np.zeros(n), "beta_c": np.zeros(n), "carrier": np.zeros((n, 2)), "y": np.zeros((n, 4)),
-        "u_sent": np.zeros((n, 3)), "u_demand": np.zeros((n, 3)), "u_delivered": np.zeros((n, 3)),
-        "sigma_hat": np.zeros((n, 4)), "sigma_true": np.zeros((n, 4)), "q_hat": np.zeros((n, 3, controller.Xq.shape[1])),
-        "beta_hat": np.zeros((n, controller.Xb.shape[1])),
-    }
+    # per tick only whole rows are stored (the plant state, the controller's output and chains)
+    S = np.zeros((n, plant.s.size))
+    OUT = np.zeros((n, controller.out.size))
+    XQ = np.zeros((n, *controller.Xq.shape))
+    XB = np.zeros((n, controller.Xb.shape[1]))
+    Y = np.zeros((n, 4))
+    s = plant.s
     y = np.empty(4)
-    y[:3] = plant.q1
-    y[3] = plant.beta
+    y[:3] = s[0:3]
+    y[3] = s[5]
     controller.reset(y + noise[0])
-    controller.tick(y + noise[0], trajectory.sample(0.0)[0][:3])  # compile or load the kernels before timing
+    controller.tick(y + noise[0], refs[0])  # compile or load the kernels before timing
     controller.reset(y + noise[0])
+    substeps = int(round(T * scenario.plant_rate_hz))
     stop = None
     ticks = 0
     wall0 = time.perf_counter()
     for k in range(n):
-        t = k * T
-        y[:3] = plant.q1
-        y[3] = plant.beta
+        y[:3] = s[0:3]
+        y[3] = s[5]
         y += noise[k]
-        ref = trajectory.sample(t)[0][:3]
-        out = controller.tick(y, ref)
-        rec["q"][k] = plant.q1
-        rec["q_dot"][k] = plant.q1_dot
-        rec["q_ref"][k] = ref
-        rec["beta"][k] = plant.beta
-        rec["carrier"][k] = plant.carrier_position
-        rec["y"][k] = y
-        rec["u_delivered"][k] = plant.delivered
-        rec["sigma_true"][k] = plant.disturbance(t)
-        rec["u_sent"][k] = out[U_SENT]
-        rec["u_demand"][k] = out[U_DEMAND]
-        rec["beta_c"][k] = out[BETA_C]
-        rec["sigma_hat"][k, :3] = controller.Xq[:, 2]
-        rec["sigma_hat"][k, 3] = controller.Xb[0, 2]
-        rec["q_hat"][k] = controller.Xq
-        rec["beta_hat"][k] = controller.Xb[0]
+        out = controller.tick(y, refs[k])
+        S[k] = s
+        OUT[k] = out
+        XQ[k] = controller.Xq
+        XB[k] = controller.Xb[0]
+        Y[k] = y
         ticks = k + 1
-        if not np.isfinite(plant.s).all() or np.hypot(*(plant.q1[:2] - ref[0, :2])) > LOSS_OF_CONTROL_M:
+        # not (d <= bound): a non-finite state counts as lost too
+        if not math.hypot(s[0] - refs[k, 0, 0], s[1] - refs[k, 0, 1]) <= LOSS_OF_CONTROL_M:
             stop = "loss of control"
             break
         if k + 1 < n:
-            plant.advance(out[U_SENT], t, T)
+            step_plant(s, out[U_SENT], k * T, plant.dt, substeps, plant.P, plant.D)
     wall = time.perf_counter() - wall0
-    rec = {key: value[:ticks] for key, value in rec.items()}
+    m = ticks
+    t_all = t_all[:m]
+    rec = {
+        "t": t_all, "q": S[:m, 0:3], "q_dot": S[:m, 6:9], "q_ref": refs[:m], "beta": S[:m, 5], "carrier": S[:m, 3:5],
+        "y": Y[:m], "u_sent": OUT[:m, U_SENT], "u_demand": OUT[:m, U_DEMAND], "beta_c": OUT[:m, BETA_C],
+        "u_delivered": S[:m, 12:15], "q_hat": XQ[:m], "beta_hat": XB[:m],
+        "sigma_hat": np.column_stack((XQ[:m, :, 2], XB[:m, 2])),
+        "sigma_true": np.array([disturbance_at(t, plant.D) for t in t_all]).reshape(m, 4),
+    }
     metrics = carrier_platform_metrics(rec["t"], rec["q"], rec["q_ref"][:, 0], rec["u_sent"], rec["u_demand"],
                                        (vehicle.u1_min_n, vehicle.u1_max_n, vehicle.u2_max_nm, vehicle.u3_max_n),
                                        rec["sigma_hat"], rec["sigma_true"], lost=stop is not None)
