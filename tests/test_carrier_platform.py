@@ -156,8 +156,12 @@ def test_companion_sim_flies_it_in_process_and_review_reads_the_log(tmp_path, ca
         assert f'id="{sid}"' in text
     svg = base64.b64decode(re.search(r'data:image/svg\+xml;base64,([A-Za-z0-9+/=]+)', text).group(1)).decode()
     assert svg.count("<animateTransform") == 6 and 'repeatCount="indefinite"' in svg
-    frames = len(re.search(r'type="translate" values="([^"]+)"', svg).group(1).split(";"))
-    assert frames == pytest.approx(10.0 * 25 + 1, abs=1)
+    # translations of the reference ghost, the platform and the carrier, in that order
+    ghost, platform, carrier = (np.array([[float(x) for x in xy.split(",")] for xy in values.split(";")])
+                                for values in re.findall(r'type="translate" values="([^"]+)"', svg))
+    assert len(platform) == pytest.approx(10.0 * 25 + 1, abs=1)
+    np.testing.assert_allclose(np.linalg.norm(carrier - platform, axis=1), 0.8, atol=1e-3)  # the rod, frame by frame
+    assert 1e-3 < np.abs(platform - ghost).max() < 0.02  # the truth, not the reference, within the tracking error
 
 
 def test_the_two_process_run_is_refused_with_a_reason(capsys):
