@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from companion.config.carrier_platform import CarrierPlatformVehicle, load_carrier_platform_vehicle
+from companion.config.validated_toml import ConfigError
 from companion.control.carrier_platform import BETA_C, U_DEMAND, U_SENT, CarrierPlatformController
 from companion.flight.carrier_platform_metrics import carrier_platform_metrics
 from sitl.carrier_platform_scenario import CarrierPlatformScenario
@@ -45,7 +46,7 @@ def simulate_carrier_platform(scenario: CarrierPlatformScenario, vehicle: Carrie
     T = controller.period_s
     ratio = scenario.plant_rate_hz * T
     if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
-        raise ValueError(f"{scenario.source}: plant.rate_hz ({scenario.plant_rate_hz:g}) must be a whole multiple of "
+        raise ConfigError(f"{scenario.source}: plant.rate_hz ({scenario.plant_rate_hz:g}) must be a whole multiple of "
                          f"the control rate ({vehicle.rate_hz:g} Hz)")
     dist = disturbance_record(scenario.dist_amplitude, scenario.dist_frequency, scenario.dist_phase, scenario.dist_constant)
     plant = CarrierPlatformPlant(airframe, dist, scenario.plant_rate_hz, q1=np.array(scenario.start))
@@ -69,7 +70,7 @@ def simulate_carrier_platform(scenario: CarrierPlatformScenario, vehicle: Carrie
     controller.reset(y + noise[0])
     controller.tick(y + noise[0], refs[0])  # compile or load the kernels before timing
     controller.reset(y + noise[0])
-    substeps = int(round(T * scenario.plant_rate_hz))
+    substeps = round(ratio)
     stop = None
     ticks = 0
     wall0 = time.perf_counter()
