@@ -119,54 +119,40 @@ def parse_carrier_platform_airframe(data: dict, source: str = "<airframe>", path
 
 
 @kernel
-def disturbance_at(t: float, D) -> np.ndarray:
-    """`[sigma_xP, sigma_yP, sigma_alpha, sigma_beta]` (m/s^2, m/s^2, rad/s^2, rad/s^2):
-    per coordinate `amplitude sin(frequency t + phase) + constant`."""
+def disturbance_into(t: float, D, out: np.ndarray) -> None:
+    """`out = [sigma_xP, sigma_yP, sigma_alpha, sigma_beta]` at t (m/s^2, m/s^2, rad/s^2,
+    rad/s^2): per coordinate `amplitude sin(frequency t + phase) + constant`."""
     d = D[0]
-    out = np.empty(4)
     for i in range(4):
         out[i] = d.amplitude[i] * math.sin(d.frequency[i] * t + d.phase[i]) + d.constant[i]
+
+
+@kernel
+def disturbance_at(t: float, D) -> np.ndarray:
+    out = np.empty(4)
+    disturbance_into(t, D, out)
     return out
 
 
 @kernel
-def clip_command(cmd: np.ndarray, P) -> np.ndarray:
-    """The commands the actuators can deliver: `[u1, u2, u3]` clipped to their limits."""
+def derivative_into(s: np.ndarray, cmd: np.ndarray, sigma: np.ndarray, P, out: np.ndarray) -> None:
+    """`out = s'` of the constrained two-body system (see the module docstring); no
+    allocation (it runs four times per RK4 step)."""
     p = P[0]
-    out = np.empty(3)
-    out[0] = min(max(cmd[0], p.u1_min), p.u1_max)
-    out[1] = min(max(cmd[1], -p.u2_max), p.u2_max)
-    out[2] = min(max(cmd[2], -p.u3_max), p.u3_max)
-    return out
-
-
-@kernel
-def body_forces(s: np.ndarray, sigma: np.ndarray, P) -> np.ndarray:
-    """Applied forces and torques on the six maximal coordinates (N, N, N m, N, N, N m)."""
-    p = P[0]
+    for i in range(6):
+        out[i] = s[6 + i]
     ca, sa = math.cos(s[2]), math.sin(s[2])
     cb, sb = math.cos(s[5]), math.sin(s[5])
     u1, u2, u3 = s[12], s[13], s[14]
-    F = np.empty(6)
-    F[0] = u3 * ca + p.mP * sigma[0]
-    F[1] = u3 * sa - p.mP * p.g + p.mP * sigma[1]
-    F[2] = p.IP * sigma[2]
-    F[3] = -u1 * sb + p.mQ * (sigma[0] - p.L * ca * sigma[2])
-    F[4] = u1 * cb - p.mQ * p.g + p.mQ * (sigma[1] - p.L * sa * sigma[2])
-    F[5] = u2 + p.IQ * sigma[3]
-    return F
-
-
-@kernel
-def derivative(s: np.ndarray, cmd: np.ndarray, sigma: np.ndarray, P) -> np.ndarray:
-    """`s'` of the constrained two-body system (see the module docstring)."""
-    p = P[0]
-    out = np.zeros(15)
-    out[:6] = s[6:12]
-    F = body_forces(s, sigma, P)
-    ca, sa = math.cos(s[2]), math.sin(s[2])
-    w = s[8]  # alpha'
     L = p.L
+    # applied forces on the six maximal coordinates (N, N, N m, N, N, N m)
+    F0 = u3 * ca + p.mP * sigma[0]
+    F1 = u3 * sa - p.mP * p.g + p.mP * sigma[1]
+    F2 = p.IP * sigma[2]
+    F3 = -u1 * sb + p.mQ * (sigma[0] - L * ca * sigma[2])
+    F4 = u1 * cb - p.mQ * p.g + p.mQ * (sigma[1] - L * sa * sigma[2])
+    F5 = u2 + p.IQ * sigma[3]
+    w = s[8]  # alpha'
     # constraint and its rate; Jacobian rows J0 = [-1, 0, L ca, 1, 0, 0], J1 = [0, -1, L sa, 0, 1, 0]
     c0 = s[3] - s[0] + L * sa
     c1 = s[4] - s[1] - L * ca
@@ -179,41 +165,62 @@ def derivative(s: np.ndarray, cmd: np.ndarray, sigma: np.ndarray, P) -> np.ndarr
     A00 = im + L * L * ca * ca * ii
     A01 = L * L * ca * sa * ii
     A11 = im + L * L * sa * sa * ii
-    b0 = g0 - (-F[0] / p.mP + L * ca * F[2] * ii + F[3] * iq)
-    b1 = g1 - (-F[1] / p.mP + L * sa * F[2] * ii + F[4] * iq)
+    b0 = g0 - (-F0 / p.mP + L * ca * F2 * ii + F3 * iq)
+    b1 = g1 - (-F1 / p.mP + L * sa * F2 * ii + F4 * iq)
     det = A00 * A11 - A01 * A01
     lam0 = (A11 * b0 - A01 * b1) / det
     lam1 = (A00 * b1 - A01 * b0) / det
-    out[6] = (F[0] - lam0) / p.mP
-    out[7] = (F[1] - lam1) / p.mP
-    out[8] = (F[2] + L * ca * lam0 + L * sa * lam1) * ii
-    out[9] = (F[3] + lam0) * iq
-    out[10] = (F[4] + lam1) * iq
-    out[11] = F[5] / p.IQ
+    out[6] = (F0 - lam0) / p.mP
+    out[7] = (F1 - lam1) / p.mP
+    out[8] = (F2 + L * ca * lam0 + L * sa * lam1) * ii
+    out[9] = (F3 + lam0) * iq
+    out[10] = (F4 + lam1) * iq
+    out[11] = F5 / p.IQ
     if p.tau_u > 0.0:
-        target = clip_command(cmd, P)
-        for i in range(3):
-            out[12 + i] = (target[i] - s[12 + i]) / p.tau_u
+        out[12] = (min(max(cmd[0], p.u1_min), p.u1_max) - u1) / p.tau_u
+        out[13] = (min(max(cmd[1], -p.u2_max), p.u2_max) - u2) / p.tau_u
+        out[14] = (min(max(cmd[2], -p.u3_max), p.u3_max) - u3) / p.tau_u
+    else:
+        out[12] = out[13] = out[14] = 0.0
+
+
+@kernel
+def derivative(s: np.ndarray, cmd: np.ndarray, sigma: np.ndarray, P) -> np.ndarray:
+    out = np.empty(15)
+    derivative_into(s, cmd, sigma, P, out)
     return out
 
 
 @kernel
 def step_plant(s: np.ndarray, cmd: np.ndarray, t0: float, dt: float, n: int, P, D) -> None:
-    """In place: n RK4 steps of dt from time t0 with the command held."""
-    if P[0].tau_u <= 0.0:
-        s[12:15] = clip_command(cmd, P)
+    """In place: n RK4 steps of dt from time t0 with the command held (each command
+    clipped to its limit; with no actuator lag the actuators deliver it at once)."""
+    p = P[0]
+    if p.tau_u <= 0.0:
+        s[12] = min(max(cmd[0], p.u1_min), p.u1_max)
+        s[13] = min(max(cmd[1], -p.u2_max), p.u2_max)
+        s[14] = min(max(cmd[2], -p.u3_max), p.u3_max)
+    k1, k2, k3, k4, x = np.empty(15), np.empty(15), np.empty(15), np.empty(15), np.empty(15)
+    sig1, sig2, sig3 = np.empty(4), np.empty(4), np.empty(4)
     t = t0
+    disturbance_into(t, D, sig1)
     for _ in range(n):
-        sig1 = disturbance_at(t, D)
-        sig2 = disturbance_at(t + 0.5 * dt, D)
-        sig3 = disturbance_at(t + dt, D)
-        k1 = derivative(s, cmd, sig1, P)
-        k2 = derivative(s + 0.5 * dt * k1, cmd, sig2, P)
-        k3 = derivative(s + 0.5 * dt * k2, cmd, sig2, P)
-        k4 = derivative(s + dt * k3, cmd, sig3, P)
+        disturbance_into(t + 0.5 * dt, D, sig2)
+        disturbance_into(t + dt, D, sig3)
+        derivative_into(s, cmd, sig1, P, k1)
+        for i in range(15):
+            x[i] = s[i] + 0.5 * dt * k1[i]
+        derivative_into(x, cmd, sig2, P, k2)
+        for i in range(15):
+            x[i] = s[i] + 0.5 * dt * k2[i]
+        derivative_into(x, cmd, sig2, P, k3)
+        for i in range(15):
+            x[i] = s[i] + dt * k3[i]
+        derivative_into(x, cmd, sig3, P, k4)
         for i in range(15):
             s[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
         t += dt
+        sig1[:] = sig3
 
 
 def disturbance_record(amplitude, frequency, phase, constant) -> Record:
