@@ -31,8 +31,8 @@ def test_energy_is_conserved_with_zero_inputs_and_the_rod_keeps_its_length():
         plant.advance(np.zeros(3), 0.1 * k, 0.1)
         worst_energy = max(worst_energy, abs(plant.energy() - e0))
         worst_rod = max(worst_rod, abs(plant.rod_length() - plant.airframe.rod_length_m))
-    assert worst_energy < 1e-7 * abs(e0) + 1e-7
-    assert worst_rod < 1e-9
+    assert worst_energy < 1e-9 * abs(e0)  # measured 1.6e-11
+    assert worst_rod < 1e-9  # m; measured 6e-11
 
 
 def test_work_of_the_inputs_is_the_change_of_energy():
@@ -50,7 +50,7 @@ def test_work_of_the_inputs_is_the_change_of_energy():
         p_prev = p
     de = plant.energy() - e0
     assert abs(de) > 1.0  # the inputs did real work
-    assert abs(de - work) < 1e-4 * abs(de)
+    assert abs(de - work) < 1e-6 * abs(de)  # measured 1.3e-7 (the trapezoid's error)
 
 
 def test_the_plants_own_equations_agree_with_the_controllers_model():
