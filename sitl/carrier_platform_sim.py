@@ -68,9 +68,10 @@ def simulate_carrier_platform(scenario: CarrierPlatformScenario, vehicle: Carrie
     y[:3] = s[0:3]
     y[3] = s[5]
     controller.reset(y + noise[0])
+    substeps = round(ratio)
     controller.tick(y + noise[0], refs[0])  # compile or load the kernels before timing
     controller.reset(y + noise[0])
-    substeps = round(ratio)
+    step_plant(s, controller.out[U_SENT], 0.0, plant.dt, 0, plant.P, plant.D)
     stop = None
     ticks = 0
     wall0 = time.perf_counter()

@@ -87,6 +87,18 @@ def test_the_inverse_map_gives_back_the_generalised_forces():
         np.testing.assert_allclose(input_map(alpha, beta_c, u1, u3, P), tau, atol=1e-12)
 
 
+def test_the_command_filter_is_the_exact_discretisation():
+    from scipy.linalg import expm
+
+    from companion.control.carrier_platform import command_filter
+
+    wf, T = 20.0, 0.01
+    A = np.array([[0.0, 1.0], [-wf * wf, -2.0 * wf]])
+    Af, Bf = command_filter(wf, T)
+    np.testing.assert_allclose(Af, expm(A * T), atol=1e-14)
+    np.testing.assert_allclose(Bf, np.linalg.solve(A, (expm(A * T) - np.eye(2)) @ [0.0, wf * wf]), atol=1e-14)
+
+
 # -- flying the seed's task ----------------------------------------------------------------
 
 @pytest.fixture(scope="module")

@@ -34,7 +34,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.linalg import expm
 
 from companion._kernels.jit import kernel
 from companion._kernels.record import Record
@@ -107,10 +106,13 @@ def control_tick(Xq: np.ndarray, Xb: np.ndarray, Fb: np.ndarray, y: np.ndarray, 
 
 def command_filter(wf: float, period_s: float) -> tuple[np.ndarray, np.ndarray]:
     """Exact zero-order-hold discretisation of the critically damped filter
-    `r'' = wf^2 (beta_c - r) - 2 wf r'`: `[r, r'][k+1] = Af [r, r'][k] + Bf beta_c[k]`."""
-    A = np.array([[0.0, 1.0], [-wf * wf, -2.0 * wf]])
-    Af = expm(A * period_s)
-    Bf = np.linalg.solve(A, (Af - np.eye(2)) @ np.array([0.0, wf * wf]))
+    `r'' = wf^2 (beta_c - r) - 2 wf r'`: `[r, r'][k+1] = Af [r, r'][k] + Bf beta_c[k]`.
+    Closed form (a double pole at -wf): `expm(A T) = e^(-wf T) [[1 + wf T, T], [-wf^2 T, 1 - wf T]]`,
+    and Bf is the step response at T, `[1 - e^(-wf T) (1 + wf T), wf^2 T e^(-wf T)]`."""
+    T = period_s
+    e = math.exp(-wf * T)
+    Af = e * np.array([[1.0 + wf * T, T], [-wf * wf * T, 1.0 - wf * T]])
+    Bf = np.array([1.0 - e * (1.0 + wf * T), wf * wf * T * e])
     return Af, Bf
 
 
