@@ -112,14 +112,14 @@ def seed_flights():
 
 def test_the_seed_task_meets_its_targets(seed_flights):
     """Chapter 4's task under its disturbances and 0.1 mm / 0.1 deg noise: platform position
-    <= 2 cm RMS and angle <= 1 deg RMS after 0.5 s; the inputs sent stay within the limits,
-    and the law asks for more than a limit in under 2 % of the ticks."""
+    <= 2 cm RMS and angle <= 1 deg RMS after 0.5 s; the law never asks for more than a limit
+    (so what is sent is what it wants)."""
     m = seed_flights["carrier-platform"]
     assert not m["lost_control"] and m["ticks"] == 1001
     assert m["position_rms_m"] <= 0.02
     assert m["angle_rms_deg"] <= 1.0
     assert m["u1_peak_n"] <= 36.0 and m["u2_peak_nm"] <= 2.0 and m["u3_peak_n"] <= 8.0 and m["u1_min_n"] >= 0.0
-    assert m["demand_over_limits_ticks"] < 0.02 * m["ticks"]
+    assert m["demand_over_limits_ticks"] == 0 and m["inputs_within_limits"]
 
 
 def test_zeroing_the_disturbance_estimates_makes_it_at_least_five_times_worse(seed_flights):
@@ -199,4 +199,8 @@ def test_bad_files_name_the_field_and_the_reason(tmp_path):
     data = load_toml(MULTIBODY_VEHICLE_DIR / "carrier-platform.toml")
     data["carrier"]["thrust_max_n"] = 15.0
     with pytest.raises(ConfigError, match=r"carrier\.thrust_max_n: 15 N cannot hold"):
+        parse_carrier_platform_vehicle(data, "v.toml")
+    data = load_toml(MULTIBODY_VEHICLE_DIR / "carrier-platform.toml")
+    data["observer"]["platform_angle"]["alpha"] = [3.0, 3.0, 0.6]
+    with pytest.raises(ConfigError, match=r"observer\.platform_angle\.alpha: the platform's chains share one order"):
         parse_carrier_platform_vehicle(data, "v.toml")

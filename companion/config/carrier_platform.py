@@ -45,7 +45,8 @@ class CarrierPlatformVehicle:
     k_q: tuple[float, float]  # k1, k2 of (4.7): platform pose
     k_beta: tuple[float, float]  # k3, k4: carrier angle
     beta_filter_rad_s: float  # bandwidth of the command filter on beta_c
-    observer_q: ChainTuning
+    observer_q: ChainTuning  # xP, yP
+    observer_alpha: ChainTuning  # the platform angle (same order as observer_q)
     observer_beta: ChainTuning
     discretisation: str
     rate_bound: tuple[float, float]  # |q1'^| bound: m/s, rad/s
@@ -103,6 +104,11 @@ def parse_carrier_platform_vehicle(data: dict, source: str = "<vehicle>", path: 
     obs = top.table("observer")
     method = obs.string("discretisation", "exact", choices=["exact", "euler"])
     chain_q = _chain(obs.table("platform"))
+    angle = obs.table("platform_angle")
+    chain_a = _chain(angle)
+    if len(chain_a.alpha) != len(chain_q.alpha):
+        raise angle.error("alpha", f"the platform's chains share one order: {len(chain_q.alpha)} gains like "
+                                   f"observer.platform.alpha, got {len(chain_a.alpha)}")
     chain_b = _chain(obs.table("carrier"))
     obs.finish()
     sat = top.table("saturation")
@@ -117,5 +123,5 @@ def parse_carrier_platform_vehicle(data: dict, source: str = "<vehicle>", path: 
     if u1_max <= u1_min:
         raise carrier.error("thrust_max_n", f"must exceed thrust_min_n ({u1_min:g}), got {u1_max:g}")
     return CarrierPlatformVehicle(name, source, description, airframe, mQ, IQ, mP, IP, L, g, u1_min, u1_max, u2_max,
-                                  u3_max, rate, k_q, k_beta, beta_filter, chain_q, chain_b, method, rate_bound, sigma_bound, beta_rate,
+                                  u3_max, rate, k_q, k_beta, beta_filter, chain_q, chain_a, chain_b, method, rate_bound, sigma_bound, beta_rate,
                                   sigma_beta, path)

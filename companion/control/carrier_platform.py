@@ -5,8 +5,8 @@ thrust and attitude, and the carrier's attitude loop.
 One control tick (period T, states and frames as in `companion.models.carrier_platform`):
 
 1. EHGO correction with the new measurement (spec 5.4 structure, `companion.estimation.ehgo`):
-   third-order chains on xP, yP, alpha (measured: the platform's position and angle), state
-   `[q, q', sigma_q]` per coordinate.
+   chains on xP, yP (one design) and alpha (its own eps), measured: the platform's position
+   and angle, state `[q, q', sigma_q, (sigma_q')]` per coordinate.
 2. Pose law (4.7), with the saturated estimates (spec 5.3):
    `tau_c = M(q^) (-k1 e1 - k2 e2 - sigma_q^ + q_d'') + C(q^, q'^) q'^ + G(q^)`,
    e1 = q^ - q_d, e2 = q'^ - q_d' (`M (-f)` written out: no inverse needed).
@@ -67,7 +67,8 @@ def control_tick(Xq: np.ndarray, Xb: np.ndarray, Fb: np.ndarray, y: np.ndarray, 
     y = measured `[xP, yP, alpha, beta]`; ref rows `q_d, q_d', q_d''` (3, 3)."""
     c = C[0]
     p = P[0]
-    correct(Xq, y[:3], c.Lc_q)
+    correct(Xq[0:2], y[0:2], c.Lc_q)
+    correct(Xq[2:3], y[2:3], c.Lc_a)
     q = Xq[:, 0].copy()
     qd = np.empty(3)
     v = np.empty(3)
@@ -125,6 +126,8 @@ class CarrierPlatformController:
         self.vehicle = v
         self.period_s = 1.0 / v.rate_hz
         dq = design_chain(v.observer_q.alpha, v.observer_q.eps, self.period_s, 2, v.discretisation)
+        # the angle's chain: same model (Phi, Gamma: same order and period), its own gain
+        da = design_chain(v.observer_alpha.alpha, v.observer_alpha.eps, self.period_s, 2, v.discretisation)
         db = design_chain(v.observer_beta.alpha, v.observer_beta.eps, self.period_s, 2, v.discretisation)
         Af, Bf = command_filter(v.beta_filter_rad_s, self.period_s)
         self.P = model_params(v.platform_mass_kg, v.carrier_mass_kg, v.platform_inertia_kg_m2, v.carrier_inertia_kg_m2,
@@ -135,7 +138,7 @@ class CarrierPlatformController:
             rate_bound=np.array(v.rate_bound), sigma_bound=np.array(v.sigma_bound),
             beta_rate_bound=v.beta_rate_bound, sigma_beta_bound=v.sigma_beta_bound,
             use_estimates=0.0 if zero_estimates else 1.0, wf=v.beta_filter_rad_s, Af=Af, Bf=Bf,
-            Lc_q=dq.Lc, Phi_q=dq.Phi, Gamma_q=dq.Gamma, Lc_b=db.Lc, Phi_b=db.Phi, Gamma_b=db.Gamma,
+            Lc_q=dq.Lc, Lc_a=da.Lc, Phi_q=dq.Phi, Gamma_q=dq.Gamma, Lc_b=db.Lc, Phi_b=db.Phi, Gamma_b=db.Gamma,
         ).array
         self.Xq = np.zeros((3, dq.order))
         self.Xb = np.zeros((1, db.order))
