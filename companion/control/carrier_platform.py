@@ -79,7 +79,10 @@ def control_tick(Xq: np.ndarray, Xb: np.ndarray, Fb: np.ndarray, y: np.ndarray, 
         sigma = saturate(Xq[i, 2], sbound) * c.use_estimates
         v[i] = -c.k1 * (q[i] - ref[0, i]) - c.k2 * (qd[i] - ref[1, i]) - sigma + ref[2, i]
     M = mass_matrix(q[2], P)
-    tau = M @ v + bias_forces(q[2], qd[2], P)
+    bias = bias_forces(q[2], qd[2], P)  # C q'^ + G
+    tau = np.empty(3)
+    for i in range(3):  # M v + bias, written out: a 3x3 product is cheaper than a BLAS call
+        tau[i] = M[i, 0] * v[0] + M[i, 1] * v[1] + M[i, 2] * v[2] + bias[i]
     u1, u3, beta_c = inverse_map(tau, q[2], p.L)
     # carrier attitude: beta_c through the command filter, then the beta chain
     r_acc = c.wf * c.wf * (beta_c - Fb[0]) - 2.0 * c.wf * Fb[1]
@@ -97,7 +100,7 @@ def control_tick(Xq: np.ndarray, Xb: np.ndarray, Fb: np.ndarray, y: np.ndarray, 
     out[2] = min(max(u3, -c.u3_max), c.u3_max)
     out[3] = beta_c
     # propagate with the known parts of what is sent
-    known = input_map(q[2], y[3], out[0], out[2], P) - bias_forces(q[2], qd[2], P)
+    known = input_map(q[2], y[3], out[0], out[2], P) - bias
     phi_q = solve3(M, known)
     propagate(Xq, phi_q, c.Phi_q, c.Gamma_q)
     phi_b = np.empty(1)

@@ -202,25 +202,23 @@ def step_plant(s: np.ndarray, cmd: np.ndarray, t0: float, dt: float, n: int, P, 
         s[14] = min(max(cmd[2], -p.u3_max), p.u3_max)
     k1, k2, k3, k4, x = np.empty(15), np.empty(15), np.empty(15), np.empty(15), np.empty(15)
     sig1, sig2, sig3 = np.empty(4), np.empty(4), np.empty(4)
+    # the four stages through one call site: numba inlines the derivative once, which cuts
+    # this kernel's compilation from about 5 s to 1 s
+    stages, sigmas, weights = (k1, k2, k3, k4), (sig1, sig2, sig2, sig3), (0.0, 0.5, 0.5, 1.0)
     t = t0
-    disturbance_into(t, D, sig1)
     for _ in range(n):
+        disturbance_into(t, D, sig1)
         disturbance_into(t + 0.5 * dt, D, sig2)
         disturbance_into(t + dt, D, sig3)
-        derivative_into(s, cmd, sig1, P, k1)
-        for i in range(15):
-            x[i] = s[i] + 0.5 * dt * k1[i]
-        derivative_into(x, cmd, sig2, P, k2)
-        for i in range(15):
-            x[i] = s[i] + 0.5 * dt * k2[i]
-        derivative_into(x, cmd, sig2, P, k3)
-        for i in range(15):
-            x[i] = s[i] + dt * k3[i]
-        derivative_into(x, cmd, sig3, P, k4)
+        for j in range(4):
+            h = weights[j] * dt
+            previous = stages[j - 1]
+            for i in range(15):
+                x[i] = s[i] if j == 0 else s[i] + h * previous[i]
+            derivative_into(x, cmd, sigmas[j], P, stages[j])
         for i in range(15):
             s[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
         t += dt
-        sig1[:] = sig3
 
 
 def disturbance_record(amplitude, frequency, phase, constant) -> Record:
