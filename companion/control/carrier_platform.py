@@ -6,7 +6,8 @@ One control tick (period T, states and frames as in `companion.models.carrier_pl
 
 1. EHGO correction with the new measurement (spec 5.4 structure, `companion.estimation.ehgo`):
    chains on xP, yP (one design) and alpha (its own eps), measured: the platform's position
-   and angle, state `[q, q', sigma_q, (sigma_q')]` per coordinate.
+   and angle, state `[q, q', sigma_q, (sigma_q')]` per coordinate; and the carrier's chain
+   on its measured angle (step 4).
 2. Pose law (4.7), with the saturated estimates (spec 5.3):
    `tau_c = M(q^) (-k1 e1 - k2 e2 - sigma_q^ + q_d'') + C(q^, q'^) q'^ + G(q^)`,
    e1 = q^ - q_d, e2 = q'^ - q_d' (`M (-f)` written out: no inverse needed).
@@ -67,8 +68,12 @@ def control_tick(Xq: np.ndarray, Xb: np.ndarray, Fb: np.ndarray, y: np.ndarray, 
     y = measured `[xP, yP, alpha, beta]`; ref rows `q_d, q_d', q_d''` (3, 3)."""
     c = C[0]
     p = P[0]
-    correct(Xq[0:2], y[0:2], c.Lc_q)
-    correct(Xq[2:3], y[2:3], c.Lc_a)
+    # every chain corrected through one call site (numba inlines each call site: one costs a
+    # third of the compilation of three; [:] makes the record's fixed-shape gains plain
+    # arrays of one type); the beta chain's measurement is beta itself
+    blocks, measured, gains = (Xq[0:2], Xq[2:3], Xb[0:1]), (y[0:2], y[2:3], y[3:4]), (c.Lc_q[:], c.Lc_a[:], c.Lc_b[:])
+    for b in range(3):
+        correct(blocks[b], measured[b], gains[b])
     q = Xq[:, 0].copy()
     qd = np.empty(3)
     v = np.empty(3)
@@ -84,11 +89,8 @@ def control_tick(Xq: np.ndarray, Xb: np.ndarray, Fb: np.ndarray, y: np.ndarray, 
     for i in range(3):  # M v + bias, written out: a 3x3 product is cheaper than a BLAS call
         tau[i] = M[i, 0] * v[0] + M[i, 1] * v[1] + M[i, 2] * v[2] + bias[i]
     u1, u3, beta_c = inverse_map(tau, q[2], p.L)
-    # carrier attitude: beta_c through the command filter, then the beta chain
+    # carrier attitude: beta_c through the command filter, the beta chain (corrected above)
     r_acc = c.wf * c.wf * (beta_c - Fb[0]) - 2.0 * c.wf * Fb[1]
-    yb = np.empty(1)
-    yb[0] = y[3]
-    correct(Xb, yb, c.Lc_b)
     sigma_b = saturate(Xb[0, 2], c.sigma_beta_bound) * c.use_estimates
     u2 = p.IQ * (r_acc - c.k3 * (Xb[0, 0] - Fb[0]) - c.k4 * (saturate(Xb[0, 1], c.beta_rate_bound) - Fb[1]) - sigma_b)
     r0 = c.Af[0, 0] * Fb[0] + c.Af[0, 1] * Fb[1] + c.Bf[0] * beta_c
@@ -101,11 +103,12 @@ def control_tick(Xq: np.ndarray, Xb: np.ndarray, Fb: np.ndarray, y: np.ndarray, 
     out[3] = beta_c
     # propagate with the known parts of what is sent
     known = input_map(q[2], y[3], out[0], out[2], P) - bias
-    phi_q = solve3(M, known)
-    propagate(Xq, phi_q, c.Phi_q, c.Gamma_q)
     phi_b = np.empty(1)
     phi_b[0] = out[1] / p.IQ
-    propagate(Xb, phi_b, c.Phi_b, c.Gamma_b)
+    chains, known_parts = (Xq[0:3], Xb[0:1]), (solve3(M, known), phi_b)
+    models, inputs = (c.Phi_q[:, :], c.Phi_b[:, :]), (c.Gamma_q[:], c.Gamma_b[:])  # [:]: plain arrays
+    for b in range(2):
+        propagate(chains[b], known_parts[b], models[b], inputs[b])
 
 
 def command_filter(wf: float, period_s: float) -> tuple[np.ndarray, np.ndarray]:
