@@ -1,0 +1,119 @@
+"""In-process simulation of the carrier-platform (spec 10): the plant
+(`sitl.plant.carrier_platform`, from its own airframe file) and the companion's controller
+(`companion.control.carrier_platform`, from its vehicle file) in one loop.
+
+Each control tick at t_k: the sensors sample the plant (platform position and angle,
+carrier angle, each with the scenario's white noise), the controller computes the inputs,
+and the plant integrates over the tick with them held (RK4 at the plant rate, actuator
+limits and lag in the plant). The companion sees only those measurements and its own
+reference. With `log_path`, the flight is written to MCAP (`carrier_platform_log`).
+
+This vehicle kind flies in-process only (no MAVLink vehicle of its kind exists).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from companion.config.carrier_platform import CarrierPlatformVehicle, load_carrier_platform_vehicle
+from companion.config.validated_toml import ConfigError
+from companion.control.carrier_platform import BETA_C, U_DEMAND, U_SENT, CarrierPlatformController
+from companion.flight.carrier_platform_metrics import carrier_platform_metrics
+from sitl.carrier_platform_scenario import CarrierPlatformScenario
+from sitl.plant.carrier_platform import (CarrierPlatformAirframe, CarrierPlatformPlant, disturbance_at, disturbance_record,
+                                         load_carrier_platform_airframe, step_plant)
+
+LOSS_OF_CONTROL_M = 1.0  # platform 1 m off its reference (or a non-finite state): the flight stops
+
+
+@dataclass
+class CarrierPlatformResult:
+    metrics: dict
+    series: dict[str, np.ndarray] = field(repr=False)
+
+
+def simulate_carrier_platform(scenario: CarrierPlatformScenario, vehicle: CarrierPlatformVehicle | None = None,
+                              airframe: CarrierPlatformAirframe | None = None,
+                              log_path: str | Path | None = None) -> CarrierPlatformResult:
+    vehicle = vehicle or load_carrier_platform_vehicle(scenario.vehicle)
+    airframe = airframe or load_carrier_platform_airframe(scenario.airframe)
+    controller = CarrierPlatformController(vehicle, zero_estimates=scenario.zero_estimates)
+    T = controller.period_s
+    ratio = scenario.plant_rate_hz * T
+    if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+        raise ConfigError(f"{scenario.source}: plant.rate_hz ({scenario.plant_rate_hz:g}) must be a whole multiple of "
+                         f"the control rate ({vehicle.rate_hz:g} Hz)")
+    dist = disturbance_record(scenario.dist_amplitude, scenario.dist_frequency, scenario.dist_phase, scenario.dist_constant)
+    plant = CarrierPlatformPlant(airframe, dist, scenario.plant_rate_hz, q1=np.array(scenario.start))
+    trajectory = scenario.trajectory()
+    n = int(round(scenario.flight_s / T)) + 1
+    t_all = np.arange(n) * T
+    refs = np.array([trajectory.sample(t)[0][:3] for t in t_all])  # the companion's reference, known ahead
+    rng = np.random.default_rng(scenario.seed)
+    noise = rng.standard_normal((n, 4)) * np.array([scenario.position_noise_m, scenario.position_noise_m,
+                                                    scenario.angle_noise_rad, scenario.angle_noise_rad])
+    # per tick only whole rows are stored (the plant state, the controller's output and chains)
+    S = np.zeros((n, plant.s.size))
+    OUT = np.zeros((n, controller.out.size))
+    XQ = np.zeros((n, *controller.Xq.shape))
+    XB = np.zeros((n, controller.Xb.shape[1]))
+    Y = np.zeros((n, 4))
+    s = plant.s
+    y = np.empty(4)
+    y[:3] = s[0:3]
+    y[3] = s[5]
+    controller.reset(y + noise[0])
+    substeps = round(ratio)
+    controller.tick(y + noise[0], refs[0])  # compile or load the kernels before timing
+    controller.reset(y + noise[0])
+    step_plant(s, controller.out[U_SENT], 0.0, plant.dt, 0, plant.P, plant.D)
+    stop = None
+    ticks = 0
+    wall0 = time.perf_counter()
+    for k in range(n):
+        y[:3] = s[0:3]
+        y[3] = s[5]
+        y += noise[k]
+        out = controller.tick(y, refs[k])
+        S[k] = s
+        OUT[k] = out
+        XQ[k] = controller.Xq
+        XB[k] = controller.Xb[0]
+        Y[k] = y
+        ticks = k + 1
+        # not (d <= bound): a non-finite state counts as lost too
+        if not math.hypot(s[0] - refs[k, 0, 0], s[1] - refs[k, 0, 1]) <= LOSS_OF_CONTROL_M:
+            stop = "loss of control"
+            break
+        if k + 1 < n:
+            step_plant(s, out[U_SENT], k * T, plant.dt, substeps, plant.P, plant.D)
+    wall = time.perf_counter() - wall0
+    m = ticks
+    t_all = t_all[:m]
+    rec = {
+        "t": t_all, "q": S[:m, 0:3], "q_dot": S[:m, 6:9], "q_ref": refs[:m], "beta": S[:m, 5], "carrier": S[:m, 3:5],
+        "y": Y[:m], "u_sent": OUT[:m, U_SENT], "u_demand": OUT[:m, U_DEMAND], "beta_c": OUT[:m, BETA_C],
+        "u_delivered": S[:m, 12:15], "q_hat": XQ[:m], "beta_hat": XB[:m],
+        "sigma_hat": np.column_stack((XQ[:m, :, 2], XB[:m, 2])),
+        "sigma_true": np.array([disturbance_at(t, plant.D) for t in t_all]).reshape(m, 4),
+    }
+    metrics = carrier_platform_metrics(rec["t"], rec["q"], rec["q_ref"][:, 0], rec["u_sent"], rec["u_demand"],
+                                       (vehicle.u1_min_n, vehicle.u1_max_n, vehicle.u2_max_nm, vehicle.u3_max_n),
+                                       rec["sigma_hat"], rec["sigma_true"], lost=stop is not None)
+    metrics.update({
+        "scenario": scenario.name, "vehicle": vehicle.name, "airframe": airframe.name, "seed": scenario.seed,
+        "zero_estimates": scenario.zero_estimates, "wall_s": wall,
+        "realtime_factor": (ticks - 1) * T / wall if wall > 0 else float("inf"),
+    })
+    if stop:
+        metrics["stop_reason"] = stop
+    if log_path is not None:
+        from sitl.carrier_platform_log import write_carrier_platform_log
+
+        write_carrier_platform_log(log_path, scenario, vehicle, airframe, rec, metrics)
+    return CarrierPlatformResult(metrics, rec)
