@@ -232,3 +232,53 @@ def test_octorotor_under_chapter3_gives_up_heading_not_attitude():
     m = simulate(s, vehicle=load_vehicle("octo-x-reduced"), seed=1).metrics
     assert not m["crashed"] and m["landed"] and m["position_rms_m"] < 0.3
     assert "stop_reason" not in m  # nor does the model-consistency watchdog stop it
+
+
+# -- the quadrotor's tumble and the octorotor's chapter 3 limit (docs/fault-tolerance.md, 4) --
+
+def test_relaxed_hover_keeps_the_thrust_along_a_tilted_axis_up_to_the_level_maximum():
+    """RA-5': with rotor 1 of quad-x lost the most thrust without roll or pitch torque is the
+    two neighbours at full force (the partner can only add torque); kept along an axis tilted
+    60 deg from the wanted one, the thrust is m g / cos 60, where RA-5 would give m g cos 60."""
+    v = load_vehicle("quad-x")
+    c = for_vehicle(v, 1)
+    assert c.level_thrust_max_n == pytest.approx(2.0 * v.max_force_n, rel=1e-6)
+    cap = mode_config(v, 1, "auto").hold_thrust_max_n
+    assert 0.0 < cap < c.level_thrust_max_n
+    assert mode_config(load_vehicle("hex550"), 1, "auto").hold_thrust_max_n == 0.0  # no spin sought: RA-5
+    R = rotation_from_euler(math.radians(60.0), 0.0, 0.0).copy()
+    f_t = np.array([0.0, 0.0, -GRAVITY])
+    args = (R, np.zeros(3), f_t, np.zeros(3), np.zeros(3), v.inertia, v.mass_kg, 2.0, 20.0, 1.0, np.zeros(3))
+    assert reduced_attitude_command(*args, cap)[3] == pytest.approx(v.mass_kg * GRAVITY / 0.5)
+    assert reduced_attitude_command(*args, 0.0)[3] == pytest.approx(v.mass_kg * GRAVITY * 0.5)
+    assert reduced_attitude_command(*args, 10.0)[3] == pytest.approx(10.0)
+
+
+def test_quadrotor_rides_out_the_tumble_after_a_rotor_loss_in_hover():
+    """quad-x, hover at 1 m, rotor 2 lost at 3 s (isolated in 30 ms): before RA-5' and the
+    SO(3) rates it passed 80 deg of tilt 0.45 s after the failure. Now the tilt peaks below
+    80 deg and comes back under 40 deg within 0.95 s while the spin builds. (It does not land: the
+    issue-13 quadrotor target is not met; docs/fault-tolerance.md, section 4.)"""
+    r = _fly("hover", "quad-x", 2, 3.0, 4.0)
+    m, rec = r.metrics, r.series
+    assert m["isolated_rotor"] == 2
+    window = (rec["t"] > 3.0) & (rec["t"] < 3.95)
+    assert rec["t"][-1] > 3.95  # flown past the tumble
+    tilt = np.degrees(rec["tilt"][window])
+    assert tilt.max() < 80.0
+    assert tilt[np.argmax(tilt):].min() < 40.0
+    assert abs(rec["spin_rate"][window]).max() > 5.0
+
+
+def test_octorotor_yaw_authority_is_below_chapter3_even_with_every_rotor():
+    """The documented limit of the octo-x chapter 3 case, from geometry and limits (RC-1 with
+    no rotor lost): chapter 3 puts 12 rad/s^2 on yaw, 12 J_z N m, and all eight rotors of
+    octo-x make well under that at hover, either way."""
+    v = load_vehicle("octo-x")
+    s = load_scenario("seed-ch3")
+    n = v.n_rotors
+    r = yaw_range(v.mixer, np.full(n, v.min_force_n), np.full(n, v.max_force_n), v.mass_kg * GRAVITY)
+    d = s.rotation_disturbance
+    need = (float(np.abs(d.amplitude[:, 2]).sum()) + abs(float(d.constant[2]))) * v.inertia[2]  # its peak yaw torque
+    assert need == pytest.approx(12.0 * 0.085)
+    assert r.feasible and max(abs(r.tau_min), abs(r.tau_max)) < 0.5 * need

@@ -56,6 +56,7 @@ from companion.control.position_control import (
 from companion.models.rotation import (body_rate_matrix, euler_rate_matrix, matvec3, rotation_from_euler, thrust_axis,
                                       wrap_angle)
 from companion.control.reduced_attitude import reduced_attitude_command
+from companion.estimation.spin_rates import rotation_log_rate, update_spin_rates
 from companion.fault.detector import lyapunov_blocks
 from companion.fault.recovery import mode_config
 from companion.models.rotor import force_from_speed, speed_from_force
@@ -129,6 +130,7 @@ def _detector_signals(P, S, O, eta: np.ndarray, f_now: np.ndarray, T: float) -> 
         O.signatures[j] = matvec3(Psi, body)
 
 
+SPIN_RATE_GAIN = 0.3  # SR-3's correction gain (companion.estimation.spin_rates)
 SPIN_GAIN = 1.0  # rad/s: how fast a spin outside its band is brought back
 SPIN_BAND_RAD_S = 6.0  # yaw given up without a relaxed-hover rate: the spin is let free within +-this
 CONE_LIMIT_RAD = 0.3  # the static torque never tilts the body rates further from b3 than this
@@ -238,6 +240,16 @@ def control_tick(
     u = np.empty(4)
     Wb = body_rate_matrix(eta[0], eta[1])
     omega_hat = matvec3(Wb, S.Xa[:, 1])  # body rates from the absolute chain (Omega = W eta')
+    R = rotation_from_euler(eta[0], eta[1], eta[2])
+    relaxed = P.spin_target[active] != 0.0
+    if S.rates_valid:
+        update_spin_rates(S.omega_sr, rotation_log_rate(S.R_prev, R, T), S.tau_known, P.inertia, T, P.spin_rate_gain)
+    else:
+        S.omega_sr[:] = omega_hat
+        S.rates_valid = True
+    S.R_prev[:] = R
+    if relaxed:  # a spinning vehicle: rates on SO(3) (companion.estimation.spin_rates), not the Euler chain's
+        omega_hat = S.omega_sr.copy()
     O.spin_rate = omega_hat[2]
     if (P.yaw_free[active] or P.reduced_heading[active]) and P.reduced_attitude:
         # Yaw given up: the thrust direction on S^2 (companion.control.reduced_attitude),
@@ -246,11 +258,12 @@ def control_tick(
         for a in range(3):
             sig_eta[a] = ehgo.saturate(S.Xa[a, 2], P.sat_r[2])
         sigma_b = matvec3(Wb, sig_eta)
-        R = rotation_from_euler(eta[0], eta[1], eta[2])
+        if relaxed:
+            sigma_b[:] = 0.0
         tau_s = _relaxed_torque(P, active, omega_hat, O.f_t[active])
         ra = reduced_attitude_command(R, omega_hat, O.f_t[active], O.f_t_dot[active], dist * sigma_b,
                                       P.inertia, P.mass, P.beta1[0] / P.beta2[0], P.beta2[0],
-                                      MIN_THRUST_FRACTION * P.mass * P.gravity, tau_s)
+                                      MIN_THRUST_FRACTION * P.mass * P.gravity, tau_s, P.hold_thrust_max[active])
         tau = ra[:3].copy()
         if not P.yaw_free[active]:
             # yaw kept on top of the thrust direction: a heading loop about body z, second in
@@ -317,6 +330,7 @@ def control_tick(
         ehgo.propagate(S.Xt[k], phi_t, P.Phi_t, P.Gamma_t)
         ehgo.propagate(S.Xr[k], phi_r, P.Phi_r, P.Gamma_r)
         if k == active:  # the absolute chain runs on the active model's known part
+            S.tau_known[:] = u_bar[1:]
             phi_a = rotational_known_part(eta, S.Xa[:, 1].copy(), u_bar[1:], P.inertia)
             ehgo.propagate(S.Xa, phi_a, P.Phi_r, P.Gamma_r)
 
@@ -389,6 +403,8 @@ class FlightController:
             yaw_track_w=options.yaw_track_w, period=self.period_s, reduced_attitude=options.reduced_attitude,
             reduced_heading=np.array([int(options.heading_law == "reduced" and not c.yaw_free) for c in configs], dtype=np.int64),
             tied_yaw=np.array([c.tied_yaw for c in configs]), spin_target=np.array([c.spin_rate_rad_s for c in configs]),
+            spin_rate_gain=SPIN_RATE_GAIN,
+            hold_thrust_max=np.array([c.hold_thrust_max_n for c in configs]),
             spin_band=np.array([0.2 * abs(c.spin_rate_rad_s) if c.spin_rate_rad_s else SPIN_BAND_RAD_S for c in configs]),
             p11=np.array([p[0] for p in P_xi]), p12=np.array([p[1] for p in P_xi]), p22=np.array([p[2] for p in P_xi]),
             c_fwd=vehicle.thrust_coeff_fwd, c_rev=max(vehicle.thrust_coeff_rev, 1e-12),
@@ -403,6 +419,7 @@ class FlightController:
             Xt=np.zeros((K, 3, rho_t)), Xr=np.zeros((K, 3, rho_r)), w_model=np.zeros(n),
             f_alloc=np.zeros(n), working=np.zeros(n, dtype=np.int64), trim=0.0,
             yaw_track=np.zeros((K, 2)), xi_prev=np.zeros((3, 2)), Xa=np.zeros((3, rho_r)),
+            R_prev=np.eye(3), omega_sr=np.zeros(3), tau_known=np.zeros(3), rates_valid=False,
         )
         self.output = Record(
             eta_r=np.zeros((K, 3)), eta_r_dot=np.zeros((K, 3)), thrust_ref=np.zeros(K), torque=np.zeros(3),
@@ -423,6 +440,7 @@ class FlightController:
         S.xi_prev[:] = 0.0
         S.Xa[:] = 0.0
         S.Xa[2, 0] = yaw
+        self.state.set("rates_valid", False)
         S.Xt[:] = 0.0
         S.Xt[:, :, 0] = position
         S.Xt[:, :, 1] = velocity

@@ -67,6 +67,9 @@ from companion._kernels.jit import kernel
 from companion.models.rotation import cross, matvec3
 
 
+HOLD_MIN_COS = 0.3  # (5'): the thrust stops growing with the tilt error beyond acos(0.3) = 73 deg
+
+
 @kernel
 def _mat_t_vec(R: np.ndarray, v: np.ndarray) -> np.ndarray:
     out = np.empty(3)
@@ -79,6 +82,7 @@ def _mat_t_vec(R: np.ndarray, v: np.ndarray) -> np.ndarray:
 def reduced_attitude_command(
     R: np.ndarray, omega: np.ndarray, f_t: np.ndarray, f_t_dot: np.ndarray, sigma_b: np.ndarray,
     inertia: np.ndarray, mass: float, k_p: float, k_d: float, u_min: float, tau_static: np.ndarray,
+    u_hold_max: float = 0.0,
 ) -> np.ndarray:
     """`[tau_x, tau_y, tau_z, u, tilt_error]`: body torque (N m, FRD), collective thrust
     (N) and the angle between the controlled axis and b3d (rad). `R` body -> NED, `omega`
@@ -123,7 +127,12 @@ def reduced_attitude_command(
     for a in range(3):
         b3[a] = R[a, 2]
     # (5): the wanted force along the thrust axis, divided by the cone's cosine in relaxed hover
-    out[3] = max(-mass * (f_t[0] * b3[0] + f_t[1] * b3[1] + f_t[2] * b3[2]), u_min) / max(n_b[2], 0.5)
     cos_err = -(n[0] * axis[0] + n[1] * axis[1] + n[2] * axis[2])
+    if u_hold_max > 0.0:
+        # (5') the wanted force's size along the controlled axis, kept while it is tilted
+        # away, up to u_hold_max
+        out[3] = min(mass * norm / (max(n_b[2], 0.5) * max(cos_err, HOLD_MIN_COS)), u_hold_max)
+    else:
+        out[3] = max(-mass * (f_t[0] * b3[0] + f_t[1] * b3[1] + f_t[2] * b3[2]), u_min) / max(n_b[2], 0.5)
     out[4] = math.acos(min(1.0, max(-1.0, cos_err)))
     return out

@@ -65,6 +65,7 @@ class Reconfiguration:
     reason: str
     tied_yaw: tuple[float, float, float] = (0.0, 0.0, 0.0)  # yaw given up: tau_z = c . [u_f, tau_x, tau_y]
     spin_rate_rad_s: float = 0.0  # relaxed hover: the spin rate flown (signed, body z); 0: no spin sought
+    level_thrust_max_n: float = 0.0  # relaxed hover: the most thrust the rotors left make without roll or pitch torque
 
     def describe(self) -> str:
         return self.reason
@@ -99,6 +100,14 @@ def level_hover(M: np.ndarray, f_max: np.ndarray, thrust_n: float) -> np.ndarray
     if (f < -HOVER_TOL).any() or (f > f_max + HOVER_TOL).any():
         return None
     return f
+
+
+def level_thrust_max(M: np.ndarray, f_max: np.ndarray) -> float:
+    """The largest collective thrust (N) the rotors bounded by `0 <= f <= f_max` make with
+    zero roll and pitch torque (a linear programme: max M[0] f s.t. M[1:3] f = 0)."""
+    res = linprog(-M[0], A_eq=M[1:3], b_eq=np.zeros(2), bounds=list(zip([0.0] * len(f_max), f_max.tolist())),
+                  method="highs")
+    return float(M[0] @ res.x) if res.status == 0 else 0.0
 
 
 def relaxed_hover_spin(c: np.ndarray, thrust_n: float, inertia_xy: float, inertia_z: float,
@@ -154,9 +163,12 @@ def choose(M: np.ndarray, inertia_z: float, mass_kg: float, f_min: np.ndarray, f
     active = np.ones(n, bool)
     active[[j - 1 for j in stopped]] = False
     c = M[3, active] @ np.linalg.pinv(M[:3, active])  # the yaw torque the yaw-free allocation makes
-    spin = 0.0
+    spin = thrust_max = 0.0
     if accel > RELAXED_HOVER_MIN_RAD_S2:
         spin = relaxed_hover_spin(c, thrust, inertia_xy, inertia_z)
+        h2 = hi.copy()
+        h2[[j - 1 for j in stopped]] = 0.0
+        thrust_max = level_thrust_max(M, h2)
     why = ("cannot hover" if not full.feasible else
            f"yaw torque at hover only {full.tau_min:+.3f} .. {full.tau_max:+.3f} N m, +-{need:.3f} N m needed")
     return Reconfiguration(failed_rotor, False, stopped, full, accel,
@@ -164,7 +176,7 @@ def choose(M: np.ndarray, inertia_z: float, mass_kg: float, f_min: np.ndarray, f
                            f"{', '.join(map(str, stopped))} stopped, level hover leaves "
                            f"{accel:.2f} rad/s^2 of yaw acceleration"
                            + (f"; relaxed hover spinning at {spin:+.1f} rad/s" if spin else ""),
-                           tuple(float(x) for x in c), spin)
+                           tuple(float(x) for x in c), spin, thrust_max)
 
 
 def for_vehicle(vehicle: Vehicle, failed_rotor: int, yaw_authority_rad_s2: float = YAW_AUTHORITY_RAD_S2) -> Reconfiguration:

@@ -39,6 +39,7 @@ from companion.fault.reconfiguration import for_vehicle
 STRATEGIES = ("auto", "yaw-free", "yaw-free-reversed", "seed", "bidirectional")
 ALLOC_CLIP, ALLOC_WLS = 0, 1
 YAW_WEIGHT = 0.1  # w_v on yaw where yaw is kept: below thrust, roll and pitch [3.6]
+HOLD_THRUST_FRACTION = 0.9  # relaxed hover: of the most level thrust, kept for the roll and pitch differential
 YAW_PRIORITY = 0.1  # "auto": yaw's weight relative to roll and pitch per unit of rotor force
 
 
@@ -51,6 +52,7 @@ class ModeConfig:
     yaw_free: bool
     tied_yaw: tuple[float, float, float] = (0.0, 0.0, 0.0)  # yaw-free: tau_z = c . [u_f, tau_x, tau_y]
     spin_rate_rad_s: float = 0.0  # relaxed hover's spin rate (0: none; companion.fault.reconfiguration)
+    hold_thrust_max_n: float = 0.0  # relaxed hover: thrust kept along a tilted axis up to this (N; 0: projected)
 
 
 def mode_config(vehicle: Vehicle, mode: int, strategy: str, prioritised_nominal: bool = False) -> ModeConfig:
@@ -82,7 +84,7 @@ def mode_config(vehicle: Vehicle, mode: int, strategy: str, prioritised_nominal:
             f_min[j - 1] = f_max[j - 1] = 0.0
         f_min[f_max > 0.0] = 0.0  # a rotor may slow to a stop (level hover of a quadrotor needs one at 0)
         return ModeConfig(f_min, f_max, ALLOC_WLS, np.array([1.0, 1.0, 1.0, 0.0]), True,
-                          choice.tied_yaw, choice.spin_rate_rad_s)
+                          choice.tied_yaw, choice.spin_rate_rad_s, HOLD_THRUST_FRACTION * choice.level_thrust_max_n)
     opp = opposite_rotor(mode, n) - 1
     if strategy == "yaw-free":
         f_min[opp] = f_max[opp] = 0.0
