@@ -282,3 +282,16 @@ def test_octorotor_yaw_authority_is_below_chapter3_even_with_every_rotor():
     need = (float(np.abs(d.amplitude[:, 2]).sum()) + abs(float(d.constant[2]))) * v.inertia[2]  # its peak yaw torque
     assert need == pytest.approx(12.0 * 0.085)
     assert r.feasible and max(abs(r.tau_min), abs(r.tau_max)) < 0.5 * need
+
+
+def test_octorotor_gives_up_heading_by_itself_when_every_rotor_together_cannot_hold_it():
+    """octo-x keeps the Euler law (the better tracker in calm air) until its absolute chain
+    sees a yaw disturbance beyond 0.8 of what all eight rotors answer at hover (4.5 rad/s^2):
+    under chapter 3 it then flies on the reduced-attitude heading law, as octo-x-reduced does
+    from the start, instead of crashing at 1.75 s; under chapter 2 (1 rad/s^2) it never
+    switches (test_octorotor_keeps_yaw_and_lands)."""
+    s = load_scenario("seed-ch3")
+    s = s.with_overrides(mission=s.mission.with_overrides(duration_s=5.0))
+    m = simulate(s, vehicle=load_vehicle("octo-x"), seed=1).metrics
+    assert not m["crashed"] and m["landed"] and m["position_rms_m"] < 0.35
+    assert "stop_reason" not in m

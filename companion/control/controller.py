@@ -130,6 +130,8 @@ def _detector_signals(P, S, O, eta: np.ndarray, f_now: np.ndarray, T: float) -> 
         O.signatures[j] = matvec3(Psi, body)
 
 
+YAW_EXCESS_FRACTION = 0.8  # the yaw disturbance, of what every rotor together can answer at hover, that gives up heading first
+YAW_EXCESS_TAU_S = 0.1  # the yaw disturbance estimate is averaged over about this long before it is compared
 SPIN_RATE_GAIN = 0.3  # SR-3's correction gain (companion.estimation.spin_rates)
 SPIN_GAIN = 1.0  # rad/s: how fast a spin outside its band is brought back
 SPIN_BAND_RAD_S = 6.0  # yaw given up without a relaxed-hover rate: the spin is let free within +-this
@@ -233,6 +235,13 @@ def control_tick(
         innov[a] = S.Xa[a, 0] + wrap_angle(eta[a] - S.Xa[a, 0])
     ehgo.correct(S.Xa, innov, P.Lc_r)
     S.Xa[2, 0] = wrap_angle(S.Xa[2, 0])
+    if P.yaw_excess_limit > 0.0 and not S.heading_reduced:
+        # A yaw disturbance beyond what the rotors can answer even with none lost: the Euler law
+        # and the clipped pseudo-inverse would give roll and pitch away to it, so from here
+        # heading comes second (the reduced-attitude heading law, yaw last in the allocation)
+        S.yaw_excess += (T / YAW_EXCESS_TAU_S) * (abs(S.Xa[2, 2]) - S.yaw_excess)
+        if S.yaw_excess > P.yaw_excess_limit:
+            S.heading_reduced = True
     O.sigma_abs[:] = S.Xa[:, 2]
     _detector_signals(P, S, O, eta, f_now, T)
 
@@ -251,7 +260,7 @@ def control_tick(
     if relaxed:  # a spinning vehicle: rates on SO(3) (companion.estimation.spin_rates), not the Euler chain's
         omega_hat = S.omega_sr.copy()
     O.spin_rate = omega_hat[2]
-    if (P.yaw_free[active] or P.reduced_heading[active]) and P.reduced_attitude:
+    if (P.yaw_free[active] or P.reduced_heading[active] or S.heading_reduced) and P.reduced_attitude:
         # Yaw given up: the thrust direction on S^2 (companion.control.reduced_attitude),
         # from R and the absolute chain's rates and disturbance, sigma_b = W sigma_eta.
         sig_eta = np.empty(3)
@@ -289,7 +298,13 @@ def control_tick(
     O.torque[:] = tau
     u[1:] = tau
     iterations = 0
-    if P.alloc_method[active] == ALLOC_WLS:
+    if S.heading_reduced and P.alloc_method[active] == ALLOC_CLIP:  # yaw last: the nominal mode's WLS
+        iterations = allocation.wls_allocate(
+            P.hessian_prio, P.effectiveness[active], P.wls_weights_prio, P.wls_lambda, u,
+            np.zeros(n), P.f_min[active], P.f_max[active], S.f_alloc, S.working, 50,
+        )
+        O.forces[:] = S.f_alloc
+    elif P.alloc_method[active] == ALLOC_WLS:
         iterations = allocation.wls_allocate(
             P.hessian[active], P.effectiveness[active], P.wls_weights[active], P.wls_lambda, u,
             np.zeros(n), P.f_min[active], P.f_max[active], S.f_alloc, S.working, 50,
@@ -387,6 +402,13 @@ class FlightController:
         sat_r[1] = obs.sat_attitude_rate
         sat_r[2:] = obs.sat_rotational_disturbance
         c = vehicle.control
+        # the nominal mode's allocation once heading comes second (the kernel's yaw_excess switch)
+        w_prio = np.array([1.0, 1.0, 1.0, YAW_PRIORITY * vehicle.arm_length_m / vehicle.drag_ratio_m])
+        yaw_all = yaw_range(vehicle.mixer, np.full(n, vehicle.min_force_n), np.full(n, vehicle.max_force_n),
+                            vehicle.mass_kg * GRAVITY)
+        yaw_excess_limit = 0.0
+        if options.heading_law == "euler" and yaw_all.feasible:
+            yaw_excess_limit = YAW_EXCESS_FRACTION * min(-yaw_all.tau_min, yaw_all.tau_max) / vehicle.inertia[2]
         self.modes = modes
         self.params = Record(
             mass=vehicle.mass_kg, gravity=GRAVITY, inertia=vehicle.inertia.astype(float),
@@ -403,7 +425,8 @@ class FlightController:
             yaw_track_w=options.yaw_track_w, period=self.period_s, reduced_attitude=options.reduced_attitude,
             reduced_heading=np.array([int(options.heading_law == "reduced" and not c.yaw_free) for c in configs], dtype=np.int64),
             tied_yaw=np.array([c.tied_yaw for c in configs]), spin_target=np.array([c.spin_rate_rad_s for c in configs]),
-            spin_rate_gain=SPIN_RATE_GAIN,
+            spin_rate_gain=SPIN_RATE_GAIN, yaw_excess_limit=yaw_excess_limit,
+            hessian_prio=allocation.wls_problem(effectiveness[0], w_prio, options.wls_lambda), wls_weights_prio=w_prio,
             hold_thrust_max=np.array([c.hold_thrust_max_n for c in configs]),
             spin_band=np.array([0.2 * abs(c.spin_rate_rad_s) if c.spin_rate_rad_s else SPIN_BAND_RAD_S for c in configs]),
             p11=np.array([p[0] for p in P_xi]), p12=np.array([p[1] for p in P_xi]), p22=np.array([p[2] for p in P_xi]),
@@ -420,6 +443,7 @@ class FlightController:
             f_alloc=np.zeros(n), working=np.zeros(n, dtype=np.int64), trim=0.0,
             yaw_track=np.zeros((K, 2)), xi_prev=np.zeros((3, 2)), Xa=np.zeros((3, rho_r)),
             R_prev=np.eye(3), omega_sr=np.zeros(3), tau_known=np.zeros(3), rates_valid=False,
+            yaw_excess=0.0, heading_reduced=False,
         )
         self.output = Record(
             eta_r=np.zeros((K, 3)), eta_r_dot=np.zeros((K, 3)), thrust_ref=np.zeros(K), torque=np.zeros(3),
@@ -441,6 +465,8 @@ class FlightController:
         S.Xa[:] = 0.0
         S.Xa[2, 0] = yaw
         self.state.set("rates_valid", False)
+        self.state.set("yaw_excess", 0.0)
+        self.state.set("heading_reduced", False)
         S.Xt[:] = 0.0
         S.Xt[:, :, 0] = position
         S.Xt[:, :, 1] = velocity
@@ -456,6 +482,12 @@ class FlightController:
         self.active = self.modes.index(mode)
         self.state.working[:] = 0
         self.state.f_alloc[:] = np.clip(self.output.forces, self.params.f_min[self.active], self.params.f_max[self.active])
+
+    @property
+    def heading_reduced(self) -> bool:
+        """Heading comes second: the vehicle file's `attitude_law = "reduced"`, or a yaw
+        disturbance beyond what every rotor together answers (`YAW_EXCESS_FRACTION`)."""
+        return self.options.heading_law == "reduced" or bool(self.state.heading_reduced)
 
     @property
     def mode(self) -> int:

@@ -205,7 +205,7 @@ class FlightSession:
             c = self.controller
             # the Euler chain's estimate, or with the reduced-attitude heading law (whose yaw may
             # be far from its reference when the rotors cannot hold it) the absolute chain's
-            s = c.state.Xa[:, 2] if c.options.heading_law == "reduced" else c.state.Xr[c.active, :, 2]
+            s = c.state.Xa[:, 2] if c.heading_reduced else c.state.Xr[c.active, :, 2]
             self.model_disturbance += self._model_gain * (math.sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2])
                                                           - self.model_disturbance)
             if self.model_disturbance > self._model_limit:
