@@ -58,7 +58,8 @@ from companion.models.rotation import (body_rate_matrix, euler_rate_matrix, matv
 from companion.control.reduced_attitude import reduced_attitude_command
 from companion.estimation.spin_rates import rotation_log_rate, update_spin_rates
 from companion.fault.detector import lyapunov_blocks
-from companion.fault.recovery import mode_config
+from companion.fault.reconfiguration import yaw_range
+from companion.fault.recovery import YAW_PRIORITY, mode_config
 from companion.models.rotor import force_from_speed, speed_from_force
 from companion.config.vehicle import GRAVITY, Vehicle
 
