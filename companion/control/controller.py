@@ -252,6 +252,7 @@ def control_tick(
     omega_hat = matvec3(Wb, S.Xa[:, 1])  # body rates from the absolute chain (Omega = W eta')
     R = rotation_from_euler(eta[0], eta[1], eta[2])
     relaxed = P.spin_target[active] != 0.0
+    # updated every tick, so it has converged when a relaxed-hover mode takes over
     if S.rates_valid:
         update_spin_rates(S.omega_sr, rotation_log_rate(S.R_prev, R, T), S.tau_known, P.inertia, T, P.spin_rate_gain)
     else:

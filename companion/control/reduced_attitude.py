@@ -41,6 +41,11 @@ Notation (NED, FRD, SI): `b3 = R e3` the body z axis in NED (thrust acts along -
    roll and pitch torques make it).
 5. Collective thrust: the part of the wanted force along the actual axis,
        u = max(-m f_t . b3, u_min)      (N).
+   5'. In relaxed hover (`u_hold_max` > 0) the wanted force's size is kept along the
+   controlled axis instead, however far it is tilted from the wanted one (up to 73 deg), capped
+   at `u_hold_max`: `u = min(m |f_t| / (n_B,z max(cos e, 0.3)), u_hold_max)`. After a rotor
+   loss the collective thrust is also what spins the vehicle up (the tied yaw torque) and
+   what holds its height while the tumble lasts (docs/fault-tolerance.md, 4.1).
 
 6. Relaxed hover (Mueller and D'Andrea; the quadrotor after a rotor loss, with no
    aerodynamic yaw drag in the model, so the spin is held by the allocation, not by drag):
@@ -88,7 +93,8 @@ def reduced_attitude_command(
     (N) and the angle between the controlled axis and b3d (rad). `R` body -> NED, `omega`
     body rates (rad/s), `f_t`, `f_t_dot` (m/s^2, m/s^3, NED), `sigma_b` (rad/s^2, body),
     `inertia` diag(J) (kg m^2), `tau_static` the relaxed hover's static body torque (N m;
-    zero: the controlled axis is b3). See the module docstring for the equations (1-6)."""
+    zero: the controlled axis is b3), `u_hold_max` the cap of (5') (N; 0: thrust by (5)). See
+    the module docstring for the equations (1-6)."""
     # (6) relaxed hover: the spin axis n_B the static torque tilts the body rates to
     r = omega[2]
     n_b = np.zeros(3)
@@ -130,7 +136,7 @@ def reduced_attitude_command(
     cos_err = -(n[0] * axis[0] + n[1] * axis[1] + n[2] * axis[2])
     if u_hold_max > 0.0:
         # (5') the wanted force's size along the controlled axis, kept while it is tilted
-        # away, up to u_hold_max
+        # away: it spins the vehicle up and holds its height through the tumble
         out[3] = min(mass * norm / (max(n_b[2], 0.5) * max(cos_err, HOLD_MIN_COS)), u_hold_max)
     else:
         out[3] = max(-mass * (f_t[0] * b3[0] + f_t[1] * b3[1] + f_t[2] * b3[2]), u_min) / max(n_b[2], 0.5)
