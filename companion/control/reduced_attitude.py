@@ -41,6 +41,11 @@ Notation (NED, FRD, SI): `b3 = R e3` the body z axis in NED (thrust acts along -
    roll and pitch torques make it).
 5. Collective thrust: the part of the wanted force along the actual axis,
        u = max(-m f_t . b3, u_min)      (N).
+   5'. In relaxed hover (`u_hold_max` > 0) the wanted force's size is kept along the
+   controlled axis instead, however far it is tilted from the wanted one (up to 73 deg), capped
+   at `u_hold_max`: `u = min(m |f_t| / (n_B,z max(cos e, 0.3)), u_hold_max)`. After a rotor
+   loss the collective thrust is also what spins the vehicle up (the tied yaw torque) and
+   what holds its height while the tumble lasts (docs/fault-tolerance.md, 4.1).
 
 6. Relaxed hover (Mueller and D'Andrea; the quadrotor after a rotor loss, with no
    aerodynamic yaw drag in the model, so the spin is held by the allocation, not by drag):
@@ -67,6 +72,9 @@ from companion._kernels.jit import kernel
 from companion.models.rotation import cross, matvec3
 
 
+HOLD_MIN_COS = 0.3  # (5'): the thrust stops growing with the tilt error beyond acos(0.3) = 73 deg
+
+
 @kernel
 def _mat_t_vec(R: np.ndarray, v: np.ndarray) -> np.ndarray:
     out = np.empty(3)
@@ -79,12 +87,14 @@ def _mat_t_vec(R: np.ndarray, v: np.ndarray) -> np.ndarray:
 def reduced_attitude_command(
     R: np.ndarray, omega: np.ndarray, f_t: np.ndarray, f_t_dot: np.ndarray, sigma_b: np.ndarray,
     inertia: np.ndarray, mass: float, k_p: float, k_d: float, u_min: float, tau_static: np.ndarray,
+    u_hold_max: float = 0.0,
 ) -> np.ndarray:
     """`[tau_x, tau_y, tau_z, u, tilt_error]`: body torque (N m, FRD), collective thrust
     (N) and the angle between the controlled axis and b3d (rad). `R` body -> NED, `omega`
     body rates (rad/s), `f_t`, `f_t_dot` (m/s^2, m/s^3, NED), `sigma_b` (rad/s^2, body),
     `inertia` diag(J) (kg m^2), `tau_static` the relaxed hover's static body torque (N m;
-    zero: the controlled axis is b3). See the module docstring for the equations (1-6)."""
+    zero: the controlled axis is b3), `u_hold_max` the cap of (5') (N; 0: thrust by (5)). See
+    the module docstring for the equations (1-6)."""
     # (6) relaxed hover: the spin axis n_B the static torque tilts the body rates to
     r = omega[2]
     n_b = np.zeros(3)
@@ -123,7 +133,12 @@ def reduced_attitude_command(
     for a in range(3):
         b3[a] = R[a, 2]
     # (5): the wanted force along the thrust axis, divided by the cone's cosine in relaxed hover
-    out[3] = max(-mass * (f_t[0] * b3[0] + f_t[1] * b3[1] + f_t[2] * b3[2]), u_min) / max(n_b[2], 0.5)
     cos_err = -(n[0] * axis[0] + n[1] * axis[1] + n[2] * axis[2])
+    if u_hold_max > 0.0:
+        # (5') the wanted force's size along the controlled axis, kept while it is tilted
+        # away: it spins the vehicle up and holds its height through the tumble
+        out[3] = min(mass * norm / (max(n_b[2], 0.5) * max(cos_err, HOLD_MIN_COS)), u_hold_max)
+    else:
+        out[3] = max(-mass * (f_t[0] * b3[0] + f_t[1] * b3[1] + f_t[2] * b3[2]), u_min) / max(n_b[2], 0.5)
     out[4] = math.acos(min(1.0, max(-1.0, cos_err)))
     return out
