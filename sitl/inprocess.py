@@ -30,7 +30,8 @@ import numpy as np
 
 from companion.config.vehicle import Vehicle, load_vehicle
 from companion.control.controller import ControllerOptions
-from companion.flight.metrics import CRASH_POSITION_ERROR_M, CRASH_TILT_RAD, failure_metrics, tracking_metrics
+from companion.flight.metrics import (CRASH_POSITION_ERROR_M, CRASH_TILT_RAD, failure_metrics, score_touchdown,
+                                      tracking_metrics)
 from companion.flight.session import FlightSession, controller_options, mission_metrics_mask
 from companion.flightlog.recorder import FlightRecorder
 from companion.links import mocap_datagram
@@ -263,6 +264,7 @@ def simulate(
         "landed": session.phase.value == "done",
         "touchdown_speed_m_s": plant.touchdown_speed,
     })
+    score_touchdown(metrics)
     if stop and stop != "crash":
         metrics["stop_reason"] = stop
         metrics["fc_disarmed_after_stop_s"] = fc_disarmed_after  # None: still armed at the failsafe horizon

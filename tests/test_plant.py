@@ -7,6 +7,7 @@ import pytest
 
 from companion.config.mission import parse_mission
 from companion.config.vehicle import load_vehicle
+from companion.flight.metrics import score_touchdown
 from sitl.inprocess import simulate
 from sitl.plant.airframe import load_airframe
 from sitl.plant.vehicle import SimulatedVehicle
@@ -114,3 +115,15 @@ def test_ground_stops_a_falling_vehicle_and_records_touchdown():
     sim.advance(np.full(6, 1501.0), 1.0)  # motors stopped: falls 0.2 m
     assert sim.landed and sim.position[2] == 0.0 and np.all(sim.velocity == 0.0)
     assert sim.touchdown_speed == pytest.approx(math.sqrt(2 * 9.81 * 0.2), rel=0.02)
+
+
+def test_a_fall_onto_the_ground_scores_as_a_crash_not_a_landing():
+    """The ground stops and levels any impact; the metrics call a touchdown faster than
+    CRASH_TOUCHDOWN_SPEED_M_S a crash (a 0.2 m drop is a landing, a 1 m drop is not)."""
+    for height, crash in ((0.2, False), (1.0, True)):
+        sim = SimulatedVehicle(AIRFRAME, scenario())
+        sim.reset_hover(np.array([0.0, 0.0, -height]))
+        sim.advance(np.full(6, 1501.0), 1.5)  # motors stopped
+        m = {"crashed": False, "landed": True, "touchdown_speed_m_s": sim.touchdown_speed}
+        score_touchdown(m)
+        assert sim.landed and m["crashed"] is crash and m["landed"] is not crash

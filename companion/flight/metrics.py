@@ -14,6 +14,7 @@ import numpy as np
 SETTLE_S = 1.0  # errors are scored after the first second (start-up transient)
 CRASH_TILT_RAD = math.radians(80.0)
 CRASH_POSITION_ERROR_M = 10.0
+CRASH_TOUCHDOWN_SPEED_M_S = 3.0  # a harder touchdown (a drop from ~0.5 m) breaks the landing gear
 
 
 def wrap(a: np.ndarray) -> np.ndarray:
@@ -41,6 +42,16 @@ def tracking_metrics(
         "crashed": crashed,
         "crash_time_s": float(t[np.argmax(bad)]) if crashed else None,
     }
+
+
+def score_touchdown(metrics: dict) -> None:
+    """A touchdown faster than CRASH_TOUCHDOWN_SPEED_M_S (vertical, m/s) is a crash, not a
+    landing: the simulated ground stops any impact and levels the vehicle, so without this a
+    vehicle that fell out of the sky could score as landed. Updates `crashed` and `landed`."""
+    v = metrics.get("touchdown_speed_m_s")
+    if v is not None and math.isfinite(v) and v > CRASH_TOUCHDOWN_SPEED_M_S:
+        metrics["crashed"] = True
+        metrics["landed"] = False
 
 
 RECOVERY_BOUND_M = 0.6  # "back within 0.6 m of the trajectory"

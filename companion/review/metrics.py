@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from companion.fault.detector import DetectorConfig
-from companion.flight.metrics import SETTLE_S, failure_metrics, tracking_metrics
+from companion.flight.metrics import SETTLE_S, failure_metrics, score_touchdown, tracking_metrics
 from companion.review.reader import Channel, FlightData
 
 TRACKING_KEYS = ("position_rms_m", "position_max_m", "attitude_rms_rad", "crashed", "crash_time_s", "duration_s", "ticks")
@@ -371,6 +371,7 @@ def review_metrics(flight: FlightData) -> dict:
     if ph:
         m["landed"] = _landed(ph, ev, tr)
         m["touchdown_speed_m_s"] = touchdown_speed(flight, ev)
+        score_touchdown(m)
     stopped = _first_event(ev, "stopped")
     if stopped is not None:
         m["stop_reason"] = stopped[1].get("reason")
