@@ -42,6 +42,7 @@ from firmware_bridge.protocol import (MSG_ID_BRIDGE_STATUS, MotorCommandFlags, m
                                       output_scale)
 from sitl.flight_controller import px4
 from sitl.scenario import Scenario, airframe_for, check_rates
+from sitl.deck_metrics import deck_metrics
 from sitl.simulator import MOCAP, Simulator
 from sitl.sitl_log import SitlLog, open_sim_log
 
@@ -58,10 +59,12 @@ class SimResult:
 class _Companion:
     """The companion's side of the loop: the messages it would send, as objects."""
 
-    def __init__(self, sim: Simulator, vehicle: Vehicle) -> None:
+    def __init__(self, sim: Simulator, vehicle: Vehicle, target_body: int | None = None) -> None:
         self.sim = sim
         self.mav = make_mavlink(srcSystem=1, srcComponent=OWN_COMPID)
         self.mocap = MocapInput(None)
+        self.target_body = target_body
+        self.target = MocapInput(None)  # the body a mission with [landing] lands on
         self.attitude = None  # the newest ATTITUDE message delivered
         self._arrival = 0  # delivery order stands in for the arrival stamps
         esc = vehicle.esc
@@ -78,10 +81,15 @@ class _Companion:
         for channel, payload in self.sim.take_outputs():
             self._arrival += 1
             if channel == MOCAP:
-                self.mocap.accept(mocap_datagram.decode(payload), self._arrival)
+                sample = mocap_datagram.decode(payload)
+                if sample.body in mocap_datagram.OWN_BODIES:
+                    self.mocap.accept(sample, self._arrival)
+                elif sample.body == self.target_body:
+                    self.target.accept(sample, self._arrival)
             elif payload.get_msgId() == mavlink.MAVLINK_MSG_ID_ATTITUDE:
                 self.attitude = payload
                 self.mocap.note_attitude(payload.time_boot_ms * 1e-3, self._arrival)
+                self.target.note_attitude(payload.time_boot_ms * 1e-3, self._arrival)
 
     def send_motors(self, pwm: np.ndarray, time_usec: int, failure_mode: int) -> None:
         self.seq += 1
@@ -137,7 +145,7 @@ def simulate(
         sitl_log = SitlLog(log, owns_log=False)
     sim = Simulator(vehicle, scenario, seed, frozen=True, log=sitl_log, parameters=parameters)
     plant = sim.plant
-    comp = _Companion(sim, vehicle)
+    comp = _Companion(sim, vehicle, mission.landing.target_body if mission.landing is not None else None)
 
     # the runtime's handshake: streams, arm, companion control (each answered at once)
     comp.deliver()
@@ -174,6 +182,7 @@ def simulate(
     X_t, X_r, w_model = controller.state.Xt, controller.state.Xr, controller.state.w_model
     position, rotor_speeds = plant.position, plant.rotor_speeds  # live views
     phase = None
+    crash_distance = None  # a landing on a target starts far from it (the seed: 10 m): the limit is on top of that
     vision_t = None
     ticks = 0
     stop = None
@@ -188,7 +197,9 @@ def simulate(
         p_meas = sample.position if sample is not None else None
         eta = np.array([msg.roll, msg.pitch, msg.yaw])
         age = comp.mocap.age(t)
-        res = session.tick(t, p_meas, eta, age)
+        target = comp.target.take()
+        res = session.tick(t, p_meas, eta, age, target.position if target is not None else None,
+                           comp.target.age_on(comp.mocap.clock, t))
         if res.pwm is None:
             stop = res.reason or session.phase.value
             break
@@ -221,10 +232,15 @@ def simulate(
             if session.phase != phase:
                 phase = session.phase
                 log.write("/mission", t_ns, {"t": t, "phase": phase.value})
+            for tau_e, kind, detail in session.events:  # the landing manoeuvre's steps
+                log.event(round((t0 + tau_e) * 1e9), kind, **detail)
             recorder.tick(t_ns, p_meas if p_meas is not None else comp.mocap.newest.position, eta, None, res.ref,
                           res.yaw, seq=comp.seq, mocap_age_s=age)
             sitl_log.write_pending()
-        if stop_on_crash and (tilt > CRASH_TILT_RAD or _distance(position, res.ref[0]) > CRASH_POSITION_ERROR_M):
+        session.events.clear()
+        if crash_distance is None:
+            crash_distance = CRASH_POSITION_ERROR_M + (_distance(position, res.ref[0]) if session.landing else 0.0)
+        if stop_on_crash and (tilt > CRASH_TILT_RAD or _distance(position, res.ref[0]) > crash_distance):
             stop = "crash"
             break
         if session.ready_to_disarm:
@@ -256,6 +272,9 @@ def simulate(
     scored = mission_metrics_mask(rec["t"], 0.0, session.plan)
     metrics = tracking_metrics(rec["t"], rec["position"], rec["position_ref"], rec["euler"], rec["euler_ref"],
                                rec["tilt"], scored=scored)
+    if session.landing is not None and crash_distance is not None:  # (the approach starts far from its reference)
+        bad = (rec["tilt"] > CRASH_TILT_RAD) | (np.linalg.norm(rec["position"] - rec["position_ref"], axis=1) > crash_distance)
+        metrics.update(crashed=bool(bad.any()), crash_time_s=float(rec["t"][np.argmax(bad)]) if bad.any() else None)
     metrics.update({
         "scenario": scenario.name, "mission": mission.name, "vehicle": vehicle.name, "seed": seed,
         "duration_s": ticks * T, "ticks": ticks, "wall_s": wall,
@@ -263,6 +282,8 @@ def simulate(
         "landed": session.phase.value == "done",
         "touchdown_speed_m_s": plant.touchdown_speed,
     })
+    if scenario.deck is not None:
+        metrics.update(deck_metrics(plant, session))
     if stop and stop != "crash":
         metrics["stop_reason"] = stop
         metrics["fc_disarmed_after_stop_s"] = fc_disarmed_after  # None: still armed at the failsafe horizon

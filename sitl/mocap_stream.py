@@ -37,15 +37,21 @@ class _Frame(NamedTuple):  # a NamedTuple: one is built per frame
     position: np.ndarray  # NED (m), with noise
     quaternion: np.ndarray  # w, x, y, z body -> NED, with noise
 
+    body: int = 0
+
     def encode(self, seq: int | None = None) -> bytes:
-        return mocap_datagram.encode(self.seq if seq is None else seq, self.time_us, self.position, self.quaternion)
+        return mocap_datagram.encode(self.seq if seq is None else seq, self.time_us, self.position, self.quaternion,
+                                     self.body)
 
 
 class MocapStream:
     def __init__(self, config: MocapConfig, position_sensor: Sensors, attitude_sensor: Sensors,
-                 loss_rng: np.random.Generator, grid_us: int) -> None:
+                 loss_rng: np.random.Generator, grid_us: int, body: int = 0) -> None:
         """`position_sensor`: the shared sensors (position noise); `attitude_sensor`: a
-        separate instance for the quaternion's noise; `grid_us`: the event grid (us)."""
+        separate instance for the quaternion's noise; `grid_us`: the event grid (us);
+        `body`: the rigid body id the datagrams carry (0: the multirotor; a deck's stream
+        is a second instance)."""
+        self.body = body
         self.config = config
         self._position = position_sensor
         self._attitude = attitude_sensor
@@ -109,5 +115,5 @@ class MocapStream:
         if self.config.loss_probability > 0.0 and self._loss_rng.random() < self.config.loss_probability:
             self.frames_lost += 1
             return
-        self._newest = _Frame(seq, now_us, p, q)
+        self._newest = _Frame(seq, now_us, p, q, self.body)
         self._in_flight.append((self._on_grid(now_us + self._latency_us), self._newest))

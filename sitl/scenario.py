@@ -26,6 +26,7 @@ from companion.config.mission import Mission, load_mission
 from companion.config.validated_toml import ConfigError, Table, load_toml, resolve_named_file
 from companion.config.vehicle import Vehicle
 from sitl.plant.airframe import Airframe, load_airframe, shipped_airframes
+from sitl.plant.deck import Deck, parse_deck
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 GROUND_Z_M = 0.0  # the simulated world's floor (NED): z = 0 is the motion-capture frame's ground
@@ -103,6 +104,7 @@ class Scenario:
     mocap: MocapConfig = MocapConfig()
     failsafe_land_after_s: float = 5.0  # the emulated PX4's loiter time before its failsafe lands
     path: Path | None = None  # the file it was loaded from (attached to the SITL's log)
+    deck: Deck | None = None  # a ground vehicle's deck to land on (sitl.plant.deck)
 
     def with_overrides(self, **changes) -> "Scenario":
         return replace(self, **changes)
@@ -201,6 +203,7 @@ def parse_scenario(data: dict, source: str = "<scenario>", directory: Path | Non
         esc_time_constant=mm.number("esc_time_constant", 1.0, positive=True),
     )
     mm.finish()
+    deck = parse_deck(top.table("deck")) if top.has("deck") else None
     top.finish()
     if not mission.phases.start_on_ground and mission.phases.ground_z_m != GROUND_Z_M:
         raise ConfigError(f"{source}: mission '{mission.name}' lands at phases.ground_z_m = "
@@ -210,7 +213,7 @@ def parse_scenario(data: dict, source: str = "<scenario>", directory: Path | Non
         seed=seed, plant_rate_hz=plant_rate, ideal_reversal=reversal == "ideal", start_position=start_position,
         rotation_disturbance=rot, translation_disturbance=trans, failures=tuple(failures),
         position_noise_m=pos_noise, attitude_noise_rad=att_noise, gyro_noise_rad_s=gyro_noise, mismatch=mismatch,
-        mocap=mocap, failsafe_land_after_s=land_after,
+        mocap=mocap, failsafe_land_after_s=land_after, deck=deck,
     )
 
 

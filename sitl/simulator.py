@@ -47,7 +47,7 @@ from sitl.flight_controller.parameters import Px4Parameters
 from sitl.flight_controller.timesync import timesync_answer
 from sitl.mocap_stream import MocapStream
 from sitl.plant.vehicle import SimulatedVehicle
-from sitl.scenario import Scenario, airframe_for, start_state
+from sitl.scenario import MocapConfig, Scenario, airframe_for, start_state
 from sitl.sensors import Sensors
 from sitl.sitl_log import SitlLog
 
@@ -97,6 +97,7 @@ class Simulator:
         self.mocap = MocapStream(scenario.mocap, self.sensors,
                                  Sensors(0.0, scenario.attitude_noise_rad, np.random.default_rng(mocap_attitude_seed)),
                                  np.random.default_rng(loss_seed), self.grid_us)
+        self.deck_mocap = _deck_stream(scenario, seed, self.grid_us) if scenario.deck is not None else None
         self.parameters = parameters if parameters is not None else Px4Parameters.for_vehicle(vehicle)
         self.parameters.check_for(vehicle)
         self.outputs = self.parameters.output_stage(vehicle)  # PWM_MAIN_*, CA_R_REV: control -> pulses
@@ -154,6 +155,8 @@ class Simulator:
     def next_event_us(self) -> int:
         """The next event instant after now (mocap, stream, the autopilot's controller)."""
         t = self.mocap.next_event_us()
+        if self.deck_mocap is not None:
+            t = min(t, self.deck_mocap.next_event_us())
         s = self.autopilot.streams.next_due_us()
         if s is not None:
             t = min(t, s)
@@ -197,9 +200,10 @@ class Simulator:
         ctx = self._context()
         self._frozen_clock_us = clock_us
         if clock_us >= self._frozen_mocap_due_us:
-            datagram = self.mocap.repeat_newest()
-            if datagram is not None:
-                self._outbox.append((MOCAP, datagram))
+            for stream in (self.mocap, self.deck_mocap):
+                datagram = stream.repeat_newest() if stream is not None else None
+                if datagram is not None:
+                    self._outbox.append((MOCAP, datagram))
             self._frozen_mocap_due_us = max(self._frozen_mocap_due_us + self.mocap.period_us, clock_us)
         for msg_id in self.autopilot.streams.pop_due(clock_us):
             self._outbox.append((MAVLINK, self._stream_message(msg_id, ctx)))
@@ -284,7 +288,8 @@ class Simulator:
     # -- internals ------------------------------------------------------------------------
 
     def _context(self) -> VehicleContext:
-        return VehicleContext(landed=self.plant.landed, position_valid=self.estimator.position_valid(self.now_s))
+        # standing on a deck is landed too (its land detector sees no thrust and no climb)
+        return VehicleContext(landed=self.plant.landed or self.plant.on_deck, position_valid=self.estimator.position_valid(self.now_s))
 
     def _emit(self, out: Outputs) -> None:
         self._outbox += [(MAVLINK, m) for m in out.messages]
@@ -301,6 +306,8 @@ class Simulator:
         self._emit(self.autopilot.update(t, ctx))
         self._physical_events()
         datagrams = self.mocap.take_due(now, self.plant.position, self.plant.quaternion)
+        if self.deck_mocap is not None:
+            datagrams += self.deck_mocap.take_due(now, self.plant.deck_truth()[0], _LEVEL)
         if datagrams:
             self._outbox += [(MOCAP, d) for d in datagrams]
             if self.on_sample is not None:
@@ -380,6 +387,20 @@ class Simulator:
             assert self._fc_pwm is not None, "the autopilot's controller has not run at this instant"
             pwm = self._fc_pwm
         return self.outputs.pulses(pwm, self.autopilot.armed)
+
+
+_LEVEL = np.array([1.0, 0.0, 0.0, 0.0])  # the deck's attitude: level, heading north
+
+
+def _deck_stream(scenario: Scenario, seed: int, grid_us: int) -> MocapStream:
+    """The deck's mocap body: its own rate, latency, losses and noise, from generators of
+    its own (so a deck leaves the multirotor's noise sequences as they are)."""
+    m = scenario.deck.mocap
+    noise_seed, attitude_seed, loss_seed = np.random.SeedSequence([seed, m.body]).spawn(3)
+    return MocapStream(MocapConfig(m.rate_hz, m.latency_s, m.loss_probability, m.dropouts),
+                       Sensors(m.position_std_m, 0.0, np.random.default_rng(noise_seed)),
+                       Sensors(0.0, 0.0, np.random.default_rng(attitude_seed)),
+                       np.random.default_rng(loss_seed), grid_us, body=m.body)
 
 
 def _finite(*values: float) -> bool:

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from companion.config.landing import LandingMission, parse_mission_landing
 from companion.config.validated_toml import ConfigError, Table, load_toml_extending
 from companion.flight import trajectory as traj
 
@@ -121,6 +122,7 @@ class Mission:
     observer: ObserverOptions
     failure: FailureOptions
     path: Path | None = None  # the file it was loaded from (attached to every flight log)
+    landing: LandingMission | None = None  # [landing]: land on a moving target instead of under the trajectory's end
 
     def with_overrides(self, **changes) -> "Mission":
         return replace(self, **changes)
@@ -186,10 +188,11 @@ def parse_mission(data: dict, source: str = "<mission>") -> Mission:
         on_stop=fo.string("on_stop", "terminate", choices=["terminate", "land"]),
     )
     fo.finish()
+    landing = parse_mission_landing(top.table("landing")) if top.has("landing") else None
     top.finish()
     mission = Mission(name=name, source=source, description=description, vehicle=vehicle, duration_s=duration,
                       trajectory=trajectory, phases=phases, control_rate_hz=control_rate, observer=observer,
-                      failure=failure)
+                      failure=failure, landing=landing)
     _check_above_ground(mission)
     return mission
 

@@ -22,6 +22,7 @@ import numpy as np
 from companion.models import esc_map, mixer
 from companion.config.validated_toml import ConfigError, Table, load_toml_extending, with_base
 from companion.config.px4_settings import Px4Settings, parse_px4_table
+from companion.config.landing import LandingParams, parse_vehicle_landing
 
 VEHICLE_DIR = Path(__file__).resolve().parents[1] / "vehicles"
 GRAVITY = 9.81  # m/s^2, spec section 1
@@ -112,6 +113,7 @@ class Vehicle:
     path: Path | None = None  # the file it was loaded from (logged with every flight)
     px4_release: str = "1.16"  # [px4] release: the PX4 release whose uXRCE-DDS messages it speaks
     px4: Px4Settings = field(default_factory=Px4Settings)  # the PX4 set-up ([px4], companion.config.px4_settings)
+    landing: LandingParams = field(default_factory=LandingParams)  # [landing]: on a moving target (companion.config.landing)
 
     @property
     def n_rotors(self) -> int:
@@ -280,6 +282,7 @@ def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
     sensors = top.table("sensors", optional=True)
     attitude_std = math.radians(sensors.number("attitude_std_deg", 0.1, positive=True))
     sensors.finish()
+    landing = parse_vehicle_landing(top.table("landing", optional=True))
     top.finish()
 
     angles = np.radians(np.array(angles_deg, float))
@@ -310,6 +313,7 @@ def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
         mixer=M,
         px4_release=px4_release,
         px4=px4,
+        landing=landing,
     )
     if vehicle.hover_force_n >= vehicle.max_force_n:
         raise ConfigError(

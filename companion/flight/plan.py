@@ -36,13 +36,17 @@ class Phase(str, Enum):
     TRACK = "track"
     LAND = "land"
     RECOVERY = "recovery"  # a rotor failure confirmed: stabilise, descend, land (recovery_landing)
+    APPROACH = "approach"  # landing on a moving target (companion.flight.deck_landing): track above it
+    DESCEND = "descend"  # ... descend onto it
+    TARGET_LOST = "target_lost"  # ... climb and hold above its last estimate
     LANDED = "landed"  # down: idle and disarm
     DONE = "done"
     FAILSAFE = "failsafe"  # the companion stopped commanding; the flight controller flies
 
     @property
     def commanding(self) -> bool:
-        return self in (Phase.TAKEOFF, Phase.TRACK, Phase.LAND, Phase.RECOVERY, Phase.LANDED)
+        return self in (Phase.TAKEOFF, Phase.TRACK, Phase.LAND, Phase.RECOVERY, Phase.LANDED, Phase.APPROACH,
+                        Phase.DESCEND, Phase.TARGET_LOST)
 
 
 LAND_BELOW_GROUND_M = 0.05

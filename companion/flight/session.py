@@ -40,11 +40,16 @@ from companion.config.mission import Mission
 from companion.config.vehicle import Vehicle
 from companion.flight.metrics import SETTLE_S
 from companion.flight.plan import LandedDetector, MissionPlan, Phase, recovery_landing
+from companion.flight.deck_landing import DeckLanding, LandingPhase
 
 ATTITUDE_GAP_PERIODS = 3.0
 REFERENCE_REUSE_S = 1e-9  # a precomputed reference is used for a tau this close (float rounding of sample times)
 MOCAP_TIMEOUT_S = 0.3
 IDLE_BEFORE_DISARM_S = 0.3
+# the phases of a landing on a moving target (mission [landing]) and the session phase of each
+LANDING_PHASES = (Phase.APPROACH, Phase.DESCEND, Phase.TARGET_LOST)
+_FROM_LANDING = {LandingPhase.APPROACH: Phase.APPROACH, LandingPhase.DESCEND: Phase.DESCEND,
+                 LandingPhase.TARGET_LOST: Phase.TARGET_LOST, LandingPhase.TOUCHDOWN: Phase.LANDED}
 
 
 def controller_options(mission: Mission, vehicle: Vehicle, **overrides) -> ControllerOptions:
@@ -112,6 +117,8 @@ class FlightSession:
         esc = vehicle.esc
         self._idle = esc.pwm(np.zeros(vehicle.n_rotors))
         self._pwm_limits = (esc.pwm_min_us, esc.pwm_max_us)
+        self.landing: DeckLanding | None = None  # the manoeuvre of a mission with [landing] (made at begin)
+        self.events: list[tuple[float, str, dict]] = []  # (tau, kind, detail) for the log; the runner drains it
 
     # -- start ------------------------------------------------------------------------
     def warm_up(self) -> None:
@@ -154,6 +161,11 @@ class FlightSession:
             self.phase = Phase.TRACK
         if self.baseline is not None:
             self.baseline.reset(np.array([0.0, 0.0, yaw0]))
+        if self.mission.landing is not None:
+            self.landing = DeckLanding(self.vehicle.landing, self.mission.landing, self.vehicle.observer.reference_alpha,
+                                       self.period_s, self.controller.options.discretisation)
+            if not phases.start_on_ground:
+                self._begin_landing(0.0)
 
     def reference(self, tau: float) -> tuple[np.ndarray, float, float]:
         return self.plan.reference.sample(tau)
@@ -164,9 +176,11 @@ class FlightSession:
         return self.phase in (Phase.DONE, Phase.FAILSAFE)
 
     # -- the tick ---------------------------------------------------------------------
-    def tick(self, t: float, position: np.ndarray | None, eta: np.ndarray, mocap_age_s: float) -> TickResult:
+    def tick(self, t: float, position: np.ndarray | None, eta: np.ndarray, mocap_age_s: float,
+             target: np.ndarray | None = None, target_age_s: float = math.inf) -> TickResult:
         """One attitude sample at time t (s, flight-controller clock). `position` is a new
         mocap sample since the last tick, or None; `mocap_age_s` the age of the newest.
+        `target`, `target_age_s`: the same for the body a mission with [landing] lands on.
         Failure detection of the tick runs in `finish_tick`."""
         self.finish_tick()
         if not self.phase.commanding:
@@ -184,7 +198,16 @@ class FlightSession:
         self._t_last = t
         tau = t - self.t_start
         cached = self._next_reference
-        if cached is not None and abs(cached[0] - tau) <= REFERENCE_REUSE_S:
+        if self.phase in LANDING_PHASES or (self.phase == Phase.LANDED and self.landing is not None
+                                            and self.landing.phase == LandingPhase.TOUCHDOWN):
+            if target is not None and not _finite3(target):
+                target = None
+            X = self.controller.state.Xt[self.controller.active]
+            eta_r = self.controller.output.eta_r[self.controller.active]  # the last tick's attitude reference
+            tilt_r = math.acos(min(1.0, math.cos(eta_r[0]) * math.cos(eta_r[1])))
+            ref = self.landing.step(tau, target, target_age_s, X[:, :2], tilt_r)
+            yaw, yaw_rate = self._landing_yaw, 0.0
+        elif cached is not None and abs(cached[0] - tau) <= REFERENCE_REUSE_S:
             ref, yaw, yaw_rate = cached[1]
         else:
             ref, yaw, yaw_rate = self.reference(tau)
@@ -260,9 +283,38 @@ class FlightSession:
         self.finish_tick()
         return self._decision
 
+    def _begin_landing(self, tau: float) -> None:
+        """The mission's landing on its target begins (after the take-off, or at once)."""
+        self._landing_yaw = float(self.pattern.sample(0.0)[1])
+        self.landing.start(tau, self.mission.duration_s)
+        self.phase = Phase.APPROACH
+        self._next_reference = None
+
+    def _advance_landing(self, tau: float) -> None:
+        """Follow the landing manoeuvre's phase; an abort becomes a ground landing under
+        the vehicle (the recovery landing's hold and descent, mission [failure_handling])."""
+        lp = self.landing.phase
+        self.events += self.landing.events
+        self.landing.events.clear()
+        if lp == LandingPhase.ABORT:
+            f = self.mission.failure
+            c = self.controller
+            here = c.state.Xt[c.active, :, 0].copy()
+            self.plan = recovery_landing(self.plan, tau, here, self._landing_yaw, f.land_hold_s, f.land_speed_m_s)
+            self._landed = LandedDetector(self.plan.ground_z)
+            self.phase = Phase.LAND
+        else:
+            self.phase = _FROM_LANDING[lp]
+
     def _advance_phase(self, tau: float) -> None:
         if self.phase in (Phase.TAKEOFF, Phase.TRACK):
             self.phase = self.plan.phase_at(tau)
+        if self.landing is not None:
+            if self.phase == Phase.TRACK:
+                self._begin_landing(tau)
+            if self.phase in LANDING_PHASES:
+                self._advance_landing(tau)
+                return
         if self.phase in (Phase.LAND, Phase.RECOVERY) and tau > self.plan.track_end_s + 0.5 * (self.plan.land_end_s - self.plan.track_end_s):
             X = self.controller.state.Xt[self.controller.active]
             if self._landed.update(tau, X[2, 0], X[2, 1]):

@@ -6,7 +6,9 @@ One sample per datagram, little-endian, 80 bytes:
     0      4     magic b"EHMC"
     4      1     version (1)
     5      1     flags: bit 0 = quaternion valid
-    6      2     reserved, 0
+    6      2     body, uint16: which rigid body: 0 (or 1) the multirotor itself, 2 and up
+                 other bodies (a ground vehicle's deck to land on); senders from before
+                 this field wrote 0 here (reserved), so their samples are the multirotor's
     8      4     seq, uint32, +1 per sample (gaps = lost samples)
     12     8     time_usec, uint64: when the sample was taken (Unix time from a real relay,
                  simulation time from the SITL)
@@ -48,13 +50,17 @@ class MocapSample(NamedTuple):  # a NamedTuple: one is built per datagram
     time_usec: int
     position: np.ndarray  # (3,) NED, m
     quaternion: np.ndarray | None  # (4,) w, x, y, z or None
+    body: int = 0  # rigid body id (0 or 1: the multirotor)
 
 
-def encode(seq: int, time_usec: int, position, quaternion=None) -> bytes:
+OWN_BODIES = (0, 1)  # body ids that mean the multirotor itself
+
+
+def encode(seq: int, time_usec: int, position, quaternion=None, body: int = 0) -> bytes:
     q = (0.0, 0.0, 0.0, 0.0) if quaternion is None else np.asarray(quaternion, float).tolist()
     flags = 0 if quaternion is None else FLAG_QUATERNION
-    body = _BODY.pack(MAGIC, VERSION, flags, 0, seq & 0xFFFFFFFF, time_usec, *np.asarray(position, float).tolist(), *q)
-    return body + struct.pack("<I", zlib.crc32(body))
+    packed = _BODY.pack(MAGIC, VERSION, flags, body, seq & 0xFFFFFFFF, time_usec, *np.asarray(position, float).tolist(), *q)
+    return packed + struct.pack("<I", zlib.crc32(packed))
 
 
 def decode(data: bytes) -> MocapSample:
@@ -63,7 +69,7 @@ def decode(data: bytes) -> MocapSample:
     body = data[:-4]
     if struct.unpack("<I", data[-4:])[0] != zlib.crc32(body):
         raise MocapDecodeError("crc")
-    magic, version, flags, _, seq, time_usec, px, py, pz, qw, qx, qy, qz = _BODY.unpack(body)
+    magic, version, flags, body_id, seq, time_usec, px, py, pz, qw, qx, qy, qz = _BODY.unpack(body)
     if magic != MAGIC:
         raise MocapDecodeError("magic")
     if version != VERSION:
@@ -76,4 +82,4 @@ def decode(data: bytes) -> MocapSample:
         if abs(norm - 1.0) > 1e-3:
             raise MocapDecodeError("quaternion", f"norm {norm:.4f}")
         quaternion = np.array([qw, qx, qy, qz]) / norm
-    return MocapSample(seq, time_usec, np.array([px, py, pz]), quaternion)
+    return MocapSample(seq, time_usec, np.array([px, py, pz]), quaternion, body_id)

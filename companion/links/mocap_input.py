@@ -176,6 +176,14 @@ class MocapInput:
             return float("inf")
         return max(0.0, control_time - self.newest_control_time)
 
+    def age_on(self, clock: ClockMap, control_time: float) -> float:
+        """Age (s) of the newest sample at `control_time`, placed on the control clock with
+        another body's `clock` (the same mocap system stamps every body, so the multirotor's
+        map shows a second body's extra latency); infinite when there is none."""
+        if self.newest is None:
+            return float("inf")
+        return max(0.0, control_time - clock.to_control(self.newest.time_usec * 1e-6))
+
     def close(self) -> None:
         if self.sock is not None:
             self.sock.close()

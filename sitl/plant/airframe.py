@@ -15,6 +15,9 @@ turning counter-clockwise seen from above (its drag pushes the body clockwise: p
 yaw in FRD), -1 for clockwise; PX4's `computeEffectivenessMatrix` writes the same as
 `m = ct (r x axis) - ct km axis`. The wrench on the body is the sum over rotors of
 `(f_j axis, r_j x f_j axis - spin_j q_j axis)`.
+
+`[landing_gear] feet_m` (optional): the points (FRD, m, from the centre of mass) the
+vehicle stands on; the deck contact of `sitl.plant.deck` pushes on them.
 """
 
 from __future__ import annotations
@@ -59,6 +62,7 @@ class Airframe:
     torque_coeff_rev: float = 0.0  # k- (N m s^2)
     esc: EscModel | None = None
     path: Path | None = None
+    feet: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)), repr=False)  # (F, 3) landing-gear points, FRD (m)
 
     @property
     def n_rotors(self) -> int:
@@ -131,9 +135,21 @@ def parse_airframe(data: dict, source: str = "<airframe>", path: Path | None = N
         axes.append(axis / norm)
         spins.append(1.0 if r.string("spin", choices=["ccw", "cw"]) == "ccw" else -1.0)
         r.finish()
+    gear = top.table("landing_gear", optional=True)
+    feet = np.zeros((0, 3))
+    if gear.has("feet_m"):
+        raw = gear._get("feet_m", None)
+        if not isinstance(raw, list) or len(raw) < 3 or not all(
+                isinstance(f, list) and len(f) == 3 and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in f)
+                for f in raw):
+            raise gear.error("feet_m", "expected an array of at least three [x, y, z] points (FRD, m)")
+        feet = np.array(raw, float)
+        if np.any(feet[:, 2] <= 0.0):
+            raise gear.error("feet_m", "a foot must be below the centre of mass (FRD z > 0)")
+    gear.finish()
     top.finish()
     airframe = Airframe(name, source, description, mass, inertia, np.array(positions), np.array(axes),
-                        np.array(spins), c_fwd, c_rev, k_fwd, k_rev, esc, path)
+                        np.array(spins), c_fwd, c_rev, k_fwd, k_rev, esc, path, feet)
     B_f, B_q = airframe.wrench_matrices()
     # thrust, roll, pitch and yaw must be independent (the yaw row from the drag torques)
     effect = np.vstack((B_f[2], B_f[3], B_f[4], B_q[5] * (k_fwd / c_fwd) + B_f[5]))

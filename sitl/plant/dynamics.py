@@ -27,6 +27,11 @@ zero like any other speed change (the seed's idealised simulation).
 Failures: `health[j] = 0` removes rotor j's force and torque from that instant.
 Ground: the plane `z = ground_z`; touching it stops the vehicle (level, at rest) and
 records the vertical touchdown speed.
+Deck (scenarios with a `[deck]` only, `has_deck`): the feet's spring-damper contact with
+a moving platform (`sitl.plant.deck`) adds its force and torque to the derivative at each
+RK4 stage's time; the first contact records the touchdown on the deck (time, horizontal
+offset of the centre of mass from the deck's centre, vertical and horizontal speed
+relative to the deck, tilt), and `on_deck` says whether a foot touches now.
 """
 
 from __future__ import annotations
@@ -38,6 +43,7 @@ from companion._kernels.jit import kernel
 from companion.models.esc_map import speed_from_pwm
 from companion.models.rotation import body_rate_matrix, euler_from_quat, quat_from_euler, tilt_angle
 from companion.models.rotor import rotor_force
+from sitl.plant.deck import contact_wrench, deck_at
 from sitl.scenario import disturbance_sum
 
 RUN, BRAKE, DWELL = 0, 1, 2
@@ -75,13 +81,13 @@ def disturbances(P, t: float) -> tuple[np.ndarray, np.ndarray]:
 @kernel
 def _derivative(P, Bf: np.ndarray, Bq: np.ndarray, inertia: np.ndarray, y: np.ndarray, target: np.ndarray,
                 frozen: np.ndarray, health: np.ndarray, W: np.ndarray, sig_r: np.ndarray, sig_t: np.ndarray,
-                dy: np.ndarray) -> None:
+                dy: np.ndarray, t: float, deck: np.ndarray, feet: np.ndarray, cf: np.ndarray, ct: np.ndarray) -> None:
     """dy = f(t, y) for y = [p, v, q, Omega, w] (the innermost loop of every simulation).
     `sig_r`, `sig_t` are the disturbances at t (`advance` evaluates them once per RK4 stage
     time); `W` maps the Euler-rate one to body axes, taken at the step's start (within a
     1 ms step the attitude moves by mrad); `Bf`, `Bq`, `inertia` are the record's arrays,
     taken out once per call of `advance` (a record's array field is a new view at each
-    access)."""
+    access). With a deck, its contact wrench at stage time t (`cf`, `ct` scratch)."""
     n = target.shape[0]
     fx = fy = fz = tx = ty = tz = 0.0
     for j in range(n):
@@ -95,6 +101,11 @@ def _derivative(P, Bf: np.ndarray, Bq: np.ndarray, inertia: np.ndarray, y: np.nd
         ty += Bf[4, j] * f + Bq[4, j] * q
         tz += Bf[5, j] * f + Bq[5, j] * q
         dy[13 + j] = 0.0 if frozen[j] else (target[j] - w) / P.tau_m
+    cf[:] = 0.0
+    if P.has_deck and contact_wrench(P, deck, feet, y, t, cf, ct) > 0:
+        tx += ct[0]
+        ty += ct[1]
+        tz += ct[2]
     qw, qx, qy, qz = y[6], y[7], y[8], y[9]
     # R F_b / m: the body force in NED
     m = P.mass
@@ -102,11 +113,11 @@ def _derivative(P, Bf: np.ndarray, Bq: np.ndarray, inertia: np.ndarray, y: np.nd
     dy[1] = y[4]
     dy[2] = y[5]
     dy[3] = ((1.0 - 2.0 * (qy * qy + qz * qz)) * fx + 2.0 * (qx * qy - qw * qz) * fy
-             + 2.0 * (qx * qz + qw * qy) * fz) / m + sig_t[0]
+             + 2.0 * (qx * qz + qw * qy) * fz + cf[0]) / m + sig_t[0]
     dy[4] = (2.0 * (qx * qy + qw * qz) * fx + (1.0 - 2.0 * (qx * qx + qz * qz)) * fy
-             + 2.0 * (qy * qz - qw * qx) * fz) / m + sig_t[1]
+             + 2.0 * (qy * qz - qw * qx) * fz + cf[1]) / m + sig_t[1]
     dy[5] = (2.0 * (qx * qz - qw * qy) * fx + 2.0 * (qy * qz + qw * qx) * fy
-             + (1.0 - 2.0 * (qx * qx + qy * qy)) * fz) / m + P.gravity + sig_t[2]
+             + (1.0 - 2.0 * (qx * qx + qy * qy)) * fz + cf[2]) / m + P.gravity + sig_t[2]
     ox, oy, oz = y[10], y[11], y[12]
     dy[6] = 0.5 * (-qx * ox - qy * oy - qz * oz)
     dy[7] = 0.5 * (qw * ox + qy * oz - qz * oy)
@@ -153,8 +164,11 @@ def _esc_targets(P, S, w_cmd: np.ndarray, h: float, target: np.ndarray, frozen: 
 
 
 @kernel
-def advance(params: np.ndarray, state: np.ndarray, pwm: np.ndarray, duration: float, h: float) -> None:
-    """Integrate the plant over `duration` (s) in RK4 steps of `h` with pulses `pwm` held."""
+def advance(params: np.ndarray, state: np.ndarray, pwm: np.ndarray, duration: float, h: float,
+            deck: np.ndarray, feet: np.ndarray) -> None:
+    """Integrate the plant over `duration` (s) in RK4 steps of `h` with pulses `pwm` held;
+    `deck` is the deck's path table (`sitl.plant.deck`) and `feet` (F, 3) the landing-gear
+    points (FRD, m), read only when `has_deck`."""
     P, S = params[0], state[0]
     n = S.w.shape[0]
     w_cmd = speed_from_pwm(pwm, P.map_fwd, P.map_rev, P.reversible, P.pwm_min, P.pwm_max)
@@ -169,6 +183,8 @@ def advance(params: np.ndarray, state: np.ndarray, pwm: np.ndarray, duration: fl
     yt = np.empty(13 + n)
     sig = np.empty((3, 2, 3))  # disturbances (rotation, translation) at t, t + h/2, t + h
     W = np.eye(3)
+    cf = np.zeros(3)
+    ct = np.zeros(3)
     Bf, Bq, inertia, health = P.B_f, P.B_q, P.inertia, S.health
     ra, rf, rp, rc, ta, tf, tp, tc = P.rot_amp, P.rot_freq, P.rot_phase, P.rot_const, P.tr_amp, P.tr_freq, P.tr_phase, P.tr_const
     for _ in range(steps):
@@ -182,16 +198,16 @@ def advance(params: np.ndarray, state: np.ndarray, pwm: np.ndarray, duration: fl
             disturbance_sum(t + 0.5 * s * h, ta, tf, tp, tc, sig[s, 1])
         y[:13] = S.x
         y[13:] = S.w
-        _derivative(P, Bf, Bq, inertia, y, target, frozen, health, W, sig[0, 0], sig[0, 1], k1)
+        _derivative(P, Bf, Bq, inertia, y, target, frozen, health, W, sig[0, 0], sig[0, 1], k1, t, deck, feet, cf, ct)
         for i in range(y.shape[0]):
             yt[i] = y[i] + 0.5 * h * k1[i]
-        _derivative(P, Bf, Bq, inertia, yt, target, frozen, health, W, sig[1, 0], sig[1, 1], k2)
+        _derivative(P, Bf, Bq, inertia, yt, target, frozen, health, W, sig[1, 0], sig[1, 1], k2, t + 0.5 * h, deck, feet, cf, ct)
         for i in range(y.shape[0]):
             yt[i] = y[i] + 0.5 * h * k2[i]
-        _derivative(P, Bf, Bq, inertia, yt, target, frozen, health, W, sig[1, 0], sig[1, 1], k3)
+        _derivative(P, Bf, Bq, inertia, yt, target, frozen, health, W, sig[1, 0], sig[1, 1], k3, t + 0.5 * h, deck, feet, cf, ct)
         for i in range(y.shape[0]):
             yt[i] = y[i] + h * k3[i]
-        _derivative(P, Bf, Bq, inertia, yt, target, frozen, health, W, sig[2, 0], sig[2, 1], k4)
+        _derivative(P, Bf, Bq, inertia, yt, target, frozen, health, W, sig[2, 0], sig[2, 1], k4, t + h, deck, feet, cf, ct)
         for i in range(y.shape[0]):
             y[i] += (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
         norm = math.sqrt(y[6] ** 2 + y[7] ** 2 + y[8] ** 2 + y[9] ** 2)
@@ -200,6 +216,8 @@ def advance(params: np.ndarray, state: np.ndarray, pwm: np.ndarray, duration: fl
         S.x[:] = y[:13]
         S.w[:] = y[13:]
         S.time = t + h
+        if P.has_deck:
+            _deck_touch(P, S, deck, feet, y, t + h, cf, ct)
         if S.x[2] >= P.ground_z:
             _ground_contact(P, S)
         else:
@@ -210,6 +228,19 @@ def advance(params: np.ndarray, state: np.ndarray, pwm: np.ndarray, duration: fl
 def euler_and_tilt(x: np.ndarray):
     """Z-Y-X Euler angles and tilt (rad) of the attitude in state vector x."""
     return euler_from_quat(x[6:10]), tilt_angle(x[6:10])
+
+
+@kernel
+def _deck_touch(P, S, deck: np.ndarray, feet: np.ndarray, y: np.ndarray, t: float, cf: np.ndarray, ct: np.ndarray) -> None:
+    """After a step: is a foot on the deck, and if this is the first contact, the touchdown figures."""
+    S.on_deck = contact_wrench(P, deck, feet, y, t, cf, ct) > 0
+    if S.on_deck and math.isnan(S.deck_touch_time):
+        dn, de, dvn, dve = deck_at(deck, P.deck_dt, t)
+        S.deck_touch_time = t
+        S.deck_offset = math.sqrt((y[0] - dn) ** 2 + (y[1] - de) ** 2)
+        S.deck_speed_v = y[5]
+        S.deck_speed_h = math.sqrt((y[3] - dvn) ** 2 + (y[4] - dve) ** 2)
+        S.deck_tilt = tilt_angle(y[6:10])
 
 
 @kernel

@@ -16,6 +16,7 @@ from companion.config.vehicle import GRAVITY
 from companion.models.rotation import euler_from_quat, quat_from_euler, tilt_angle
 from sitl.plant import dynamics as plant
 from sitl.plant.airframe import Airframe
+from sitl.plant.deck import TABLE_DT_S
 from sitl.scenario import GROUND_Z_M, Scenario
 
 STALL_SPEED_FRACTION = 0.08  # a braking motor has stopped below 8 % of hover speed
@@ -33,6 +34,13 @@ class SimulatedVehicle:
         w_stop = STALL_SPEED_FRACTION * w_hover
         rot, tr = scenario.rotation_disturbance, scenario.translation_disturbance
         B_f, B_q = airframe.wrench_matrices()
+        deck = scenario.deck
+        if deck is not None and airframe.feet.shape[0] == 0:
+            raise ValueError(f"{scenario.source}: deck: airframe {airframe.name} has no [landing_gear] feet_m to land on it")
+        self.deck = deck
+        # the deck's path table and the feet (read by the kernel only with a deck)
+        self.deck_table = deck.table(scenario.seed) if deck is not None else np.zeros((2, 4))
+        self.feet = airframe.feet.copy() if deck is not None else np.zeros((1, 3))
         self.params = Record(
             mass=airframe.mass_kg * mm.mass,
             inertia=airframe.inertia * mm.inertia,
@@ -55,12 +63,19 @@ class SimulatedVehicle:
             rot_amp=rot.amplitude, rot_freq=rot.frequency, rot_phase=rot.phase, rot_const=rot.constant,
             rot_dist_in_body=rot.frame == "body",
             tr_amp=tr.amplitude, tr_freq=tr.frequency, tr_phase=tr.phase, tr_const=tr.constant,
+            has_deck=deck is not None, deck_dt=TABLE_DT_S,
+            deck_z=deck.surface_z if deck else 0.0,
+            deck_half_n=0.5 * deck.size_m[0] if deck else 0.0, deck_half_e=0.5 * deck.size_m[1] if deck else 0.0,
+            deck_k=deck.stiffness_n_m if deck else 0.0, deck_c=deck.damping_n_s_m if deck else 0.0,
+            deck_mu=deck.friction if deck else 0.0, deck_slip=deck.slip_speed_m_s if deck else 1.0,
         )
         n = airframe.n_rotors
         self.hover_speed_rad_s = w_hover
         self.state = Record(
             x=np.zeros(13), w=np.zeros(n), phase=np.zeros(n, dtype=np.int64), timer=np.zeros(n),
             health=np.ones(n), time=0.0, landed=False, touchdown_speed=math.nan,
+            on_deck=False, deck_touch_time=math.nan, deck_offset=math.nan, deck_speed_v=math.nan,
+            deck_speed_h=math.nan, deck_tilt=math.nan,
         )
         self._bind_views()
         self.step_s = 1.0 / scenario.plant_rate_hz
@@ -116,6 +131,9 @@ class SimulatedVehicle:
         self.state.set("time", 0.0)
         self.state.set("landed", landed)
         self.state.set("touchdown_speed", math.nan)
+        for name in ("deck_touch_time", "deck_offset", "deck_speed_v", "deck_speed_h", "deck_tilt"):
+            self.state.set(name, math.nan)
+        self.state.set("on_deck", False)
 
     # -- stepping -----------------------------------------------------------------
     def advance(self, pwm: np.ndarray, duration_s: float) -> None:
@@ -124,9 +142,10 @@ class SimulatedVehicle:
         while self._pending_failures and self._pending_failures[0].time_s < t_end - 1e-12:
             f = self._pending_failures.pop(0)
             if f.time_s > self.time:
-                plant.advance(self.params.array, self.state.array, pwm, f.time_s - self.time, self.step_s)
+                plant.advance(self.params.array, self.state.array, pwm, f.time_s - self.time, self.step_s,
+                              self.deck_table, self.feet)
             self.fail_rotor(f.rotor)
-        plant.advance(self.params.array, self.state.array, pwm, t_end - self.time, self.step_s)
+        plant.advance(self.params.array, self.state.array, pwm, t_end - self.time, self.step_s, self.deck_table, self.feet)
 
     def fail_rotor(self, rotor: int) -> None:
         self.state.health[rotor - 1] = 0.0
@@ -179,6 +198,26 @@ class SimulatedVehicle:
         """Vertical speed (m/s, down positive) of the hardest touchdown so far; None before one."""
         v = float(self._touchdown_speed[0])
         return None if math.isnan(v) else v
+
+    @property
+    def on_deck(self) -> bool:
+        """A foot touches the deck now."""
+        return bool(self.state.on_deck)
+
+    def deck_truth(self, t: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(position, velocity) of the deck's surface centre (NED) at t (default now)."""
+        return self.deck.truth(self.deck_table, self.time if t is None else t)
+
+    def deck_touchdown(self) -> dict | None:
+        """The first contact with the deck: time (s), horizontal offset of the centre of mass
+        from the deck's centre (m), vertical and horizontal speed relative to the deck
+        (m/s) and tilt (deg); None before one."""
+        S = self.state
+        if math.isnan(float(S.deck_touch_time)):
+            return None
+        return {"time_s": float(S.deck_touch_time), "offset_m": float(S.deck_offset),
+                "speed_m_s": float(S.deck_speed_v), "horizontal_speed_m_s": float(S.deck_speed_h),
+                "tilt_deg": math.degrees(float(S.deck_tilt))}
 
     def true_disturbances(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """(rotational, translational) disturbance the plant applies at t (its own kernel's

@@ -1,0 +1,88 @@
+"""The moving target's state from its measured position: the fourth-order EHGO chain chi3
+of spec 5.2 per axis (pure: arrays in, arrays out).
+
+The target (a ground vehicle's deck) is a rigid body of the motion-capture stream; only
+its position `x_p1` (NED, m) is measured. Per axis the chain `[x_p1, x_p2, x_p3,
+sigma_xp]` models the position as a cubic whose jerk `sigma_xp` is the unknown input
+(relative degree 3, no known part: phi = 0), discretised like every other chain of the
+project (`companion.estimation.ehgo.design_chain`, pole-matched by default, spec 5.4),
+with the vehicle file's `observer.reference_alpha` (default (4, 6, 4, 1)) and
+`landing.target_eps`. A tick corrects with a new sample (if one came) and the estimate
+it exposes is that corrected one; then it predicts one period on.
+
+The reference the multirotor tracks (spec 8) is the target's estimate predicted `ahead_s`
+on (the sample's age: the deck's stream may lag the multirotor's own) plus an offset,
+with the estimated velocity, acceleration and jerk as the reference's derivatives. Those
+enter the control saturated (spec 5.3: `k sat(x / k)`, the vehicle file's
+`landing.target_*` bounds), so a peaking chain (its first samples, a target re-acquired
+elsewhere) cannot throw the controller; the position error itself is bounded by the
+controller's tanh (`observer.position_bound_m`, spec 5.3 [2.43]), which is what takes the
+seed's 10 m initial error.
+
+A sample farther than `jump_m` from the chain's prediction is not fed to it (`update`
+returns False): a mocap system that swaps bodies or loses its lock makes such jumps.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from companion.estimation import ehgo
+
+
+class TargetEstimator:
+    def __init__(self, period_s: float, eps: float, alpha: tuple[float, ...], bounds: tuple[float, float, float],
+                 discretisation: ehgo.Discretisation = "exact") -> None:
+        """`bounds`: saturation of the estimated (velocity m/s, acceleration m/s^2, jerk m/s^3)."""
+        if len(alpha) != 4:
+            raise ValueError(f"the target chain is of order 4 (spec 5.2, chi3), got {len(alpha)} gains")
+        self.design = ehgo.design_chain(tuple(alpha), eps, period_s, 3, discretisation)
+        self.period_s = period_s
+        self.bounds = np.asarray(bounds, float)
+        self.X = np.zeros((3, 4))  # per axis [x_p1, x_p2, x_p3, sigma_xp]
+        self.started = False
+        self._phi = np.zeros(3)
+
+    def reset(self, position: np.ndarray) -> None:
+        """Start at a measured position, at rest (velocity, acceleration and jerk 0)."""
+        self.X[:] = 0.0
+        self.X[:, 0] = position
+        self.started = True
+
+    def innovation(self, position: np.ndarray) -> float:
+        """Distance (m) of a sample from the chain's prediction for this tick."""
+        d = position - self.X[:, 0]
+        return math.sqrt(float(d @ d))
+
+    def update(self, position: np.ndarray | None, jump_m: float = math.inf) -> bool:
+        """One tick: correct with `position` (NED, m; None: no new sample) unless it jumps
+        more than `jump_m` from the prediction. Returns whether the sample was used. Call
+        `propagate` after reading the estimate."""
+        if position is None:
+            return False
+        if not self.started:
+            self.reset(position)
+            return True
+        if self.innovation(position) > jump_m:
+            return False
+        ehgo.correct(self.X, position, self.design.Lc)
+        return True
+
+    def propagate(self) -> None:
+        """Predict one period on (phi = 0: the jerk is the chain's unknown input)."""
+        ehgo.propagate(self.X, self._phi, self.design.Phi, self.design.Gamma)
+
+    def reference(self, offset: np.ndarray, ahead_s: float = 0.0) -> np.ndarray:
+        """(5, 3) reference: the target's estimate predicted `ahead_s` (s) on plus `offset`
+        (NED, m), then its saturated velocity, acceleration and jerk, and 0 snap."""
+        X = self.X
+        s = ahead_s
+        ref = np.zeros((5, 3))
+        # the cubic of the chain's model, evaluated `ahead_s` on
+        ref[0] = X[:, 0] + s * X[:, 1] + 0.5 * s * s * X[:, 2] + s ** 3 / 6.0 * X[:, 3] + offset
+        ref[1] = np.clip(X[:, 1] + s * X[:, 2] + 0.5 * s * s * X[:, 3], -self.bounds[0], self.bounds[0])
+        ref[2] = np.clip(X[:, 2] + s * X[:, 3], -self.bounds[1], self.bounds[1])
+        ref[3] = np.clip(X[:, 3], -self.bounds[2], self.bounds[2])
+        return ref
