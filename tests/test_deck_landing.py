@@ -1,0 +1,191 @@
+"""Landing on a moving ground vehicle (issue 14): the deck in the plant, the target's
+fourth-order chain, the landing manoeuvre, the seed's case flown in-process."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from companion.config.landing import LandingMission, LandingParams
+from companion.config.mission import load_mission
+from companion.config.validated_toml import ConfigError
+from companion.estimation.target import TargetEstimator
+from companion.flight.deck_landing import DeckLanding, LandingPhase
+from companion.links import mocap_datagram
+from sitl.plant.airframe import load_airframe
+from sitl.plant.deck import TABLE_DT_S
+from sitl.plant.vehicle import SimulatedVehicle
+from sitl.scenario import load_scenario, parse_scenario
+
+SEED_PATH = {"type": "sinusoid", "velocity_m_s": [1.0, 0.0],
+             "sinusoid": [{"amplitude": [0.0, 2.0], "frequency_rad_s": [0.0, 1.0], "phase_rad": [0.0, math.pi / 2]}]}
+
+
+def _scenario(path=SEED_PATH, **deck):
+    return parse_scenario({"name": "t", "mission": load_mission("hover"),
+                           "deck": {"size_m": [1.0, 1.0], "height_m": 0.5, "path": path, **deck}})
+
+
+def _stopped_pwm(airframe) -> np.ndarray:
+    return np.full(airframe.n_rotors, 0.5 * (airframe.esc.map_fwd[2] + airframe.esc.map_rev[2]))  # 3D ESC: stopped
+
+
+def _lowest_foot_z(v: SimulatedVehicle) -> float:
+    from companion.models.rotation import rotation_from_quat
+    R = rotation_from_quat(v.quaternion)
+    return float(np.max(v.position[2] + (R @ v.airframe.feet.T)[2]))
+
+
+def test_a_vehicle_set_down_on_the_moving_deck_rides_with_it_without_sinking_in():
+    sc = _scenario()
+    airframe = load_airframe("hex550")
+    v = SimulatedVehicle(airframe, sc)
+    deck0, _ = v.deck_truth(0.0)
+    gear = float(airframe.feet[:, 2].max())
+    v.reset_landed(np.array([deck0[0], deck0[1], deck0[2] - gear - 0.01]))
+    v.state.set("landed", False)
+    # the vehicle starts at rest on a deck doing 1 m/s: friction drags it up to speed
+    v.advance(_stopped_pwm(airframe), 1.0)
+    offsets, depth = [], 0.0
+    for _ in range(300):  # 3 s more, the deck swinging 2 m either side at up to 2 m/s^2
+        v.advance(_stopped_pwm(airframe), 0.01)
+        deck, deck_v = v.deck_truth()
+        offsets.append(v.position[:2] - deck[:2])
+        depth = max(depth, _lowest_foot_z(v) - deck[2])
+        assert v.on_deck and not v.landed
+    offsets = np.array(offsets)
+    assert np.max(np.linalg.norm(offsets - offsets[0], axis=1)) < 0.01  # it stays where it stood
+    assert np.linalg.norm(v.velocity[:2] - deck_v[:2]) < 0.02
+    assert depth < 0.002  # no interpenetration beyond a couple of mm
+    td = v.deck_touchdown()
+    assert td is not None and td["tilt_deg"] < 1.0
+
+
+def test_a_drop_beside_the_deck_falls_to_the_ground():
+    sc = _scenario()
+    airframe = load_airframe("hex550")
+    v = SimulatedVehicle(airframe, sc)
+    deck0, _ = v.deck_truth(0.0)
+    v.reset_landed(np.array([deck0[0], deck0[1] + 0.9, deck0[2] - 0.3]))  # 0.9 m east of the centre: beside it
+    v.state.set("landed", False)
+    v.advance(_stopped_pwm(airframe), 1.5)
+    assert v.landed and v.deck_touchdown() is None and not v.on_deck
+    assert v.position[2] == pytest.approx(0.0)
+
+
+def test_a_driven_path_keeps_its_speed_acceleration_and_jerk_bounds():
+    sc = _scenario({"type": "driven", "max_speed_m_s": 3.0, "max_accel_m_s2": 1.5, "max_jerk_m_s3": 2.0, "seed": 4},
+                   duration_s=120.0)
+    table = sc.deck.table(sc.seed)
+    v = table[:, 2:]
+    a = np.diff(v, axis=0) / TABLE_DT_S
+    j = np.diff(a, axis=0) / TABLE_DT_S
+    speed = np.linalg.norm(v, axis=1)
+    assert speed.max() <= 3.0 + 1e-9 and speed.max() > 2.0  # it drives, and never too fast
+    assert np.linalg.norm(a, axis=1).max() <= 1.5 + 1e-6
+    assert np.linalg.norm(j, axis=1).max() <= 2.0 + 1e-6
+    assert np.ptp(table[:, 0]) > 10.0 or np.ptp(table[:, 1]) > 10.0
+
+
+def test_the_deck_table_is_refused_with_the_field_named():
+    with pytest.raises(ConfigError, match=r"deck\.path\.type: unknown value 'circel'.*did you mean 'circle'"):
+        _scenario({"type": "circel", "radius_m": 3.0, "speed_m_s": 1.0})
+    with pytest.raises(ConfigError, match=r"deck\.path\.speed_m_s: must be > 0"):
+        _scenario({"type": "line", "waypoints": [[0.0, 0.0], [5.0, 0.0]], "speed_m_s": 0.0})
+
+
+def test_the_target_chain_gives_the_deck_s_velocity_acceleration_and_jerk_and_bounds_them():
+    T = 0.01
+    est = TargetEstimator(T, 0.1, (4.0, 6.0, 4.0, 1.0), (5.0, 5.0, 20.0))
+    rng = np.random.default_rng(3)
+    worst = np.zeros(4)
+    first = None
+    for k in range(600):
+        t = k * T
+        y = np.array([t, 2 * math.cos(t), -0.5]) + 1e-3 * rng.standard_normal(3)
+        est.update(y if k else y + np.array([0.0, 0.0, 0.0]))
+        ref = est.reference(np.zeros(3))
+        if k == 1:
+            first = ref.copy()
+        truth = np.array([[t, 2 * math.cos(t), -0.5], [1.0, -2 * math.sin(t), 0.0],
+                          [0.0, -2 * math.cos(t), 0.0], [0.0, 2 * math.sin(t), 0.0]])
+        if t > 2.0:
+            worst = np.maximum(worst, np.abs(ref[:4] - truth).max(axis=1))
+        assert np.all(np.abs(ref[1]) <= 5.0) and np.all(np.abs(ref[3]) <= 20.0)  # saturated, even peaking
+        est.propagate()
+    assert first is not None
+    assert worst[0] < 0.005 and worst[1] < 0.05 and worst[2] < 0.3 and worst[3] < 3.0, worst
+
+
+def test_an_old_sender_s_datagram_is_the_multirotor_and_a_body_id_round_trips():
+    old = mocap_datagram.encode(7, 123, [1.0, 2.0, 3.0])  # body field 0: the layout before body ids
+    assert mocap_datagram.decode(old).body in mocap_datagram.OWN_BODIES
+    deck = mocap_datagram.decode(mocap_datagram.encode(8, 124, [4.0, 5.0, -0.5], body=2))
+    assert deck.body == 2 and deck.position[2] == -0.5 and len(old) == mocap_datagram.SIZE
+
+
+def _fly_ideal(landing: DeckLanding, deck_at, steps: int, T: float, deliver=lambda k: True):
+    """The landing logic with a multirotor that follows its reference exactly."""
+    own = np.zeros((3, 2))
+    own[:, 0] = [-3.0, 0.0, -3.0]
+    phases = []
+    for k in range(steps):
+        tau = k * T
+        sample = deck_at(tau) if deliver(k) else None
+        age = 0.0 if sample is not None else (landing._last_used is not None and tau - landing._last_used) or math.inf
+        ref = landing.step(tau, sample, age, own, 0.0)
+        own[:, 0], own[:, 1] = ref[0], ref[1]
+        phases.append(landing.phase)
+        if landing.finished:
+            break
+    return phases, own
+
+
+def test_with_the_target_lost_in_the_descent_it_climbs_holds_and_aborts_never_landing_blind():
+    T = 0.01
+    p, m = LandingParams(), LandingMission(lost_timeout_s=2.0)
+    landing = DeckLanding(p, m, (4.0, 6.0, 4.0, 1.0), T)
+    landing.start(0.0, 60.0)
+    deck_at = lambda tau: np.array([tau, 0.0, -0.5])  # noqa: E731
+    lost_from = []
+
+    def deliver(k):
+        if landing.phase == LandingPhase.DESCEND and not lost_from:
+            lost_from.append(k)
+        return not lost_from or k < lost_from[0] + 20  # samples stop 0.2 s into the descent
+    phases, own = _fly_ideal(landing, deck_at, 4000, T, deliver)
+    kinds = [e[1] for e in landing.events]
+    assert kinds[:4] == ["approach", "descend", "target_lost", "abort"], kinds
+    assert LandingPhase.TOUCHDOWN not in phases
+    # it held at the approach height above where the deck was last seen
+    lost = next(e for e in landing.events if e[1] == "target_lost")
+    assert own[2, 0] == pytest.approx(lost[2]["hold"][2], abs=1e-6)
+    assert lost[2]["hold"][2] < -0.5 - p.gear_height_m - 0.9 * m.offset_m
+
+
+def test_a_target_back_after_a_short_loss_is_approached_again_and_landed_on():
+    T = 0.01
+    landing = DeckLanding(LandingParams(), LandingMission(), (4.0, 6.0, 4.0, 1.0), T)
+    landing.start(0.0, 60.0)
+    deck_at = lambda tau: np.array([0.5 * tau, 0.0, -0.5])  # noqa: E731
+    state = {"k": None}
+
+    def deliver(k):
+        if landing.phase == LandingPhase.DESCEND and state["k"] is None:
+            state["k"] = k
+        return state["k"] is None or not state["k"] + 10 <= k < state["k"] + 110  # 1 s without samples
+    phases, own = _fly_ideal(landing, deck_at, 6000, T, deliver)
+    kinds = [e[1] for e in landing.events]
+    assert kinds[:5] == ["approach", "descend", "target_lost", "approach", "descend"], kinds
+    assert phases[-1] == LandingPhase.TOUCHDOWN
+
+
+def test_the_seed_case_lands_on_the_moving_deck_within_the_limits():
+    from sitl.inprocess import simulate
+    m = simulate(load_scenario("land-moving-deck")).metrics
+    assert m["landed_on_deck"] and m["landed"] and not m["touched_ground"]
+    assert m["touchdown_offset_m"] <= 0.05
+    assert 0.0 < m["touchdown_speed_m_s"] <= 0.3
+    assert m["touchdown_tilt_deg"] <= 5.0
