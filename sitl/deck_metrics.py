@@ -4,15 +4,13 @@
 ground, and at the end it stands on the deck. The touchdown figures are the plant's at the
 first contact (`sitl.plant.vehicle.SimulatedVehicle.deck_touchdown`): horizontal offset of
 the centre of mass from the deck's centre, vertical and horizontal speed relative to the
-deck, tilt. `deck_ok` applies the issue's limits (`LIMITS`).
+deck, tilt. `deck_ok` applies the issue's limits (`companion.review.deck.LIMITS`).
 """
 
 from __future__ import annotations
 
+from companion.review.deck import deck_verdict
 from sitl.plant.vehicle import SimulatedVehicle
-
-# the targets a landing on a moving deck is held to (issue 14)
-LIMITS = {"touchdown_offset_m": 0.05, "touchdown_speed_m_s": 0.3, "touchdown_tilt_deg": 5.0}
 
 
 def deck_metrics(plant: SimulatedVehicle, session=None) -> dict:
@@ -30,7 +28,7 @@ def deck_metrics(plant: SimulatedVehicle, session=None) -> dict:
         "touchdown_tilt_deg": touch["tilt_deg"] if touch else None,
         "deck_touchdown_time_s": touch["time_s"] if touch else None,
     }
-    out["deck_ok"] = bool(landed and all(out[k] is not None and abs(out[k]) <= v for k, v in LIMITS.items()))
+    out["deck_ok"] = deck_verdict(out)
     landing = getattr(session, "landing", None)
     if landing is not None:
         out["target_samples_rejected"] = landing.rejected_samples

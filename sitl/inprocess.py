@@ -62,9 +62,7 @@ class _Companion:
     def __init__(self, sim: Simulator, vehicle: Vehicle, target_body: int | None = None) -> None:
         self.sim = sim
         self.mav = make_mavlink(srcSystem=1, srcComponent=OWN_COMPID)
-        self.mocap = MocapInput(None)
-        self.target_body = target_body
-        self.target = MocapInput(None)  # the body a mission with [landing] lands on
+        self.mocap = MocapInput(None, target_body)  # (.target: the body a mission with [landing] lands on)
         self.attitude = None  # the newest ATTITUDE message delivered
         self._arrival = 0  # delivery order stands in for the arrival stamps
         esc = vehicle.esc
@@ -81,15 +79,10 @@ class _Companion:
         for channel, payload in self.sim.take_outputs():
             self._arrival += 1
             if channel == MOCAP:
-                sample = mocap_datagram.decode(payload)
-                if sample.body in mocap_datagram.OWN_BODIES:
-                    self.mocap.accept(sample, self._arrival)
-                elif sample.body == self.target_body:
-                    self.target.accept(sample, self._arrival)
+                self.mocap.route(mocap_datagram.decode(payload), self._arrival)
             elif payload.get_msgId() == mavlink.MAVLINK_MSG_ID_ATTITUDE:
                 self.attitude = payload
                 self.mocap.note_attitude(payload.time_boot_ms * 1e-3, self._arrival)
-                self.target.note_attitude(payload.time_boot_ms * 1e-3, self._arrival)
 
     def send_motors(self, pwm: np.ndarray, time_usec: int, failure_mode: int) -> None:
         self.seq += 1
@@ -197,9 +190,10 @@ def simulate(
         p_meas = sample.position if sample is not None else None
         eta = np.array([msg.roll, msg.pitch, msg.yaw])
         age = comp.mocap.age(t)
-        target = comp.target.take()
+        target_input = comp.mocap.target
+        target = target_input.take() if target_input is not None else None
         res = session.tick(t, p_meas, eta, age, target.position if target is not None else None,
-                           comp.target.age_on(comp.mocap.clock, t))
+                           target_input.age_on(comp.mocap.clock, t) if target_input is not None else math.inf)
         if res.pwm is None:
             stop = res.reason or session.phase.value
             break
@@ -234,6 +228,8 @@ def simulate(
                 log.write("/mission", t_ns, {"t": t, "phase": phase.value})
             for tau_e, kind, detail in session.events:  # the landing manoeuvre's steps
                 log.event(round((t0 + tau_e) * 1e9), kind, **detail)
+            if session.landing is not None:
+                log.write("/target", t_ns, session.landing.log_message(t))
             recorder.tick(t_ns, p_meas if p_meas is not None else comp.mocap.newest.position, eta, None, res.ref,
                           res.yaw, seq=comp.seq, mocap_age_s=age)
             sitl_log.write_pending()

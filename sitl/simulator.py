@@ -137,6 +137,7 @@ class Simulator:
         self._attitude: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._failures = sorted(scenario.failures, key=lambda f: f.time_s)
         self._was_landed = self.plant.landed
+        self._deck_touched = False
         self._frozen_mocap_due_us = 0
         self._frozen_clock_us = 0  # the caller's clock at the last frozen_tick
         self._commanded = False  # a command arrived since the last event instant was run
@@ -335,6 +336,8 @@ class Simulator:
             self._attitude_time_us = self.now_us
             if self.log is not None:
                 self.log.truth(self.now_us, self.plant)
+                if self.deck_mocap is not None:
+                    self.log.deck(self.now_us, self.plant)
         return self._attitude
 
     def _physical_events(self) -> None:
@@ -342,6 +345,12 @@ class Simulator:
         if self.log is not None and landed and not self._was_landed:
             self.log.event(self.now_us, "touchdown", {"speed_m_s": self.plant.touchdown_speed})
         self._was_landed = landed
+        if self.deck_mocap is not None and not self._deck_touched:
+            touch = self.plant.deck_touchdown()
+            if touch is not None:
+                self._deck_touched = True
+                if self.log is not None:
+                    self.log.event(round(touch["time_s"] * 1e6), "deck_touchdown", touch)
         while self._failures and round(self._failures[0].time_s * 1e6) <= self.now_us:
             f = self._failures.pop(0)
             if self.log is not None:

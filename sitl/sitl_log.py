@@ -94,6 +94,12 @@ class SitlLog:
         """The true state of `plant` now (t_us), written by a later `write_pending`."""
         self._pending.append(("/truth", t_us, (plant, plant.state.x.copy(), plant.rotor_speeds.copy(), plant.failed_rotor)))
 
+    def deck(self, t_us: int, plant: SimulatedVehicle) -> None:
+        """The deck's true position and velocity now (`/deck`), written by a later `write_pending`."""
+        position, velocity = plant.deck_truth()
+        self._pending.append(("/deck", t_us, {"t": t_us / 1e6, "position": position, "velocity": velocity,
+                                              "on_deck": plant.on_deck, "touchdown": plant.deck_touchdown() or {}}))
+
     def bridge_status(self, t_us: int, msg: mavlink.MAVLink_bridge_status_message) -> None:
         """A BRIDGE_STATUS sent at t_us, written by a later `write_pending`."""
         self._pending.append(("/bridge_status", t_us, msg))
@@ -110,6 +116,8 @@ class SitlLog:
             topic, t_us, source = pending.popleft()
             if topic == "/truth":
                 message = truth_message(source[0], t_us / 1e6, *source[1:])
+            elif topic == "/deck":
+                message = source
             else:
                 message = bridge_status_message(t_us / 1e6, BridgeStatus.from_message(source))
             self._log.write(topic, t_us * 1000, message)

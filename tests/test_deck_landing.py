@@ -157,10 +157,10 @@ def test_with_the_target_lost_in_the_descent_it_climbs_holds_and_aborts_never_la
         return not lost_from or k < lost_from[0] + 20  # samples stop 0.2 s into the descent
     phases, own = _fly_ideal(landing, deck_at, 4000, T, deliver)
     kinds = [e[1] for e in landing.events]
-    assert kinds[:4] == ["approach", "descend", "target_lost", "abort"], kinds
+    assert kinds[:4] == ["landing_approach", "landing_descend", "landing_target_lost", "landing_abort"], kinds
     assert LandingPhase.TOUCHDOWN not in phases
     # it held at the approach height above where the deck was last seen
-    lost = next(e for e in landing.events if e[1] == "target_lost")
+    lost = next(e for e in landing.events if e[1] == "landing_target_lost")
     assert own[2, 0] == pytest.approx(lost[2]["hold"][2], abs=1e-6)
     assert lost[2]["hold"][2] < -0.5 - p.gear_height_m - 0.9 * m.offset_m
 
@@ -178,7 +178,9 @@ def test_a_target_back_after_a_short_loss_is_approached_again_and_landed_on():
         return state["k"] is None or not state["k"] + 10 <= k < state["k"] + 110  # 1 s without samples
     phases, own = _fly_ideal(landing, deck_at, 6000, T, deliver)
     kinds = [e[1] for e in landing.events]
-    assert kinds[:5] == ["approach", "descend", "target_lost", "approach", "descend"], kinds
+    kinds = [k for k in kinds if k != "landing_final_descent"]
+    assert kinds[:5] == ["landing_approach", "landing_descend", "landing_target_lost", "landing_approach",
+                         "landing_descend"], kinds
     assert phases[-1] == LandingPhase.TOUCHDOWN
 
 

@@ -28,6 +28,10 @@ Phases (`LandingPhase`), every change an event:
 - touchdown / abort: final; the flight session cuts the motors and disarms, or lands on
   the ground.
 
+Events (`events`, drained by the session into the flight log): `landing_<phase>` at every
+change, `landing_final_descent` when the feet go down from the flare, and
+`landing_target_jump` for a rejected sample.
+
 Frames and units: NED, m, s. `own` is the multirotor's estimate `[position, velocity]`
 (3, 2) from its translational observer.
 """
@@ -103,7 +107,7 @@ class DeckLanding:
                 used = est.update(sample, self.m.jump_m)
                 if not used:
                     self.rejected_samples += 1
-                    self.events.append((tau, "target_jump", {"innovation_m": est.innovation(sample)}))
+                    self.events.append((tau, "landing_target_jump", {"innovation_m": est.innovation(sample)}))
         if used:
             self._last_used, self._lag = tau, min(sample_age_s, self.m.lost_after_s)
         stale = self._last_used is None or tau - self._last_used > self.m.lost_after_s \
@@ -169,7 +173,7 @@ class DeckLanding:
         over = math.hypot(own[0, 0] - ref[0, 0], own[1, 0] - ref[0, 1]) < self.p.descend_error_m
         if over and ((falling and tilt < math.radians(self.p.touchdown_tilt_deg)) or waited >= self.p.flare_wait_s):
             self._drop_at = tau
-            self.events.append((tau, "final_descent", {"reference_tilt_deg": math.degrees(tilt), "waited_s": waited}))
+            self.events.append((tau, "landing_final_descent", {"reference_tilt_deg": math.degrees(tilt), "waited_s": waited}))
 
     def _check_touchdown(self, tau: float, own: np.ndarray) -> None:
         X = self.estimator.X
@@ -187,8 +191,9 @@ class DeckLanding:
 
     def _lose(self, tau: float, own: np.ndarray, why: str) -> None:
         X = self.estimator.X
-        hold = np.array([X[0, 0], X[1, 0], X[2, 0] + self._approach[2]])
         here = own[:, 0].copy()
+        # above the last estimate; where it is, if the target was never seen
+        hold = np.array([X[0, 0], X[1, 0], X[2, 0] + self._approach[2]]) if self.estimator.started else here.copy()
         duration = max(MIN_MOVE_S, PEAK_OVER_MEAN_SPEED * float(np.linalg.norm(hold - here)) / self.m.climb_speed_m_s)
         self._hold = traj.RestToRest(here, hold, duration, 0.0, 0.0)
         self._lost_at = tau
@@ -208,6 +213,10 @@ class DeckLanding:
             self._set(tau, LandingPhase.APPROACH, {"after_s": tau - self._lost_at})
         return True
 
+    def log_message(self, t: float) -> dict:
+        """The `/target` message: the chain's state and the phase, at t (s, log epoch)."""
+        return {"t": t, "states": self.estimator.X.copy(), "phase": self.phase.value}
+
     def _set(self, tau: float, phase: LandingPhase, detail: dict) -> None:
         self.phase = phase
-        self.events.append((tau, phase.value, detail))
+        self.events.append((tau, f"landing_{phase.value}", detail))

@@ -107,6 +107,18 @@ CHANNELS: dict[str, dict] = {
     }),
     "/mission": _obj("ehgo.MissionPhase", {"phase": STR}),
     "/event": _obj("ehgo.Event", {"kind": STR, "detail": {"type": "object"}}),
+    # landing on a moving target (docs/deck-landing.md): the deck as simulated, and the companion's estimate of it
+    "/deck": _obj("ehgo.Deck", {
+        "position": _vec(3, "the deck's surface centre, NED (m): the plant's truth (simulation only)"),
+        "velocity": _vec(3, "its velocity, NED (m/s)"),
+        "on_deck": {"type": "boolean", "description": "a foot of the multirotor touches the deck"},
+        "touchdown": {"type": "object", "description": "the first contact (empty before it): time_s, offset_m, "
+                      "speed_m_s and horizontal_speed_m_s relative to the deck, tilt_deg"},
+    }),
+    "/target": _obj("ehgo.TargetEstimate", {
+        "states": _matrix("per axis N, E, D: the target chain [x_p1, x_p2, x_p3, sigma_xp] (m, m/s, m/s^2, m/s^3)"),
+        "phase": STR,
+    }),
 }
 
 # Text log: Foxglove's Log schema, so Foxglove and PlotJuggler show it as a log panel.

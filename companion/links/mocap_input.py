@@ -74,8 +74,13 @@ class MocapStats:
 
 
 class MocapInput:
-    def __init__(self, bind: str | None) -> None:
-        """`bind` is "HOST:PORT" for the UDP datagrams (None: MAVLink input only)."""
+    def __init__(self, bind: str | None, target_body: int | None = None) -> None:
+        """`bind` is "HOST:PORT" for the UDP datagrams (None: MAVLink input only).
+        `target_body`: the id of a second rigid body in the datagrams (a deck to land on,
+        mission [landing] target_body), whose samples go to `self.target`; datagrams of
+        other bodies are counted and dropped. The multirotor's own are bodies 0 and 1."""
+        self.target_body = target_body
+        self.target: MocapInput | None = MocapInput(None) if target_body is not None else None
         self.stats = MocapStats()
         self.newest: MocapSample | None = None  # the newest sample released by an attitude sample
         self.newest_control_time: float | None = None  # newest sample's time on the control clock
@@ -111,9 +116,18 @@ class MocapInput:
                 self.stats.rejected["socket"] += 1
                 return
             try:
-                self.accept(mocap_datagram.decode(data), arrival)
+                self.route(mocap_datagram.decode(data), arrival)
             except MocapDecodeError as err:
                 self.stats.rejected[err.reason] += 1
+
+    def route(self, sample: MocapSample, arrival: float) -> None:
+        """A decoded datagram to the input of its body (see `__init__`)."""
+        if sample.body in mocap_datagram.OWN_BODIES:
+            self.accept(sample, arrival)
+        elif self.target is not None and sample.body == self.target_body:
+            self.target.accept(sample, arrival)
+        else:
+            self.stats.rejected["other_body"] += 1
 
     def accept(self, sample: MocapSample, arrival: float) -> None:
         """A decoded sample that arrived at `arrival` (Unix s); released at the first
@@ -141,6 +155,8 @@ class MocapInput:
             self.newest, self.fresh = released, True
         if self.newest is not None:
             self.newest_control_time = self.clock.to_control(self.newest.time_usec * 1e-6)
+        if self.target is not None:
+            self.target.note_attitude(control_time, arrival)
 
     def accept_mavlink(self, msg) -> None:
         """VISION_POSITION_ESTIMATE (usec, x, y, z, roll, pitch, yaw) or ATT_POS_MOCAP

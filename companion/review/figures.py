@@ -862,8 +862,14 @@ def _limited(table: Table) -> Table:
     return table
 
 
-SECTIONS = (section_trajectory, section_attitude, section_disturbances, section_rotors, section_detector, section_recovery,
-            section_timing, section_link, section_events, section_channels)
+def section_deck(views: list[FlightView]) -> Section:
+    """Landing on a moving deck (companion.review.deck)."""
+    from companion.review.deck import section_deck as build
+    return build(views)
+
+
+SECTIONS = (section_trajectory, section_deck, section_attitude, section_disturbances, section_rotors, section_detector,
+            section_recovery, section_timing, section_link, section_events, section_channels)
 
 
 def build_sections(views: list[FlightView]) -> list[Section]:

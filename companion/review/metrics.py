@@ -374,6 +374,7 @@ def review_metrics(flight: FlightData) -> dict:
     stopped = _first_event(ev, "stopped")
     if stopped is not None:
         m["stop_reason"] = stopped[1].get("reason")
+    m.update(deck_landing_metrics(flight, ev, tr, mission))
     injected = _first_event(ev, "rotor_failure_injected")
     tl = failure_timeline(flight)
     failure_time = injected[0] if injected else (tl.injected_at if tl is not None else None)
@@ -406,4 +407,21 @@ def review_metrics(flight: FlightData) -> dict:
         for key, name in LINK_KEYS.items():
             v = link.columns.get(name)
             m[key] = int(v[-1]) if v is not None and v.dtype != object and not math.isnan(float(v[-1])) else None
+    return m
+
+
+def deck_landing_metrics(flight: FlightData, ev, tr: Tracking | None, mission) -> dict:
+    """A landing on a moving target (mission [landing]): the deck keys (`companion.review.deck`),
+    and the crash rule on top of the approach's start: the seed's starts 10 m from its
+    reference, which the fixed `CRASH_POSITION_ERROR_M` would call a crash."""
+    from companion.flight.metrics import CRASH_POSITION_ERROR_M, CRASH_TILT_RAD
+    from companion.review.deck import deck_metrics_from_log
+
+    m = deck_metrics_from_log(flight, ev)
+    if mission is not None and mission.landing is not None and tr is not None and len(tr.t):
+        limit = CRASH_POSITION_ERROR_M + float(tr.error[0])
+        bad = (tr.tilt > CRASH_TILT_RAD) | (tr.error > limit)
+        m.update(crashed=bool(bad.any()), crash_time_s=float(tr.t[np.argmax(bad)]) if bad.any() else None)
+    if m.get("touchdown_speed_m_s") is None:
+        m.pop("touchdown_speed_m_s", None)  # (the ground touchdown's, when there was no deck contact)
     return m

@@ -98,7 +98,7 @@ class CompanionRuntime:
         self.session = FlightSession(vehicle, mission, options)
         self.period_s = self.session.period_s
         self.link = open_fc_link(fc, vehicle, tlog_path, px4_release) if isinstance(fc, str) else fc
-        self.mocap = MocapInput(mocap)
+        self.mocap = MocapInput(mocap, mission.landing.target_body if mission.landing is not None else None)
         self.timeout_s = timeout_s
         self.busy_wait = busy_wait and busy_wait_possible()
         self.progress = progress  # a text stream for 'progress' lines, or None
@@ -280,7 +280,12 @@ class CompanionRuntime:
         position = sample.position if sample is not None else None
         age = self.mocap.age(t)
         period = t - self._t_ticked if self._t_ticked is not None else self.period_s
-        res = self.session.tick(t, position, eta, age)
+        target = self.mocap.target.take() if self.mocap.target is not None else None
+        res = self.session.tick(t, position, eta, age, target.position if target is not None else None,
+                                self.mocap.target.age_on(self.mocap.clock, t) if self.mocap.target is not None else math.inf)
+        for _, kind, detail in self.session.events:  # the landing manoeuvre's steps
+            self._event(kind, logging.INFO, f"landing: {kind} {detail}", **detail)
+        self.session.events.clear()
         self._t_ticked = t
         sent = False
         if res.pwm is not None:
@@ -302,6 +307,8 @@ class CompanionRuntime:
             t_ns = round(t * 1e9)
             self.recorder.tick(t_ns, position if position is not None else self.mocap.newest.position, eta,
                                None, res.ref, res.yaw, self.seq, sent=sent, mocap_age_s=age, attitude_age_s=latency)
+            if self.session.landing is not None:
+                self.flight_log.write("/target", t_ns, self.session.landing.log_message(t))
             self.flight_log.write("/timing", t_ns, {"t": t, "period_s": period, "latency_s": latency,
                                                     "compute_s": compute, "overrun": period > 1.5 * self.period_s})
         if self.session.phase != self.phase and self.phase.commanding:
