@@ -32,4 +32,5 @@ def deck_metrics(plant: SimulatedVehicle, session=None) -> dict:
     landing = getattr(session, "landing", None)
     if landing is not None:
         out["target_samples_rejected"] = landing.rejected_samples
+        out["landing_phases"] = [[round(tau, 3), phase] for tau, phase in landing.history]
     return out

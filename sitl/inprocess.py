@@ -234,9 +234,11 @@ def simulate(
                           res.yaw, seq=comp.seq, mocap_age_s=age)
             sitl_log.write_pending()
         session.events.clear()
-        if crash_distance is None:
-            crash_distance = CRASH_POSITION_ERROR_M + (_distance(position, res.ref[0]) if session.landing else 0.0)
-        if stop_on_crash and (tilt > CRASH_TILT_RAD or _distance(position, res.ref[0]) > crash_distance):
+        if crash_distance is None and (session.landing is None or target is not None):
+            # (a landing: from its first sight of the target, whose distance is on top of the limit)
+            crash_distance = CRASH_POSITION_ERROR_M + (_distance(position, target.position) if session.landing else 0.0)
+        off = crash_distance is not None and _distance(position, res.ref[0]) > crash_distance
+        if stop_on_crash and (tilt > CRASH_TILT_RAD or off):
             stop = "crash"
             break
         if session.ready_to_disarm:

@@ -135,7 +135,7 @@ def _fly_ideal(landing: DeckLanding, deck_at, steps: int, T: float, deliver=lamb
         tau = k * T
         sample = deck_at(tau) if deliver(k) else None
         age = 0.0 if sample is not None else (landing._last_used is not None and tau - landing._last_used) or math.inf
-        ref = landing.step(tau, sample, age, own, 0.0)
+        ref = landing.step(tau, sample, age, own)
         own[:, 0], own[:, 1] = ref[0], ref[1]
         phases.append(landing.phase)
         if landing.finished:

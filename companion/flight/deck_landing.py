@@ -6,17 +6,28 @@ Phases (`LandingPhase`), every change an event:
 - approach: track the point `offset_m` above the deck (the feet `offset_m` over its
   estimated surface: the reference of the centre of mass is the target's estimate
   `- (gear_height_m + offset_m) e3`) with the target chain's velocity, acceleration and
-  jerk as its derivatives (`companion.estimation.target`);
+  jerk as its derivatives (`companion.estimation.target`). The vehicle holds where it is
+  until the chain has settled (`SETTLE_EPS` of its time scales after the first sample);
+  then the reference starts where the vehicle is and as fast as it goes: the offset
+  `(dp + dv t)(1 - h(t / T))` (h the rest-to-rest profile, so every derivative of the
+  offset vanishes at T) decays onto that point (the capture, T from the peak speed
+  `approach_speed_m_s` relative to the deck). A reference that jumps 10 m
+  (the seed's start) is bounded by the controller's tanh (spec 5.3), but the attitude
+  reference then steps to the tilt limit and the rotational chain peaks: at 13 m and
+  1.5 m/s of deck speed its disturbance estimate tripped the model watchdog;
 - descend: once the estimated horizontal error has stayed under `descend_error_m` for
   `descend_dwell_s` (vehicle file), the offset goes rest to rest (peak vertical speed
   `descent_speed_m_s`) to `flare_height_m` above the surface, the horizontal reference
   still the deck's. There it waits for a level moment: to stay over an accelerating deck
   in a varying wind the vehicle must tilt (the seed's case needs up to 19 deg), and a
-  touchdown tilted more than a few degrees puts one foot down first. When the reference
-  tilt (the controller's own command) is under `touchdown_tilt_deg` and falling, or after
-  `flare_wait_s`, and with the horizontal error under `descend_error_m`, the feet go down at `final_descent_speed_m_s` (a constant speed: the
+  touchdown tilted more than a few degrees puts one foot down first. When the tilt the
+  controller will command until the feet reach the deck stays under `touchdown_tilt_deg`
+  (predicted from its acceleration command f_t and that command's rate f_t', spec 4:
+  the thrust direction of `f_t + f_t' s` for s from now to the contact, `flare_height_m /
+  final_descent_speed_m_s` plus `CONTACT_LAG_S`), or after `flare_wait_s`, and with the
+  horizontal error under `descend_error_m`, the feet go down at `final_descent_speed_m_s` (a constant speed: the
   contact speed is that speed, not a point on a profile) to at most `press_m` below the
-  surface. Touchdown when the estimated feet are within `touchdown_height_m` of the
+  surface. Touchdown (looked for once that reference has reached the surface) when the estimated feet are within `touchdown_height_m` of the
   deck's estimated surface and the vertical speed relative to it is under
   `touchdown_speed_m_s` for `touchdown_hold_s` (on hardware the companion sees no
   contact: these are its own estimates of both bodies);
@@ -49,6 +60,8 @@ from companion.flight import trajectory as traj
 
 PEAK_OVER_MEAN_SPEED = 630.0 / 256.0  # the rest-to-rest profile's peak h'(1/2) over its mean speed
 MIN_MOVE_S = 1.0
+CONTACT_LAG_S = 0.1  # the vertical loop's lag behind the final descent's speed step (measured: ~0.1 s)
+SETTLE_EPS = 10.0  # the target chain has settled this many time scales after its first sample (error ~e^-10 t^3...)
 
 
 class LandingPhase(str, Enum):
@@ -68,6 +81,7 @@ class DeckLanding:
                                           params.target_jerk_m_s3), discretisation)
         self.phase = LandingPhase.APPROACH
         self.events: list[tuple[float, str, dict]] = []  # (tau, kind, detail), drained by the session
+        self.history: list[tuple[float, str]] = []  # (tau, phase) of every change, kept
         self.rejected_samples = 0
         self._approach = np.array([0.0, 0.0, -(params.gear_height_m + mission.offset_m)])
         self._descent: traj.RestToRest | None = None
@@ -79,10 +93,12 @@ class DeckLanding:
         self._below_since: float | None = None
         self._down_since: float | None = None
         self._drop_at: float | None = None  # tau of the final descent from the flare
-        self._tilt_before = math.inf
         self._consistent_since: float | None = None
         self._started = 0.0
         self._duration = math.inf
+        self._wait: traj.Hold | None = None  # where it holds until the target is first seen
+        self._seen_at: float | None = None  # tau of the target's first sample
+        self._capture: tuple[float, np.ndarray, traj.RestToRest] | None = None  # (tau, [dp; dv], profile h)
 
     def start(self, tau: float, duration_s: float) -> None:
         """Begin the approach at mission time tau; abort if not down `duration_s` later."""
@@ -94,10 +110,10 @@ class DeckLanding:
         return self.phase in (LandingPhase.TOUCHDOWN, LandingPhase.ABORT)
 
     def step(self, tau: float, sample: np.ndarray | None, sample_age_s: float, own: np.ndarray,
-             reference_tilt_rad: float = 0.0) -> np.ndarray:
+             f_t: np.ndarray | None = None, f_t_dot: np.ndarray | None = None) -> np.ndarray:
         """One tick: feed the deck's new sample (NED, m; None: none), its age on the control
-        clock (s), the multirotor's estimate and the tilt of the controller's last attitude
-        reference (rad); returns the (5, 3) reference."""
+        clock (s), the multirotor's estimate, and the controller's last acceleration command
+        and its rate (m/s^2, m/s^3, NED; None: level); returns the (5, 3) reference."""
         est = self.estimator
         used = False
         if sample is not None:
@@ -110,27 +126,39 @@ class DeckLanding:
                     self.events.append((tau, "landing_target_jump", {"innovation_m": est.innovation(sample)}))
         if used:
             self._last_used, self._lag = tau, min(sample_age_s, self.m.lost_after_s)
-        stale = self._last_used is None or tau - self._last_used > self.m.lost_after_s \
-            or sample_age_s > self.m.lost_after_s
+        if used and self._seen_at is None:
+            self._seen_at = tau
+        if self._seen_at is None or tau - self._seen_at < SETTLE_EPS * self.p.target_eps:
+            # not seen yet, or the chain still settling: hold where the manoeuvre began
+            if self._wait is None:
+                self._wait = traj.Hold(own[:, 0].copy())
+            if self._seen_at is None and tau - self._started > self.m.lost_timeout_s and not self.finished:
+                self._set(tau, LandingPhase.ABORT, {"reason": f"target not seen in {self.m.lost_timeout_s:g} s"})
+            est.propagate()
+            return self._wait.sample(0.0)[0]
+        stale = tau - self._last_used > self.m.lost_after_s or sample_age_s > self.m.lost_after_s
         if self.phase in (LandingPhase.APPROACH, LandingPhase.DESCEND):
             if stale:
                 self._lose(tau, own, "stale" if sample_age_s > self.m.lost_after_s else "jumping")
             elif tau - self._started > self._duration:
                 self._set(tau, LandingPhase.ABORT, {"reason": f"not down {self._duration:g} s after the start"})
-        ref = self._reference(tau)
+        ref = self._reference(tau, own)
         if self.phase == LandingPhase.APPROACH:
             self._check_descend(tau, own, ref)
         elif self.phase == LandingPhase.DESCEND:
             if self._drop_at is None:
-                self._check_flare(tau, reference_tilt_rad, own, ref)
-            self._check_touchdown(tau, own)  # (also before the final descent: a gust may put it down early)
+                self._check_flare(tau, self._tilt_ahead(f_t, f_t_dot), own, ref)
+            elif tau - self._drop_at >= self.p.flare_height_m / self.p.final_descent_speed_m_s:
+                # the reference is at the surface or below it: a vehicle that has stopped there stands on it
+                # (earlier, a vehicle hovering just over the flare point would pass for one that is down)
+                self._check_touchdown(tau, own)
         elif self.phase == LandingPhase.TARGET_LOST and tau - self._lost_at > self.m.lost_timeout_s:
             self._set(tau, LandingPhase.ABORT, {"reason": f"target lost for {self.m.lost_timeout_s:g} s"})
         est.propagate()
         return ref
 
     # -- phases ------------------------------------------------------------------------
-    def _reference(self, tau: float) -> np.ndarray:
+    def _reference(self, tau: float, own: np.ndarray) -> np.ndarray:
         est = self.estimator
         if self.phase == LandingPhase.TARGET_LOST or (self.phase == LandingPhase.ABORT and self._hold is not None):
             return self._hold.sample(tau - self._lost_at)[0]
@@ -146,9 +174,31 @@ class DeckLanding:
                 ref[0, 2] += min(offset, end)
                 ref[1, 2] += v if offset < end else 0.0
             return ref
-        return est.reference(self._approach, self._lag)
+        ref = est.reference(self._approach, self._lag)
+        if self._capture is None:  # (first sight, or back after a loss)
+            delta = (own[:, :2] - ref[:2].T).T  # [dp; dv]
+            distance = float(np.linalg.norm(delta[0])) + float(np.linalg.norm(delta[1])) * MIN_MOVE_S
+            duration = max(MIN_MOVE_S, PEAK_OVER_MEAN_SPEED * distance / self.m.approach_speed_m_s)
+            self._capture = (tau, delta, traj.RestToRest(np.zeros(3), np.ones(3), duration))
+        return ref + self._capture_offset(tau)
+
+    def _capture_offset(self, tau: float) -> np.ndarray:
+        """`(dp + dv t)(1 - h(t/T))` and its first four derivatives (5, 3) at t = tau - start."""
+        t0, (dp, dv), profile = self._capture
+        t = tau - t0
+        h = profile.sample(t)[0]  # rows: h, h', ... (the same for each axis)
+        w = -h
+        w[0] = 1.0 - h[0]
+        c = dp + dv * t
+        out = np.empty((5, 3))
+        out[0] = c * w[0]
+        for n in range(1, 5):  # Leibniz: c'' = 0
+            out[n] = c * w[n] + n * dv * w[n - 1]
+        return out
 
     def _check_descend(self, tau: float, own: np.ndarray, ref: np.ndarray) -> None:
+        if tau - self._capture[0] < self._capture[2].duration_s:
+            return  # still closing in
         error = math.hypot(own[0, 0] - ref[0, 0], own[1, 0] - ref[0, 1])
         if error >= self.p.descend_error_m:
             self._below_since = None
@@ -163,17 +213,27 @@ class DeckLanding:
             self._descent_start = tau
             self._set(tau, LandingPhase.DESCEND, {"horizontal_error_m": error, "descent_s": duration})
 
+    def _tilt_ahead(self, f_t: np.ndarray | None, f_t_dot: np.ndarray | None) -> float:
+        """The largest tilt (rad) of the thrust direction `f_t + f_t' s` from now to the
+        expected contact (the acceleration command points along -thrust)."""
+        if f_t is None:
+            return 0.0
+        reach = self.p.flare_height_m / self.p.final_descent_speed_m_s + CONTACT_LAG_S
+        worst = 0.0
+        for s in (0.0, 0.5 * reach, reach):
+            f = f_t + s * f_t_dot
+            worst = max(worst, math.atan2(math.hypot(f[0], f[1]), max(-f[2], 1e-9)))
+        return worst
+
     def _check_flare(self, tau: float, tilt: float, own: np.ndarray, ref: np.ndarray) -> None:
         """At the flare height: start the final descent at a level moment over the deck."""
-        at_flare = tau - self._descent_start >= self._descent.duration_s
-        falling, self._tilt_before = tilt < self._tilt_before, tilt
-        if not at_flare:
+        if tau - self._descent_start < self._descent.duration_s:
             return
         waited = tau - self._descent_start - self._descent.duration_s
         over = math.hypot(own[0, 0] - ref[0, 0], own[1, 0] - ref[0, 1]) < self.p.descend_error_m
-        if over and ((falling and tilt < math.radians(self.p.touchdown_tilt_deg)) or waited >= self.p.flare_wait_s):
+        if over and (tilt < math.radians(self.p.touchdown_tilt_deg) or waited >= self.p.flare_wait_s):
             self._drop_at = tau
-            self.events.append((tau, "landing_final_descent", {"reference_tilt_deg": math.degrees(tilt), "waited_s": waited}))
+            self.events.append((tau, "landing_final_descent", {"predicted_tilt_deg": math.degrees(tilt), "waited_s": waited}))
 
     def _check_touchdown(self, tau: float, own: np.ndarray) -> None:
         X = self.estimator.X
@@ -192,13 +252,13 @@ class DeckLanding:
     def _lose(self, tau: float, own: np.ndarray, why: str) -> None:
         X = self.estimator.X
         here = own[:, 0].copy()
-        # above the last estimate; where it is, if the target was never seen
-        hold = np.array([X[0, 0], X[1, 0], X[2, 0] + self._approach[2]]) if self.estimator.started else here.copy()
+        hold = np.array([X[0, 0], X[1, 0], X[2, 0] + self._approach[2]])  # above the last estimate
         duration = max(MIN_MOVE_S, PEAK_OVER_MEAN_SPEED * float(np.linalg.norm(hold - here)) / self.m.climb_speed_m_s)
         self._hold = traj.RestToRest(here, hold, duration, 0.0, 0.0)
         self._lost_at = tau
         self._consistent_since = None
         self._drop_at = None
+        self._capture = None
         self._below_since = self._down_since = None
         self._set(tau, LandingPhase.TARGET_LOST, {"reason": why, "hold": hold.tolist()})
 
@@ -219,4 +279,5 @@ class DeckLanding:
 
     def _set(self, tau: float, phase: LandingPhase, detail: dict) -> None:
         self.phase = phase
+        self.history.append((tau, phase.value))
         self.events.append((tau, f"landing_{phase.value}", detail))

@@ -203,9 +203,8 @@ class FlightSession:
             if target is not None and not _finite3(target):
                 target = None
             X = self.controller.state.Xt[self.controller.active]
-            eta_r = self.controller.output.eta_r[self.controller.active]  # the last tick's attitude reference
-            tilt_r = math.acos(min(1.0, math.cos(eta_r[0]) * math.cos(eta_r[1])))
-            ref = self.landing.step(tau, target, target_age_s, X[:, :2], tilt_r)
+            out, a = self.controller.output, self.controller.active  # (the last tick's acceleration command)
+            ref = self.landing.step(tau, target, target_age_s, X[:, :2], out.f_t[a], out.f_t_dot[a])
             yaw, yaw_rate = self._landing_yaw, 0.0
         elif cached is not None and abs(cached[0] - tau) <= REFERENCE_REUSE_S:
             ref, yaw, yaw_rate = cached[1]
