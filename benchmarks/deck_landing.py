@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import math
 import time
 
 from companion.review.deck import LIMITS
@@ -83,11 +82,14 @@ def _row(name: str, m: dict, wall: float, window=None) -> str:
 
 
 def main() -> None:
+    global NOISE_M
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--quick", action="store_true", help="2 driven seeds, no loss cases")
     ap.add_argument("--winds", action="store_true", help="with the seed's chapter 2 disturbances")
+    ap.add_argument("--noise", type=float, default=NOISE_M, help="mocap position noise of both bodies (m)")
     args = ap.parse_args()
+    NOISE_M = args.noise
     seeds = 2 if args.quick else args.seeds
     print(f"limits: {LIMITS}; mocap noise {NOISE_M * 1e3:g} mm (both bodies), deck latency {DECK_LATENCY_S * 1e3:g} ms")
     print(f"{'case':42s} {'deck':6s} {'ground':6s} off_m  vz_m_s tilt   ok     wall    phases")

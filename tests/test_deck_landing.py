@@ -101,22 +101,26 @@ def test_the_target_chain_gives_the_deck_s_velocity_acceleration_and_jerk_and_bo
     est = TargetEstimator(T, 0.1, (4.0, 6.0, 4.0, 1.0), (5.0, 5.0, 20.0))
     rng = np.random.default_rng(3)
     worst = np.zeros(4)
-    first = None
     for k in range(600):
         t = k * T
         y = np.array([t, 2 * math.cos(t), -0.5]) + 1e-3 * rng.standard_normal(3)
-        est.update(y if k else y + np.array([0.0, 0.0, 0.0]))
+        est.update(y)
         ref = est.reference(np.zeros(3))
-        if k == 1:
-            first = ref.copy()
         truth = np.array([[t, 2 * math.cos(t), -0.5], [1.0, -2 * math.sin(t), 0.0],
                           [0.0, -2 * math.cos(t), 0.0], [0.0, 2 * math.sin(t), 0.0]])
         if t > 2.0:
             worst = np.maximum(worst, np.abs(ref[:4] - truth).max(axis=1))
-        assert np.all(np.abs(ref[1]) <= 5.0) and np.all(np.abs(ref[3]) <= 20.0)  # saturated, even peaking
         est.propagate()
-    assert first is not None
     assert worst[0] < 0.005 and worst[1] < 0.05 and worst[2] < 0.3 and worst[3] < 3.0, worst
+    # a target that reappears 3 m away (a jump let through): the chain peaks, the reference does not
+    peak = 0.0
+    for k in range(100):
+        est.update(np.array([9.0, 0.0, -0.5]))
+        ref = est.reference(np.zeros(3))
+        peak = max(peak, float(np.abs(est.X[:, 1]).max()))
+        assert np.all(np.abs(ref[1]) <= 5.0) and np.all(np.abs(ref[2]) <= 5.0) and np.all(np.abs(ref[3]) <= 20.0)
+        est.propagate()
+    assert peak > 10.0  # (the bound did bind)
 
 
 def test_an_old_sender_s_datagram_is_the_multirotor_and_a_body_id_round_trips():
@@ -124,6 +128,16 @@ def test_an_old_sender_s_datagram_is_the_multirotor_and_a_body_id_round_trips():
     assert mocap_datagram.decode(old).body in mocap_datagram.OWN_BODIES
     deck = mocap_datagram.decode(mocap_datagram.encode(8, 124, [4.0, 5.0, -0.5], body=2))
     assert deck.body == 2 and deck.position[2] == -0.5 and len(old) == mocap_datagram.SIZE
+
+
+def test_the_mocap_input_routes_the_deck_s_body_to_the_target_input():
+    from companion.links.mocap_input import MocapInput
+    m = MocapInput(None, target_body=2)
+    for seq, (body, pos) in enumerate(((0, [1.0, 0, 0]), (2, [5.0, 0, -0.5]), (3, [9.0, 0, 0]))):
+        m.route(mocap_datagram.decode(mocap_datagram.encode(seq, 1000 * seq, pos, body=body)), float(seq))
+    m.note_attitude(0.01, 10.0)
+    assert m.take().position[0] == 1.0 and m.target.take().position[0] == 5.0
+    assert m.stats.rejected["other_body"] == 1
 
 
 def _fly_ideal(landing: DeckLanding, deck_at, steps: int, T: float, deliver=lambda k: True):
