@@ -25,8 +25,8 @@ class LandingParams:
     touchdown_tilt_deg: float = 4.0  # ... until the reference tilt is under this and falling (a level touchdown)
     flare_wait_s: float = 4.0  # ... or this long has passed
     final_descent_speed_m_s: float = 0.2  # then the feet go down onto the deck at this speed
-    touchdown_height_m: float = 0.03  # down: estimated feet within this of the deck's estimated surface
-    touchdown_speed_m_s: float = 0.15  # ... and the vertical speed relative to it below this
+    touchdown_height_m: float = 0.01  # down: estimated feet within this of the deck's estimated surface
+    touchdown_speed_m_s: float = 0.05  # ... and the vertical speed relative to it below this
     touchdown_hold_s: float = 0.15  # ... for this long
 
 

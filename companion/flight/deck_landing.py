@@ -27,9 +27,11 @@ Phases (`LandingPhase`), every change an event:
   final_descent_speed_m_s` plus `CONTACT_LAG_S`), or after `flare_wait_s`, and with the
   horizontal error under `descend_error_m`, the feet go down at `final_descent_speed_m_s` (a constant speed: the
   contact speed is that speed, not a point on a profile) to at most `press_m` below the
-  surface. Touchdown (looked for once that reference has reached the surface) when the estimated feet are within `touchdown_height_m` of the
+  surface. Touchdown (looked for once that reference has reached the surface; the model
+  watchdog of the session is off from then on, contact torques being real) when the estimated feet are within `touchdown_height_m` of the
   deck's estimated surface and the vertical speed relative to it is under
-  `touchdown_speed_m_s` for `touchdown_hold_s` (on hardware the companion sees no
+  `touchdown_speed_m_s` for `touchdown_hold_s`, or within that height for that long once
+  the reference is `press_m` below the surface (on hardware the companion sees no
   contact: these are its own estimates of both bodies);
 - target_lost: the deck's newest sample is older than `lost_after_s`, or its samples
   jump (rejected by the chain) that long: climb rest to rest to the approach height
@@ -95,6 +97,8 @@ class DeckLanding:
         self._drop_at: float | None = None  # tau of the final descent from the flare
         self._consistent_since: float | None = None
         self._started = 0.0
+        self._tau = 0.0  # of the last step
+        self._feet_height = math.inf  # estimated height of the feet over the deck's surface (m), last step
         self._duration = math.inf
         self._wait: traj.Hold | None = None  # where it holds until the target is first seen
         self._seen_at: float | None = None  # tau of the target's first sample
@@ -106,6 +110,20 @@ class DeckLanding:
         self._set(tau, LandingPhase.APPROACH, {})
 
     @property
+    def pressing(self) -> bool:
+        """The final descent's reference has reached the deck's surface: the feet are on it or
+        about to be."""
+        return self.phase == LandingPhase.DESCEND and self._drop_at is not None and \
+            self._tau - self._drop_at >= self.p.flare_height_m / self.p.final_descent_speed_m_s
+
+    @property
+    def in_contact_range(self) -> bool:
+        """Pressing, or the estimated feet within `touchdown_height_m` of the deck in the
+        descent (a noisy flare can touch early): contact forces and torques are real then,
+        not model error (the session's model watchdog is off)."""
+        return self.pressing or (self.phase == LandingPhase.DESCEND and self._feet_height < self.p.touchdown_height_m)
+
+    @property
     def finished(self) -> bool:
         return self.phase in (LandingPhase.TOUCHDOWN, LandingPhase.ABORT)
 
@@ -115,6 +133,7 @@ class DeckLanding:
         clock (s), the multirotor's estimate, and the controller's last acceleration command
         and its rate (m/s^2, m/s^3, NED; None: level); returns the (5, 3) reference."""
         est = self.estimator
+        self._tau = tau
         used = False
         if sample is not None:
             if self.phase == LandingPhase.TARGET_LOST:
@@ -143,12 +162,13 @@ class DeckLanding:
             elif tau - self._started > self._duration:
                 self._set(tau, LandingPhase.ABORT, {"reason": f"not down {self._duration:g} s after the start"})
         ref = self._reference(tau, own)
+        self._feet_height = (est.X[2, 0] - self.p.gear_height_m) - own[2, 0]
         if self.phase == LandingPhase.APPROACH:
             self._check_descend(tau, own, ref)
         elif self.phase == LandingPhase.DESCEND:
             if self._drop_at is None:
                 self._check_flare(tau, self._tilt_ahead(f_t, f_t_dot), own, ref)
-            elif tau - self._drop_at >= self.p.flare_height_m / self.p.final_descent_speed_m_s:
+            elif self.pressing:
                 # the reference is at the surface or below it: a vehicle that has stopped there stands on it
                 # (earlier, a vehicle hovering just over the flare point would pass for one that is down)
                 self._check_touchdown(tau, own)
@@ -239,7 +259,10 @@ class DeckLanding:
         X = self.estimator.X
         height = (X[2, 0] - self.p.gear_height_m) - own[2, 0]  # feet above the deck's surface (m)
         closing = own[2, 1] - X[2, 1]  # vertical speed towards it (m/s)
-        if height > self.p.touchdown_height_m or abs(closing) > self.p.touchdown_speed_m_s:
+        # at 1 mm mocap noise the speed estimates are too noisy to settle: once the reference is
+        # press_m below the surface, a vehicle that stays at it is held up by the deck
+        pressed = tau - self._drop_at >= (self.p.flare_height_m + self.m.press_m) / self.p.final_descent_speed_m_s
+        if height > self.p.touchdown_height_m or (abs(closing) > self.p.touchdown_speed_m_s and not pressed):
             self._down_since = None
             return
         if self._down_since is None:
