@@ -27,8 +27,7 @@ Phases (`LandingPhase`), every change an event:
   final_descent_speed_m_s` plus `CONTACT_LAG_S`), or after `flare_wait_s`, and with the
   horizontal error under `descend_error_m`, the feet go down at `final_descent_speed_m_s` (a constant speed: the
   contact speed is that speed, not a point on a profile) to at most `press_m` below the
-  surface. Touchdown (looked for once that reference has reached the surface; the model
-  watchdog of the session is off from then on, contact torques being real) when the estimated feet are within `touchdown_height_m` of the
+  surface. Touchdown (looked for once that reference has reached the surface) when the estimated feet are within `touchdown_height_m` of the
   deck's estimated surface and the vertical speed relative to it is under
   `touchdown_speed_m_s` for `touchdown_hold_s`, or within that height for that long once
   the reference is `press_m` below the surface (on hardware the companion sees no
@@ -98,7 +97,6 @@ class DeckLanding:
         self._consistent_since: float | None = None
         self._started = 0.0
         self._tau = 0.0  # of the last step
-        self._feet_height = math.inf  # estimated height of the feet over the deck's surface (m), last step
         self._duration = math.inf
         self._wait: traj.Hold | None = None  # where it holds until the target is first seen
         self._seen_at: float | None = None  # tau of the target's first sample
@@ -115,13 +113,6 @@ class DeckLanding:
         about to be."""
         return self.phase == LandingPhase.DESCEND and self._drop_at is not None and \
             self._tau - self._drop_at >= self.p.flare_height_m / self.p.final_descent_speed_m_s
-
-    @property
-    def in_contact_range(self) -> bool:
-        """Pressing, or the estimated feet within `touchdown_height_m` of the deck in the
-        descent (a noisy flare can touch early): contact forces and torques are real then,
-        not model error (the session's model watchdog is off)."""
-        return self.pressing or (self.phase == LandingPhase.DESCEND and self._feet_height < self.p.touchdown_height_m)
 
     @property
     def finished(self) -> bool:
@@ -162,7 +153,6 @@ class DeckLanding:
             elif tau - self._started > self._duration:
                 self._set(tau, LandingPhase.ABORT, {"reason": f"not down {self._duration:g} s after the start"})
         ref = self._reference(tau, own)
-        self._feet_height = (est.X[2, 0] - self.p.gear_height_m) - own[2, 0]
         if self.phase == LandingPhase.APPROACH:
             self._check_descend(tau, own, ref)
         elif self.phase == LandingPhase.DESCEND:

@@ -223,7 +223,7 @@ class FlightSession:
         if not (math.isfinite(out.thrust_ref[self.controller.active]) and _finite3(out.torque)) \
                 or not all(lo <= v <= hi for v in pwm.tolist()):  # a NaN fails both comparisons
             return self._stop("controller output not finite or outside the pulse limits")
-        if self.controller.mode == 0 and self.phase != Phase.LANDED and not (self.landing and self.landing.in_contact_range):
+        if self.controller.mode == 0 and self.phase != Phase.LANDED:
             c = self.controller
             # the Euler chain's estimate, or with the reduced-attitude heading law (whose yaw may
             # be far from its reference when the rotors cannot hold it) the absolute chain's
