@@ -25,10 +25,11 @@ Phases (`LandingPhase`), every change an event:
   (predicted from its acceleration command f_t and that command's rate f_t', spec 4:
   the thrust direction of `f_t + f_t' s` for s from now to the contact, `flare_height_m /
   final_descent_speed_m_s` plus `CONTACT_LAG_S`), or after `flare_wait_s`, and with the
-  horizontal error under `descend_error_m`, the feet go down at `final_descent_speed_m_s` (a constant speed: the
-  contact speed is that speed, not a point on a profile) to at most `press_m` below the
-  surface. Touchdown (looked for once that reference has reached the surface) when the estimated feet are within `touchdown_height_m` of the
-  deck's estimated surface and the vertical speed relative to it is under
+  horizontal error under `descend_error_m`, the feet go down at `final_descent_speed_m_s`
+  (a constant speed: the contact speed is that speed, not a point on a profile) to at
+  most `press_m` below the surface. Touchdown (looked for once that reference has reached
+  the surface) when the estimated feet are within `touchdown_height_m` of the deck's
+  estimated surface and the vertical speed relative to it is under
   `touchdown_speed_m_s` for `touchdown_hold_s`, or within that height for that long once
   the reference is `press_m` below the surface (on hardware the companion sees no
   contact: these are its own estimates of both bodies);
