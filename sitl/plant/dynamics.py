@@ -56,10 +56,14 @@ RUN, BRAKE, DWELL = 0, 1, 2
 #           ideal_reversal, w_stop (below it a braking motor has stopped, rad/s), dwell_s,
 #           ground_z, and the disturbances as `sum_k amp[k] sin(freq[k] t + phase[k]) + const`
 #           per axis: rot_amp/rot_freq/rot_phase (K, 3), rot_const (3,), rot_dist_in_body,
-#           and tr_amp/tr_freq/tr_phase/tr_const for translation.
+#           and tr_amp/tr_freq/tr_phase/tr_const for translation; has_deck and the deck's
+#           deck_dt (its path table's step), deck_z (surface), deck_half_n/_e, deck_k, deck_c,
+#           deck_mu, deck_slip (sitl.plant.deck.contact_wrench).
 #  state  - x (13,) = p, v, q, Omega; w (n,) rotor speeds; phase (n,) ESC phase RUN /
 #           BRAKE / DWELL; timer (n,) dwell left (s); health (n,) 1 healthy, 0 failed;
-#           time (s); landed (bool); touchdown_speed (m/s, the largest so far; NaN before one).
+#           time (s); landed (bool); touchdown_speed (m/s, the largest so far; NaN before one);
+#           on_deck (a foot on the deck now) and the first deck contact's deck_touch_time,
+#           deck_offset, deck_speed_v, deck_speed_h, deck_tilt (NaN before it).
 
 
 def dwell_from_reversal_time(reversal_time_s: float, tau_m: float, w_hover: float, w_stop: float) -> float:
