@@ -63,7 +63,7 @@ from companion.flight import trajectory as traj
 PEAK_OVER_MEAN_SPEED = 630.0 / 256.0  # the rest-to-rest profile's peak h'(1/2) over its mean speed
 MIN_MOVE_S = 1.0
 CONTACT_LAG_S = 0.1  # the vertical loop's lag behind the final descent's speed step (measured: ~0.1 s)
-SETTLE_EPS = 10.0  # the target chain has settled this many time scales after its first sample (error ~e^-10 t^3...)
+SETTLE_EPS = 10.0  # the target chain has settled this many time scales after its first sample
 
 
 class LandingPhase(str, Enum):
@@ -97,7 +97,6 @@ class DeckLanding:
         self._drop_at: float | None = None  # tau of the final descent from the flare
         self._consistent_since: float | None = None
         self._started = 0.0
-        self._tau = 0.0  # of the last step
         self._duration = math.inf
         self._wait: traj.Hold | None = None  # where it holds until the target is first seen
         self._seen_at: float | None = None  # tau of the target's first sample
@@ -109,13 +108,6 @@ class DeckLanding:
         self._set(tau, LandingPhase.APPROACH, {})
 
     @property
-    def pressing(self) -> bool:
-        """The final descent's reference has reached the deck's surface: the feet are on it or
-        about to be."""
-        return self.phase == LandingPhase.DESCEND and self._drop_at is not None and \
-            self._tau - self._drop_at >= self.p.flare_height_m / self.p.final_descent_speed_m_s
-
-    @property
     def finished(self) -> bool:
         return self.phase in (LandingPhase.TOUCHDOWN, LandingPhase.ABORT)
 
@@ -125,7 +117,6 @@ class DeckLanding:
         clock (s), the multirotor's estimate, and the controller's last acceleration command
         and its rate (m/s^2, m/s^3, NED; None: level); returns the (5, 3) reference."""
         est = self.estimator
-        self._tau = tau
         used = False
         if sample is not None:
             if self.phase == LandingPhase.TARGET_LOST:
@@ -159,7 +150,7 @@ class DeckLanding:
         elif self.phase == LandingPhase.DESCEND:
             if self._drop_at is None:
                 self._check_flare(tau, self._tilt_ahead(f_t, f_t_dot), own, ref)
-            elif self.pressing:
+            elif tau - self._drop_at >= self.p.flare_height_m / self.p.final_descent_speed_m_s:
                 # the reference is at the surface or below it: a vehicle that has stopped there stands on it
                 # (earlier, a vehicle hovering just over the flare point would pass for one that is down)
                 self._check_touchdown(tau, own)
