@@ -290,7 +290,8 @@ class Simulator:
 
     def _context(self) -> VehicleContext:
         # standing on a deck is landed too (its land detector sees no thrust and no climb)
-        return VehicleContext(landed=self.plant.landed or self.plant.on_deck, position_valid=self.estimator.position_valid(self.now_s))
+        landed = self.plant.landed or (self.deck_mocap is not None and self.plant.on_deck)
+        return VehicleContext(landed=landed, position_valid=self.estimator.position_valid(self.now_s))
 
     def _emit(self, out: Outputs) -> None:
         self._outbox += [(MAVLINK, m) for m in out.messages]
