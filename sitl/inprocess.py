@@ -32,6 +32,7 @@ from companion.config.vehicle import Vehicle, load_vehicle
 from companion.control.controller import ControllerOptions
 from companion.flight.metrics import CRASH_POSITION_ERROR_M, CRASH_TILT_RAD, failure_metrics, tracking_metrics
 from companion.flight.session import FlightSession, controller_options, mission_metrics_mask
+from companion.flight.attitude_metrics import geometric_metrics
 from companion.flightlog.recorder import FlightRecorder
 from companion.links import mocap_datagram
 from companion.links.mocap_input import MocapInput
@@ -63,6 +64,7 @@ class _Companion:
         self.mav = make_mavlink(srcSystem=1, srcComponent=OWN_COMPID)
         self.mocap = MocapInput(None)
         self.attitude = None  # the newest ATTITUDE message delivered
+        self.attitude_quaternion = None  # the newest ATTITUDE_QUATERNION (streamed for the geometric mode)
         self._arrival = 0  # delivery order stands in for the arrival stamps
         esc = vehicle.esc
         self.scale = output_scale(esc.reversible, esc.pwm_min_us, esc.pwm_max_us)
@@ -82,6 +84,8 @@ class _Companion:
             elif payload.get_msgId() == mavlink.MAVLINK_MSG_ID_ATTITUDE:
                 self.attitude = payload
                 self.mocap.note_attitude(payload.time_boot_ms * 1e-3, self._arrival)
+            elif payload.get_msgId() == mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
+                self.attitude_quaternion = payload  # the same sample as its ATTITUDE
 
     def send_motors(self, pwm: np.ndarray, time_usec: int, failure_mode: int) -> None:
         self.seq += 1
@@ -141,8 +145,9 @@ def simulate(
 
     # the runtime's handshake: streams, arm, companion control (each answered at once)
     comp.deliver()
+    geometric = options.attitude == "geometric"  # flies on the quaternion: stream it with every sample
     for msg_id, interval in ((mavlink.MAVLINK_MSG_ID_ATTITUDE, round(T * 1e6)),
-                             (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, -1),
+                             (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, round(T * 1e6) if geometric else -1),
                              (MSG_ID_BRIDGE_STATUS, round(1e6 / BRIDGE_STATUS_RATE_HZ))):
         comp.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval)
     comp.deliver()
@@ -170,6 +175,7 @@ def simulate(
         "yaw_ref": np.zeros(n_ticks), "spin_rate": np.zeros(n_ticks), "tilt_error": np.zeros(n_ticks),
         "sigma_rho": np.zeros((n_ticks, 3)), "varsigma_xi": np.zeros((n_ticks, 3)),
         "pwm": np.zeros((n_ticks, n)), "w_model": np.zeros((n_ticks, n)), "w_true": np.zeros((n_ticks, n)),
+        "psi": np.zeros(n_ticks),
     }
     X_t, X_r, w_model = controller.state.Xt, controller.state.Xr, controller.state.w_model
     position, rotor_speeds = plant.position, plant.rotor_speeds  # live views
@@ -187,8 +193,10 @@ def simulate(
         sample = comp.mocap.take()
         p_meas = sample.position if sample is not None else None
         eta = np.array([msg.roll, msg.pitch, msg.yaw])
+        mq = comp.attitude_quaternion
+        q = np.array([mq.q1, mq.q2, mq.q3, mq.q4]) if geometric and mq.time_boot_ms == msg.time_boot_ms else None
         age = comp.mocap.age(t)
-        res = session.tick(t, p_meas, eta, age)
+        res = session.tick(t, p_meas, eta, age, q)
         if res.pwm is None:
             stop = res.reason or session.phase.value
             break
@@ -215,16 +223,18 @@ def simulate(
         rec["pwm"][k] = res.pwm
         rec["w_model"][k] = w_model
         rec["w_true"][k] = rotor_speeds
+        if geometric:
+            rec["psi"][k] = out.psi
         ticks = k + 1
         if log is not None:
             t_ns = round(t * 1e9)
             if session.phase != phase:
                 phase = session.phase
                 log.write("/mission", t_ns, {"t": t, "phase": phase.value})
-            recorder.tick(t_ns, p_meas if p_meas is not None else comp.mocap.newest.position, eta, None, res.ref,
+            recorder.tick(t_ns, p_meas if p_meas is not None else comp.mocap.newest.position, eta, q, res.ref,
                           res.yaw, seq=comp.seq, mocap_age_s=age)
             sitl_log.write_pending()
-        if stop_on_crash and (tilt > CRASH_TILT_RAD or _distance(position, res.ref[0]) > CRASH_POSITION_ERROR_M):
+        if stop_on_crash and ((tilt > CRASH_TILT_RAD and not geometric) or _distance(position, res.ref[0]) > CRASH_POSITION_ERROR_M):
             stop = "crash"
             break
         if session.ready_to_disarm:
@@ -255,7 +265,10 @@ def simulate(
     rec = {key: v[:ticks] for key, v in rec.items()}
     scored = mission_metrics_mask(rec["t"], 0.0, session.plan)
     metrics = tracking_metrics(rec["t"], rec["position"], rec["position_ref"], rec["euler"], rec["euler_ref"],
-                               rec["tilt"], scored=scored)
+                               rec["tilt"], scored=scored, crash_tilt_rad=math.pi + 1.0 if geometric else CRASH_TILT_RAD)
+    if geometric:
+        metrics.update(geometric_metrics(rec["t"], rec["psi"], rec["position"], rec["position_ref"], scored,
+                                         session.plan.ground_z))
     metrics.update({
         "scenario": scenario.name, "mission": mission.name, "vehicle": vehicle.name, "seed": seed,
         "duration_s": ticks * T, "ticks": ticks, "wall_s": wall,

@@ -52,7 +52,7 @@ class Disturbance:
     frequency: np.ndarray  # (K, 3) rad/s
     phase: np.ndarray  # (K, 3) rad
     constant: np.ndarray  # (3,)
-    frame: str = "euler"  # rotation only: "euler" (sigma_xi of the spec) or "body"
+    frame: str = "euler"  # rotation only: "euler" (sigma_xi of the spec), "body" or "inertial" (sigma_I, spec 9)
 
 
 @dataclass(frozen=True)
@@ -103,6 +103,8 @@ class Scenario:
     mocap: MocapConfig = MocapConfig()
     failsafe_land_after_s: float = 5.0  # the emulated PX4's loiter time before its failsafe lands
     path: Path | None = None  # the file it was loaded from (attached to the SITL's log)
+    start_attitude_deg: tuple[float, float, float] | None = None  # [start] Z-Y-X roll, pitch, yaw; None: level
+    start_body_rates: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [start] body rates (rad/s, FRD)
 
     def with_overrides(self, **changes) -> "Scenario":
         return replace(self, **changes)
@@ -156,7 +158,14 @@ def parse_scenario(data: dict, source: str = "<scenario>", directory: Path | Non
 
     start = top.table("start", optional=True)
     start_position = start.vector("position", 3) if start.has("position") else None
+    start_attitude = start.vector("attitude_deg", 3) if start.has("attitude_deg") else None
+    start_rates = start.vector("body_rates_rad_s", 3, (0.0, 0.0, 0.0))
     start.finish()
+    if mission.phases.start_on_ground:
+        for key in ("attitude_deg", "body_rates_rad_s"):
+            if start.has(key):
+                raise start.error(key, f"mission '{mission.name}' starts on the ground (level, at rest): "
+                                       "only a start in the air ([phases] start = \"air\") may give it")
     if start_position is not None and mission.phases.start_on_ground and start_position[2] != GROUND_Z_M:
         raise start.error("position", f"mission '{mission.name}' starts on the ground: z must be {GROUND_Z_M:g}")
 
@@ -211,11 +220,12 @@ def parse_scenario(data: dict, source: str = "<scenario>", directory: Path | Non
         rotation_disturbance=rot, translation_disturbance=trans, failures=tuple(failures),
         position_noise_m=pos_noise, attitude_noise_rad=att_noise, gyro_noise_rad_s=gyro_noise, mismatch=mismatch,
         mocap=mocap, failsafe_land_after_s=land_after,
+        start_attitude_deg=start_attitude, start_body_rates=start_rates,
     )
 
 
 def parse_disturbance(t: Table, rotation: bool) -> Disturbance:
-    frame = t.string("frame", "euler", choices=["euler", "body"]) if rotation else "euler"
+    frame = t.string("frame", "euler", choices=["euler", "body", "inertial"]) if rotation else "euler"
     const = np.array(t.vector("constant", 3, (0.0, 0.0, 0.0)))
     amps, freqs, phases = [], [], []
     for s in t.tables("sinusoid"):

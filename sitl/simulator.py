@@ -35,7 +35,7 @@ from typing import Callable
 import numpy as np
 
 from companion.config.vehicle import Vehicle
-from companion.models.rotation import euler_from_quat
+from companion.models.rotation import euler_from_quat, quat_from_euler
 from firmware_bridge.bridge import BridgeConfig, MotorBridge
 from firmware_bridge.generated import ehgo_bridge as mavlink
 from firmware_bridge.protocol import MSG_ID_BRIDGE_STATUS, MSG_ID_MOTOR_COMMAND
@@ -90,6 +90,9 @@ class Simulator:
             self.plant.reset_landed(p0, yaw0)
         else:
             self.plant.reset_hover(p0, v0, yaw0)
+            if scenario.start_attitude_deg is not None or any(scenario.start_body_rates):
+                roll, pitch, yaw = np.radians(scenario.start_attitude_deg or (0.0, 0.0, math.degrees(yaw0)))
+                self.plant.tumble(quat_from_euler(roll, pitch, yaw), np.array(scenario.start_body_rates, float))
 
         mocap_attitude_seed, loss_seed, fc_seed, gyro_seed = np.random.SeedSequence(seed).spawn(4)
         self.sensors = Sensors(scenario.position_noise_m, scenario.attitude_noise_rad, np.random.default_rng(seed),

@@ -97,7 +97,7 @@ class TrajectorySpec:
             segs.append(traj.Hold(points[-1], p["yaw"]))
             main = traj.Sequence(segs)
         elif self.kind == "circle":
-            main = traj.Circle(np.array(p["centre"]), p["radius_m"], p["period_s"], yaw=p["yaw"])
+            main = traj.Circle(np.array(p["centre"]), p["radius_m"], p["period_s"], p["phase"], yaw=p["yaw"])
         elif self.kind == "figure-eight":
             main = traj.FigureEight(np.array(p["centre"]), tuple(p["size_m"]), p["period_s"], yaw=p["yaw"])
         else:  # pragma: no cover - parse_trajectory only builds known kinds
@@ -226,6 +226,7 @@ def parse_trajectory(t: Table) -> TrajectorySpec:
         p["centre"] = t.vector("centre", 3)
         p["radius_m"] = t.number("radius_m", positive=True)
         p["period_s"] = t.number("period_s", positive=True)
+        p["phase"] = math.radians(t.number("phase_deg", 0.0))  # where on the circle it starts (0: north of centre)
     elif kind == "figure-eight":
         p["centre"] = t.vector("centre", 3)
         p["size_m"] = t.vector("size_m", 2, positive=True)

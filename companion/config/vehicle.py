@@ -74,6 +74,8 @@ class ObserverParams:
     sat_attitude_error: float  # rad
     sat_attitude_rate: float  # rad/s
     sat_rotational_disturbance: float  # rad/s^2
+    desired_attitude: ChainParams | None = None  # geometric mode: the Rd observer (2.59); default the observer's eps, alpha
+    sat_desired_angular_accel: float = 200.0  # rad/s^2, geometric mode: bound on Omega_bd'^
 
 
 @dataclass(frozen=True)
@@ -87,6 +89,9 @@ class ControlParams:
     model_disturbance_limit: float  # rad/s^2: a rotational disturbance estimate this large, held, means a wrong model
     model_disturbance_window_s: float  # ... averaged over this long
     attitude_law: str = "euler"  # "reduced": thrust direction on S^2 plus a heading loop (docs/fault-tolerance.md)
+    attitude: str = "euler"  # "geometric": the attitude flown on SO(3) (docs/geometric-flight.md)
+    geometric_gains: tuple[float, float] = (40.0, 20.0)  # kR, kW of Lee's law, roll and pitch (default beta)
+    geometric_gains_yaw: tuple[float, float] = (40.0, 20.0)  # ... about body z (default beta_yaw)
 
 
 @dataclass(frozen=True)
@@ -244,6 +249,12 @@ def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
     model_limit = ctl.number("model_disturbance_limit_rad_s2", 40.0, positive=True)
     model_window = ctl.number("model_disturbance_window_s", 1.0, positive=True)
     attitude_law = ctl.string("attitude_law", "euler", choices=["euler", "reduced"])
+    attitude = ctl.string("attitude", "euler", choices=["euler", "geometric"])
+    geo_gains = ctl.vector("geometric_gains", 2, beta, positive=True)
+    geo_gains_yaw = ctl.vector("geometric_gains_yaw", 2, beta_yaw, positive=True)
+    if attitude == "geometric" and attitude_law != "euler":
+        raise ctl.error("attitude", f"'geometric' flies every attitude on SO(3); attitude_law = '{attitude_law}' "
+                                    "is an Euler-mode law (leave it 'euler')")
     ctl.finish()
 
     obs = top.table("observer")
@@ -251,7 +262,7 @@ def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
     alpha = obs.vector("alpha", min_length=3, positive=True)
     _check_hurwitz(obs, "alpha", alpha)
     blocks = {}
-    for block in ("translation", "rotation"):
+    for block in ("translation", "rotation", "desired_attitude"):
         bt = obs.table(block, optional=True)
         b_alpha = bt.vector("alpha", None, alpha, min_length=3, positive=True)
         _check_hurwitz(bt, "alpha", b_alpha)
@@ -271,6 +282,8 @@ def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
         sat_attitude_error=sat.number("attitude_error_rad", positive=True),
         sat_attitude_rate=sat.number("attitude_rate_rad_s", positive=True),
         sat_rotational_disturbance=sat.number("rotational_disturbance_rad_s2", positive=True),
+        desired_attitude=blocks["desired_attitude"],
+        sat_desired_angular_accel=sat.number("desired_angular_accel_rad_s2", 200.0, positive=True),
     )
     sat.finish()
     obs.finish()
@@ -303,7 +316,7 @@ def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
         thrust_coeff_rev=c_rev if reversible else 0.0,
         esc=esc,
         control=ControlParams(rate, beta, beta_yaw, gamma, max_tilt, thrust_trim, model_limit, model_window,
-                              attitude_law),
+                              attitude_law, attitude, geo_gains, geo_gains_yaw),
         observer=observer,
         attitude_std_rad=attitude_std,
         airframe=airframe,

@@ -335,6 +335,7 @@ class ControllerOptions:
     yaw_track_w: float = 4.0  # rad/s: how fast a yaw-free mode's yaw reference follows the yaw
     reduced_attitude: bool = True  # a yaw-free mode flies the thrust direction on S^2 (reduced_attitude)
     heading_law: str = "euler"  # "reduced": modes that keep yaw fly the thrust direction plus a heading loop
+    attitude: str = "euler"  # "geometric": the attitude on SO(3) (companion.control.geometric_controller)
 
 
 class FlightController:
@@ -443,10 +444,12 @@ class FlightController:
     def mode(self) -> int:
         return self.modes[self.active]
 
-    def step(self, position: np.ndarray | None, eta: np.ndarray, ref: np.ndarray, psi_r: float, psi_r_dot: float) -> Record:
+    def step(self, position: np.ndarray | None, eta: np.ndarray, ref: np.ndarray, psi_r: float, psi_r_dot: float,
+             quaternion: np.ndarray | None = None) -> Record:
         """One tick. `position` is this tick's new mocap sample, or None when there is none
         (the translational observers then only predict); `ref` is the (5, 3) reference
-        sample. Returns the (reused) output record."""
+        sample; `quaternion` is for the geometric mode (unused here). Returns the (reused)
+        output record."""
         has_position = position is not None
         control_tick(self.params.array, self.state.array, self.output.array, self.active,
                      position if has_position else self._no_position, has_position, eta, ref, psi_r, psi_r_dot)

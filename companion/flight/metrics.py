@@ -23,16 +23,17 @@ def wrap(a: np.ndarray) -> np.ndarray:
 def tracking_metrics(
     t: np.ndarray, position: np.ndarray, position_ref: np.ndarray,
     euler: np.ndarray, euler_ref: np.ndarray, tilt: np.ndarray, settle_s: float = SETTLE_S,
-    scored: np.ndarray | None = None,
+    scored: np.ndarray | None = None, crash_tilt_rad: float = CRASH_TILT_RAD,
 ) -> dict:
     """`position_rms_m`, `position_max_m` (3-D error norm), `attitude_rms_rad` (norm of the
     wrapped Euler error), `crashed`, `crash_time_s`. Errors are scored on `scored` samples
-    (a mission's track phase), by default on all after the first `settle_s`."""
+    (a mission's track phase), by default on all after the first `settle_s`. A tilt beyond
+    `crash_tilt_rad` counts as a crash (the geometric mode flies any tilt: pi + 1)."""
     err = np.linalg.norm(position - position_ref, axis=1)
     att = np.linalg.norm(wrap(euler - euler_ref), axis=1)
     if scored is None:
         scored = t >= t[0] + settle_s if len(t) else np.zeros(0, bool)
-    bad = (tilt > CRASH_TILT_RAD) | (err > CRASH_POSITION_ERROR_M)
+    bad = (tilt > crash_tilt_rad) | (err > CRASH_POSITION_ERROR_M)
     crashed = bool(bad.any())
     return {
         "position_rms_m": float(np.sqrt(np.mean(err[scored] ** 2))) if scored.any() else math.nan,

@@ -56,9 +56,11 @@ def controller_options(mission: Mission, vehicle: Vehicle, **overrides) -> Contr
         actuator_model=o.actuator_model,
         use_disturbance_estimates=o.estimates_in_control,
         rate_hz=mission.control_rate_hz or vehicle.control.rate_hz,
-        modes=tuple(range(vehicle.n_rotors + 1)) if f.detection else (0,),
+        # (the geometric attitude mode has no failure-mode family: it flies the nominal model only)
+        modes=tuple(range(vehicle.n_rotors + 1)) if f.detection and vehicle.control.attitude == "euler" else (0,),
         recovery=f.recovery if f.recovery != "none" else "auto",
         heading_law=vehicle.control.attitude_law,
+        attitude=vehicle.control.attitude,
     )
     base.update(overrides)
     return ControllerOptions(**base)
@@ -76,7 +78,11 @@ class FlightSession:
     def __init__(self, vehicle: Vehicle, mission: Mission, options: ControllerOptions) -> None:
         self.vehicle = vehicle
         self.mission = mission
-        self.controller = FlightController(vehicle, options)
+        if options.attitude == "geometric":
+            from companion.control.geometric_controller import GeometricFlightController
+            self.controller = GeometricFlightController(vehicle, options)
+        else:
+            self.controller = FlightController(vehicle, options)
         f = mission.failure
         self.detector = None
         if len(self.controller.modes) > 1:
@@ -127,7 +133,7 @@ class FlightSession:
         for t0 in (0.0, plan.takeoff_end_s, plan.track_end_s):
             for k in range(3):
                 trial._t_last = None  # no attitude-gap watchdog across the jumps
-                trial.tick(t0 + k * trial.period_s, start, np.zeros(3), 0.0)
+                trial.tick(t0 + k * trial.period_s, start, np.zeros(3), 0.0, np.array([1.0, 0.0, 0.0, 0.0]))
                 trial.finish_tick()
         for t in np.linspace(0.0, trial.plan.land_end_s, 25):
             trial.reference(t)
@@ -164,9 +170,11 @@ class FlightSession:
         return self.phase in (Phase.DONE, Phase.FAILSAFE)
 
     # -- the tick ---------------------------------------------------------------------
-    def tick(self, t: float, position: np.ndarray | None, eta: np.ndarray, mocap_age_s: float) -> TickResult:
+    def tick(self, t: float, position: np.ndarray | None, eta: np.ndarray, mocap_age_s: float,
+             quaternion: np.ndarray | None = None) -> TickResult:
         """One attitude sample at time t (s, flight-controller clock). `position` is a new
-        mocap sample since the last tick, or None; `mocap_age_s` the age of the newest.
+        mocap sample since the last tick, or None; `mocap_age_s` the age of the newest;
+        `quaternion` the same sample as w, x, y, z (the geometric attitude mode flies on it).
         Failure detection of the tick runs in `finish_tick`."""
         self.finish_tick()
         if not self.phase.commanding:
@@ -191,7 +199,10 @@ class FlightSession:
         if self.baseline is not None:
             c = self.controller
             self.baseline.update(tau, eta, force_from_speed(c.state.w_model.copy(), c.params.c_fwd, c.params.c_rev))
-        out = self.controller.step(position, eta, ref, yaw, yaw_rate)
+        if self.controller.options.attitude == "geometric" and (quaternion is None or not np.isfinite(quaternion).all()):
+            self.dropped_samples += 1
+            return TickResult(None, "the geometric attitude mode needs a finite attitude quaternion with each sample")
+        out = self.controller.step(position, eta, ref, yaw, yaw_rate, quaternion)
         self._decision = None  # set only on ticks the detector runs
         if self.detector is not None and self.phase == Phase.TRACK:  # take-off and landing touch the ground
             self._detect_at = tau  # see finish_tick
@@ -206,6 +217,8 @@ class FlightSession:
             # the Euler chain's estimate, or with the reduced-attitude heading law (whose yaw may
             # be far from its reference when the rotors cannot hold it) the absolute chain's
             s = c.state.Xa[:, 2] if c.options.heading_law == "reduced" else c.state.Xr[c.active, :, 2]
+            if c.options.attitude == "geometric":
+                s = c.output.sigma_I  # the SO(3) observer's (inertial) rotational disturbance estimate
             self.model_disturbance += self._model_gain * (math.sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2])
                                                           - self.model_disturbance)
             if self.model_disturbance > self._model_limit:

@@ -49,6 +49,10 @@ class FlightRecorder:
             log.write("/recovery", t_ns, {"t": t, "mode": c.mode, "yaw_free": bool(c.params.yaw_free[a]),
                                           "spin_rate_rad_s": float(O.spin_rate), "tilt_error_rad": float(O.tilt_error),
                                           "thrust_n": float(O.thrust_ref[a])})
+        if c.options.attitude == "geometric":  # what the SO(3) mode flies (docs/geometric-flight.md)
+            log.write("/attitude/geometric", t_ns, {"t": t, "psi": float(O.psi), "e_R": O.e_R, "e_W": O.e_W,
+                                                    "omega_b": O.omega_b, "omega_bd": O.omega_bd, "sigma_I": O.sigma_I,
+                                                    "R_d": O.R_d.ravel()})
         d = self.session.decision
         if d is not None:
             self._detector(t_ns, t, d)

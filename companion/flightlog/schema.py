@@ -105,6 +105,15 @@ CHANNELS: dict[str, dict] = {
         "tilt_error_rad": {"type": "number", "description": "angle between the controlled axis and the wanted thrust direction (rad)"},
         "thrust_n": NUM,
     }),
+    "/attitude/geometric": _obj("ehgo.GeometricAttitude", {
+        "psi": {"type": "number", "description": "attitude error Psi = tr(I - Rd^T R)/2 (0 on Rd, 2 upside down) [2.67]"},
+        "e_R": _vec(3, "attitude error vector S^-1(Rd^T R - R^T Rd)/2, body FRD"),
+        "e_W": _vec(3, "rate error Omega_b - R^T Rd Omega_bd (rad/s, FRD)"),
+        "omega_b": _vec(3, "body-rate estimate of the SO(3) observer (rad/s, FRD)"),
+        "omega_bd": _vec(3, "desired body rate from the Rd observer (rad/s)"),
+        "sigma_I": _vec(3, "rotational disturbance estimate, inertial angular acceleration (rad/s^2, NED)"),
+        "R_d": _vec(9, "desired attitude Rd, row-major (desired body FRD -> NED)"),
+    }),
     "/mission": _obj("ehgo.MissionPhase", {"phase": STR}),
     "/event": _obj("ehgo.Event", {"kind": STR, "detail": {"type": "object"}}),
 }

@@ -9,7 +9,8 @@ h (1 ms by default; `tests/test_plant.py` checks the step against a 20x finer on
     v' = R F_b / m + g e3 + sigma_rho(t)
     q' = q (x) [0, Omega] / 2
     Omega' = J^-1 (tau_b - Omega x J Omega) + W(eta) sigma_xi(t)   (sigma_xi in Euler-rate
-             coordinates as in the spec, or directly in body axes: `rot_dist_in_body`)
+             coordinates as in the spec, or directly in body axes: `rot_dist_in_body`, or as
+             the inertial angular acceleration sigma_I of spec 9: `rot_dist_inertial`, W = R^T)
     w' = (w_target - w) / tau_m        (ESC, spec 2.3)
 
 with the body wrench `[F_b; tau_b] = B_f diag(health) f(w) + B_q diag(health) q(w)` built
@@ -36,7 +37,7 @@ import numpy as np
 
 from companion._kernels.jit import kernel
 from companion.models.esc_map import speed_from_pwm
-from companion.models.rotation import body_rate_matrix, euler_from_quat, quat_from_euler, tilt_angle
+from companion.models.rotation import body_rate_matrix, euler_from_quat, quat_from_euler, rotation_from_quat, tilt_angle
 from companion.models.rotor import rotor_force
 from sitl.scenario import disturbance_sum
 
@@ -174,7 +175,9 @@ def advance(params: np.ndarray, state: np.ndarray, pwm: np.ndarray, duration: fl
     for _ in range(steps):
         t = S.time
         _esc_targets(P, S, w_cmd, h, target, frozen)
-        if not P.rot_dist_in_body:
+        if P.rot_dist_inertial:  # sigma_I (NED angular acceleration, spec 9): R^T to body axes
+            W = rotation_from_quat(S.x[6:10]).T.copy()
+        elif not P.rot_dist_in_body:
             eta = euler_from_quat(S.x[6:10])
             W = body_rate_matrix(eta[0], eta[1])
         for s in range(3):

@@ -53,7 +53,7 @@ class SimulatedVehicle:
             dwell_s=plant.dwell_from_reversal_time(esc.reversal_time_s, tau_m, w_hover, w_stop),
             ground_z=GROUND_Z_M,
             rot_amp=rot.amplitude, rot_freq=rot.frequency, rot_phase=rot.phase, rot_const=rot.constant,
-            rot_dist_in_body=rot.frame == "body",
+            rot_dist_in_body=rot.frame == "body", rot_dist_inertial=rot.frame == "inertial",
             tr_amp=tr.amplitude, tr_freq=tr.frequency, tr_phase=tr.phase, tr_const=tr.constant,
         )
         n = airframe.n_rotors
@@ -102,6 +102,13 @@ class SimulatedVehicle:
         S.phase[:] = plant.RUN
         self._reset_clock(landed=False)
         return S.w.copy()
+
+    def tumble(self, quaternion: np.ndarray, body_rates: np.ndarray) -> None:
+        """Set the attitude (w, x, y, z, FRD -> NED) and body rates (rad/s) of a vehicle in the
+        air: a scenario's `[start] attitude_deg`, e.g. upside down (the rotors keep their speeds)."""
+        q = np.asarray(quaternion, float)
+        self.state.x[6:10] = q / np.linalg.norm(q)
+        self.state.x[10:13] = body_rates
 
     def reset_landed(self, position: np.ndarray, yaw: float = 0.0) -> None:
         S = self.state

@@ -1,0 +1,206 @@
+"""One control tick of the geometric attitude mode (vehicle file `[control] attitude =
+"geometric"`, spec 9): translational EHGO and law as in the Euler mode, then the desired
+attitude, the R^18 rotational observer, the desired-attitude observer and Lee's law, then
+the same allocation, ESC map and ESC model.
+
+It composes pure pieces (`ehgo`, `so3_ehgo`, `position_control`, `geometric_attitude`,
+`allocation`, `rotor`, `esc_model`, `esc_map`) and owns no maths of its own. The input is
+the attitude quaternion (w, x, y, z, FRD body -> NED, as ATTITUDE_QUATERNION and
+`vehicle_attitude` carry it); Euler angles never enter the attitude loop, so it flies any
+attitude, upside down included.
+
+Order within a tick (measurement at t_k), as in `companion.control.controller`:
+ 1. translational observer corrected with the measured position (when a new sample came);
+    saturated estimates -> `f_t` (spec 4, 5.5), tilt-limited;
+ 2. `Rd` from `f_t` and the yaw reference [2.63-2.65]; both SO(3) observers corrected (the
+    attitude observer with the measured R, projected, App. D; the desired-attitude
+    observer with Rd); `Omega_b^`, `sigma_I^`, `Omega_bd^`, `Omega_bd'^` (saturated);
+    Lee's torque [2.61] and the thrust along the measured thrust axis;
+ 3. allocation, rotor speeds, whole-microsecond pulses, the speeds they settle at;
+ 4. ESC model over the tick; observers propagated with the mean force over the tick.
+On the first tick after `reset` both SO(3) observers start at what they measure (R, Rd at
+rest), so taking over a tumbling vehicle does not start from a wrong attitude.
+
+Failure-mode families (failure detection, spec 7) stay with the Euler mode: the geometric
+mode runs the nominal model only (`GeometricFlightController` refuses more).
+
+Frames and units: positions m NED, R body FRD -> NED, rates rad/s, torques N m FRD, forces
+N, rotor speeds rad/s, pulses us.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from companion._kernels.jit import kernel
+from companion._kernels.record import Record
+from companion.config.vehicle import Vehicle
+from companion.control import allocation
+from companion.control.controller import ALLOC_WLS, ControllerOptions, FlightController, _saturated_block
+from companion.control.geometric_attitude import attitude_error, desired_attitude, lee_torque, thrust_along_axis
+from companion.control.position_control import MIN_THRUST_FRACTION, acceleration_command, limit_tilt
+from companion.estimation import ehgo, so3_ehgo
+from companion.models.esc_map import pwm_from_speed, speed_from_pwm
+from companion.models.esc_model import advance, mean_force
+from companion.models.rotation import rotation_from_quat
+from companion.models.rotor import force_from_speed, speed_from_force
+
+
+@kernel
+def _saturate_norm(v: np.ndarray, bound: float) -> np.ndarray:
+    """v shortened to |v| <= bound (direction kept: a rate or disturbance vector on SO(3)
+    has no preferred axes to clip per component)."""
+    n = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    return v * (bound / n) if n > bound else v.copy()
+
+
+@kernel
+def geometric_tick(params: np.ndarray, state: np.ndarray, output: np.ndarray, p_meas: np.ndarray,
+                   has_position: bool, q: np.ndarray, ref: np.ndarray, psi_r: float) -> None:
+    P, S, O = params[0], state[0], output[0]
+    n = S.w_model.shape[0]
+    dist = 1.0 if P.use_disturbance else 0.0
+    R = rotation_from_quat(q / math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]))
+
+    # 1: translational observer and law (the Euler mode's, model 0)
+    Xt = S.Xt[0]
+    if has_position:
+        ehgo.correct(Xt, p_meas, P.Lc_t)
+    rel = Xt.copy()
+    for a in range(3):
+        rel[a, 0] -= ref[0, a]
+        rel[a, 1] -= ref[1, a]
+    rho1, rho2, sig, _ = _saturated_block(rel, P.sat_t, P.position_bound, True)
+    f_t = limit_tilt(acceleration_command(rho1, rho2, dist * sig, ref[2], P.gamma1, P.gamma2, P.gravity),
+                     P.max_tilt, P.gravity)
+    O.f_t[0] = f_t
+
+    # 2: desired attitude, SO(3) observers, Lee's law
+    Rd = desired_attitude(f_t, psi_r)
+    if not S.so3_started:
+        for i in range(3):
+            for a in range(3):
+                S.Xg[3 * i + a, 0] = R[a, i]
+                S.Xd[3 * i + a, 0] = Rd[a, i]
+        S.Xg[:, 1:] = 0.0
+        S.Xd[:, 1:] = 0.0
+        S.so3_started = True
+    so3_ehgo.update_attitude_observer(S.Xg, R, P.Lc_r)
+    ehgo.correct(S.Xd, so3_ehgo.flatten(Rd), P.Lc_d)
+    R_hat = so3_ehgo.columns(S.Xg, 0)
+    omega_b = _saturate_norm(R_hat.T @ so3_ehgo.inertial_rate(R_hat, so3_ehgo.columns(S.Xg, 1)), P.sat_r[1])
+    sigma_I = _saturate_norm(so3_ehgo.disturbance(R, S.Xg), P.sat_r[2])
+    w_d, w_d_dot = so3_ehgo.desired_rates(Rd, S.Xd)
+    w_d = _saturate_norm(w_d, P.sat_r[1])
+    w_d_dot = _saturate_norm(w_d_dot, P.sat_desired_accel)
+    tau, e_R, e_W = lee_torque(R, Rd, omega_b, w_d, w_d_dot, dist * sigma_I, P.inertia, P.kR, P.kW)
+    u_ref = thrust_along_axis(f_t, R, P.mass, MIN_THRUST_FRACTION * P.mass * P.gravity)
+    O.psi = attitude_error(R, Rd)
+    O.e_R[:] = e_R
+    O.e_W[:] = e_W
+    O.omega_b[:] = omega_b
+    O.omega_bd[:] = w_d
+    O.sigma_I[:] = sigma_I
+    O.R_d[:] = Rd
+    O.thrust_ref[0] = u_ref
+    O.spin_rate = omega_b[2]
+    nf = math.sqrt(f_t[0] * f_t[0] + f_t[1] * f_t[1] + f_t[2] * f_t[2])
+    O.tilt_error = math.acos(min(1.0, max(-1.0, -(f_t[0] * R[0, 2] + f_t[1] * R[1, 2] + f_t[2] * R[2, 2]) / nf)))
+
+    # 3: allocation and the pulses (as the Euler mode's)
+    u = np.empty(4)
+    u[0] = u_ref + S.trim
+    u[1:] = tau
+    O.torque[:] = tau
+    iterations = 0
+    if P.alloc_method[0] == ALLOC_WLS:
+        iterations = allocation.wls_allocate(
+            P.hessian[0], P.effectiveness[0], P.wls_weights[0], P.wls_lambda, u,
+            np.zeros(n), P.f_min[0], P.f_max[0], S.f_alloc, S.working, 50,
+        )
+        O.forces[:] = S.f_alloc
+    else:
+        O.forces[:] = allocation.clip_allocate(P.pinv[0], u, P.f_min[0], P.f_max[0])
+        S.f_alloc[:] = O.forces
+    O.wls_iterations = iterations
+    O.w_cmd[:] = speed_from_force(O.forces, P.c_fwd, P.c_rev)
+    pwm = np.round(pwm_from_speed(O.w_cmd, P.map_fwd, P.map_rev, P.reversible, P.pwm_min, P.pwm_max))
+    O.pwm[:] = pwm
+    O.w_applied[:] = speed_from_pwm(pwm, P.map_fwd, P.map_rev, P.reversible, P.pwm_min, P.pwm_max)
+
+    # 4: ESC model, trim, propagation with the input the vehicle receives
+    if P.actuator_model:
+        f_bar = mean_force(S.w_model, O.w_applied, P.esc_k1, P.esc_k2, P.c_fwd, P.c_rev)
+    else:
+        f_bar = force_from_speed(O.w_applied, P.c_fwd, P.c_rev)
+    S.w_model[:] = advance(S.w_model, O.w_applied, P.esc_decay)
+    u_bar = P.effectiveness[0] @ f_bar
+    if P.trim_gain > 0.0:
+        trim = S.trim + P.trim_gain * (u_ref - u_bar[0])
+        S.trim = min(P.trim_limit, max(-P.trim_limit, trim))
+    phi_t = -(u_bar[0] / P.mass) * R[:, 2]
+    phi_t[2] += P.gravity
+    ehgo.propagate(Xt, phi_t, P.Phi_t, P.Gamma_t)
+    so3_ehgo.propagate_attitude_observer(S.Xg, R, u_bar[1:].copy(), P.inertia, P.Phi_r, P.Gamma_r)
+    ehgo.propagate(S.Xd, np.zeros(9), P.Phi_d, P.Gamma_d)
+
+
+class GeometricFlightController(FlightController):
+    """The Euler controller's translational EHGO, allocation and ESC model with the
+    attitude flown on SO(3) (module docstring). Same interface; `step` needs the quaternion."""
+
+    def __init__(self, vehicle: Vehicle, options: ControllerOptions = ControllerOptions()) -> None:
+        if len(options.modes) != 1 or options.modes[0] != 0:
+            raise ValueError("the geometric attitude mode flies the nominal model only: failure detection "
+                             "(a family of failure-mode models) needs [control] attitude = \"euler\"")
+        super().__init__(vehicle, options)
+        c, obs = vehicle.control, vehicle.observer
+        d = obs.desired_attitude
+        self.desired_design = ehgo.design_chain(d.alpha, d.eps, self.period_s, 2, options.discretisation)
+        if len(obs.rotation.alpha) != 3:
+            raise ValueError("the geometric attitude mode needs a third-order rotation chain ([observer.rotation] "
+                             f"alpha with 3 gains, got {len(obs.rotation.alpha)})")
+        kR, kW = c.geometric_gains, c.geometric_gains_yaw
+        self.params = _extended(self.params, kR=np.array([kR[0], kR[0], kW[0]]), kW=np.array([kR[1], kR[1], kW[1]]),
+                                Phi_d=self.desired_design.Phi, Gamma_d=self.desired_design.Gamma,
+                                Lc_d=self.desired_design.Lc, sat_desired_accel=obs.sat_desired_angular_accel)
+        order_d = len(d.alpha)
+        self.state = _extended(self.state, Xg=np.zeros((9, 3)), Xd=np.zeros((9, order_d)), so3_started=False)
+        self.output = _extended(self.output, psi=0.0, e_R=np.zeros(3), e_W=np.zeros(3), omega_b=np.zeros(3),
+                                omega_bd=np.zeros(3), sigma_I=np.zeros(3), R_d=np.eye(3))
+
+    def reset(self, position: np.ndarray, velocity: np.ndarray, rotor_speeds: np.ndarray, yaw: float = 0.0) -> None:
+        super().reset(position, velocity, rotor_speeds, yaw)
+        self.state.set("so3_started", False)  # the SO(3) observers start from the first measurement
+
+    def switch_to(self, mode: int) -> None:
+        raise ValueError("the geometric attitude mode has no failure modes to switch to")
+
+    def step(self, position: np.ndarray | None, eta: np.ndarray, ref: np.ndarray, psi_r: float, psi_r_dot: float,
+             quaternion: np.ndarray | None = None) -> Record:
+        """One tick on the attitude quaternion (w, x, y, z, FRD -> NED); `eta` is not used
+        for control (its Euler reference output is filled from Rd for logs)."""
+        if quaternion is None:
+            raise ValueError("the geometric attitude mode needs the attitude quaternion")
+        has_position = position is not None
+        geometric_tick(self.params.array, self.state.array, self.output.array,
+                       position if has_position else self._no_position, has_position,
+                       np.asarray(quaternion, float), ref, psi_r)
+        O = self.output
+        O.eta_r[0] = euler_from_rotation(O.R_d)
+        return O
+
+
+def euler_from_rotation(R: np.ndarray) -> np.ndarray:
+    """Z-Y-X Euler angles of a rotation matrix (for logs and the Euler-error metric only)."""
+    return np.array([math.atan2(R[2, 1], R[2, 2]), math.asin(max(-1.0, min(1.0, -R[2, 0]))),
+                     math.atan2(R[1, 0], R[0, 0])])
+
+
+def _extended(record: Record, **fields) -> Record:
+    """A new record with the fields of `record` (values copied) and `fields` added."""
+    names = record.array.dtype.names
+    return Record(**{name: record.array[name][0] for name in names}, **fields)
+
