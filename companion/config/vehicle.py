@@ -92,6 +92,7 @@ class ControlParams:
     attitude: str = "euler"  # "geometric": the attitude flown on SO(3) (docs/geometric-flight.md)
     geometric_gains: tuple[float, float] = (40.0, 20.0)  # kR, kW of Lee's law, roll and pitch (default beta)
     geometric_gains_yaw: tuple[float, float] = (40.0, 20.0)  # ... about body z (default beta_yaw)
+    geometric_error: str = "lee"  # "half-angle": attitude error of size 2 sin(theta/2) (companion.control.geometric_attitude)
 
 
 @dataclass(frozen=True)
@@ -252,6 +253,7 @@ def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
     attitude = ctl.string("attitude", "euler", choices=["euler", "geometric"])
     geo_gains = ctl.vector("geometric_gains", 2, beta, positive=True)
     geo_gains_yaw = ctl.vector("geometric_gains_yaw", 2, beta_yaw, positive=True)
+    geo_error = ctl.string("geometric_error", "lee", choices=["lee", "half-angle"])
     if attitude == "geometric" and attitude_law != "euler":
         raise ctl.error("attitude", f"'geometric' flies every attitude on SO(3); attitude_law = '{attitude_law}' "
                                     "is an Euler-mode law (leave it 'euler')")
@@ -316,7 +318,7 @@ def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
         thrust_coeff_rev=c_rev if reversible else 0.0,
         esc=esc,
         control=ControlParams(rate, beta, beta_yaw, gamma, max_tilt, thrust_trim, model_limit, model_window,
-                              attitude_law, attitude, geo_gains, geo_gains_yaw),
+                              attitude_law, attitude, geo_gains, geo_gains_yaw, geo_error),
         observer=observer,
         attitude_std_rad=attitude_std,
         airframe=airframe,

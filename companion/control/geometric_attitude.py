@@ -22,6 +22,14 @@ With `J Omega_b' = tau - Omega_b x J Omega_b + J R^T sigma_I` (the plant) and
 `e_W' = -kR e_R - kW e_W` when the disturbance estimate is right; near Rd, `e_R' ~ e_W`, so
 kR, kW play the roles of beta1, beta2 of the Euler law (spec 4) per body axis.
 
+Upside down. `|e_R| = sin(theta)` (theta the angle of Rd^T R) is zero at theta = pi: the
+printed law's torque from the seed's R(0), 178.2 deg from Rd, is only sin(1.8 deg) = 3 % of
+its size at 90 deg, so the vehicle leaves the inverted attitude slowly and falls meanwhile.
+`[control] geometric_error = "half-angle"` (the vehicle file's choice) uses the gradient
+of Lee's second error function `2 - sqrt(1 + tr(Rd^T R))` instead, scaled by 4:
+`e_R / sqrt(1 + tr(Rd^T R)) * 2`, of size `2 sin(theta/2)`; near Rd it equals e_R (same
+linear error dynamics), and it is largest upside down. "lee" keeps the printed law.
+
 Thrust: the magnitude along the actual thrust axis, `u = -F . b3` (Lee's projection), so an
 upside-down vehicle does not push itself towards the ground; it is bounded below by
 `u_min` (the rotors keep spinning to give torque).
@@ -37,6 +45,8 @@ import numpy as np
 
 from companion._kernels.jit import kernel
 from companion.models.rotation import cross
+
+HALF_ANGLE_FLOOR = 1e-3  # 1 + tr(Rd^T R) at exactly upside down is 0: the error's direction is then arbitrary
 
 
 @kernel
@@ -70,14 +80,20 @@ def attitude_error(R: np.ndarray, Rd: np.ndarray) -> float:
 @kernel
 def lee_torque(R: np.ndarray, Rd: np.ndarray, omega_b: np.ndarray, omega_bd: np.ndarray,
                omega_bd_dot: np.ndarray, sigma_I: np.ndarray, inertia: np.ndarray,
-               kR: np.ndarray, kW: np.ndarray) -> tuple:
+               kR: np.ndarray, kW: np.ndarray, half_angle: bool) -> tuple:
     """(tau, e_R, e_W) of Lee's law with disturbance compensation [2.53, 2.61]: tau in N m
-    FRD; `inertia` diag(J) (kg m^2); kR (1/s^2), kW (1/s) per body axis."""
+    FRD; `inertia` diag(J) (kg m^2); kR (1/s^2), kW (1/s) per body axis; `half_angle`: the
+    attitude error scaled to 2 sin(theta/2) (module docstring)."""
     A = Rd.T @ R
     e_R = np.empty(3)
     e_R[0] = 0.5 * (A[2, 1] - A[1, 2])
     e_R[1] = 0.5 * (A[0, 2] - A[2, 0])
     e_R[2] = 0.5 * (A[1, 0] - A[0, 1])
+    if half_angle:
+        # |e_R| = sin(theta) vanishes upside down; 2 e_R / sqrt(1 + tr(Rd^T R)) has size
+        # 2 sin(theta/2): the same near Rd, largest at theta = pi (module docstring)
+        c = 1.0 + A[0, 0] + A[1, 1] + A[2, 2]
+        e_R *= 2.0 / math.sqrt(max(c, HALF_ANGLE_FLOOR))
     C = R.T @ Rd
     w_d = C @ omega_bd
     e_W = omega_b - w_d

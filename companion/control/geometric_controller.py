@@ -95,7 +95,7 @@ def geometric_tick(params: np.ndarray, state: np.ndarray, output: np.ndarray, p_
     w_d, w_d_dot = so3_ehgo.desired_rates(Rd, S.Xd)
     w_d = _saturate_norm(w_d, P.sat_r[1])
     w_d_dot = _saturate_norm(w_d_dot, P.sat_desired_accel)
-    tau, e_R, e_W = lee_torque(R, Rd, omega_b, w_d, w_d_dot, dist * sigma_I, P.inertia, P.kR, P.kW)
+    tau, e_R, e_W = lee_torque(R, Rd, omega_b, w_d, w_d_dot, dist * sigma_I, P.inertia, P.kR, P.kW, P.half_angle)
     u_ref = thrust_along_axis(f_t, R, P.mass, MIN_THRUST_FRACTION * P.mass * P.gravity)
     O.psi = attitude_error(R, Rd)
     O.e_R[:] = e_R
@@ -165,7 +165,8 @@ class GeometricFlightController(FlightController):
         kR, kW = c.geometric_gains, c.geometric_gains_yaw
         self.params = _extended(self.params, kR=np.array([kR[0], kR[0], kW[0]]), kW=np.array([kR[1], kR[1], kW[1]]),
                                 Phi_d=self.desired_design.Phi, Gamma_d=self.desired_design.Gamma,
-                                Lc_d=self.desired_design.Lc, sat_desired_accel=obs.sat_desired_angular_accel)
+                                Lc_d=self.desired_design.Lc, sat_desired_accel=obs.sat_desired_angular_accel,
+                                half_angle=c.geometric_error == "half-angle")
         order_d = len(d.alpha)
         self.state = _extended(self.state, Xg=np.zeros((9, 3)), Xd=np.zeros((9, order_d)), so3_started=False)
         self.output = _extended(self.output, psi=0.0, e_R=np.zeros(3), e_W=np.zeros(3), omega_b=np.zeros(3),
