@@ -36,6 +36,7 @@ REVIEW_FIELDS: dict[str, tuple[str, ...] | None] = {
     "/truth": ("position", "velocity", "quaternion", "euler", "rotor_speeds", "disturbance_rotation", "disturbance_translation",
                "failed_rotor"),
     "/timing": None, "/link": None, "/bridge_status": None, "/detector": None, "/recovery": None,
+    "/attitude/geometric": ("psi",),
     "/mission": None, "/event": None, "/log": None,
 }
 

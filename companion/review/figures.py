@@ -663,6 +663,44 @@ def section_recovery(views: list[FlightView]) -> Section:
     return s
 
 
+def section_geometric(views: list[FlightView]) -> Section:
+    """The geometric attitude mode (docs/geometric-flight.md): the attitude error Psi, the
+    attitude and the height, e.g. through a recovery from upside down (`/attitude/geometric`)."""
+    s = Section("geometric", "Geometric attitude (SO(3))")
+    have = [(v, v.get("/attitude/geometric")) for v in views]
+    have = [(v, ch) for v, ch in have if ch is not None and ch.has("psi")]
+    if not have:
+        s.notes.append("no /attitude/geometric channel: the flight was flown in the Euler attitude mode.")
+        return s
+    fig, ax = _figure(3, 1)
+    rows = []
+    for v, ch in have:
+        t = v.t(ch)
+        psi = ch.num("psi")
+        _line(ax[0, 0], t, psi, color=v.color, lw=1, label=f"Psi{_suffix(views, v)}")
+        src = next((c for c in (v.get("/truth"), v.get("/measurement")) if c is not None and c.has("euler")), None)
+        if src is not None:
+            e = np.degrees(src.num("euler"))
+            for a, name in enumerate(("roll", "pitch", "yaw")):
+                _line(ax[1, 0], v.t(src), e[:, a], color=v.color, lw=1, ls=("-", "--", ":")[a], label=f"{name}{_suffix(views, v)}")
+            p = src.num("position")
+            _line(ax[2, 0], v.t(src), -p[:, 2], color=v.color, lw=1, label=f"height ({src.topic}){_suffix(views, v)}")
+        below = np.flatnonzero(psi >= 0.01)
+        recovered = "never" if len(below) and below[-1] == len(psi) - 1 else \
+            f"{(t[below[-1] + 1] if len(below) else t[0]) - t[0]:.2f}"
+        rows.append([v.label, f"{psi[0]:.3f}", f"{psi.max():.3f}", recovered, f"{psi[-1]:.4f}"])
+    ax[0, 0].set_ylabel("Psi", fontsize=9)
+    ax[1, 0].set_ylabel("attitude (deg)", fontsize=9)
+    ax[2, 0].set_ylabel("up (m)", fontsize=9)
+    _legend(ax[0, 0], loc="upper right")
+    _legend(ax[1, 0], loc="upper right")
+    _decorate_time(ax, views)
+    s.figures.append(Figure("geometric", "Attitude error Psi = tr(I - Rd^T R)/2, attitude and height", _png(fig)))
+    s.tables.append(Table("Geometric attitude", ["flight", "Psi start", "Psi max", "below 0.01 for good after (s)",
+                                                 "Psi end"], rows))
+    return s
+
+
 def section_timing(views: list[FlightView]) -> Section:
     s = Section("timing", "Loop timing")
     hist, rows = [], []
@@ -863,7 +901,7 @@ def _limited(table: Table) -> Table:
 
 
 SECTIONS = (section_trajectory, section_attitude, section_disturbances, section_rotors, section_detector, section_recovery,
-            section_timing, section_link, section_events, section_channels)
+            section_geometric, section_timing, section_link, section_events, section_channels)
 
 
 def build_sections(views: list[FlightView]) -> list[Section]:
