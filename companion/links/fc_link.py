@@ -41,9 +41,10 @@ BRIDGE_STATUS_RATE_HZ = 20.0
 class FcEvents(Protocol):
     """What a link reports to the runtime, on the event-loop thread, in arrival order."""
 
-    def on_attitude(self, t_s: float, eta: np.ndarray, rx_wall: float) -> None:
+    def on_attitude(self, t_s: float, eta: np.ndarray, rx_wall: float, quaternion: np.ndarray | None = None) -> None:
         """An attitude sample taken at `t_s` (flight-controller clock, s): Z-Y-X Euler angles
-        roll, pitch, yaw (rad, FRD body to NED), received at `rx_wall` (Unix s)."""
+        roll, pitch, yaw (rad, FRD body to NED), received at `rx_wall` (Unix s), and the
+        quaternion (w, x, y, z) when the link carries it (the geometric attitude mode)."""
 
     def on_status(self, armed: bool, companion_control: bool, mode: str, rx_wall: float) -> None:
         """The flight controller's arming state and whether it is in companion control
@@ -138,6 +139,8 @@ class MavlinkFcLink:
         self._setpoint_scale = output_scale(esc.reversible, esc.pwm_min_us, esc.pwm_max_us)
         self._seq = 0
         self._last_heartbeat = -HEARTBEAT_S
+        # the geometric attitude mode flies on the quaternion: ATTITUDE_QUATERNION drives the ticks
+        self._quaternion = vehicle.control.attitude == "geometric"
 
     def start(self, loop: asyncio.AbstractEventLoop, events: FcEvents) -> None:
         self._events = events
@@ -147,11 +150,13 @@ class MavlinkFcLink:
         self._link.poll()  # a socket: spinning on it is the fastest (nothing else must move the bytes)
 
     def stream_requests(self, period_s: float) -> list[tuple[int, tuple[float, ...], str]]:
-        # ATTITUDE drives the ticks; ATTITUDE_QUATERNION would only repeat it (-1: off)
+        # ATTITUDE drives the ticks; ATTITUDE_QUATERNION would only repeat it (-1: off), except
+        # in the geometric attitude mode, where it drives them instead
         rate_us = round(period_s * 1e6)
         bridge_us = round(1e6 / BRIDGE_STATUS_RATE_HZ)
         interval = mavcommon.MAV_CMD_SET_MESSAGE_INTERVAL
-        return [(interval, (30, rate_us), "stream 30 (ATTITUDE)"), (interval, (31, -1), "stream 31 (ATTITUDE_QUATERNION)"),
+        euler_us, quat_us = (-1, rate_us) if self._quaternion else (rate_us, -1)
+        return [(interval, (30, euler_us), "stream 30 (ATTITUDE)"), (interval, (31, quat_us), "stream 31 (ATTITUDE_QUATERNION)"),
                 (interval, (MSG_ID_BRIDGE_STATUS, bridge_us), f"stream {MSG_ID_BRIDGE_STATUS} (BRIDGE_STATUS)")]
 
     async def prepare_companion_control(self) -> None:
@@ -201,6 +206,10 @@ class MavlinkFcLink:
         if kind == "ATTITUDE":
             if from_fc:
                 ev.on_attitude(msg.time_boot_ms * 1e-3, np.array([msg.roll, msg.pitch, msg.yaw], float), rx_wall)
+        elif kind == "ATTITUDE_QUATERNION":
+            if from_fc:
+                q = np.array([msg.q1, msg.q2, msg.q3, msg.q4], float)
+                ev.on_attitude(msg.time_boot_ms * 1e-3, euler_from_quat(q), rx_wall, q)
         elif kind == "HEARTBEAT":
             if from_fc:
                 armed = bool(msg.base_mode & mavcommon.MAV_MODE_FLAG_SAFETY_ARMED)

@@ -32,7 +32,8 @@ from pathlib import Path
 import numpy as np
 
 from companion.fault.detector import DetectorConfig
-from companion.flight.metrics import SETTLE_S, failure_metrics, tracking_metrics
+from companion.flight.attitude_metrics import geometric_metrics
+from companion.flight.metrics import CRASH_TILT_RAD, SETTLE_S, failure_metrics, tracking_metrics
 from companion.review.reader import Channel, FlightData
 
 TRACKING_KEYS = ("position_rms_m", "position_max_m", "attitude_rms_rad", "crashed", "crash_time_s", "duration_s", "ticks")
@@ -350,9 +351,16 @@ def review_metrics(flight: FlightData) -> dict:
     ph = phases(flight)
     mission = attached_mission(flight)
     m: dict = {}
+    geo = flight.get("/attitude/geometric")
+    geometric = geo is not None and geo.has("psi") and len(geo.t) > 0  # flown on SO(3): any tilt is flyable
     if tr is not None and len(tr.t):
+        scored = scored_samples(ph, tr.t)[0]
         m.update(tracking_metrics(tr.t, tr.position, tr.position_ref, tr.euler, tr.euler_ref, tr.tilt,
-                                  scored=scored_samples(ph, tr.t)[0]))
+                                  scored=scored, crash_tilt_rad=math.pi + 1.0 if geometric else CRASH_TILT_RAD))
+        if geometric:
+            psi = np.interp(tr.t, geo.t - time_origin(flight), geo.num("psi"))
+            ground_z = mission.phases.ground_z_m if mission is not None else 0.0
+            m.update(geometric_metrics(tr.t, psi, tr.position, tr.position_ref, scored, ground_z))
     else:
         m.update(dict.fromkeys(TRACKING_KEYS[:5]))
     meta = flight.flight
@@ -378,7 +386,7 @@ def review_metrics(flight: FlightData) -> dict:
     tl = failure_timeline(flight)
     failure_time = injected[0] if injected else (tl.injected_at if tl is not None else None)
     failure_rotor = _int(injected[1].get("rotor")) if injected else (tl.injected_rotor if tl is not None else None)
-    if _detector_ran(flight, ev, mission):
+    if not geometric and _detector_ran(flight, ev, mission):  # (the geometric mode has no detector)
         det = _first_event(ev, "failure_detected")
         iso = _first_event(ev, "rotor_isolated")
         detected_at = det[0] if det else (tl.detections[0] if tl is not None and tl.detections else None)

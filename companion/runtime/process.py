@@ -125,7 +125,7 @@ class CompanionRuntime:
         self._t_sample: float | None = None  # newest sample time (s, FC clock)
         self._t_sample_wall: float | None = None
         self._t_ticked: float | None = None
-        self._newest_attitude: tuple[float, np.ndarray, float] | None = None  # (t, eta, rx wall time) of _t_sample
+        self._newest_attitude: tuple | None = None  # (t, eta, rx wall time, quaternion or None) of _t_sample
         self._stamp_ns: int | None = None  # see _t_ns
         self._fc_clock_running = False  # the last sample was newer than the one before
         # bookkeeping
@@ -195,8 +195,8 @@ class CompanionRuntime:
             self.handler_errors += 1
             log.exception("error handling %s", what)
 
-    def on_attitude(self, t: float, eta: np.ndarray, rx_wall: float) -> None:
-        self._guarded("an attitude sample", self._on_attitude, t, eta, rx_wall)
+    def on_attitude(self, t: float, eta: np.ndarray, rx_wall: float, quaternion: np.ndarray | None = None) -> None:
+        self._guarded("an attitude sample", self._on_attitude, t, eta, rx_wall, quaternion)
 
     def on_status(self, armed: bool, companion_control: bool, mode: str, rx_wall: float) -> None:
         self.fc_heartbeat_wall = rx_wall
@@ -251,14 +251,14 @@ class CompanionRuntime:
                                   + (f"{self.fc_mode.split(':')[0]}: disarmed" if not self.fc_armed else self.fc_mode) + ")")
 
     # -- the tick ---------------------------------------------------------------------
-    def _on_attitude(self, t: float, eta: np.ndarray, rx_wall: float) -> None:
+    def _on_attitude(self, t: float, eta: np.ndarray, rx_wall: float, quaternion: np.ndarray | None = None) -> None:
         self._stamp_ns = round(t * 1e9) if math.isfinite(t) else None
         try:
-            self._attitude_sample(t, eta, rx_wall)
+            self._attitude_sample(t, eta, rx_wall, quaternion)
         finally:
             self._stamp_ns = None
 
-    def _attitude_sample(self, t: float, eta: np.ndarray, rx_wall: float) -> None:
+    def _attitude_sample(self, t: float, eta: np.ndarray, rx_wall: float, quaternion: np.ndarray | None = None) -> None:
         if not (math.isfinite(t) and np.isfinite(eta).all()):
             self.session.dropped_samples += 1  # never a tick, never the clock
             return
@@ -269,7 +269,7 @@ class CompanionRuntime:
         # sends before the flight, re-anchors it: that clock is not running)
         self._fc_clock_running = self._t_sample is not None and t > self._t_sample
         self._t_sample, self._t_sample_wall = t, rx_wall
-        self._newest_attitude = (t, eta, rx_wall)
+        self._newest_attitude = (t, eta, rx_wall, quaternion)
         self._stream_lost_logged = False
         self.mocap.poll()  # the datagram sent with this sample is already in the socket
         self.mocap.note_attitude(t, rx_wall)  # releases the frames that arrived before the sample
@@ -280,7 +280,7 @@ class CompanionRuntime:
         position = sample.position if sample is not None else None
         age = self.mocap.age(t)
         period = t - self._t_ticked if self._t_ticked is not None else self.period_s
-        res = self.session.tick(t, position, eta, age)
+        res = self.session.tick(t, position, eta, age, quaternion)
         self._t_ticked = t
         sent = False
         if res.pwm is not None:
@@ -301,7 +301,7 @@ class CompanionRuntime:
         if self.flight_log is not None and res.ref is not None:
             t_ns = round(t * 1e9)
             self.recorder.tick(t_ns, position if position is not None else self.mocap.newest.position, eta,
-                               None, res.ref, res.yaw, self.seq, sent=sent, mocap_age_s=age, attitude_age_s=latency)
+                               quaternion, res.ref, res.yaw, self.seq, sent=sent, mocap_age_s=age, attitude_age_s=latency)
             self.flight_log.write("/timing", t_ns, {"t": t, "period_s": period, "latency_s": latency,
                                                     "compute_s": compute, "overrun": period > 1.5 * self.period_s})
         if self.session.phase != self.phase and self.phase.commanding:

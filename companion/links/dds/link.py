@@ -202,7 +202,7 @@ class DdsFcLink:
             self.counters.rx_errors += 1  # not a rotation
             return
         self.counters.rx_msgs += 1
-        self._events.on_attitude(s.timestamp_sample * 1e-6, euler_from_quat(q), rx_wall)
+        self._events.on_attitude(s.timestamp_sample * 1e-6, euler_from_quat(q), rx_wall, q)
 
     def _status(self, s, rx_wall: float) -> None:
         self.counters.rx_msgs += 1
