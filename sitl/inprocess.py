@@ -145,7 +145,8 @@ def simulate(
 
     # the runtime's handshake: streams, arm, companion control (each answered at once)
     comp.deliver()
-    geometric = options.attitude == "geometric"  # flies on the quaternion: stream it with every sample
+    # the geometric mode (also as a flip recovery's) flies on the quaternion: stream it with every sample
+    geometric = options.attitude == "geometric" or vehicle.control.flip_recovery_tilt_rad > 0
     for msg_id, interval in ((mavlink.MAVLINK_MSG_ID_ATTITUDE, round(T * 1e6)),
                              (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, round(T * 1e6) if geometric else -1),
                              (MSG_ID_BRIDGE_STATUS, round(1e6 / BRIDGE_STATUS_RATE_HZ))):
@@ -200,6 +201,9 @@ def simulate(
         if res.pwm is None:
             stop = res.reason or session.phase.value
             break
+        if session.controller is not controller:  # a flip recovery switched to the geometric mode
+            controller = session.controller
+            X_t, X_r, w_model = controller.state.Xt, controller.state.Xr, controller.state.w_model
         comp.send_motors(res.pwm, round(t * 1e6), controller.mode)
         session.finish_tick()
         due, vision_t = vision_due(t, vision_t)
@@ -223,7 +227,7 @@ def simulate(
         rec["pwm"][k] = res.pwm
         rec["w_model"][k] = w_model
         rec["w_true"][k] = rotor_speeds
-        if geometric:
+        if controller.options.attitude == "geometric":
             rec["psi"][k] = out.psi
         ticks = k + 1
         if log is not None:
@@ -266,6 +270,8 @@ def simulate(
     scored = mission_metrics_mask(rec["t"], 0.0, session.plan)
     metrics = tracking_metrics(rec["t"], rec["position"], rec["position_ref"], rec["euler"], rec["euler_ref"],
                                rec["tilt"], scored=scored, crash_tilt_rad=math.pi + 1.0 if geometric else CRASH_TILT_RAD)
+    if session.flip_recovery_at is not None or vehicle.control.flip_recovery_tilt_rad > 0:
+        metrics["flip_recovery_at_s"] = session.flip_recovery_at
     if geometric:
         metrics.update(geometric_metrics(rec["t"], rec["psi"], rec["position"], rec["position_ref"], scored,
                                          session.plan.ground_z))

@@ -93,6 +93,7 @@ class ControlParams:
     geometric_gains: tuple[float, float] = (40.0, 20.0)  # kR, kW of Lee's law, roll and pitch (default beta)
     geometric_gains_yaw: tuple[float, float] = (40.0, 20.0)  # ... about body z (default beta_yaw)
     geometric_error: str = "lee"  # "half-angle": attitude error of size 2 sin(theta/2) (companion.control.geometric_attitude)
+    flip_recovery_tilt_rad: float = 0.0  # Euler mode: beyond this tilt switch to the geometric mode for good (0: never)
 
 
 @dataclass(frozen=True)
@@ -254,6 +255,12 @@ def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
     geo_gains = ctl.vector("geometric_gains", 2, beta, positive=True)
     geo_gains_yaw = ctl.vector("geometric_gains_yaw", 2, beta_yaw, positive=True)
     geo_error = ctl.string("geometric_error", "lee", choices=["lee", "half-angle"])
+    flip_tilt = math.radians(ctl.number("flip_recovery_tilt_deg", 0.0, lo=0.0, hi=170.0))
+    if flip_tilt and attitude != "euler":
+        raise ctl.error("flip_recovery_tilt_deg", "only for attitude = \"euler\" (the geometric mode flies every attitude)")
+    if flip_tilt and flip_tilt <= max_tilt:
+        raise ctl.error("flip_recovery_tilt_deg", f"must exceed max_tilt_deg ({math.degrees(max_tilt):g}): "
+                                                  "the Euler mode's own references reach that tilt")
     if attitude == "geometric" and attitude_law != "euler":
         raise ctl.error("attitude", f"'geometric' flies every attitude on SO(3); attitude_law = '{attitude_law}' "
                                     "is an Euler-mode law (leave it 'euler')")
@@ -318,7 +325,7 @@ def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
         thrust_coeff_rev=c_rev if reversible else 0.0,
         esc=esc,
         control=ControlParams(rate, beta, beta_yaw, gamma, max_tilt, thrust_trim, model_limit, model_window,
-                              attitude_law, attitude, geo_gains, geo_gains_yaw, geo_error),
+                              attitude_law, attitude, geo_gains, geo_gains_yaw, geo_error, flip_tilt),
         observer=observer,
         attitude_std_rad=attitude_std,
         airframe=airframe,

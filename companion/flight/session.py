@@ -26,13 +26,14 @@ Safety rules (checked every tick, before and after the controller):
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from companion.control.controller import ControllerOptions, FlightController
-from companion.models.rotation import euler_from_quat, quat_from_euler
+from companion.models.rotation import euler_from_quat, quat_from_euler, tilt_angle
 from companion.fault.detector import Decision, DetectorConfig, FailureDetector
 from companion.fault.health_ekf import HealthEkfConfig, RotorHealthEKF
 from companion.models.rotor import force_from_speed
@@ -78,11 +79,17 @@ class FlightSession:
     def __init__(self, vehicle: Vehicle, mission: Mission, options: ControllerOptions) -> None:
         self.vehicle = vehicle
         self.mission = mission
-        if options.attitude == "geometric":
+        self._flip_controller = None  # flip recovery: the geometric controller taken over beyond the tilt limit
+        self.flip_recovery_at: float | None = None  # tau of that switch
+        if options.attitude == "geometric" or vehicle.control.flip_recovery_tilt_rad > 0:
             from companion.control.geometric_controller import GeometricFlightController
-            self.controller = GeometricFlightController(vehicle, options)
+            geometric = GeometricFlightController(vehicle, dataclasses.replace(options, attitude="geometric", modes=(0,)))
+        if options.attitude == "geometric":
+            self.controller = geometric
         else:
             self.controller = FlightController(vehicle, options)
+            if vehicle.control.flip_recovery_tilt_rad > 0:
+                self._flip_controller = geometric
         f = mission.failure
         self.detector = None
         if len(self.controller.modes) > 1:
@@ -137,6 +144,12 @@ class FlightSession:
                 trial.finish_tick()
         for t in np.linspace(0.0, trial.plan.land_end_s, 25):
             trial.reference(t)
+        if self._flip_controller is not None:  # and the geometric tick a flip recovery would switch to
+            trial = copy.deepcopy(self)
+            trial.begin(0.0, start)
+            trial._flip_recovery(0.0)
+            trial.tick(0.0, start, np.zeros(3), 0.0, np.array([1.0, 0.0, 0.0, 0.0]))
+            trial.finish_tick()
         euler_from_quat(quat_from_euler(0.0, 0.0, 0.0))  # attitude conversions at the edge
 
     def begin(self, t: float, position: np.ndarray) -> None:
@@ -199,6 +212,9 @@ class FlightSession:
         if self.baseline is not None:
             c = self.controller
             self.baseline.update(tau, eta, force_from_speed(c.state.w_model.copy(), c.params.c_fwd, c.params.c_rev))
+        if self._flip_controller is not None and quaternion is not None and self.controller.mode == 0 \
+                and tilt_angle(quaternion) > self.vehicle.control.flip_recovery_tilt_rad:
+            self._flip_recovery(tau)
         if self.controller.options.attitude == "geometric" and (quaternion is None or not np.isfinite(quaternion).all()):
             self.dropped_samples += 1
             return TickResult(None, "the geometric attitude mode needs a finite attitude quaternion with each sample")
@@ -252,6 +268,22 @@ class FlightSession:
         if self._decision.isolated_rotor and self.recover and c.mode == 0:
             c.switch_to(self._decision.isolated_rotor)
             self._begin_recovery(tau)
+
+    def _flip_recovery(self, tau: float) -> None:
+        """The tilt has left the Euler mode's envelope (vehicle file `[control]
+        flip_recovery_tilt_deg`): the geometric controller takes over for good, from the
+        Euler controller's translational estimates and modelled rotor speeds; its SO(3)
+        observers start at the measured attitude. Failure detection ends with it."""
+        c, g = self.controller, self._flip_controller
+        g.state.Xt[0] = c.state.Xt[c.active]
+        g.state.w_model[:] = c.state.w_model
+        g.state.f_alloc[:] = c.state.f_alloc
+        g.state.set("trim", float(c.state.trim))
+        g.state.set("so3_started", False)
+        self.controller, self._flip_controller = g, None
+        self.detector = None
+        self._detect_at = None
+        self.flip_recovery_at = tau
 
     def _begin_recovery(self, tau: float) -> None:
         """A confirmed failure: the mission becomes a recovery landing under the

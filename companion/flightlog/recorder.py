@@ -10,6 +10,8 @@ simulator, `/timing` and `/link` from the runtime).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from companion.flight.session import FlightSession
@@ -29,6 +31,10 @@ class FlightRecorder:
     def tick(self, t_ns: int, position: np.ndarray, euler: np.ndarray, quaternion: np.ndarray | None,
              ref: np.ndarray, yaw: float, seq: int, sent: bool = True,
              mocap_age_s: float = 0.0, attitude_age_s: float = 0.0) -> None:
+        if self.session.controller is not self.controller:  # a flip recovery switched to the geometric mode
+            self.controller = self.session.controller
+            self.log.event(t_ns, "flip_recovery", tilt_limit_deg=round(math.degrees(
+                self.controller.vehicle.control.flip_recovery_tilt_rad), 3), at_s=self.session.flip_recovery_at)
         c, log = self.controller, self.log
         t = t_ns * 1e-9
         a = c.active

@@ -139,8 +139,9 @@ class MavlinkFcLink:
         self._setpoint_scale = output_scale(esc.reversible, esc.pwm_min_us, esc.pwm_max_us)
         self._seq = 0
         self._last_heartbeat = -HEARTBEAT_S
-        # the geometric attitude mode flies on the quaternion: ATTITUDE_QUATERNION drives the ticks
-        self._quaternion = vehicle.control.attitude == "geometric"
+        # the geometric attitude mode (also as the flip recovery's) flies on the quaternion:
+        # ATTITUDE_QUATERNION drives the ticks
+        self._quaternion = vehicle.control.attitude == "geometric" or vehicle.control.flip_recovery_tilt_rad > 0
 
     def start(self, loop: asyncio.AbstractEventLoop, events: FcEvents) -> None:
         self._events = events
