@@ -15,6 +15,8 @@ A campaign file (`sitl/campaigns/*.toml`) names base scenarios and the axes to s
     baseline = true                          # optional: run the EKF rotor-health baseline too
     # eps sweeps (remark 3.2) instead of failure times:
     # eps = [0.002, 0.007, 0.01]; switching = [false, true]; ratio_T_eps = 0.4; noise_free = true
+    # tumbling starts (air-start scenarios): random_start = true draws, per seed, roll or pitch
+    # of 120-180 deg (either sign), any yaw and body rates of any direction up to 3 rad/s
 
 Every combination is one run; runs are independent, so they go to a process pool. The
 result is one row per run (the flight metrics plus the run's parameters).
@@ -55,6 +57,7 @@ class Run:
     control_rate_hz: float | None = None
     noise_free: bool = False
     vehicle: str | None = None  # the companion's vehicle file (None: the scenario's); the plant flies its airframe
+    random_start: bool = False  # a tumbling start drawn from the seed (random_tumble)
 
     def key(self) -> dict:
         return dataclasses.asdict(self)
@@ -84,6 +87,7 @@ def load_campaign(name_or_path: str) -> Campaign:
     ratio = t.number("ratio_T_eps", 0.4, positive=True)
     noise_free = t.boolean("noise_free", False)
     vehicles = [str(v) for v in t._get("vehicles", [])] or [None]
+    random_start = t.boolean("random_start", False)
     t.finish()
     runs = []
     for veh, sc, rotor, tf, seed, noise, rec, eps, sw in itertools.product(
@@ -94,7 +98,7 @@ def load_campaign(name_or_path: str) -> Campaign:
         if eps is not None:
             rate = max(100.0, _round_rate(1.0 / (ratio * eps)))  # the sample rate this eps needs
         runs.append(Run(sc, rotor, tf if rotor else 0.0, seed, noise, rec, duration, reversal, baseline,
-                        eps, sw, rate, noise_free, veh))
+                        eps, sw, rate, noise_free, veh, random_start))
     for sc in scenarios:
         load_scenario(sc)  # fail early on a bad name
     return Campaign(name, tuple(runs))
@@ -127,6 +131,8 @@ def run_one(run: Run) -> dict:
         mission_changes["duration_s"] = run.duration_s
     if run.reversal is not None:
         changes["ideal_reversal"] = run.reversal == "ideal"
+    if run.random_start:
+        changes["start_attitude_deg"], changes["start_body_rates"] = random_tumble(run.seed)
     if run.control_rate_hz is not None:
         mission_changes["control_rate_hz"] = run.control_rate_hz
         changes["plant_rate_hz"] = max(scenario.plant_rate_hz, run.control_rate_hz)
@@ -146,7 +152,28 @@ def run_one(run: Run) -> dict:
     metrics["flown_s"] = metrics.pop("duration_s", None)  # keep the run's own duration_s
     row = {**metrics, **run.key()}
     row["vehicle"] = run.vehicle or vehicle.name
+    if run.random_start:
+        row["start_attitude_deg"], row["start_body_rates"] = scenario.start_attitude_deg, scenario.start_body_rates
     return row
+
+
+RANDOM_TILT_DEG = (120.0, 180.0)  # roll or pitch of a random tumbling start
+RANDOM_RATE_RAD_S = 3.0  # its body rates, any direction, up to this
+
+
+def random_tumble(seed: int) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """(Z-Y-X roll, pitch, yaw in deg; body rates in rad/s) of the tumbling start of `seed`:
+    roll or pitch (one, chosen at random) 120-180 deg of either sign, yaw anywhere, rates of
+    uniform random direction and a size uniform up to 3 rad/s."""
+    import numpy as np
+
+    rng = np.random.default_rng([seed, 15])
+    tilt = rng.uniform(*RANDOM_TILT_DEG) * rng.choice([-1.0, 1.0])
+    yaw = rng.uniform(-180.0, 180.0)
+    attitude = (tilt, 0.0, yaw) if rng.random() < 0.5 else (0.0, tilt, yaw)
+    direction = rng.standard_normal(3)
+    rates = direction / np.linalg.norm(direction) * rng.uniform(0.0, RANDOM_RATE_RAD_S)
+    return tuple(float(a) for a in attitude), tuple(float(r) for r in rates)
 
 
 def execute(campaign: Campaign, jobs: int | None = None, progress=sys.stderr) -> list[dict]:
@@ -221,6 +248,13 @@ def summarise(rows: list[dict]) -> list[dict]:
             "ended_on_own": sum("stop_reason" not in r or r.get("stop_reason") is None for r in rs),
             "errors": sum("error" in r for r in rs),
         })
+        if any(r.get("random_start") for r in rs):  # tumbling starts: recovered = Psi below 0.01 for good, no ground contact
+            loss = [r["altitude_loss_m"] for r in rs if r.get("altitude_loss_m") is not None]
+            t_rec = [r["recovery_time_s"] for r in rs if r.get("recovery_time_s") is not None]
+            s.update({"tumbles_recovered": sum(r.get("recovery_time_s") is not None and not r.get("ground_contact")
+                                               and not r.get("crashed") for r in rs),
+                      "altitude_loss_median_m": _median(loss), "altitude_loss_max_m": max(loss) if loss else None,
+                      "tumble_recovery_median_s": _median(t_rec), "tumble_recovery_max_s": max(t_rec) if t_rec else None})
         out.append(s)
     return out
 

@@ -44,7 +44,7 @@ import math
 import numpy as np
 
 from companion._kernels.jit import kernel
-from companion.models.rotation import cross
+from companion.models.rotation import cross, matTmul3, matTvec3, matvec3
 
 HALF_ANGLE_FLOOR = 1e-3  # 1 + tr(Rd^T R) at exactly upside down is 0: the error's direction is then arbitrary
 
@@ -84,7 +84,7 @@ def lee_torque(R: np.ndarray, Rd: np.ndarray, omega_b: np.ndarray, omega_bd: np.
     """(tau, e_R, e_W) of Lee's law with disturbance compensation [2.53, 2.61]: tau in N m
     FRD; `inertia` diag(J) (kg m^2); kR (1/s^2), kW (1/s) per body axis; `half_angle`: the
     attitude error scaled to 2 sin(theta/2) (module docstring)."""
-    A = Rd.T @ R
+    A = matTmul3(Rd, R)
     e_R = np.empty(3)
     e_R[0] = 0.5 * (A[2, 1] - A[1, 2])
     e_R[1] = 0.5 * (A[0, 2] - A[2, 0])
@@ -94,11 +94,11 @@ def lee_torque(R: np.ndarray, Rd: np.ndarray, omega_b: np.ndarray, omega_bd: np.
         # 2 sin(theta/2): the same near Rd, largest at theta = pi (module docstring)
         c = 1.0 + A[0, 0] + A[1, 1] + A[2, 2]
         e_R *= 2.0 / math.sqrt(max(c, HALF_ANGLE_FLOOR))
-    C = R.T @ Rd
-    w_d = C @ omega_bd
+    C = matTmul3(R, Rd)
+    w_d = matvec3(C, omega_bd)
     e_W = omega_b - w_d
-    feed = cross(omega_b, w_d) - C @ omega_bd_dot
-    acc = -kR * e_R - kW * e_W - feed - R.T @ sigma_I
+    feed = cross(omega_b, w_d) - matvec3(C, omega_bd_dot)
+    acc = -kR * e_R - kW * e_W - feed - matTvec3(R, sigma_I)
     tau = inertia * acc + cross(omega_b, inertia * omega_b)
     return tau, e_R, e_W
 

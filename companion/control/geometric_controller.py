@@ -44,7 +44,7 @@ from companion.control.position_control import MIN_THRUST_FRACTION, acceleration
 from companion.estimation import ehgo, so3_ehgo
 from companion.models.esc_map import pwm_from_speed, speed_from_pwm
 from companion.models.esc_model import advance, mean_force
-from companion.models.rotation import rotation_from_quat
+from companion.models.rotation import matTvec3, rotation_from_quat
 from companion.models.rotor import force_from_speed, speed_from_force
 
 
@@ -90,7 +90,7 @@ def geometric_tick(params: np.ndarray, state: np.ndarray, output: np.ndarray, p_
     so3_ehgo.update_attitude_observer(S.Xg, R, P.Lc_r)
     ehgo.correct(S.Xd, so3_ehgo.flatten(Rd), P.Lc_d)
     R_hat = so3_ehgo.columns(S.Xg, 0)
-    omega_b = _saturate_norm(R_hat.T @ so3_ehgo.inertial_rate(R_hat, so3_ehgo.columns(S.Xg, 1)), P.sat_r[1])
+    omega_b = _saturate_norm(matTvec3(R_hat, so3_ehgo.inertial_rate(R_hat, so3_ehgo.columns(S.Xg, 1))), P.sat_r[1])
     sigma_I = _saturate_norm(so3_ehgo.disturbance(R, S.Xg), P.sat_r[2])
     w_d, w_d_dot = so3_ehgo.desired_rates(Rd, S.Xd)
     w_d = _saturate_norm(w_d, P.sat_r[1])
@@ -136,7 +136,10 @@ def geometric_tick(params: np.ndarray, state: np.ndarray, output: np.ndarray, p_
     else:
         f_bar = force_from_speed(O.w_applied, P.c_fwd, P.c_rev)
     S.w_model[:] = advance(S.w_model, O.w_applied, P.esc_decay)
-    u_bar = P.effectiveness[0] @ f_bar
+    u_bar = np.zeros(4)
+    for i in range(4):
+        for j in range(n):
+            u_bar[i] += P.effectiveness[0, i, j] * f_bar[j]
     if P.trim_gain > 0.0:
         trim = S.trim + P.trim_gain * (u_ref - u_bar[0])
         S.trim = min(P.trim_limit, max(-P.trim_limit, trim))

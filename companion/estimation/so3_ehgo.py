@@ -47,7 +47,10 @@ import numpy as np
 
 from companion._kernels.jit import kernel
 from companion.estimation import ehgo
-from companion.models.rotation import cross
+from companion.models.rotation import cross, matTmul3, matTvec3, matvec3
+
+POLAR_TOL = 1e-13  # Newton's polar iteration stops when an entry changes by less
+POLAR_MAX_ITER = 30
 
 
 @kernel
@@ -91,12 +94,30 @@ def inertial_rate(R: np.ndarray, R_dot: np.ndarray) -> np.ndarray:
 
 @kernel
 def nearest_rotation(M: np.ndarray) -> np.ndarray:
-    """The rotation closest to M in the Frobenius norm (polar factor, det +1)."""
-    U, _, Vt = np.linalg.svd(M)
-    d = np.linalg.det(U @ Vt)
-    if d < 0.0:
-        U[:, 2] = -U[:, 2]
-    return U @ Vt
+    """The rotation closest to M in the Frobenius norm: its orthogonal polar factor, by
+    Newton's iteration `Q <- (Q + Q^-T)/2` (quadratic convergence; an observer's R^ is
+    within about 1e-3 of a rotation, so two or three steps), with `Q^-T` from the cross
+    products of the columns; by SVD (`U V^T`, det +1) when det M <= 0."""
+    Q = M.copy()
+    for _ in range(POLAR_MAX_ITER):
+        c0 = cross(Q[:, 1].copy(), Q[:, 2].copy())
+        c1 = cross(Q[:, 2].copy(), Q[:, 0].copy())
+        c2 = cross(Q[:, 0].copy(), Q[:, 1].copy())
+        det = Q[0, 0] * c0[0] + Q[1, 0] * c0[1] + Q[2, 0] * c0[2]
+        if det <= 0.0:
+            U, _, Vt = np.linalg.svd(M)
+            if np.linalg.det(U @ Vt) < 0.0:
+                U[:, 2] = -U[:, 2]
+            return U @ Vt
+        change = 0.0
+        for a in range(3):
+            for col, c in ((0, c0), (1, c1), (2, c2)):
+                new = 0.5 * (Q[a, col] + c[a] / det)
+                change = max(change, abs(new - Q[a, col]))
+                Q[a, col] = new
+        if change < POLAR_TOL:
+            break
+    return Q
 
 
 @kernel
@@ -118,9 +139,9 @@ def known_part(R: np.ndarray, R_dot: np.ndarray, torque: np.ndarray, inertia: np
     """`f(r_i, r_i') + g(r_i) tau` for the three columns [2.50-2.52], as the (9,) input of
     the chains (m/s^2 of unit vectors: 1/s^2). `inertia` is diag(J) (kg m^2, FRD)."""
     w_I = inertial_rate(R, R_dot)
-    w_b = R.T @ w_I
+    w_b = matTvec3(R, w_I)
     alpha_b = (torque - cross(w_b, inertia * w_b)) / inertia
-    alpha_I = R @ alpha_b
+    alpha_I = matvec3(R, alpha_b)
     out = np.empty(9)
     for i in range(3):
         acc = cross(alpha_I, R[:, i].copy()) + cross(w_I, R_dot[:, i].copy())
@@ -162,7 +183,7 @@ def propagate_attitude_observer(X: np.ndarray, R_meas: np.ndarray, torque: np.nd
 def desired_rates(Rd: np.ndarray, Xd: np.ndarray) -> tuple:
     """(Omega_bd, Omega_bd') [2.60] (rad/s, rad/s^2, desired body frame) from the desired
     attitude Rd and its observer's Rd' (states 1) and Rd'' (states 2)."""
-    return vee_skew(Rd.T @ columns(Xd, 1)), vee_skew(Rd.T @ columns(Xd, 2))
+    return vee_skew(matTmul3(Rd, columns(Xd, 1))), vee_skew(matTmul3(Rd, columns(Xd, 2)))
 
 
 def initial_state(R: np.ndarray, order: int) -> np.ndarray:

@@ -197,3 +197,33 @@ def matvec3(M: np.ndarray, v: np.ndarray) -> np.ndarray:
     for i in range(3):
         out[i] = M[i, 0] * v[0] + M[i, 1] * v[1] + M[i, 2] * v[2]
     return out
+
+
+# 3x3 products as loops: `@` on 3x3 arrays goes to BLAS, whose call costs more than the product
+@kernel
+def matmul3(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """A B (3x3)."""
+    out = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j]
+    return out
+
+
+@kernel
+def matTmul3(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """A^T B (3x3)."""
+    out = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = A[0, i] * B[0, j] + A[1, i] * B[1, j] + A[2, i] * B[2, j]
+    return out
+
+
+@kernel
+def matTvec3(M: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """M^T v (3x3, 3)."""
+    out = np.empty(3)
+    for i in range(3):
+        out[i] = M[0, i] * v[0] + M[1, i] * v[1] + M[2, i] * v[2]
+    return out
