@@ -104,6 +104,10 @@ def geometric_tick(params: np.ndarray, state: np.ndarray, output: np.ndarray, p_
     O.omega_bd[:] = w_d
     O.sigma_I[:] = sigma_I
     O.R_d[:] = Rd
+    # Z-Y-X Euler angles of Rd: the Euler-mode reference channel, for logs and metrics only
+    O.eta_r[0, 0] = math.atan2(Rd[2, 1], Rd[2, 2])
+    O.eta_r[0, 1] = math.asin(min(1.0, max(-1.0, -Rd[2, 0])))
+    O.eta_r[0, 2] = math.atan2(Rd[1, 0], Rd[0, 0])
     O.thrust_ref[0] = u_ref
     O.spin_rate = omega_b[2]
     nf = math.sqrt(f_t[0] * f_t[0] + f_t[1] * f_t[1] + f_t[2] * f_t[2])
@@ -185,22 +189,14 @@ class GeometricFlightController(FlightController):
     def step(self, position: np.ndarray | None, eta: np.ndarray, ref: np.ndarray, psi_r: float, psi_r_dot: float,
              quaternion: np.ndarray | None = None) -> Record:
         """One tick on the attitude quaternion (w, x, y, z, FRD -> NED); `eta` is not used
-        for control (its Euler reference output is filled from Rd for logs)."""
+        (the Euler reference output `eta_r` is Rd's angles, for logs)."""
         if quaternion is None:
             raise ValueError("the geometric attitude mode needs the attitude quaternion")
         has_position = position is not None
         geometric_tick(self.params.array, self.state.array, self.output.array,
                        position if has_position else self._no_position, has_position,
-                       np.asarray(quaternion, float), ref, psi_r)
-        O = self.output
-        O.eta_r[0] = euler_from_rotation(O.R_d)
-        return O
-
-
-def euler_from_rotation(R: np.ndarray) -> np.ndarray:
-    """Z-Y-X Euler angles of a rotation matrix (for logs and the Euler-error metric only)."""
-    return np.array([math.atan2(R[2, 1], R[2, 2]), math.asin(max(-1.0, min(1.0, -R[2, 0]))),
-                     math.atan2(R[1, 0], R[0, 0])])
+                       quaternion, ref, psi_r)
+        return self.output
 
 
 def _extended(record: Record, **fields) -> Record:

@@ -88,7 +88,9 @@ def inertial_rate(R: np.ndarray, R_dot: np.ndarray) -> np.ndarray:
     """`Omega_I = (sum_j r_j x r_j')/2` [2.49, 2.58] (rad/s, NED)."""
     w = np.zeros(3)
     for j in range(3):
-        w += 0.5 * cross(R[:, j].copy(), R_dot[:, j].copy())
+        w[0] += 0.5 * (R[1, j] * R_dot[2, j] - R[2, j] * R_dot[1, j])
+        w[1] += 0.5 * (R[2, j] * R_dot[0, j] - R[0, j] * R_dot[2, j])
+        w[2] += 0.5 * (R[0, j] * R_dot[1, j] - R[1, j] * R_dot[0, j])
     return w
 
 
@@ -99,11 +101,14 @@ def nearest_rotation(M: np.ndarray) -> np.ndarray:
     within about 1e-3 of a rotation, so two or three steps), with `Q^-T` from the cross
     products of the columns; by SVD (`U V^T`, det +1) when det M <= 0."""
     Q = M.copy()
+    C = np.empty((3, 3))  # cofactors: column i is q_(i+1) x q_(i+2), so Q^-T = C / det Q
     for _ in range(POLAR_MAX_ITER):
-        c0 = cross(Q[:, 1].copy(), Q[:, 2].copy())
-        c1 = cross(Q[:, 2].copy(), Q[:, 0].copy())
-        c2 = cross(Q[:, 0].copy(), Q[:, 1].copy())
-        det = Q[0, 0] * c0[0] + Q[1, 0] * c0[1] + Q[2, 0] * c0[2]
+        for i in range(3):
+            j, k = (i + 1) % 3, (i + 2) % 3
+            C[0, i] = Q[1, j] * Q[2, k] - Q[2, j] * Q[1, k]
+            C[1, i] = Q[2, j] * Q[0, k] - Q[0, j] * Q[2, k]
+            C[2, i] = Q[0, j] * Q[1, k] - Q[1, j] * Q[0, k]
+        det = Q[0, 0] * C[0, 0] + Q[1, 0] * C[1, 0] + Q[2, 0] * C[2, 0]
         if det <= 0.0:
             U, _, Vt = np.linalg.svd(M)
             if np.linalg.det(U @ Vt) < 0.0:
@@ -111,10 +116,10 @@ def nearest_rotation(M: np.ndarray) -> np.ndarray:
             return U @ Vt
         change = 0.0
         for a in range(3):
-            for col, c in ((0, c0), (1, c1), (2, c2)):
-                new = 0.5 * (Q[a, col] + c[a] / det)
-                change = max(change, abs(new - Q[a, col]))
-                Q[a, col] = new
+            for i in range(3):
+                new = 0.5 * (Q[a, i] + C[a, i] / det)
+                change = max(change, abs(new - Q[a, i]))
+                Q[a, i] = new
         if change < POLAR_TOL:
             break
     return Q
@@ -127,11 +132,11 @@ def project(X: np.ndarray) -> None:
     R = nearest_rotation(columns(X, 0))
     w = inertial_rate(R, columns(X, 1))
     for i in range(3):
-        r = R[:, i].copy()
-        v = cross(w, r)
-        for a in range(3):
-            X[3 * i + a, 0] = R[a, i]
-            X[3 * i + a, 1] = v[a]
+        b = 3 * i
+        X[b, 0], X[b + 1, 0], X[b + 2, 0] = R[0, i], R[1, i], R[2, i]
+        X[b, 1] = w[1] * R[2, i] - w[2] * R[1, i]  # w x r_i
+        X[b + 1, 1] = w[2] * R[0, i] - w[0] * R[2, i]
+        X[b + 2, 1] = w[0] * R[1, i] - w[1] * R[0, i]
 
 
 @kernel
@@ -143,10 +148,12 @@ def known_part(R: np.ndarray, R_dot: np.ndarray, torque: np.ndarray, inertia: np
     alpha_b = (torque - cross(w_b, inertia * w_b)) / inertia
     alpha_I = matvec3(R, alpha_b)
     out = np.empty(9)
+    a, w = alpha_I, w_I
     for i in range(3):
-        acc = cross(alpha_I, R[:, i].copy()) + cross(w_I, R_dot[:, i].copy())
-        for a in range(3):
-            out[3 * i + a] = acc[a]
+        b = 3 * i  # alpha_I x r_i + Omega_I x r_i'
+        out[b] = a[1] * R[2, i] - a[2] * R[1, i] + w[1] * R_dot[2, i] - w[2] * R_dot[1, i]
+        out[b + 1] = a[2] * R[0, i] - a[0] * R[2, i] + w[2] * R_dot[0, i] - w[0] * R_dot[2, i]
+        out[b + 2] = a[0] * R[1, i] - a[1] * R[0, i] + w[0] * R_dot[1, i] - w[1] * R_dot[0, i]
     return out
 
 
@@ -156,10 +163,10 @@ def disturbance(R: np.ndarray, X: np.ndarray) -> np.ndarray:
     attitude and varsigma_i^ states 2 of X."""
     s = np.zeros(3)
     for i in range(3):
-        v = np.empty(3)
-        for a in range(3):
-            v[a] = X[3 * i + a, 2]
-        s += 0.5 * cross(R[:, i].copy(), v)
+        b = 3 * i
+        s[0] += 0.5 * (R[1, i] * X[b + 2, 2] - R[2, i] * X[b + 1, 2])
+        s[1] += 0.5 * (R[2, i] * X[b, 2] - R[0, i] * X[b + 2, 2])
+        s[2] += 0.5 * (R[0, i] * X[b + 1, 2] - R[1, i] * X[b, 2])
     return s
 
 
