@@ -99,7 +99,8 @@ class TrajectorySpec:
         elif self.kind == "circle":
             main = traj.Circle(np.array(p["centre"]), p["radius_m"], p["period_s"], p["phase"], yaw=p["yaw"])
         elif self.kind == "figure-eight":
-            main = traj.FigureEight(np.array(p["centre"]), tuple(p["size_m"]), p["period_s"], yaw=p["yaw"])
+            main = traj.FigureEight(np.array(p["centre"]), tuple(p["size_m"]), p["period_s"], yaw=p["yaw"],
+                                    ramp_s=p["ramp_s"], cruise_s=p["cruise_s"])
         else:  # pragma: no cover - parse_trajectory only builds known kinds
             raise ValueError(self.kind)
         if p["hold_before_s"] > 0:
@@ -231,5 +232,9 @@ def parse_trajectory(t: Table) -> TrajectorySpec:
         p["centre"] = t.vector("centre", 3)
         p["size_m"] = t.vector("size_m", 2, positive=True)
         p["period_s"] = t.number("period_s", positive=True)
+        p["ramp_s"] = t.number("ramp_s", 0.0, nonnegative=True)  # its speed rises smoothly from 0 over this long
+        p["cruise_s"] = t.number("cruise_s", math.inf, positive=True) if t.has("cruise_s") else math.inf
+        if t.has("cruise_s") and not p["ramp_s"]:
+            raise t.error("cruise_s", "only with ramp_s (the figure slows down to rest over ramp_s after cruise_s)")
     t.finish()
     return TrajectorySpec(kind, p)

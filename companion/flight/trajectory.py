@@ -114,15 +114,57 @@ class FigureEight:
     period_s: float
     duration_s: float = math.inf
     yaw: float = 0.0
+    ramp_s: float = 0.0  # the phase rate rises from 0 to full over this long (no velocity step at the start)
+    cruise_s: float = math.inf  # with ramp_s: this long at full rate, then it falls back to 0 over ramp_s (at rest)
 
     def sample(self, t: float) -> tuple[np.ndarray, float, float]:
         w = 2.0 * math.pi / self.period_s
         out = np.zeros((5, 3))
-        for k in range(5):
-            out[k, 0] = self.size_m[0] * w ** k * math.sin(w * t + k * math.pi / 2)
-            out[k, 1] = self.size_m[1] * (2 * w) ** k * math.sin(2 * w * t + k * math.pi / 2) / 2.0
+        if self.ramp_s > 0.0:
+            th = _ramped_phase(t, w, self.ramp_s, self.cruise_s)
+            out[:, 0] = self.size_m[0] * _sin_derivatives(th)
+            out[:, 1] = self.size_m[1] * _sin_derivatives(2.0 * th) / 2.0
+        else:
+            for k in range(5):
+                out[k, 0] = self.size_m[0] * w ** k * math.sin(w * t + k * math.pi / 2)
+                out[k, 1] = self.size_m[1] * (2 * w) ** k * math.sin(2 * w * t + k * math.pi / 2) / 2.0
         out[0] += self.centre
         return out, self.yaw, 0.0
+
+
+def _ramped_phase(t: float, w: float, ramp_s: float, cruise_s: float = math.inf) -> np.ndarray:
+    """The phase theta and its first four derivatives, for a phase rate that rises as
+    `w s(t / ramp_s)`, s(u) = u^3 (10 - 15 u + 6 u^2) the quintic smoothstep (so the
+    acceleration and jerk of the path are continuous; its snap jumps at the ramp's ends),
+    and is w after the ramp; after `cruise_s` at w it falls back to 0 the same way (mirrored)."""
+    end = 2.0 * ramp_s + cruise_s
+    if t >= end:
+        return np.array([w * (end - ramp_s), 0.0, 0.0, 0.0, 0.0])
+    if t > ramp_s + cruise_s:  # the ramp down: the ramp up run backwards from the end
+        up = _ramped_phase(end - t, w, ramp_s)
+        return np.array([w * (end - ramp_s) - up[0], up[1], -up[2], up[3], -up[4]])
+    if t >= ramp_s:
+        return np.array([w * (t - 0.5 * ramp_s), w, 0.0, 0.0, 0.0])
+    u = max(t, 0.0) / ramp_s
+    S = u ** 4 * (2.5 - 3.0 * u + u * u)  # the integral of s from 0 to u (1/2 at u = 1)
+    s = u ** 3 * (10.0 - 15.0 * u + 6.0 * u * u)
+    s1 = 30.0 * u * u * (1.0 - u) ** 2
+    s2 = 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u)
+    s3 = 60.0 * (1.0 - 6.0 * u + 6.0 * u * u)
+    return np.array([w * ramp_s * S, w * s, w * s1 / ramp_s, w * s2 / ramp_s ** 2, w * s3 / ramp_s ** 3])
+
+
+def _sin_derivatives(th: np.ndarray) -> np.ndarray:
+    """d^k/dt^k sin(theta(t)) for k = 0..4 from theta and its derivatives (Faa di Bruno)."""
+    a, d1, d2, d3, d4 = th
+    s, c = math.sin(a), math.cos(a)
+    return np.array([
+        s,
+        c * d1,
+        -s * d1 ** 2 + c * d2,
+        -c * d1 ** 3 - 3.0 * s * d1 * d2 + c * d3,
+        s * d1 ** 4 - 6.0 * c * d1 ** 2 * d2 - 3.0 * s * d2 ** 2 - 4.0 * s * d1 * d3 + c * d4,
+    ])
 
 
 @dataclass
