@@ -175,3 +175,78 @@ def test_seed_inverted_start_and_circle_in_process():
     circle = simulate(load_scenario("so3-circle").with_mission(duration_s=8.0)).metrics
     assert circle["psi_max_after_2s"] < 0.01
     assert circle["position_rms_after_2s_m"] < 0.05
+
+
+def test_flip_recovery_switches_to_the_geometric_mode_and_logs_it(tmp_path):
+    """An Euler-mode vehicle with `flip_recovery_tilt_deg` taken over upside down: the
+    geometric controller takes over at once, recovers, and the switch is an event in the
+    MCAP log (read back with the log reader)."""
+    from companion.review.metrics import events
+    from companion.review.reader import read_flight
+    from sitl.inprocess import simulate
+    from sitl.scenario import load_scenario
+
+    log = tmp_path / "flip.mcap"
+    m = simulate(load_scenario("flip-recovery-switch").with_mission(duration_s=3.0), log_path=log).metrics
+    assert m["flip_recovery_at_s"] == 0.0
+    assert m["recovery_time_s"] is not None and m["recovery_time_s"] < 3.0 and not m["ground_contact"]
+    flight = read_flight(log)
+    assert [kind for _, kind, _ in events(flight)].count("flip_recovery") == 1
+    psi = flight.get("/attitude/geometric").num("psi")
+    assert psi[0] > 1.99 and psi[-1] < 0.01
+
+
+def test_random_tumbling_starts_are_in_range_and_reproducible():
+    from sitl.campaign import load_campaign, random_tumble
+
+    starts = [random_tumble(seed) for seed in range(1, 31)]
+    assert starts == [random_tumble(seed) for seed in range(1, 31)]
+    for (roll, pitch, yaw), rates in starts:
+        assert 120.0 <= max(abs(roll), abs(pitch)) <= 180.0 and min(abs(roll), abs(pitch)) == 0.0
+        assert -180.0 <= yaw <= 180.0 and np.linalg.norm(rates) <= 3.0
+    runs = load_campaign("tumble-starts").runs
+    assert len(runs) == 30 and all(r.random_start and r.rotor == 0 for r in runs)
+
+
+def test_ramped_figure_eight_starts_and_ends_at_rest_with_consistent_derivatives():
+    from companion.flight.trajectory import FigureEight
+
+    f = FigureEight(np.array([0.0, 0.0, -3.0]), (8.0, 2.0), 4.0, ramp_s=4.0, cruise_s=4.0)
+    # at rest (velocity, acceleration, jerk; the snap jumps at the ramp ends)
+    assert np.allclose(f.sample(0.0)[0][1:4], 0.0) and np.allclose(f.sample(12.0)[0][1:4], 0.0)
+    h = 1e-6
+    for t in (0.7, 3.9, 6.0, 9.3, 11.5):
+        a, b = f.sample(t)[0], f.sample(t + h)[0]
+        assert np.allclose((b[:4] - a[:4]) / h, a[1:], atol=1e-3 * max(1.0, np.abs(a[1:]).max()))
+    steep = max(np.linalg.norm(f.sample(t)[0][2]) for t in np.linspace(4.0, 8.0, 81))
+    assert steep > 9.81 * math.tan(math.radians(60.0))  # the cruise needs more than 60 deg of tilt
+
+
+def test_the_mavlink_link_drives_geometric_ticks_with_the_quaternion():
+    """ATTITUDE_QUATERNION (not ATTITUDE) is streamed and reaches the runtime as the
+    quaternion with its Euler angles, in the geometric mode only."""
+    from companion.links.fc_link import MavlinkFcLink
+    from companion.models.rotation import euler_from_quat, quat_from_euler
+    from firmware_bridge.protocol import make_mavlink
+
+    got = []
+
+    class Events:
+        def on_attitude(self, t, eta, rx_wall, quaternion=None):
+            got.append((t, eta, quaternion))
+
+    for name, streams in (("hex550-geometric", {30: -1, 31: 10_000}), ("hex550", {30: 10_000, 31: -1})):
+        link = MavlinkFcLink("udpout:127.0.0.1:1", load_vehicle(name))
+        try:
+            asked = {int(p[0]): p[1] for _, p, _ in link.stream_requests(0.01) if int(p[0]) in (30, 31)}
+            assert asked == streams
+            link._events = Events()
+            fc = make_mavlink(srcSystem=1, srcComponent=1)
+            q = quat_from_euler(2.9, -0.4, 1.0)
+            msg = fc.attitude_quaternion_encode(1234, *q.tolist(), 0.0, 0.0, 0.0)
+            link._on_message(fc.decode(bytearray(msg.pack(fc))), 0.0)
+        finally:
+            link.close()
+    t, eta, quaternion = got[0]
+    assert t == pytest.approx(1.234) and np.allclose(quaternion, q, atol=1e-7)
+    assert np.allclose(eta, euler_from_quat(q), atol=1e-6)
