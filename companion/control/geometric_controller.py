@@ -164,7 +164,7 @@ class GeometricFlightController(FlightController):
                              "(a family of failure-mode models) needs [control] attitude = \"euler\"")
         super().__init__(vehicle, options)
         c, obs = vehicle.control, vehicle.observer
-        d = obs.desired_attitude
+        d = obs.desired_attitude or obs.rotation  # (an ObserverParams built without it: the rotation block's)
         self.desired_design = ehgo.design_chain(d.alpha, d.eps, self.period_s, 2, options.discretisation)
         if len(obs.rotation.alpha) != 3:
             raise ValueError("the geometric attitude mode needs a third-order rotation chain ([observer.rotation] "

@@ -25,9 +25,9 @@ kernels, with the same exact discretisation and pole-matched gain as the Euler c
 
 (`sum_i r_i x (s x r_i) = 2 s` and `sum_i r_i x (w x r_i) = 2 w` for orthonormal columns.)
 
-Projection every tick after the correction (App. D): R^ to the nearest rotation (polar
-factor by SVD, `U V^T` with the sign of the last singular vector fixed so det = +1; the
-dissertation's `exp(skew(log R))` is the same point), and R^' to the tangent space at the
+Projection every tick after the correction (App. D): R^ to the nearest rotation (its
+orthogonal polar factor, by Newton's iteration; the dissertation's `exp(skew(log R))` is
+the same point), and R^' to the tangent space at the
 projected R^: `r_i'^ <- Omega_I^ x r_i^`. That is the orthogonal projection of R^' onto
 `T_R SO(3) = {R S(w)}` (its w is exactly (2.58)'s), which puts each `r_i'` in the plane
 orthogonal to `r_i` as App. D asks and also makes `R^T R'` skew.
