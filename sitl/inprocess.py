@@ -33,6 +33,7 @@ from companion.control.controller import ControllerOptions
 from companion.flight.metrics import (CRASH_POSITION_ERROR_M, CRASH_TILT_RAD, failure_metrics, score_touchdown,
                                       tracking_metrics)
 from companion.flight.session import FlightSession, controller_options, mission_metrics_mask
+from companion.flight.attitude_metrics import geometric_metrics
 from companion.flightlog.recorder import FlightRecorder
 from companion.links import mocap_datagram
 from companion.links.mocap_input import MocapInput
@@ -65,6 +66,7 @@ class _Companion:
         self.mav = make_mavlink(srcSystem=1, srcComponent=OWN_COMPID)
         self.mocap = MocapInput(None, target_body)  # (.target: the body a mission with [landing] lands on)
         self.attitude = None  # the newest ATTITUDE message delivered
+        self.attitude_quaternion = None  # the newest ATTITUDE_QUATERNION (streamed for the geometric mode)
         self._arrival = 0  # delivery order stands in for the arrival stamps
         esc = vehicle.esc
         self.scale = output_scale(esc.reversible, esc.pwm_min_us, esc.pwm_max_us)
@@ -84,6 +86,8 @@ class _Companion:
             elif payload.get_msgId() == mavlink.MAVLINK_MSG_ID_ATTITUDE:
                 self.attitude = payload
                 self.mocap.note_attitude(payload.time_boot_ms * 1e-3, self._arrival)
+            elif payload.get_msgId() == mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
+                self.attitude_quaternion = payload  # the same sample as its ATTITUDE
 
     def send_motors(self, pwm: np.ndarray, time_usec: int, failure_mode: int) -> None:
         self.seq += 1
@@ -143,8 +147,10 @@ def simulate(
 
     # the runtime's handshake: streams, arm, companion control (each answered at once)
     comp.deliver()
+    # the geometric mode (also as a flip recovery's) flies on the quaternion: stream it with every sample
+    geometric = options.attitude == "geometric" or vehicle.control.flip_recovery_tilt_rad > 0
     for msg_id, interval in ((mavlink.MAVLINK_MSG_ID_ATTITUDE, round(T * 1e6)),
-                             (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, -1),
+                             (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, round(T * 1e6) if geometric else -1),
                              (MSG_ID_BRIDGE_STATUS, round(1e6 / BRIDGE_STATUS_RATE_HZ))):
         comp.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval)
     comp.deliver()
@@ -172,6 +178,7 @@ def simulate(
         "yaw_ref": np.zeros(n_ticks), "spin_rate": np.zeros(n_ticks), "tilt_error": np.zeros(n_ticks),
         "sigma_rho": np.zeros((n_ticks, 3)), "varsigma_xi": np.zeros((n_ticks, 3)),
         "pwm": np.zeros((n_ticks, n)), "w_model": np.zeros((n_ticks, n)), "w_true": np.zeros((n_ticks, n)),
+        "psi": np.zeros(n_ticks),
     }
     X_t, X_r, w_model = controller.state.Xt, controller.state.Xr, controller.state.w_model
     position, rotor_speeds = plant.position, plant.rotor_speeds  # live views
@@ -190,14 +197,19 @@ def simulate(
         sample = comp.mocap.take()
         p_meas = sample.position if sample is not None else None
         eta = np.array([msg.roll, msg.pitch, msg.yaw])
+        mq = comp.attitude_quaternion
+        q = np.array([mq.q1, mq.q2, mq.q3, mq.q4]) if geometric and mq.time_boot_ms == msg.time_boot_ms else None
         age = comp.mocap.age(t)
         target_input = comp.mocap.target
         target = target_input.take() if target_input is not None else None
-        res = session.tick(t, p_meas, eta, age, target.position if target is not None else None,
-                           target_input.age_on(comp.mocap.clock, t) if target_input is not None else math.inf)
+        res = session.tick(t, p_meas, eta, age, q, target=target.position if target is not None else None,
+                           target_age_s=target_input.age_on(comp.mocap.clock, t) if target_input is not None else math.inf)
         if res.pwm is None:
             stop = res.reason or session.phase.value
             break
+        if session.controller is not controller:  # a flip recovery switched to the geometric mode
+            controller = session.controller
+            X_t, X_r, w_model = controller.state.Xt, controller.state.Xr, controller.state.w_model
         comp.send_motors(res.pwm, round(t * 1e6), controller.mode)
         session.finish_tick()
         due, vision_t = vision_due(t, vision_t)
@@ -221,6 +233,8 @@ def simulate(
         rec["pwm"][k] = res.pwm
         rec["w_model"][k] = w_model
         rec["w_true"][k] = rotor_speeds
+        if controller.options.attitude == "geometric":
+            rec["psi"][k] = out.psi
         ticks = k + 1
         if log is not None:
             t_ns = round(t * 1e9)
@@ -231,7 +245,7 @@ def simulate(
                 log.event(round((t0 + tau_e) * 1e9), kind, **detail)
             if session.landing is not None:
                 log.write("/target", t_ns, session.landing.log_message(t))
-            recorder.tick(t_ns, p_meas if p_meas is not None else comp.mocap.newest.position, eta, None, res.ref,
+            recorder.tick(t_ns, p_meas if p_meas is not None else comp.mocap.newest.position, eta, q, res.ref,
                           res.yaw, seq=comp.seq, mocap_age_s=age)
             sitl_log.write_pending()
         session.events.clear()
@@ -239,7 +253,7 @@ def simulate(
             # (a landing: from its first sight of the target, whose distance is on top of the limit)
             crash_distance = CRASH_POSITION_ERROR_M + (_distance(position, target.position) if session.landing else 0.0)
         off = crash_distance is not None and _distance(position, res.ref[0]) > crash_distance
-        if stop_on_crash and (tilt > CRASH_TILT_RAD or off):
+        if stop_on_crash and ((tilt > CRASH_TILT_RAD and not geometric) or off):
             stop = "crash"
             break
         if session.ready_to_disarm:
@@ -270,10 +284,15 @@ def simulate(
     rec = {key: v[:ticks] for key, v in rec.items()}
     scored = mission_metrics_mask(rec["t"], 0.0, session.plan)
     metrics = tracking_metrics(rec["t"], rec["position"], rec["position_ref"], rec["euler"], rec["euler_ref"],
-                               rec["tilt"], scored=scored)
+                               rec["tilt"], scored=scored, crash_tilt_rad=math.pi + 1.0 if geometric else CRASH_TILT_RAD)
     if session.landing is not None and crash_distance is not None:  # (the approach starts far from its reference)
         bad = (rec["tilt"] > CRASH_TILT_RAD) | (np.linalg.norm(rec["position"] - rec["position_ref"], axis=1) > crash_distance)
         metrics.update(crashed=bool(bad.any()), crash_time_s=float(rec["t"][np.argmax(bad)]) if bad.any() else None)
+    if session.flip_recovery_at is not None or vehicle.control.flip_recovery_tilt_rad > 0:
+        metrics["flip_recovery_at_s"] = session.flip_recovery_at
+    if geometric:
+        metrics.update(geometric_metrics(rec["t"], rec["psi"], rec["position"], rec["position_ref"], scored,
+                                         session.plan.ground_z))
     metrics.update({
         "scenario": scenario.name, "mission": mission.name, "vehicle": vehicle.name, "seed": seed,
         "duration_s": ticks * T, "ticks": ticks, "wall_s": wall,

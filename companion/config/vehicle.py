@@ -75,6 +75,8 @@ class ObserverParams:
     sat_attitude_error: float  # rad
     sat_attitude_rate: float  # rad/s
     sat_rotational_disturbance: float  # rad/s^2
+    desired_attitude: ChainParams | None = None  # geometric mode: the Rd observer (2.59); default the observer's eps, alpha
+    sat_desired_angular_accel: float = 200.0  # rad/s^2, geometric mode: bound on Omega_bd'^
 
 
 @dataclass(frozen=True)
@@ -88,6 +90,11 @@ class ControlParams:
     model_disturbance_limit: float  # rad/s^2: a rotational disturbance estimate this large, held, means a wrong model
     model_disturbance_window_s: float  # ... averaged over this long
     attitude_law: str = "euler"  # "reduced": thrust direction on S^2 plus a heading loop (docs/fault-tolerance.md)
+    attitude: str = "euler"  # "geometric": the attitude flown on SO(3) (docs/geometric-flight.md)
+    geometric_gains: tuple[float, float] = (40.0, 20.0)  # kR, kW of Lee's law, roll and pitch (default beta)
+    geometric_gains_yaw: tuple[float, float] = (40.0, 20.0)  # ... about body z (default beta_yaw)
+    geometric_error: str = "lee"  # "half-angle": attitude error of size 2 sin(theta/2) (companion.control.geometric_attitude)
+    flip_recovery_tilt_rad: float = 0.0  # Euler mode: beyond this tilt switch to the geometric mode for good (0: never)
 
 
 @dataclass(frozen=True)
@@ -246,6 +253,19 @@ def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
     model_limit = ctl.number("model_disturbance_limit_rad_s2", 40.0, positive=True)
     model_window = ctl.number("model_disturbance_window_s", 1.0, positive=True)
     attitude_law = ctl.string("attitude_law", "euler", choices=["euler", "reduced"])
+    attitude = ctl.string("attitude", "euler", choices=["euler", "geometric"])
+    geo_gains = ctl.vector("geometric_gains", 2, beta, positive=True)
+    geo_gains_yaw = ctl.vector("geometric_gains_yaw", 2, beta_yaw, positive=True)
+    geo_error = ctl.string("geometric_error", "lee", choices=["lee", "half-angle"])
+    flip_tilt = math.radians(ctl.number("flip_recovery_tilt_deg", 0.0, lo=0.0, hi=170.0))
+    if flip_tilt and attitude != "euler":
+        raise ctl.error("flip_recovery_tilt_deg", "only for attitude = \"euler\" (the geometric mode flies every attitude)")
+    if flip_tilt and flip_tilt <= max_tilt:
+        raise ctl.error("flip_recovery_tilt_deg", f"must exceed max_tilt_deg ({math.degrees(max_tilt):g}): "
+                                                  "the Euler mode's own references reach that tilt")
+    if attitude == "geometric" and attitude_law != "euler":
+        raise ctl.error("attitude", f"'geometric' flies every attitude on SO(3); attitude_law = '{attitude_law}' "
+                                    "is an Euler-mode law (leave it 'euler')")
     ctl.finish()
 
     obs = top.table("observer")
@@ -253,7 +273,7 @@ def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
     alpha = obs.vector("alpha", min_length=3, positive=True)
     _check_hurwitz(obs, "alpha", alpha)
     blocks = {}
-    for block in ("translation", "rotation"):
+    for block in ("translation", "rotation", "desired_attitude"):
         bt = obs.table(block, optional=True)
         b_alpha = bt.vector("alpha", None, alpha, min_length=3, positive=True)
         _check_hurwitz(bt, "alpha", b_alpha)
@@ -273,6 +293,8 @@ def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
         sat_attitude_error=sat.number("attitude_error_rad", positive=True),
         sat_attitude_rate=sat.number("attitude_rate_rad_s", positive=True),
         sat_rotational_disturbance=sat.number("rotational_disturbance_rad_s2", positive=True),
+        desired_attitude=blocks["desired_attitude"],
+        sat_desired_angular_accel=sat.number("desired_angular_accel_rad_s2", 200.0, positive=True),
     )
     sat.finish()
     obs.finish()
@@ -306,7 +328,7 @@ def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
         thrust_coeff_rev=c_rev if reversible else 0.0,
         esc=esc,
         control=ControlParams(rate, beta, beta_yaw, gamma, max_tilt, thrust_trim, model_limit, model_window,
-                              attitude_law),
+                              attitude_law, attitude, geo_gains, geo_gains_yaw, geo_error, flip_tilt),
         observer=observer,
         attitude_std_rad=attitude_std,
         airframe=airframe,

@@ -26,13 +26,14 @@ Safety rules (checked every tick, before and after the controller):
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from companion.control.controller import ControllerOptions, FlightController
-from companion.models.rotation import euler_from_quat, quat_from_euler
+from companion.models.rotation import euler_from_quat, quat_from_euler, tilt_angle
 from companion.fault.detector import Decision, DetectorConfig, FailureDetector
 from companion.fault.health_ekf import HealthEkfConfig, RotorHealthEKF
 from companion.models.rotor import force_from_speed
@@ -61,9 +62,11 @@ def controller_options(mission: Mission, vehicle: Vehicle, **overrides) -> Contr
         actuator_model=o.actuator_model,
         use_disturbance_estimates=o.estimates_in_control,
         rate_hz=mission.control_rate_hz or vehicle.control.rate_hz,
-        modes=tuple(range(vehicle.n_rotors + 1)) if f.detection else (0,),
+        # (the geometric attitude mode has no failure-mode family: it flies the nominal model only)
+        modes=tuple(range(vehicle.n_rotors + 1)) if f.detection and vehicle.control.attitude == "euler" else (0,),
         recovery=f.recovery if f.recovery != "none" else "auto",
         heading_law=vehicle.control.attitude_law,
+        attitude=vehicle.control.attitude,
     )
     base.update(overrides)
     return ControllerOptions(**base)
@@ -81,7 +84,17 @@ class FlightSession:
     def __init__(self, vehicle: Vehicle, mission: Mission, options: ControllerOptions) -> None:
         self.vehicle = vehicle
         self.mission = mission
-        self.controller = FlightController(vehicle, options)
+        self._flip_controller = None  # flip recovery: the geometric controller taken over beyond the tilt limit
+        self.flip_recovery_at: float | None = None  # tau of that switch
+        if options.attitude == "geometric" or vehicle.control.flip_recovery_tilt_rad > 0:
+            from companion.control.geometric_controller import GeometricFlightController
+            geometric = GeometricFlightController(vehicle, dataclasses.replace(options, attitude="geometric", modes=(0,)))
+        if options.attitude == "geometric":
+            self.controller = geometric
+        else:
+            self.controller = FlightController(vehicle, options)
+            if vehicle.control.flip_recovery_tilt_rad > 0:
+                self._flip_controller = geometric
         f = mission.failure
         self.detector = None
         if len(self.controller.modes) > 1:
@@ -134,10 +147,16 @@ class FlightSession:
         for t0 in (0.0, plan.takeoff_end_s, plan.track_end_s):
             for k in range(3):
                 trial._t_last = None  # no attitude-gap watchdog across the jumps
-                trial.tick(t0 + k * trial.period_s, start, np.zeros(3), 0.0)
+                trial.tick(t0 + k * trial.period_s, start, np.zeros(3), 0.0, np.array([1.0, 0.0, 0.0, 0.0]))
                 trial.finish_tick()
         for t in np.linspace(0.0, trial.plan.land_end_s, 25):
             trial.reference(t)
+        if self._flip_controller is not None:  # and the geometric tick a flip recovery would switch to
+            trial = copy.deepcopy(self)
+            trial.begin(0.0, start)
+            trial._flip_recovery(0.0)
+            trial.tick(0.0, start, np.zeros(3), 0.0, np.array([1.0, 0.0, 0.0, 0.0]))
+            trial.finish_tick()
         euler_from_quat(quat_from_euler(0.0, 0.0, 0.0))  # attitude conversions at the edge
 
     def begin(self, t: float, position: np.ndarray) -> None:
@@ -177,9 +196,11 @@ class FlightSession:
 
     # -- the tick ---------------------------------------------------------------------
     def tick(self, t: float, position: np.ndarray | None, eta: np.ndarray, mocap_age_s: float,
-             target: np.ndarray | None = None, target_age_s: float = math.inf) -> TickResult:
+             quaternion: np.ndarray | None = None, target: np.ndarray | None = None,
+             target_age_s: float = math.inf) -> TickResult:
         """One attitude sample at time t (s, flight-controller clock). `position` is a new
-        mocap sample since the last tick, or None; `mocap_age_s` the age of the newest.
+        mocap sample since the last tick, or None; `mocap_age_s` the age of the newest;
+        `quaternion` the same sample as w, x, y, z (the geometric attitude mode flies on it).
         `target`, `target_age_s`: the same for the body a mission with [landing] lands on.
         Failure detection of the tick runs in `finish_tick`."""
         self.finish_tick()
@@ -213,7 +234,13 @@ class FlightSession:
         if self.baseline is not None:
             c = self.controller
             self.baseline.update(tau, eta, force_from_speed(c.state.w_model.copy(), c.params.c_fwd, c.params.c_rev))
-        out = self.controller.step(position, eta, ref, yaw, yaw_rate)
+        if self._flip_controller is not None and quaternion is not None and self.controller.mode == 0 \
+                and tilt_angle(quaternion) > self.vehicle.control.flip_recovery_tilt_rad:
+            self._flip_recovery(tau)
+        if self.controller.options.attitude == "geometric" and (quaternion is None or not np.isfinite(quaternion).all()):
+            self.dropped_samples += 1
+            return TickResult(None, "the geometric attitude mode needs a finite attitude quaternion with each sample")
+        out = self.controller.step(position, eta, ref, yaw, yaw_rate, quaternion)
         self._decision = None  # set only on ticks the detector runs
         if self.detector is not None and self.phase == Phase.TRACK:  # take-off and landing touch the ground
             self._detect_at = tau  # see finish_tick
@@ -227,7 +254,10 @@ class FlightSession:
             c = self.controller
             # the Euler chain's estimate, or with the reduced-attitude heading law (whose yaw may
             # be far from its reference when the rotors cannot hold it) the absolute chain's
-            s = c.state.Xa[:, 2] if c.heading_reduced else c.state.Xr[c.active, :, 2]
+            if c.options.attitude == "geometric":
+                s = c.output.sigma_I  # the SO(3) observer's (inertial) rotational disturbance estimate
+            else:
+                s = c.state.Xa[:, 2] if c.heading_reduced else c.state.Xr[c.active, :, 2]
             self.model_disturbance += self._model_gain * (math.sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2])
                                                           - self.model_disturbance)
             if self.model_disturbance > self._model_limit:
@@ -261,6 +291,22 @@ class FlightSession:
         if self._decision.isolated_rotor and self.recover and c.mode == 0:
             c.switch_to(self._decision.isolated_rotor)
             self._begin_recovery(tau)
+
+    def _flip_recovery(self, tau: float) -> None:
+        """The tilt has left the Euler mode's envelope (vehicle file `[control]
+        flip_recovery_tilt_deg`): the geometric controller takes over for good, from the
+        Euler controller's translational estimates and modelled rotor speeds; its SO(3)
+        observers start at the measured attitude. Failure detection ends with it."""
+        c, g = self.controller, self._flip_controller
+        g.state.Xt[0] = c.state.Xt[c.active]
+        g.state.w_model[:] = c.state.w_model
+        g.state.f_alloc[:] = c.state.f_alloc
+        g.state.set("trim", float(c.state.trim))
+        g.state.set("so3_started", False)
+        self.controller, self._flip_controller = g, None
+        self.detector = None
+        self._detect_at = None
+        self.flip_recovery_at = tau
 
     def _begin_recovery(self, tau: float) -> None:
         """A confirmed failure: the mission becomes a recovery landing under the

@@ -10,6 +10,8 @@ simulator, `/timing` and `/link` from the runtime).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from companion.flight.session import FlightSession
@@ -29,6 +31,10 @@ class FlightRecorder:
     def tick(self, t_ns: int, position: np.ndarray, euler: np.ndarray, quaternion: np.ndarray | None,
              ref: np.ndarray, yaw: float, seq: int, sent: bool = True,
              mocap_age_s: float = 0.0, attitude_age_s: float = 0.0) -> None:
+        if self.session.controller is not self.controller:  # a flip recovery switched to the geometric mode
+            self.controller = self.session.controller
+            self.log.event(t_ns, "flip_recovery", tilt_limit_deg=round(math.degrees(
+                self.controller.vehicle.control.flip_recovery_tilt_rad), 3), at_s=self.session.flip_recovery_at)
         c, log = self.controller, self.log
         t = t_ns * 1e-9
         a = c.active
@@ -49,6 +55,10 @@ class FlightRecorder:
             log.write("/recovery", t_ns, {"t": t, "mode": c.mode, "yaw_free": bool(c.params.yaw_free[a]),
                                           "spin_rate_rad_s": float(O.spin_rate), "tilt_error_rad": float(O.tilt_error),
                                           "thrust_n": float(O.thrust_ref[a])})
+        if c.options.attitude == "geometric":  # what the SO(3) mode flies (docs/geometric-flight.md)
+            log.write("/attitude/geometric", t_ns, {"t": t, "psi": float(O.psi), "e_R": O.e_R, "e_W": O.e_W,
+                                                    "omega_b": O.omega_b, "omega_bd": O.omega_bd, "sigma_I": O.sigma_I,
+                                                    "R_d": O.R_d.ravel()})
         d = self.session.decision
         if d is not None:
             self._detector(t_ns, t, d)

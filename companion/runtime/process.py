@@ -126,7 +126,7 @@ class CompanionRuntime:
         self._t_sample: float | None = None  # newest sample time (s, FC clock)
         self._t_sample_wall: float | None = None
         self._t_ticked: float | None = None
-        self._newest_attitude: tuple[float, np.ndarray, float] | None = None  # (t, eta, rx wall time) of _t_sample
+        self._newest_attitude: tuple | None = None  # (t, eta, rx wall time, quaternion or None) of _t_sample
         self._stamp_ns: int | None = None  # see _t_ns
         self._fc_clock_running = False  # the last sample was newer than the one before
         # bookkeeping
@@ -196,8 +196,8 @@ class CompanionRuntime:
             self.handler_errors += 1
             log.exception("error handling %s", what)
 
-    def on_attitude(self, t: float, eta: np.ndarray, rx_wall: float) -> None:
-        self._guarded("an attitude sample", self._on_attitude, t, eta, rx_wall)
+    def on_attitude(self, t: float, eta: np.ndarray, rx_wall: float, quaternion: np.ndarray | None = None) -> None:
+        self._guarded("an attitude sample", self._on_attitude, t, eta, rx_wall, quaternion)
 
     def on_status(self, armed: bool, companion_control: bool, mode: str, rx_wall: float) -> None:
         self.fc_heartbeat_wall = rx_wall
@@ -252,14 +252,14 @@ class CompanionRuntime:
                                   + (f"{self.fc_mode.split(':')[0]}: disarmed" if not self.fc_armed else self.fc_mode) + ")")
 
     # -- the tick ---------------------------------------------------------------------
-    def _on_attitude(self, t: float, eta: np.ndarray, rx_wall: float) -> None:
+    def _on_attitude(self, t: float, eta: np.ndarray, rx_wall: float, quaternion: np.ndarray | None = None) -> None:
         self._stamp_ns = round(t * 1e9) if math.isfinite(t) else None
         try:
-            self._attitude_sample(t, eta, rx_wall)
+            self._attitude_sample(t, eta, rx_wall, quaternion)
         finally:
             self._stamp_ns = None
 
-    def _attitude_sample(self, t: float, eta: np.ndarray, rx_wall: float) -> None:
+    def _attitude_sample(self, t: float, eta: np.ndarray, rx_wall: float, quaternion: np.ndarray | None = None) -> None:
         if not (math.isfinite(t) and np.isfinite(eta).all()):
             self.session.dropped_samples += 1  # never a tick, never the clock
             return
@@ -270,7 +270,7 @@ class CompanionRuntime:
         # sends before the flight, re-anchors it: that clock is not running)
         self._fc_clock_running = self._t_sample is not None and t > self._t_sample
         self._t_sample, self._t_sample_wall = t, rx_wall
-        self._newest_attitude = (t, eta, rx_wall)
+        self._newest_attitude = (t, eta, rx_wall, quaternion)
         self._stream_lost_logged = False
         self.mocap.poll()  # the datagram sent with this sample is already in the socket
         self.mocap.note_attitude(t, rx_wall)  # releases the frames that arrived before the sample
@@ -282,8 +282,10 @@ class CompanionRuntime:
         age = self.mocap.age(t)
         period = t - self._t_ticked if self._t_ticked is not None else self.period_s
         target = self.mocap.target.take() if self.mocap.target is not None else None
-        res = self.session.tick(t, position, eta, age, target.position if target is not None else None,
-                                self.mocap.target.age_on(self.mocap.clock, t) if self.mocap.target is not None else math.inf)
+        res = self.session.tick(t, position, eta, age, quaternion,
+                                target=target.position if target is not None else None,
+                                target_age_s=self.mocap.target.age_on(self.mocap.clock, t)
+                                if self.mocap.target is not None else math.inf)
         for _, kind, detail in self.session.events:  # the landing manoeuvre's steps
             self._event(kind, logging.INFO, f"landing: {kind} {detail}", **detail)
         self.session.events.clear()
@@ -307,7 +309,7 @@ class CompanionRuntime:
         if self.flight_log is not None and res.ref is not None:
             t_ns = round(t * 1e9)
             self.recorder.tick(t_ns, position if position is not None else self.mocap.newest.position, eta,
-                               None, res.ref, res.yaw, self.seq, sent=sent, mocap_age_s=age, attitude_age_s=latency)
+                               quaternion, res.ref, res.yaw, self.seq, sent=sent, mocap_age_s=age, attitude_age_s=latency)
             if self.session.landing is not None:
                 self.flight_log.write("/target", t_ns, self.session.landing.log_message(t))
             self.flight_log.write("/timing", t_ns, {"t": t, "period_s": period, "latency_s": latency,
