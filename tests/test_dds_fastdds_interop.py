@@ -77,7 +77,7 @@ class Recorder:
     def __init__(self):
         self.attitude, self.status = [], []
 
-    def on_attitude(self, t, eta, rx_wall):
+    def on_attitude(self, t, eta, rx_wall, quaternion=None):
         self.attitude.append((t, eta))
 
     def on_status(self, armed, companion_control, mode, rx_wall):

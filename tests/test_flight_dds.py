@@ -82,8 +82,10 @@ class Sitl:
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         ready, _, _ = select.select([self.proc.stdout], [], [], 60)
         line = self.proc.stdout.readline() if ready else ""
-        assert line.startswith("sitl ready ") and " dds=" in line, \
-            line + self.proc.stderr.read() if not ready or not line else line
+        if not (line.startswith("sitl ready ") and " dds=" in line):
+            self.proc.kill()  # a SITL left serving would answer the next test on this domain
+            _, err = self.proc.communicate(timeout=30)
+            pytest.fail(f"sitl serve did not start: {line!r} {err[-2000:]}")
         self.ready = line
 
     def stop(self) -> None:

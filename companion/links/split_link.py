@@ -31,7 +31,7 @@ from pymavlink.dialects.v20 import common as mavcommon
 from companion.config.vehicle import Vehicle
 from companion.links.fc_link import FcEvents, FcLinkStats, MavlinkFcLink
 
-ATTITUDE_MSG_ID = 30
+ATTITUDE_MSG_IDS = (30, 31)  # ATTITUDE, ATTITUDE_QUATERNION
 
 
 class _Only:
@@ -43,7 +43,7 @@ class _Only:
     def __getattr__(self, name: str):
         if name in self._owns:
             return getattr(self._events, name)
-        return lambda *args: None
+        return lambda *args, **kwargs: None
 
 
 MAVLINK_OWNS = frozenset({"on_attitude", "on_ack", "on_text", "on_vision", "on_link_fault"})
@@ -68,9 +68,10 @@ class SplitFcLink:
         self._dds.poll()
 
     def stream_requests(self, period_s: float) -> list[tuple[int, tuple[float, ...], str]]:
-        # only ATTITUDE: a stock PX4 denies BRIDGE_STATUS (the project's dialect), and leaving
-        # ATTITUDE_QUATERNION alone keeps whatever else uses it
-        return [r for r in self._mav.stream_requests(period_s) if r[1][0] == ATTITUDE_MSG_ID]
+        # only the attitude stream that drives the ticks (ATTITUDE, or ATTITUDE_QUATERNION in the
+        # geometric mode): a stock PX4 denies BRIDGE_STATUS (the project's dialect), and turning
+        # the other attitude stream off is not ours to do on a MAVLink link others may use
+        return [r for r in self._mav.stream_requests(period_s) if r[1][0] in ATTITUDE_MSG_IDS and r[1][1] > 0]
 
     def send_command(self, command: int, params: tuple[float, ...]) -> None:
         side = self._mav if command == mavcommon.MAV_CMD_SET_MESSAGE_INTERVAL else self._dds
