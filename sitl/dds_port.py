@@ -125,7 +125,10 @@ class DdsPort:
         now_us = self.sim.now_us
         if msg_id == mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
             t_us = msg.time_boot_ms * 1000
-            if t_us - self._attitude_sent_us < ATTITUDE_MIN_INTERVAL_US:
+            # only samples less than the cap's interval after the last one are dropped: a frozen
+            # SITL repeats its newest sample (same time) until a companion takes it, and a time
+            # that went back (the frozen clock handing over to the simulation's) is a new start
+            if 0 < t_us - self._attitude_sent_us < ATTITUDE_MIN_INTERVAL_US:
                 self.tx_not_bridged += 1  # PX4's client caps the topic (MAVLink may stream it faster)
                 return
             self._attitude_sent_us = t_us
