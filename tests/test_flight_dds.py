@@ -196,7 +196,7 @@ def test_killed_companion_makes_px4_leave_offboard_within_loss_timeout(tmp_path)
     companion = subprocess.Popen([PY, "-m", "companion", "run", "--fc", f"dds:{domain}", "--mocap",
                                   sitl.ready.split("mocap=")[1].split()[0], "--mission", "mission-hover",
                                   "--log", str(tmp_path / "c.mcap"), "--progress", "--timeout", "60"],
-                                 stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+                                 stdout=subprocess.PIPE, stderr=open(tmp_path / "companion.err", "w"), text=True)
     try:
         dp = participant(domain)
         inbox = Inbox(dp)
@@ -212,7 +212,8 @@ def test_killed_companion_makes_px4_leave_offboard_within_loss_timeout(tmp_path)
                 break
             inbox.drain()
         else:
-            pytest.fail("the companion never reached the track phase")
+            pytest.fail("the companion never reached the track phase: "
+                        + (tmp_path / "companion.err").read_text()[-3000:])
         time.sleep(0.5)
         inbox.drain()
         assert status and status[-1][1] == 14  # still OFFBOARD, flying
