@@ -134,6 +134,28 @@ def _detector_signals(P, S, O, eta: np.ndarray, f_now: np.ndarray, T: float) -> 
 YAW_EXCESS_FRACTION = 0.8  # the yaw disturbance, of what every rotor together can answer at hover, that gives up heading first
 YAW_EXCESS_TAU_S = 0.1  # the yaw disturbance estimate is averaged over about this long before it is compared
 SPIN_RATE_GAIN = 0.3  # SR-3's correction gain (companion.estimation.spin_rates)
+@kernel
+def allocate_pulses(P, S, O, u: np.ndarray, active: int, wls: bool, hessian: np.ndarray, weights: np.ndarray) -> None:
+    """Step 3 of a tick for wrench `u` = [thrust N, torque N m FRD] (spec 6): the forces of
+    model `active` (WLS with bounds and warm start, else the clipped pseudo-inverse), the
+    rotor speeds, the pulses rounded to whole microseconds as the ESC receives them, and the
+    speeds the ESC settles at for those pulses. Shared by the Euler and the geometric ticks."""
+    n = S.f_alloc.shape[0]
+    iterations = 0
+    if wls:
+        iterations = allocation.wls_allocate(hessian, P.effectiveness[active], weights, P.wls_lambda, u,
+                                             np.zeros(n), P.f_min[active], P.f_max[active], S.f_alloc, S.working, 50)
+        O.forces[:] = S.f_alloc
+    else:
+        O.forces[:] = allocation.clip_allocate(P.pinv[active], u, P.f_min[active], P.f_max[active])
+        S.f_alloc[:] = O.forces
+    O.wls_iterations = iterations
+    O.w_cmd[:] = speed_from_force(O.forces, P.c_fwd, P.c_rev)
+    pwm = np.round(pwm_from_speed(O.w_cmd, P.map_fwd, P.map_rev, P.reversible, P.pwm_min, P.pwm_max))
+    O.pwm[:] = pwm
+    O.w_applied[:] = speed_from_pwm(pwm, P.map_fwd, P.map_rev, P.reversible, P.pwm_min, P.pwm_max)
+
+
 SPIN_GAIN = 1.0  # rad/s: how fast a spin outside its band is brought back
 SPIN_BAND_RAD_S = 6.0  # yaw given up without a relaxed-hover rate: the spin is let free within +-this
 CONE_LIMIT_RAD = 0.3  # the static torque never tilts the body rates further from b3 than this
@@ -299,27 +321,10 @@ def control_tick(
         u[0] = O.thrust_ref[active] + S.trim
     O.torque[:] = tau
     u[1:] = tau
-    iterations = 0
     if S.heading_reduced and P.alloc_method[active] == ALLOC_CLIP:  # yaw last: the nominal mode's WLS
-        iterations = allocation.wls_allocate(
-            P.hessian_prio, P.effectiveness[active], P.wls_weights_prio, P.wls_lambda, u,
-            np.zeros(n), P.f_min[active], P.f_max[active], S.f_alloc, S.working, 50,
-        )
-        O.forces[:] = S.f_alloc
-    elif P.alloc_method[active] == ALLOC_WLS:
-        iterations = allocation.wls_allocate(
-            P.hessian[active], P.effectiveness[active], P.wls_weights[active], P.wls_lambda, u,
-            np.zeros(n), P.f_min[active], P.f_max[active], S.f_alloc, S.working, 50,
-        )
-        O.forces[:] = S.f_alloc
+        allocate_pulses(P, S, O, u, active, True, P.hessian_prio, P.wls_weights_prio)
     else:
-        O.forces[:] = allocation.clip_allocate(P.pinv[active], u, P.f_min[active], P.f_max[active])
-        S.f_alloc[:] = O.forces
-    O.wls_iterations = iterations
-    O.w_cmd[:] = speed_from_force(O.forces, P.c_fwd, P.c_rev)
-    pwm = np.round(pwm_from_speed(O.w_cmd, P.map_fwd, P.map_rev, P.reversible, P.pwm_min, P.pwm_max))
-    O.pwm[:] = pwm
-    O.w_applied[:] = speed_from_pwm(pwm, P.map_fwd, P.map_rev, P.reversible, P.pwm_min, P.pwm_max)
+        allocate_pulses(P, S, O, u, active, P.alloc_method[active] == ALLOC_WLS, P.hessian[active], P.wls_weights[active])
 
     # 4: ESC model and observer propagation with the input the vehicle receives
     if P.actuator_model:

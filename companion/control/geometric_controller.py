@@ -37,15 +37,13 @@ import numpy as np
 from companion._kernels.jit import kernel
 from companion._kernels.record import Record
 from companion.config.vehicle import Vehicle
-from companion.control import allocation
-from companion.control.controller import ALLOC_WLS, ControllerOptions, FlightController, _saturated_block
+from companion.control.controller import ALLOC_WLS, ControllerOptions, FlightController, _saturated_block, allocate_pulses
 from companion.control.geometric_attitude import attitude_error, desired_attitude, lee_torque, thrust_along_axis
 from companion.control.position_control import MIN_THRUST_FRACTION, acceleration_command, limit_tilt
 from companion.estimation import ehgo, so3_ehgo
-from companion.models.esc_map import pwm_from_speed, speed_from_pwm
 from companion.models.esc_model import advance, mean_force
 from companion.models.rotation import matTvec3, rotation_from_quat
-from companion.models.rotor import force_from_speed, speed_from_force
+from companion.models.rotor import force_from_speed
 
 
 @kernel
@@ -118,21 +116,7 @@ def geometric_tick(params: np.ndarray, state: np.ndarray, output: np.ndarray, p_
     u[0] = u_ref + S.trim
     u[1:] = tau
     O.torque[:] = tau
-    iterations = 0
-    if P.alloc_method[0] == ALLOC_WLS:
-        iterations = allocation.wls_allocate(
-            P.hessian[0], P.effectiveness[0], P.wls_weights[0], P.wls_lambda, u,
-            np.zeros(n), P.f_min[0], P.f_max[0], S.f_alloc, S.working, 50,
-        )
-        O.forces[:] = S.f_alloc
-    else:
-        O.forces[:] = allocation.clip_allocate(P.pinv[0], u, P.f_min[0], P.f_max[0])
-        S.f_alloc[:] = O.forces
-    O.wls_iterations = iterations
-    O.w_cmd[:] = speed_from_force(O.forces, P.c_fwd, P.c_rev)
-    pwm = np.round(pwm_from_speed(O.w_cmd, P.map_fwd, P.map_rev, P.reversible, P.pwm_min, P.pwm_max))
-    O.pwm[:] = pwm
-    O.w_applied[:] = speed_from_pwm(pwm, P.map_fwd, P.map_rev, P.reversible, P.pwm_min, P.pwm_max)
+    allocate_pulses(P, S, O, u, 0, P.alloc_method[0] == ALLOC_WLS, P.hessian[0], P.wls_weights[0])
 
     # 4: ESC model, trim, propagation with the input the vehicle receives
     if P.actuator_model:

@@ -112,17 +112,8 @@ def gather(domain: int, mocap: str | None, *, release: str, rate_hz: float, wind
     facts.other_release = "" if own is not None else next(iter(statuses))
     facts.status_topic = rel.topic("vehicle_status", "out") if own is not None else \
         msgs.RELEASES[facts.other_release].topic("vehicle_status", "out")
-    if attitude_conn is None and len(attitude) >= 2:
-        t = np.array([a[0] for a in attitude])
-        arrival = np.array([a[1] for a in attitude])
-        span = arrival[-1] - arrival[0]
-        if span > 0:
-            facts.attitude_rate_hz = (len(attitude) - 1) / span
-            facts.fc_clock_rate = float((t[-1] - t[0]) / span)
-        delay = arrival - t
-        facts.attitude_jitter_ms = float(1e3 * (np.percentile(delay, 95) - delay.min()))
-        facts.clock_offset_ms = float(1e3 * (t - arrival).max())
-        facts.clock_offset_source = "vehicle_attitude arrival floor, as the runtime estimates it"
+    if attitude_conn is None:
+        mavlink_facts.attitude_facts(facts, attitude, "vehicle_attitude")
     return facts
 
 

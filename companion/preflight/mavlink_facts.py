@@ -57,6 +57,25 @@ def _param_value(value: float, ptype: int) -> int | float:
     return float(value)
 
 
+def attitude_facts(facts: Facts, attitude: list[tuple[float, float]], offset_from: str | None) -> None:
+    """Rate (Hz), arrival jitter (p95 - min of arrival - sample time, ms) and FC clock rate
+    from (sample time s, arrival s) pairs; with `offset_from` (the stream's name) also the
+    clock offset from the arrival floor, as the runtime estimates it."""
+    if len(attitude) < 2:
+        return
+    t = np.array([a[0] for a in attitude])
+    arrival = np.array([a[1] for a in attitude])
+    span = arrival[-1] - arrival[0]
+    if span > 0:
+        facts.attitude_rate_hz = (len(attitude) - 1) / span
+        facts.fc_clock_rate = float((t[-1] - t[0]) / span)
+    delay = arrival - t
+    facts.attitude_jitter_ms = float(1e3 * (np.percentile(delay, 95) - delay.min()))
+    if offset_from is not None:
+        facts.clock_offset_ms = float(1e3 * (t - arrival).max())
+        facts.clock_offset_source = f"{offset_from} arrival floor, as the runtime estimates it"
+
+
 class _Session:
     def __init__(self, fc: str, mocap: str | None) -> None:
         self.link = MavlinkLink(open_endpoint(parse_connection(fc)), 1, OWN_COMPID)
@@ -207,18 +226,7 @@ def _measure(s: _Session, facts: Facts, rate_hz: float, window_s: float, param_n
         answered = sum(name in params for name in param_names)
         facts.params_note = f"{answered} of {len(param_names)} read by name"
     # 4. what the samples say
-    if len(attitude) >= 2:
-        t = np.array([a[0] for a in attitude])
-        arrival = np.array([a[1] for a in attitude])
-        span = arrival[-1] - arrival[0]
-        if span > 0:
-            facts.attitude_rate_hz = (len(attitude) - 1) / span
-            facts.fc_clock_rate = float((t[-1] - t[0]) / span)
-        delay = arrival - t
-        facts.attitude_jitter_ms = float(1e3 * (np.percentile(delay, 95) - delay.min()))
-        if not timesync:
-            facts.clock_offset_ms = float(1e3 * (t - arrival).max())
-            facts.clock_offset_source = "attitude arrival floor, as the runtime estimates it"
+    attitude_facts(facts, attitude, None if timesync else "attitude")
     if timesync:
         rtt, offset = min(timesync)
         facts.timesync_rtt_ms, facts.clock_offset_ms = 1e3 * rtt, 1e3 * offset
