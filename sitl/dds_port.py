@@ -86,8 +86,8 @@ class DdsPort:
         self.tx_not_bridged = 0
 
     # -- input -------------------------------------------------------------------------
-    def fileno(self) -> int:
-        return self._inbox.fileno()
+    def filenos(self) -> list[int]:
+        return [self._inbox.fileno()]
 
     def wait(self, timeout_s: float) -> bool:
         """Block until input is waiting or `timeout_s` passes (see `Inbox.wait`)."""

@@ -25,7 +25,7 @@ class DualPort:
         self.dds = DdsPort(domain, release, sim)
 
     def filenos(self) -> list[int]:
-        return [self.mav.fileno(), self.dds.fileno()]
+        return self.mav.filenos() + self.dds.filenos()
 
     def wait(self, timeout_s: float) -> bool:
         """Lockstep's answer (the motors) comes over DDS: block there (see `DdsPort.wait`)."""

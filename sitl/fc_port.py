@@ -1,7 +1,7 @@
 """The emulated flight controller's port to the companion: MAVLink (`MavlinkPort`, here) or
 PX4's uXRCE-DDS topics (`sitl.dds_port.DdsPort`). `sitl.server.SitlServer` drives either:
 
-    fileno()          readable when input is waiting (for select)
+    filenos()         file descriptors readable when input is waiting (for select)
     receive()         the input that has arrived, in order
     deliver(item)     hand one input to the simulator; the sample time (us) of the motor
                       command it carried, else None (lockstep waits for that)
@@ -31,8 +31,8 @@ class MavlinkPort:
         self.link = MavlinkLink(open_endpoint(parse_connection(conn)), px4.SYSTEM_ID, px4.COMPONENT_ID)
         self.sim = sim
 
-    def fileno(self) -> int:
-        return self.link.fileno()
+    def filenos(self) -> list[int]:
+        return [self.link.fileno()]
 
     def receive(self) -> list:
         return self.link.receive()

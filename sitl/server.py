@@ -259,7 +259,7 @@ class SitlServer:
             if self.port.wait(min(timeout_s, STOP_CHECK_S)):
                 return True, self.port.receive()
             return self._stop.is_set(), []
-        fds = self.port.filenos() if hasattr(self.port, "filenos") else [self.port.fileno()]
+        fds = self.port.filenos()
         readable, _, _ = select.select([*fds, self._wake_r], [], [], timeout_s)
         if self._wake_r in readable:
             os.read(self._wake_r, 4096)

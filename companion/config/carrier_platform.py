@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 from companion.config.validated_toml import Table, load_toml_extending
 
@@ -61,6 +62,51 @@ def load_carrier_platform_vehicle(name_or_path: str | Path) -> CarrierPlatformVe
     return parse_carrier_platform_vehicle(data, path.name, path.resolve())
 
 
+class Bodies(NamedTuple):
+    """The two bodies as a vehicle file and the plant's airframe file each describe them
+    (SI units): gravity, the carrier's mass, inertia and input limits, the platform's mass,
+    inertia and thrust limit, the rod's length."""
+
+    g: float
+    mQ: float
+    IQ: float
+    u1_min: float
+    u1_max: float
+    u2_max: float
+    mP: float
+    IP: float
+    u3_max: float
+    L: float
+
+
+def parse_bodies(top: Table) -> Bodies:
+    """`gravity_m_s2`, `[carrier]`, `[platform]` and `[rod]` of a carrier-platform file: the
+    vehicle file's (the controller's model) and the airframe file's (the plant's own) share
+    this layout, each with its own values."""
+    g = top.number("gravity_m_s2", 9.81, positive=True)
+    carrier = top.table("carrier")
+    mQ = carrier.number("mass_kg", positive=True)
+    IQ = carrier.number("inertia_kg_m2", positive=True)
+    u1_min = carrier.number("thrust_min_n", 0.0, nonnegative=True)
+    u1_max = carrier.number("thrust_max_n", positive=True)
+    u2_max = carrier.number("torque_max_nm", positive=True)
+    carrier.finish()
+    platform = top.table("platform")
+    mP = platform.number("mass_kg", positive=True)
+    IP = platform.number("inertia_kg_m2", positive=True)
+    u3_max = platform.number("thrust_max_n", positive=True)
+    platform.finish()
+    rod = top.table("rod")
+    L = rod.number("length_m", positive=True)
+    rod.finish()
+    if u1_max <= (mP + mQ) * g:
+        raise carrier.error("thrust_max_n", f"{u1_max:g} N cannot hold the {mP + mQ:g} kg of both bodies "
+                                            f"({(mP + mQ) * g:.1f} N)")
+    if u1_max <= u1_min:
+        raise carrier.error("thrust_max_n", f"must exceed thrust_min_n ({u1_min:g}), got {u1_max:g}")
+    return Bodies(g, mQ, IQ, u1_min, u1_max, u2_max, mP, IP, u3_max, L)
+
+
 def _chain(t: Table) -> ChainTuning:
     eps = t.number("eps", positive=True)
     alpha = t.vector("alpha", positive=True, min_length=3)
@@ -79,22 +125,7 @@ def parse_carrier_platform_vehicle(data: dict, source: str = "<vehicle>", path: 
     name = top.string("name")
     description = top.string("description", "")
     airframe = top.string("airframe", name)
-    g = top.number("gravity_m_s2", 9.81, positive=True)
-    carrier = top.table("carrier")
-    mQ = carrier.number("mass_kg", positive=True)
-    IQ = carrier.number("inertia_kg_m2", positive=True)
-    u1_min = carrier.number("thrust_min_n", 0.0, nonnegative=True)
-    u1_max = carrier.number("thrust_max_n", positive=True)
-    u2_max = carrier.number("torque_max_nm", positive=True)
-    carrier.finish()
-    platform = top.table("platform")
-    mP = platform.number("mass_kg", positive=True)
-    IP = platform.number("inertia_kg_m2", positive=True)
-    u3_max = platform.number("thrust_max_n", positive=True)
-    platform.finish()
-    rod = top.table("rod")
-    L = rod.number("length_m", positive=True)
-    rod.finish()
+    g, mQ, IQ, u1_min, u1_max, u2_max, mP, IP, u3_max, L = parse_bodies(top)
     control = top.table("control")
     rate = control.number("rate_hz", positive=True)
     k_q = _pair(control, "k_q")
@@ -118,10 +149,6 @@ def parse_carrier_platform_vehicle(data: dict, source: str = "<vehicle>", path: 
     sigma_beta = sat.number("sigma_beta_rad_s2", positive=True)
     sat.finish()
     top.finish()
-    if u1_max <= (mP + mQ) * g:
-        raise carrier.error("thrust_max_n", f"{u1_max:g} N cannot hold the {mP + mQ:g} kg of both bodies")
-    if u1_max <= u1_min:
-        raise carrier.error("thrust_max_n", f"must exceed thrust_min_n ({u1_min:g}), got {u1_max:g}")
     return CarrierPlatformVehicle(name, source, description, airframe, mQ, IQ, mP, IP, L, g, u1_min, u1_max, u2_max,
                                   u3_max, rate, k_q, k_beta, beta_filter, chain_q, chain_a, chain_b, method, rate_bound, sigma_bound, beta_rate,
                                   sigma_beta, path)

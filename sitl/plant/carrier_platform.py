@@ -42,6 +42,7 @@ import numpy as np
 
 from companion._kernels.jit import kernel
 from companion._kernels.record import Record
+from companion.config.carrier_platform import parse_bodies
 from companion.config.validated_toml import Table, load_toml_extending
 
 MULTIBODY_AIRFRAME_DIR = Path(__file__).resolve().parents[1] / "airframes" / "multibody"
@@ -86,22 +87,7 @@ def parse_carrier_platform_airframe(data: dict, source: str = "<airframe>", path
     top.string("kind", choices=["carrier-platform"])
     name = top.string("name")
     description = top.string("description", "")
-    g = top.number("gravity_m_s2", 9.81, positive=True)
-    carrier = top.table("carrier")
-    mQ = carrier.number("mass_kg", positive=True)
-    IQ = carrier.number("inertia_kg_m2", positive=True)
-    u1_min = carrier.number("thrust_min_n", 0.0, nonnegative=True)
-    u1_max = carrier.number("thrust_max_n", positive=True)
-    u2_max = carrier.number("torque_max_nm", positive=True)
-    carrier.finish()
-    platform = top.table("platform")
-    mP = platform.number("mass_kg", positive=True)
-    IP = platform.number("inertia_kg_m2", positive=True)
-    u3_max = platform.number("thrust_max_n", positive=True)
-    platform.finish()
-    rod = top.table("rod")
-    L = rod.number("length_m", positive=True)
-    rod.finish()
+    g, mQ, IQ, u1_min, u1_max, u2_max, mP, IP, u3_max, L = parse_bodies(top)
     act = top.table("actuators", optional=True)
     tau_u = act.number("time_constant_s", 0.0, nonnegative=True)
     act.finish()
@@ -109,11 +95,6 @@ def parse_carrier_platform_airframe(data: dict, source: str = "<airframe>", path
     wb = cons.number("baumgarte_rad_s", 20.0, positive=True)
     cons.finish()
     top.finish()
-    if u1_max <= u1_min:
-        raise carrier.error("thrust_max_n", f"must exceed thrust_min_n ({u1_min:g}), got {u1_max:g}")
-    hover = (mP + mQ) * g
-    if u1_max <= hover:
-        raise carrier.error("thrust_max_n", f"{u1_max:g} N cannot lift the {mP + mQ:g} kg of both bodies ({hover:.1f} N)")
     return CarrierPlatformAirframe(name, source, description, mQ, IQ, mP, IP, L, g, u1_min, u1_max, u2_max, u3_max,
                                    tau_u, wb, path)
 

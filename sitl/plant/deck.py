@@ -41,6 +41,7 @@ import numpy as np
 
 from companion._kernels.jit import kernel
 from companion.config.validated_toml import Table
+from companion.models.rotation import rotation_from_quat
 
 TABLE_DT_S = 0.01
 MAX_DEPTH_M = 0.1  # deeper than this below the surface a foot is beside the deck, not on it
@@ -191,17 +192,7 @@ def contact_wrench(P, table: np.ndarray, feet: np.ndarray, y: np.ndarray, t: flo
     many feet touch. P holds `deck_z`, `deck_half_n`, `deck_half_e`, `deck_k`, `deck_c`,
     `deck_mu`, `deck_slip`, `deck_dt`."""
     dn, de, dvn, dve = deck_at(table, P.deck_dt, t)
-    qw, qx, qy, qz = y[6], y[7], y[8], y[9]
-    R = np.empty((3, 3))
-    R[0, 0] = 1.0 - 2.0 * (qy * qy + qz * qz)
-    R[0, 1] = 2.0 * (qx * qy - qw * qz)
-    R[0, 2] = 2.0 * (qx * qz + qw * qy)
-    R[1, 0] = 2.0 * (qx * qy + qw * qz)
-    R[1, 1] = 1.0 - 2.0 * (qx * qx + qz * qz)
-    R[1, 2] = 2.0 * (qy * qz - qw * qx)
-    R[2, 0] = 2.0 * (qx * qz - qw * qy)
-    R[2, 1] = 2.0 * (qy * qz + qw * qx)
-    R[2, 2] = 1.0 - 2.0 * (qx * qx + qy * qy)
+    R = rotation_from_quat(y[6:10])
     ox, oy, oz = y[10], y[11], y[12]
     force[:] = 0.0
     torque[:] = 0.0
