@@ -72,6 +72,10 @@ class FailureOptions:
     land_speed_m_s: float = 0.6  # peak descent speed (the descent is rest to rest)
     safe_point_m: tuple[float, float] | None = None  # [north, east] to land at instead (NED, m)
     on_stop: str = "terminate"  # a watchdog stop with a rotor out: the FC is told to "terminate" or "land"
+    # the detector runs in take-off, track and landing while the estimated height above the
+    # ground is at least this (m): below it the feet touch, and contact and ground effect
+    # look like the disturbance of a lost rotor
+    detect_above_m: float = 0.3
 
 
 @dataclass(frozen=True)
@@ -187,6 +191,7 @@ def parse_mission(data: dict, source: str = "<mission>") -> Mission:
         land_speed_m_s=fo.number("land_speed_m_s", 0.6, positive=True),
         safe_point_m=tuple(float(v) for v in fo.vector("safe_point_m", 2)) if fo.has("safe_point_m") else None,
         on_stop=fo.string("on_stop", "terminate", choices=["terminate", "land"]),
+        detect_above_m=fo.number("detect_above_m", 0.3, nonnegative=True),
     )
     fo.finish()
     landing = parse_mission_landing(top.table("landing")) if top.has("landing") else None

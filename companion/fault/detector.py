@@ -64,6 +64,14 @@ class Decision:
 STAT_RESIDUAL, STAT_LYAPUNOV = 0, 1
 
 
+def armed_at(first_tau: float, arming_s: float) -> float:
+    """When a detector first fed at mission time `first_tau` (s since control began) may
+    decide: the start-up transient is the first half of the arming window after control
+    began, the noise is learned over the second half. A detector first fed after take-off
+    has no transient to wait out (as `_detector_step` does)."""
+    return max(first_tau - 0.5 * arming_s, 0.0) + arming_s
+
+
 @kernel
 def _detector_step(state: np.ndarray, params: np.ndarray, tau: float, lyapunov: float, sigma_abs: np.ndarray):
     """The per-tick part of detection (a kernel: it runs every tick on every flight):
@@ -77,7 +85,9 @@ def _detector_step(state: np.ndarray, params: np.ndarray, tau: float, lyapunov: 
     S.ring[S.head] = sigma_abs
     S.filled = min(S.filled + 1, R)
     if S.count == 0:
-        S.t0 = tau
+        # tau: time since control began; a detector first fed after take-off learns the
+        # noise at once and arms half a window later (armed_at)
+        S.t0 = max(tau - 0.5 * P.arming_s, 0.0)
     S.count += 1
     residual = 0.0
     if S.filled > P.window:

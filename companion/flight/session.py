@@ -49,6 +49,9 @@ MOCAP_TIMEOUT_S = 0.3
 IDLE_BEFORE_DISARM_S = 0.3
 # the phases of a landing on a moving target (mission [landing]) and the session phase of each
 LANDING_PHASES = (Phase.APPROACH, Phase.DESCEND, Phase.TARGET_LOST)
+# where the failure detector runs (above [failure_handling] detect_above_m); not over a deck
+# (a recovery landing there would descend onto the deck it does not know of)
+DETECTION_PHASES = (Phase.TAKEOFF, Phase.TRACK, Phase.LAND)
 _FROM_LANDING = {LandingPhase.APPROACH: Phase.APPROACH, LandingPhase.DESCEND: Phase.DESCEND,
                  LandingPhase.TARGET_LOST: Phase.TARGET_LOST, LandingPhase.TOUCHDOWN: Phase.LANDED}
 
@@ -143,7 +146,7 @@ class FlightSession:
         trial = copy.deepcopy(self)
         trial.begin(0.0, start)
         plan = trial.plan
-        # a few ticks in each phase of the plan (the detector runs in the track phase only)
+        # a few ticks in each phase of the plan
         for t0 in (0.0, plan.takeoff_end_s, plan.track_end_s):
             for k in range(3):
                 trial._t_last = None  # no attitude-gap watchdog across the jumps
@@ -242,7 +245,9 @@ class FlightSession:
             return TickResult(None, "the geometric attitude mode needs a finite attitude quaternion with each sample")
         out = self.controller.step(position, eta, ref, yaw, yaw_rate, quaternion)
         self._decision = None  # set only on ticks the detector runs
-        if self.detector is not None and self.phase == Phase.TRACK:  # take-off and landing touch the ground
+        if self.detector is not None and self.phase in DETECTION_PHASES and \
+                self.plan.ground_z - self.controller.state.Xt[self.controller.active, 2, 0] \
+                >= self.mission.failure.detect_above_m:
             self._detect_at = tau  # see finish_tick
         pwm = out.pwm
         lo, hi = self._pwm_limits

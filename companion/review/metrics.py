@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.fault.detector import DetectorConfig
+from companion.fault.detector import DetectorConfig, armed_at
 from companion.flight.attitude_metrics import geometric_metrics
 from companion.flight.metrics import CRASH_TILT_RAD, SETTLE_S, failure_metrics, score_touchdown, tracking_metrics
 from companion.review.reader import Channel, FlightData
@@ -286,7 +286,9 @@ def lyapunov_exceeded_at(flight: FlightData, detected_at: float | None) -> float
     if det is None or not det.has("lyapunov") or not det.has("lyapunov_threshold"):
         return None
     t = det.t - time_origin(flight)
-    armed = t - t[0] >= DetectorConfig().arming_s - 1e-9
+    cmd = flight.get("/command")  # control began with the first command
+    began = float(cmd.t[0]) - time_origin(flight) if cmd is not None and len(cmd) else float(t[0])
+    armed = t - began >= armed_at(float(t[0]) - began, DetectorConfig().arming_s) - 1e-9
     over = armed & (det.num("lyapunov") > det.num("lyapunov_threshold"))
     if detected_at is not None:
         over &= t <= detected_at + 1e-9
