@@ -87,16 +87,23 @@ def test_the_inverse_map_gives_back_the_generalised_forces():
         np.testing.assert_allclose(input_map(alpha, beta_c, u1, u3, P), tau, atol=1e-12)
 
 
-def test_the_command_filter_is_the_exact_discretisation():
+@pytest.mark.parametrize("order", [2, 3])
+def test_the_command_filter_is_the_exact_discretisation(order):
+    """(s + wf)^order with beta_c held over the tick: Af = expm(A T), Bf the held input's
+    integral, and unit DC gain (beta_r settles on a constant beta_c)."""
     from scipy.linalg import expm
 
     from companion.control.carrier_platform import command_filter
 
     wf, T = 20.0, 0.01
-    A = np.array([[0.0, 1.0], [-wf * wf, -2.0 * wf]])
-    Af, Bf = command_filter(wf, T)
-    np.testing.assert_allclose(Af, expm(A * T), atol=1e-14)
-    np.testing.assert_allclose(Bf, np.linalg.solve(A, (expm(A * T) - np.eye(2)) @ [0.0, wf * wf]), atol=1e-14)
+    A = np.eye(order, k=1)
+    A[-1] = -np.array({2: [wf ** 2, 2.0 * wf], 3: [wf ** 3, 3.0 * wf ** 2, 3.0 * wf]}[order])  # (s + wf)^order
+    b = np.zeros(order)
+    b[-1] = wf ** order
+    Af, Bf = command_filter(wf, T, order)
+    np.testing.assert_allclose(Af, expm(A * T), atol=1e-12)
+    np.testing.assert_allclose(Bf, np.linalg.solve(A, (expm(A * T) - np.eye(order)) @ b), atol=1e-12)
+    np.testing.assert_allclose(np.linalg.solve(np.eye(order) - Af, Bf), np.eye(order)[0], atol=1e-9)
 
 
 # -- flying the seed's task ----------------------------------------------------------------
@@ -126,7 +133,7 @@ def test_zeroing_the_disturbance_estimates_makes_it_at_least_five_times_worse(se
     ehgo, zeroed = seed_flights["carrier-platform"], seed_flights["carrier-platform-ablation"]
     assert zeroed["zero_estimates"] and not ehgo["zero_estimates"]
     assert zeroed["position_rms_m"] >= 5.0 * ehgo["position_rms_m"]
-    assert zeroed["angle_rms_deg"] >= 3.0 * ehgo["angle_rms_deg"]
+    assert zeroed["angle_rms_deg"] >= 5.0 * ehgo["angle_rms_deg"]
 
 
 # -- the product: companion sim, the log, companion review -------------------------------

@@ -35,6 +35,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.linalg import expm
 
 from companion._kernels.jit import kernel
 from companion._kernels.record import Record
@@ -90,12 +91,20 @@ def control_tick(Xq: np.ndarray, Xb: np.ndarray, Fb: np.ndarray, y: np.ndarray, 
         tau[i] = M[i, 0] * v[0] + M[i, 1] * v[1] + M[i, 2] * v[2] + bias[i]
     u1, u3, beta_c = inverse_map(tau, q[2], p.L)
     # carrier attitude: beta_c through the command filter, the beta chain (corrected above)
-    r_acc = c.wf * c.wf * (beta_c - Fb[0]) - 2.0 * c.wf * Fb[1]
+    n_f = Fb.shape[0]
+    if n_f == 2:  # beta_r'' of (s + wf)^2 now: it follows beta_c (and its noise) at once
+        r_acc = c.wf * c.wf * (beta_c - Fb[0]) - 2.0 * c.wf * Fb[1]
+    else:  # (s + wf)^3: beta_r'' is a state, beta_c reaches it only through an integrator
+        r_acc = Fb[2]
     sigma_b = saturate(Xb[0, 2], c.sigma_beta_bound) * c.use_estimates
     u2 = p.IQ * (r_acc - c.k3 * (Xb[0, 0] - Fb[0]) - c.k4 * (saturate(Xb[0, 1], c.beta_rate_bound) - Fb[1]) - sigma_b)
-    r0 = c.Af[0, 0] * Fb[0] + c.Af[0, 1] * Fb[1] + c.Bf[0] * beta_c
-    Fb[1] = c.Af[1, 0] * Fb[0] + c.Af[1, 1] * Fb[1] + c.Bf[1] * beta_c
-    Fb[0] = r0
+    f_next = np.empty(n_f)
+    for i in range(n_f):
+        acc = c.Bf[i] * beta_c
+        for j in range(n_f):
+            acc += c.Af[i, j] * Fb[j]
+        f_next[i] = acc
+    Fb[:] = f_next
     out[4], out[5], out[6] = u1, u2, u3
     out[0] = min(max(u1, c.u1_min), c.u1_max)
     out[1] = min(max(u2, -c.u2_max), c.u2_max)
@@ -111,16 +120,21 @@ def control_tick(Xq: np.ndarray, Xb: np.ndarray, Fb: np.ndarray, y: np.ndarray, 
         propagate(chains[b], known_parts[b], models[b], inputs[b])
 
 
-def command_filter(wf: float, period_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact zero-order-hold discretisation of the critically damped filter
-    `r'' = wf^2 (beta_c - r) - 2 wf r'`: `[r, r'][k+1] = Af [r, r'][k] + Bf beta_c[k]`.
-    Closed form (a double pole at -wf): `expm(A T) = e^(-wf T) [[1 + wf T, T], [-wf^2 T, 1 - wf T]]`,
-    and Bf is the step response at T, `[1 - e^(-wf T) (1 + wf T), wf^2 T e^(-wf T)]`."""
-    T = period_s
-    e = math.exp(-wf * T)
-    Af = e * np.array([[1.0 + wf * T, T], [-wf * wf * T, 1.0 - wf * T]])
-    Bf = np.array([1.0 - e * (1.0 + wf * T), wf * wf * T * e])
-    return Af, Bf
+def command_filter(wf: float, period_s: float, order: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretisation of the critically damped command filter
+    `(s + wf)^order beta_r = wf^order beta_c` (order 2 or 3) in the state
+    `[beta_r, beta_r', (beta_r'')]` (rad, rad/s, rad/s^2): `F[k+1] = Af F[k] + Bf beta_c[k]`,
+    from the exponential of the augmented matrix `[[A, B], [0, 0]] T`."""
+    if order not in (2, 3):
+        raise ValueError(f"command filter order must be 2 or 3, got {order}")
+    coeffs = np.poly(np.full(order, -wf))  # (s + wf)^order
+    A = np.eye(order, k=1)
+    A[-1] = -coeffs[:0:-1]
+    aug = np.zeros((order + 1, order + 1))
+    aug[:order, :order] = A
+    aug[order - 1, order] = wf ** order
+    E = expm(aug * period_s)
+    return E[:order, :order], E[:order, order]
 
 
 class CarrierPlatformController:
@@ -135,7 +149,7 @@ class CarrierPlatformController:
         # the angle's chain: same model (Phi, Gamma: same order and period), its own gain
         da = design_chain(v.observer_alpha.alpha, v.observer_alpha.eps, self.period_s, 2, v.discretisation)
         db = design_chain(v.observer_beta.alpha, v.observer_beta.eps, self.period_s, 2, v.discretisation)
-        Af, Bf = command_filter(v.beta_filter_rad_s, self.period_s)
+        Af, Bf = command_filter(v.beta_filter_rad_s, self.period_s, v.beta_filter_order)
         self.P = model_params(v.platform_mass_kg, v.carrier_mass_kg, v.platform_inertia_kg_m2, v.carrier_inertia_kg_m2,
                               v.rod_length_m, v.gravity_m_s2).array
         self.C = Record(
@@ -148,7 +162,7 @@ class CarrierPlatformController:
         ).array
         self.Xq = np.zeros((3, dq.order))
         self.Xb = np.zeros((1, db.order))
-        self.Fb = np.zeros(2)
+        self.Fb = np.zeros(v.beta_filter_order)
         self.out = np.zeros(N_OUT)
 
     def reset(self, y: np.ndarray) -> None:
@@ -157,7 +171,8 @@ class CarrierPlatformController:
         self.Xq[:, 0] = y[:3]
         self.Xb[:] = 0.0
         self.Xb[0, 0] = y[3]
-        self.Fb[:] = (y[3], 0.0)
+        self.Fb[:] = 0.0
+        self.Fb[0] = y[3]
 
     def tick(self, y: np.ndarray, ref: np.ndarray) -> np.ndarray:
         control_tick(self.Xq, self.Xb, self.Fb, y, ref, self.out, self.C, self.P)
