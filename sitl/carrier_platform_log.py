@@ -27,20 +27,21 @@ def write_carrier_platform_log(path: str | Path, scenario: CarrierPlatformScenar
         "limits": f"{vehicle.u1_min_n},{vehicle.u1_max_n},{vehicle.u2_max_nm},{vehicle.u3_max_n}",
     }) as log:
         log.attach_files(vehicle=vehicle.path, scenario=scenario.path, airframe=airframe.path)
-        # float32 rows made once for the whole flight (the writer would convert each message's arrays)
-        r = {key: np.ascontiguousarray(value, dtype=np.float32) for key, value in rec.items() if key != "t"}
-        for k, t in enumerate(rec["t"].tolist()):
-            t_ns = round(t * 1e9)
-            log.write("/carrier_platform/truth", t_ns, {
-                "t": t, "q": r["q"][k], "q_dot": r["q_dot"][k], "beta": float(r["beta"][k]),
-                "carrier_position": r["carrier"][k], "sigma": r["sigma_true"][k], "u_delivered": r["u_delivered"][k]})
-            log.write("/carrier_platform/measurement", t_ns, {"t": t, "q": r["y"][k, :3], "beta": float(r["y"][k, 3])})
-            log.write("/carrier_platform/reference", t_ns, {"t": t, "q": r["q_ref"][k, 0], "q_dot": r["q_ref"][k, 1],
-                                                            "q_ddot": r["q_ref"][k, 2], "beta_c": float(r["beta_c"][k])})
-            log.write("/carrier_platform/estimate", t_ns, {
-                "t": t, "states_q": r["q_hat"][k], "states_beta": r["beta_hat"][k],
-                "sigma_q": r["sigma_hat"][k, :3], "sigma_beta": float(r["sigma_hat"][k, 3])})
-            log.write("/carrier_platform/command", t_ns, {"t": t, "u": r["u_sent"][k], "u_demand": r["u_demand"][k]})
+        # the whole series in one call: the same messages as one `write` per channel and tick, at
+        # a tenth of the cost (float32 columns: 7 significant digits, as `write` logs arrays)
+        r = {key: np.asarray(value, dtype=np.float32) for key, value in rec.items() if key != "t"}
+        t = rec["t"]
+        log.write_ticks(np.round(t * 1e9).astype(np.int64), {
+            "/carrier_platform/truth": {"t": t, "q": r["q"], "q_dot": r["q_dot"], "beta": r["beta"],
+                                        "carrier_position": r["carrier"], "sigma": r["sigma_true"],
+                                        "u_delivered": r["u_delivered"]},
+            "/carrier_platform/measurement": {"t": t, "q": r["y"][:, :3], "beta": r["y"][:, 3]},
+            "/carrier_platform/reference": {"t": t, "q": r["q_ref"][:, 0], "q_dot": r["q_ref"][:, 1],
+                                            "q_ddot": r["q_ref"][:, 2], "beta_c": r["beta_c"]},
+            "/carrier_platform/estimate": {"t": t, "states_q": r["q_hat"], "states_beta": r["beta_hat"],
+                                           "sigma_q": r["sigma_hat"][:, :3], "sigma_beta": r["sigma_hat"][:, 3]},
+            "/carrier_platform/command": {"t": t, "u": r["u_sent"], "u_demand": r["u_demand"]},
+        })
         if metrics.get("stop_reason"):
             log.event(round(float(rec["t"][-1]) * 1e9), "stopped", reason=metrics["stop_reason"])
         log.metadata("metrics", {k: v for k, v in metrics.items() if k not in ("wall_s", "realtime_factor")})

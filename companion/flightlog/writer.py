@@ -35,11 +35,15 @@ from mcap.opcode import Opcode
 from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
+from companion.flightlog.json_rows import encode_rows
 from companion.flightlog.mcap_layout import MESSAGE_HEADER, MESSAGE_RECORD
 from companion.flightlog.schema import CHANNELS, FOXGLOVE_LOG_SCHEMA, LOG_TOPIC, SCHEMA_VERSION
 
 _OPTS = orjson.OPT_SERIALIZE_NUMPY
 _F64 = np.dtype(np.float64)  # compared with, not np.float64 (a type: each comparison would build a dtype)
+# a Message record's header (MESSAGE_RECORD) as a packed numpy record, for batches
+_RECORD_DTYPE = np.dtype([("op", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
+                          ("log_time", "<u8"), ("publish_time", "<u8")])
 
 
 def _default(obj: Any) -> Any:
@@ -110,6 +114,61 @@ class ChunkWriter(Writer):
         if buf.tell() > self._chunk_size:
             self._finalize()
 
+    def add_messages(self, channel_ids: np.ndarray, log_times: np.ndarray, datas: list[bytes],
+                     sequences: np.ndarray) -> None:
+        """`add_message` for a batch (publish time = log time; one array entry per message):
+        the same bytes, the chunk closed after the same message, with the per-message work
+        in numpy or C: the record headers packed as one structured array, one buffer write
+        per chunk, the index extended per channel."""
+        cb = self._chunk
+        n = len(datas)
+        if cb is None:
+            for ch, t, data, seq in zip(np.asarray(channel_ids).tolist(), np.asarray(log_times).tolist(), datas,
+                                        np.asarray(sequences).tolist()):
+                super().add_message(ch, t, data, t, seq)
+            return
+        headers = np.empty(n, _RECORD_DTYPE)
+        sizes = np.fromiter(map(len, datas), np.int64, n)
+        headers["op"] = Opcode.MESSAGE
+        headers["length"] = sizes + MESSAGE_HEADER
+        headers["channel"] = channel_ids
+        headers["sequence"] = sequences
+        headers["log_time"] = headers["publish_time"] = log_times
+        raw = headers.tobytes()
+        size = MESSAGE_RECORD.size
+        start = 0
+        while start < n:
+            buf = cb.record_writer._buffer
+            base = buf.tell()
+            ends = base + np.cumsum(sizes[start:] + size)
+            # the chunk closes after the first record that ends past chunk_size, as add_message does
+            stop = start + min(int(np.searchsorted(ends, self._chunk_size, side="right")) + 1, n - start)
+            buf.write(b"".join(itertools.chain.from_iterable(
+                zip([raw[i * size:(i + 1) * size] for i in range(start, stop)], datas[start:stop]))))
+            times = headers["log_time"][start:stop]
+            offsets = np.concatenate(([base], ends[:stop - start - 1]))
+            lo, hi = int(times.min()), int(times.max())
+            st = self._stats
+            if st.message_count == 0 or lo < st.message_start_time:
+                st.message_start_time = lo
+            st.message_end_time = max(st.message_end_time, hi)
+            st.message_count += stop - start
+            if cb.num_messages == 0 or lo < cb.message_start_time:
+                cb.message_start_time = lo
+            cb.message_end_time = max(cb.message_end_time, hi)
+            cb.num_messages += stop - start
+            ch = headers["channel"][start:stop]
+            for c in dict.fromkeys(ch.tolist()):  # in order of first appearance, as add_message creates them
+                sel = ch == c
+                st.channel_message_counts[c] += int(sel.sum())
+                index = cb.message_indices.get(c)
+                if index is None:
+                    index = cb.message_indices[c] = _MessageIndex(channel_id=c, records=[])
+                index.records.extend(zip(times[sel].tolist(), offsets[sel].tolist()))
+            if buf.tell() > self._chunk_size:
+                self._finalize()
+            start = stop
+
 
 EPOCHS = ("sim", "fc-boot", "unix")
 LEVELS = {logging.DEBUG: 1, logging.INFO: 2, logging.WARNING: 3, logging.ERROR: 4, logging.CRITICAL: 5}
@@ -160,6 +219,31 @@ class FlightLog:
                 message[key] = value.astype(np.float32)
         self._writer.add_message(ch, t_ns, orjson.dumps(message, default=_default, option=_OPTS), t_ns, seq)
         self.messages += 1
+        if time.monotonic() - self._last_flush >= self._flush_interval:
+            self.flush()
+
+    def write_ticks(self, t_ns: np.ndarray, channels: dict[str, dict[str, np.ndarray]]) -> None:
+        """Write a recorded series at once: for each tick k (log time `t_ns[k]`), one message
+        on each channel of `channels` in its order, the message's fields row k of the
+        channel's columns (`companion.flightlog.json_rows`). The same file as `write` tick by
+        tick with those rows (a per-row float64 array logged as float32; a per-row scalar as
+        its dtype), in a third of the time (docs/carrier-platform.md)."""
+        n = len(t_ns)
+        ids, first_seq, encoded = [], [], []
+        for topic, columns in channels.items():
+            ch = self._channels.get(topic)
+            if ch is None:
+                ch = self._channel(topic)
+            ids.append(ch)
+            first_seq.append(self._seq[ch] + 1)
+            self._seq[ch] += n
+            encoded.append(encode_rows(columns))
+        m = len(ids)
+        # tick-major: tick k's message on every channel, then tick k + 1's
+        seqs = np.add.outer(np.arange(n), first_seq).ravel()
+        self._writer.add_messages(np.tile(ids, n), np.repeat(np.asarray(t_ns, np.int64), m),
+                                  list(itertools.chain.from_iterable(zip(*encoded))), seqs)
+        self.messages += n * m
         if time.monotonic() - self._last_flush >= self._flush_interval:
             self.flush()
 
