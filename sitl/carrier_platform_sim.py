@@ -1,6 +1,7 @@
 """In-process simulation of the carrier-platform (spec 10): the plant
 (`sitl.plant.carrier_platform`, from its own airframe file) and the companion's controller
-(`companion.control.carrier_platform`, from its vehicle file) in one loop.
+(`companion.control.carrier_platform`, from its vehicle file) in one loop, a kernel (`fly`):
+a Python loop's per-tick calls and row copies cost as much as the kernels they called.
 
 Each control tick at t_k: the sensors sample the plant (platform position and angle,
 carrier angle, each with the scenario's white noise), the controller computes the inputs,
@@ -20,15 +21,44 @@ from pathlib import Path
 
 import numpy as np
 
+from companion._kernels.jit import kernel
 from companion.config.carrier_platform import CarrierPlatformVehicle, load_carrier_platform_vehicle
 from companion.config.validated_toml import ConfigError
-from companion.control.carrier_platform import BETA_C, U_DEMAND, U_SENT, CarrierPlatformController
+from companion.control.carrier_platform import BETA_C, U_DEMAND, U_SENT, CarrierPlatformController, control_tick
 from companion.flight.carrier_platform_metrics import carrier_platform_metrics
 from sitl.carrier_platform_scenario import CarrierPlatformScenario
-from sitl.plant.carrier_platform import (CarrierPlatformAirframe, CarrierPlatformPlant, disturbance_at, disturbance_record,
+from sitl.plant.carrier_platform import (CarrierPlatformAirframe, CarrierPlatformPlant, disturbance_into, disturbance_record,
                                          load_carrier_platform_airframe, step_plant)
 
 LOSS_OF_CONTROL_M = 1.0  # platform 1 m off its reference (or a non-finite state): the flight stops
+
+
+@kernel
+def fly(s: np.ndarray, refs: np.ndarray, noise: np.ndarray, S: np.ndarray, SIG: np.ndarray, OUT: np.ndarray,
+        XQ: np.ndarray, XB: np.ndarray, Y: np.ndarray, Xq: np.ndarray, Xb: np.ndarray, Fb: np.ndarray, out: np.ndarray, C, P, Pp, D,
+        T: float, dt: float, substeps: int, bound: float) -> tuple[int, bool]:
+    """The flight's ticks in one kernel (no Python between them): per tick k the sensors
+    (`y = [xP, yP, alpha, beta] + noise[k]`), the controller's tick on its state (Xq, Xb,
+    Fb, out; records C, P), the rows recorded (S plant state, SIG the disturbance applied at
+    t_k, OUT controller output, XQ and XB the chains, Y the measurement), the loss-of-control check (platform `bound` m off
+    `refs[k, 0]`, or a non-finite state), and the plant over the tick (records Pp, D).
+    Returns (ticks flown, lost)."""
+    y = np.empty(4)
+    for k in range(refs.shape[0]):
+        y[0], y[1], y[2], y[3] = s[0] + noise[k, 0], s[1] + noise[k, 1], s[2] + noise[k, 2], s[5] + noise[k, 3]
+        control_tick(Xq, Xb, Fb, y, refs[k], out, C, P)
+        S[k] = s
+        disturbance_into(k * T, D, SIG[k])
+        OUT[k] = out
+        XQ[k] = Xq
+        XB[k] = Xb[0]
+        Y[k] = y
+        # not (d <= bound): a non-finite state counts as lost too
+        if not math.hypot(s[0] - refs[k, 0, 0], s[1] - refs[k, 0, 1]) <= bound:
+            return k + 1, True
+        if k + 1 < refs.shape[0]:
+            step_plant(s, out[0:3], k * T, dt, substeps, Pp, D)
+    return refs.shape[0], False
 
 
 @dataclass
@@ -59,40 +89,21 @@ def simulate_carrier_platform(scenario: CarrierPlatformScenario, vehicle: Carrie
                                                     scenario.angle_noise_rad, scenario.angle_noise_rad])
     # per tick only whole rows are stored (the plant state, the controller's output and chains)
     S = np.zeros((n, plant.s.size))
+    SIG = np.zeros((n, 4))
     OUT = np.zeros((n, controller.out.size))
     XQ = np.zeros((n, *controller.Xq.shape))
     XB = np.zeros((n, controller.Xb.shape[1]))
     Y = np.zeros((n, 4))
     s = plant.s
-    y = np.empty(4)
-    y[:3] = s[0:3]
-    y[3] = s[5]
-    controller.reset(y + noise[0])
-    substeps = round(ratio)
-    controller.tick(y + noise[0], refs[0])  # compile or load the kernels before timing
-    controller.reset(y + noise[0])
-    step_plant(s, controller.out[U_SENT], 0.0, plant.dt, 0, plant.P, plant.D)
-    stop = None
-    ticks = 0
+    y0 = np.array([s[0], s[1], s[2], s[5]]) + noise[0]
+    controller.reset(y0)
+    args = (controller.Xq, controller.Xb, controller.Fb, controller.out, controller.C, controller.P, plant.P, plant.D,
+            T, plant.dt, round(ratio), LOSS_OF_CONTROL_M)
+    fly(s.copy(), refs[:0], noise[:0], S[:0], SIG[:0], OUT[:0], XQ[:0], XB[:0], Y[:0], *args)  # compile or load first
     wall0 = time.perf_counter()
-    for k in range(n):
-        y[:3] = s[0:3]
-        y[3] = s[5]
-        y += noise[k]
-        out = controller.tick(y, refs[k])
-        S[k] = s
-        OUT[k] = out
-        XQ[k] = controller.Xq
-        XB[k] = controller.Xb[0]
-        Y[k] = y
-        ticks = k + 1
-        # not (d <= bound): a non-finite state counts as lost too
-        if not math.hypot(s[0] - refs[k, 0, 0], s[1] - refs[k, 0, 1]) <= LOSS_OF_CONTROL_M:
-            stop = "loss of control"
-            break
-        if k + 1 < n:
-            step_plant(s, out[U_SENT], k * T, plant.dt, substeps, plant.P, plant.D)
+    ticks, lost = fly(s, refs, noise, S, SIG, OUT, XQ, XB, Y, *args)
     wall = time.perf_counter() - wall0
+    stop = "loss of control" if lost else None
     m = ticks
     t_all = t_all[:m]
     rec = {
@@ -100,7 +111,7 @@ def simulate_carrier_platform(scenario: CarrierPlatformScenario, vehicle: Carrie
         "y": Y[:m], "u_sent": OUT[:m, U_SENT], "u_demand": OUT[:m, U_DEMAND], "beta_c": OUT[:m, BETA_C],
         "u_delivered": S[:m, 12:15], "q_hat": XQ[:m], "beta_hat": XB[:m],
         "sigma_hat": np.column_stack((XQ[:m, :, 2], XB[:m, 2])),
-        "sigma_true": np.array([disturbance_at(t, plant.D) for t in t_all]).reshape(m, 4),
+        "sigma_true": SIG[:m],
     }
     metrics = carrier_platform_metrics(rec["t"], rec["q"], rec["q_ref"][:, 0], rec["u_sent"], rec["u_demand"],
                                        (vehicle.u1_min_n, vehicle.u1_max_n, vehicle.u2_max_nm, vehicle.u3_max_n),
