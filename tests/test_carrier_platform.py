@@ -182,6 +182,30 @@ def test_companion_sim_flies_it_in_process_and_review_reads_the_log(tmp_path, ca
     assert 1e-3 < np.abs(platform - ghost).max() < 0.02  # the truth, not the reference, within the tracking error
 
 
+def test_a_flight_beyond_the_carriers_thrust_stops_as_lost_control(tmp_path):
+    """Eight times the seed's disturbances need more than the carrier's 36 N (docs): the
+    flight stops when the platform is 1 m off its reference, says why, and the log ends there."""
+    from companion.review.cli import review_files
+    from sitl.carrier_platform_scenario import load_carrier_platform_scenario
+    from sitl.carrier_platform_sim import LOSS_OF_CONTROL_M, simulate_carrier_platform
+
+    sc = load_carrier_platform_scenario("carrier-platform")
+    log = tmp_path / "lost.mcap"
+    result = simulate_carrier_platform(dataclasses.replace(sc, dist_amplitude=tuple(8.0 * a for a in sc.dist_amplitude)),
+                                       log_path=log)
+    m, rec = result.metrics, result.series
+    assert m["lost_control"] and m["stop_reason"] == "loss of control" and 100 < m["ticks"] < 1001
+    assert m["u1_peak_n"] == pytest.approx(36.0)  # on its limit
+    miss = np.hypot(*(rec["q"][:, :2] - rec["q_ref"][:, 0, :2]).T)
+    assert miss[-1] > LOSS_OF_CONTROL_M and (miss[:-1] <= LOSS_OF_CONTROL_M).all()
+    review = tmp_path / "r.json"
+    review_files([log], metrics=review, quiet=True)
+    import json
+
+    r = json.loads(review.read_text())
+    assert r["lost_control"] and r["ticks"] == m["ticks"]
+
+
 def test_the_two_process_run_is_refused_with_a_reason(capsys):
     from companion.cli import main
 
@@ -206,6 +230,10 @@ def test_bad_files_name_the_field_and_the_reason(tmp_path):
     data = load_toml(MULTIBODY_VEHICLE_DIR / "carrier-platform.toml")
     data["carrier"]["thrust_max_n"] = 15.0
     with pytest.raises(ConfigError, match=r"carrier\.thrust_max_n: 15 N cannot hold"):
+        parse_carrier_platform_vehicle(data, "v.toml")
+    data = load_toml(MULTIBODY_VEHICLE_DIR / "carrier-platform.toml")
+    data["control"]["beta_filter_order"] = 4
+    with pytest.raises(ConfigError, match=r"control\.beta_filter_order: must be <= 3, got 4"):
         parse_carrier_platform_vehicle(data, "v.toml")
     data = load_toml(MULTIBODY_VEHICLE_DIR / "carrier-platform.toml")
     data["observer"]["platform_angle"]["alpha"] = [3.0, 3.0, 0.6]
