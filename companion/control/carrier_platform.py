@@ -35,7 +35,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.linalg import expm
 
 from companion._kernels.jit import kernel
 from companion._kernels.record import Record
@@ -123,18 +122,24 @@ def control_tick(Xq: np.ndarray, Xb: np.ndarray, Fb: np.ndarray, y: np.ndarray, 
 def command_filter(wf: float, period_s: float, order: int = 2) -> tuple[np.ndarray, np.ndarray]:
     """Exact zero-order-hold discretisation of the critically damped command filter
     `(s + wf)^order beta_r = wf^order beta_c` (order 2 or 3) in the state
-    `[beta_r, beta_r', (beta_r'')]` (rad, rad/s, rad/s^2): `F[k+1] = Af F[k] + Bf beta_c[k]`,
-    from the exponential of the augmented matrix `[[A, B], [0, 0]] T`."""
+    `[beta_r, beta_r', (beta_r'')]` (rad, rad/s, rad/s^2): `F[k+1] = Af F[k] + Bf beta_c[k]`.
+    Closed form: the companion matrix A of `(s + wf)^order` has `N = A + wf I` nilpotent
+    (Cayley-Hamilton), so `Af = expm(A T) = e^(-wf T) sum_k<order (N T)^k / k!`, and
+    `Bf = A^-1 (Af - I) b` with `b = wf^order e_last`. (No scipy: its BLAS threads would spin
+    beside every simulation on a small machine.)"""
     if order not in (2, 3):
         raise ValueError(f"command filter order must be 2 or 3, got {order}")
-    coeffs = np.poly(np.full(order, -wf))  # (s + wf)^order
     A = np.eye(order, k=1)
-    A[-1] = -coeffs[:0:-1]
-    aug = np.zeros((order + 1, order + 1))
-    aug[:order, :order] = A
-    aug[order - 1, order] = wf ** order
-    E = expm(aug * period_s)
-    return E[:order, :order], E[:order, order]
+    A[-1] = -np.poly(np.full(order, -wf))[:0:-1]  # (s + wf)^order
+    NT = (A + wf * np.eye(order)) * period_s
+    term, total = np.eye(order), np.eye(order)
+    for k in range(1, order):
+        term = term @ NT / k
+        total = total + term
+    Af = math.exp(-wf * period_s) * total
+    b = np.zeros(order)
+    b[-1] = wf ** order
+    return Af, np.linalg.solve(A, (Af - np.eye(order)) @ b)
 
 
 class CarrierPlatformController:
