@@ -27,8 +27,8 @@ def write_carrier_platform_log(path: str | Path, scenario: CarrierPlatformScenar
         "limits": f"{vehicle.u1_min_n},{vehicle.u1_max_n},{vehicle.u2_max_nm},{vehicle.u3_max_n}",
     }) as log:
         log.attach_files(vehicle=vehicle.path, scenario=scenario.path, airframe=airframe.path)
-        # the whole series in one call: the same messages as one `write` per channel and tick, at
-        # a tenth of the cost (float32 columns: 7 significant digits, as `write` logs arrays)
+        # the whole series in one call: the same messages as one `write` per channel and tick in
+        # a third of the time (float32 columns: 7 significant digits, as `write` logs arrays)
         r = {key: np.asarray(value, dtype=np.float32) for key, value in rec.items() if key != "t"}
         t = rec["t"]
         log.write_ticks(np.round(t * 1e9).astype(np.int64), {

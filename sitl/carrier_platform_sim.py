@@ -35,8 +35,8 @@ LOSS_OF_CONTROL_M = 1.0  # platform 1 m off its reference (or a non-finite state
 
 @kernel
 def fly(s: np.ndarray, refs: np.ndarray, noise: np.ndarray, S: np.ndarray, SIG: np.ndarray, OUT: np.ndarray,
-        XQ: np.ndarray, XB: np.ndarray, Y: np.ndarray, Xq: np.ndarray, Xb: np.ndarray, Fb: np.ndarray, out: np.ndarray, C, P, Pp, D,
-        T: float, dt: float, substeps: int, bound: float) -> tuple[int, bool]:
+        XQ: np.ndarray, XB: np.ndarray, Y: np.ndarray, Xq: np.ndarray, Xb: np.ndarray, Fb: np.ndarray,
+        out: np.ndarray, C, P, Pp, D, T: float, dt: float, substeps: int, bound: float) -> tuple[int, bool]:
     """The flight's ticks in one kernel (no Python between them): per tick k the sensors
     (`y = [xP, yP, alpha, beta] + noise[k]`), the controller's tick on its state (Xq, Xb,
     Fb, out; records C, P), the rows recorded (S plant state, SIG the disturbance applied at

@@ -152,5 +152,5 @@ def parse_carrier_platform_vehicle(data: dict, source: str = "<vehicle>", path: 
     sat.finish()
     top.finish()
     return CarrierPlatformVehicle(name, source, description, airframe, mQ, IQ, mP, IP, L, g, u1_min, u1_max, u2_max,
-                                  u3_max, rate, k_q, k_beta, beta_filter, beta_filter_order, chain_q, chain_a, chain_b, method, rate_bound, sigma_bound, beta_rate,
-                                  sigma_beta, path)
+                                  u3_max, rate, k_q, k_beta, beta_filter, beta_filter_order, chain_q, chain_a, chain_b,
+                                  method, rate_bound, sigma_bound, beta_rate, sigma_beta, path)

@@ -14,9 +14,9 @@ One control tick (period T, states and frames as in `companion.models.carrier_pl
 3. Inverse map: `u3 = tau1 c(alpha) + tau2 s(alpha) + tau3 / L`,
    `u1 = |(u3 c(alpha) - tau1, tau2 - u3 s(alpha))|`,
    `beta_c = atan2(u3 c(alpha) - tau1, tau2 - u3 s(alpha))`.
-4. Carrier attitude: beta_c passes a critically damped command filter (bandwidth wf,
-   exact zero-order hold) giving `beta_r, beta_r', beta_r''`; a third-order chain on the
-   measured beta, state `[beta, beta', sigma_beta]`;
+4. Carrier attitude: beta_c passes a critically damped command filter (bandwidth wf, of
+   the vehicle file's order 2 or 3, exact zero-order hold) giving `beta_r, beta_r',
+   beta_r''`; a third-order chain on the measured beta, state `[beta, beta', sigma_beta]`;
    `u2 = IQ (beta_r'' - k3 (beta^ - beta_r) - k4 (beta'^ - beta_r') - sigma_beta^)`.
    This departs from the seed's chain on `beta~ = beta - beta_c` whose lumped varsigma_beta
    carries -beta_c'' (spec 10): beta_c is recomputed every tick from noisy estimates, and
