@@ -87,23 +87,19 @@ def test_the_inverse_map_gives_back_the_generalised_forces():
         np.testing.assert_allclose(input_map(alpha, beta_c, u1, u3, P), tau, atol=1e-12)
 
 
-@pytest.mark.parametrize("order", [2, 3])
-def test_the_command_filter_is_the_exact_discretisation(order):
-    """(s + wf)^order with beta_c held over the tick: Af = expm(A T), Bf the held input's
+def test_the_command_filter_is_the_exact_discretisation():
+    """(s + wf)^2 with beta_c held over the tick: Af = expm(A T), Bf the held input's
     integral, and unit DC gain (beta_r settles on a constant beta_c)."""
     from scipy.linalg import expm
 
     from companion.control.carrier_platform import command_filter
 
     wf, T = 20.0, 0.01
-    A = np.eye(order, k=1)
-    A[-1] = -np.array({2: [wf ** 2, 2.0 * wf], 3: [wf ** 3, 3.0 * wf ** 2, 3.0 * wf]}[order])  # (s + wf)^order
-    b = np.zeros(order)
-    b[-1] = wf ** order
-    Af, Bf = command_filter(wf, T, order)
-    np.testing.assert_allclose(Af, expm(A * T), atol=1e-12)
-    np.testing.assert_allclose(Bf, np.linalg.solve(A, (expm(A * T) - np.eye(order)) @ b), atol=1e-12)
-    np.testing.assert_allclose(np.linalg.solve(np.eye(order) - Af, Bf), np.eye(order)[0], atol=1e-9)
+    A = np.array([[0.0, 1.0], [-wf * wf, -2.0 * wf]])
+    Af, Bf = command_filter(wf, T)
+    np.testing.assert_allclose(Af, expm(A * T), atol=1e-14)
+    np.testing.assert_allclose(Bf, np.linalg.solve(A, (expm(A * T) - np.eye(2)) @ [0.0, wf * wf]), atol=1e-14)
+    np.testing.assert_allclose(np.linalg.solve(np.eye(2) - Af, Bf), [1.0, 0.0], atol=1e-12)
 
 
 # -- flying the seed's task ----------------------------------------------------------------
@@ -230,10 +226,6 @@ def test_bad_files_name_the_field_and_the_reason(tmp_path):
     data = load_toml(MULTIBODY_VEHICLE_DIR / "carrier-platform.toml")
     data["carrier"]["thrust_max_n"] = 15.0
     with pytest.raises(ConfigError, match=r"carrier\.thrust_max_n: 15 N cannot hold"):
-        parse_carrier_platform_vehicle(data, "v.toml")
-    data = load_toml(MULTIBODY_VEHICLE_DIR / "carrier-platform.toml")
-    data["control"]["beta_filter_order"] = 4
-    with pytest.raises(ConfigError, match=r"control\.beta_filter_order: must be <= 3, got 4"):
         parse_carrier_platform_vehicle(data, "v.toml")
     data = load_toml(MULTIBODY_VEHICLE_DIR / "carrier-platform.toml")
     data["observer"]["platform_angle"]["alpha"] = [3.0, 3.0, 0.6]

@@ -46,7 +46,6 @@ class CarrierPlatformVehicle:
     k_q: tuple[float, float]  # k1, k2 of (4.7): platform pose
     k_beta: tuple[float, float]  # k3, k4: carrier angle
     beta_filter_rad_s: float  # bandwidth of the command filter on beta_c
-    beta_filter_order: int  # 2 or 3: (s + wf)^order
     observer_q: ChainTuning  # xP, yP
     observer_alpha: ChainTuning  # the platform angle (same order as observer_q)
     observer_beta: ChainTuning
@@ -132,7 +131,6 @@ def parse_carrier_platform_vehicle(data: dict, source: str = "<vehicle>", path: 
     k_q = _pair(control, "k_q")
     k_beta = _pair(control, "k_beta")
     beta_filter = control.number("beta_filter_rad_s", positive=True)
-    beta_filter_order = control.integer("beta_filter_order", 2, lo=2, hi=3)
     control.finish()
     obs = top.table("observer")
     method = obs.string("discretisation", "exact", choices=["exact", "euler"])
@@ -152,5 +150,5 @@ def parse_carrier_platform_vehicle(data: dict, source: str = "<vehicle>", path: 
     sat.finish()
     top.finish()
     return CarrierPlatformVehicle(name, source, description, airframe, mQ, IQ, mP, IP, L, g, u1_min, u1_max, u2_max,
-                                  u3_max, rate, k_q, k_beta, beta_filter, beta_filter_order, chain_q, chain_a, chain_b,
-                                  method, rate_bound, sigma_bound, beta_rate, sigma_beta, path)
+                                  u3_max, rate, k_q, k_beta, beta_filter, chain_q, chain_a, chain_b, method, rate_bound, sigma_bound, beta_rate,
+                                  sigma_beta, path)

@@ -14,9 +14,9 @@ One control tick (period T, states and frames as in `companion.models.carrier_pl
 3. Inverse map: `u3 = tau1 c(alpha) + tau2 s(alpha) + tau3 / L`,
    `u1 = |(u3 c(alpha) - tau1, tau2 - u3 s(alpha))|`,
    `beta_c = atan2(u3 c(alpha) - tau1, tau2 - u3 s(alpha))`.
-4. Carrier attitude: beta_c passes a critically damped command filter (bandwidth wf, of
-   the vehicle file's order 2 or 3, exact zero-order hold) giving `beta_r, beta_r',
-   beta_r''`; a third-order chain on the measured beta, state `[beta, beta', sigma_beta]`;
+4. Carrier attitude: beta_c passes a critically damped command filter (bandwidth wf,
+   exact zero-order hold) giving `beta_r, beta_r', beta_r''`; a third-order chain on the
+   measured beta, state `[beta, beta', sigma_beta]`;
    `u2 = IQ (beta_r'' - k3 (beta^ - beta_r) - k4 (beta'^ - beta_r') - sigma_beta^)`.
    This departs from the seed's chain on `beta~ = beta - beta_c` whose lumped varsigma_beta
    carries -beta_c'' (spec 10): beta_c is recomputed every tick from noisy estimates, and
@@ -90,20 +90,12 @@ def control_tick(Xq: np.ndarray, Xb: np.ndarray, Fb: np.ndarray, y: np.ndarray, 
         tau[i] = M[i, 0] * v[0] + M[i, 1] * v[1] + M[i, 2] * v[2] + bias[i]
     u1, u3, beta_c = inverse_map(tau, q[2], p.L)
     # carrier attitude: beta_c through the command filter, the beta chain (corrected above)
-    n_f = Fb.shape[0]
-    if n_f == 2:  # beta_r'' of (s + wf)^2 now: it follows beta_c (and its noise) at once
-        r_acc = c.wf * c.wf * (beta_c - Fb[0]) - 2.0 * c.wf * Fb[1]
-    else:  # (s + wf)^3: beta_r'' is a state, beta_c reaches it only through an integrator
-        r_acc = Fb[2]
+    r_acc = c.wf * c.wf * (beta_c - Fb[0]) - 2.0 * c.wf * Fb[1]
     sigma_b = saturate(Xb[0, 2], c.sigma_beta_bound) * c.use_estimates
     u2 = p.IQ * (r_acc - c.k3 * (Xb[0, 0] - Fb[0]) - c.k4 * (saturate(Xb[0, 1], c.beta_rate_bound) - Fb[1]) - sigma_b)
-    f_next = np.empty(n_f)
-    for i in range(n_f):
-        acc = c.Bf[i] * beta_c
-        for j in range(n_f):
-            acc += c.Af[i, j] * Fb[j]
-        f_next[i] = acc
-    Fb[:] = f_next
+    r0 = c.Af[0, 0] * Fb[0] + c.Af[0, 1] * Fb[1] + c.Bf[0] * beta_c
+    Fb[1] = c.Af[1, 0] * Fb[0] + c.Af[1, 1] * Fb[1] + c.Bf[1] * beta_c
+    Fb[0] = r0
     out[4], out[5], out[6] = u1, u2, u3
     out[0] = min(max(u1, c.u1_min), c.u1_max)
     out[1] = min(max(u2, -c.u2_max), c.u2_max)
@@ -119,27 +111,16 @@ def control_tick(Xq: np.ndarray, Xb: np.ndarray, Fb: np.ndarray, y: np.ndarray, 
         propagate(chains[b], known_parts[b], models[b], inputs[b])
 
 
-def command_filter(wf: float, period_s: float, order: int = 2) -> tuple[np.ndarray, np.ndarray]:
-    """Exact zero-order-hold discretisation of the critically damped command filter
-    `(s + wf)^order beta_r = wf^order beta_c` (order 2 or 3) in the state
-    `[beta_r, beta_r', (beta_r'')]` (rad, rad/s, rad/s^2): `F[k+1] = Af F[k] + Bf beta_c[k]`.
-    Closed form: the companion matrix A of `(s + wf)^order` has `N = A + wf I` nilpotent
-    (Cayley-Hamilton), so `Af = expm(A T) = e^(-wf T) sum_k<order (N T)^k / k!`, and
-    `Bf = A^-1 (Af - I) b` with `b = wf^order e_last`. (No scipy: its BLAS threads would spin
-    beside every simulation on a small machine.)"""
-    if order not in (2, 3):
-        raise ValueError(f"command filter order must be 2 or 3, got {order}")
-    A = np.eye(order, k=1)
-    A[-1] = -np.poly(np.full(order, -wf))[:0:-1]  # (s + wf)^order
-    NT = (A + wf * np.eye(order)) * period_s
-    term, total = np.eye(order), np.eye(order)
-    for k in range(1, order):
-        term = term @ NT / k
-        total = total + term
-    Af = math.exp(-wf * period_s) * total
-    b = np.zeros(order)
-    b[-1] = wf ** order
-    return Af, np.linalg.solve(A, (Af - np.eye(order)) @ b)
+def command_filter(wf: float, period_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretisation of the critically damped filter
+    `r'' = wf^2 (beta_c - r) - 2 wf r'`: `[r, r'][k+1] = Af [r, r'][k] + Bf beta_c[k]`.
+    Closed form (a double pole at -wf): `expm(A T) = e^(-wf T) [[1 + wf T, T], [-wf^2 T, 1 - wf T]]`,
+    and Bf is the step response at T, `[1 - e^(-wf T) (1 + wf T), wf^2 T e^(-wf T)]`."""
+    T = period_s
+    e = math.exp(-wf * T)
+    Af = e * np.array([[1.0 + wf * T, T], [-wf * wf * T, 1.0 - wf * T]])
+    Bf = np.array([1.0 - e * (1.0 + wf * T), wf * wf * T * e])
+    return Af, Bf
 
 
 class CarrierPlatformController:
@@ -154,7 +135,7 @@ class CarrierPlatformController:
         # the angle's chain: same model (Phi, Gamma: same order and period), its own gain
         da = design_chain(v.observer_alpha.alpha, v.observer_alpha.eps, self.period_s, 2, v.discretisation)
         db = design_chain(v.observer_beta.alpha, v.observer_beta.eps, self.period_s, 2, v.discretisation)
-        Af, Bf = command_filter(v.beta_filter_rad_s, self.period_s, v.beta_filter_order)
+        Af, Bf = command_filter(v.beta_filter_rad_s, self.period_s)
         self.P = model_params(v.platform_mass_kg, v.carrier_mass_kg, v.platform_inertia_kg_m2, v.carrier_inertia_kg_m2,
                               v.rod_length_m, v.gravity_m_s2).array
         self.C = Record(
@@ -167,7 +148,7 @@ class CarrierPlatformController:
         ).array
         self.Xq = np.zeros((3, dq.order))
         self.Xb = np.zeros((1, db.order))
-        self.Fb = np.zeros(v.beta_filter_order)
+        self.Fb = np.zeros(2)
         self.out = np.zeros(N_OUT)
 
     def reset(self, y: np.ndarray) -> None:
@@ -176,8 +157,7 @@ class CarrierPlatformController:
         self.Xq[:, 0] = y[:3]
         self.Xb[:] = 0.0
         self.Xb[0, 0] = y[3]
-        self.Fb[:] = 0.0
-        self.Fb[0] = y[3]
+        self.Fb[:] = (y[3], 0.0)
 
     def tick(self, y: np.ndarray, ref: np.ndarray) -> np.ndarray:
         control_tick(self.Xq, self.Xb, self.Fb, y, ref, self.out, self.C, self.P)
