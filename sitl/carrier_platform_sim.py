@@ -40,9 +40,9 @@ def fly(s: np.ndarray, refs: np.ndarray, noise: np.ndarray, S: np.ndarray, SIG: 
     """The flight's ticks in one kernel (no Python between them): per tick k the sensors
     (`y = [xP, yP, alpha, beta] + noise[k]`), the controller's tick on its state (Xq, Xb,
     Fb, out; records C, P), the rows recorded (S plant state, SIG the disturbance applied at
-    t_k, OUT controller output, XQ and XB the chains, Y the measurement), the loss-of-control check (platform `bound` m off
-    `refs[k, 0]`, or a non-finite state), and the plant over the tick (records Pp, D).
-    Returns (ticks flown, lost)."""
+    t_k = k T, OUT controller output, XQ and XB the chains, Y the measurement), the
+    loss-of-control check (platform `bound` m off `refs[k, 0]`, or a non-finite state), and
+    the plant over the tick (records Pp, D). Returns (ticks flown, lost)."""
     y = np.empty(4)
     for k in range(refs.shape[0]):
         y[0], y[1], y[2], y[3] = s[0] + noise[k, 0], s[1] + noise[k, 1], s[2] + noise[k, 2], s[5] + noise[k, 3]
