@@ -27,8 +27,8 @@ from companion.config.validated_toml import ConfigError
 from companion.control.carrier_platform import BETA_C, U_DEMAND, U_SENT, CarrierPlatformController, control_tick
 from companion.flight.carrier_platform_metrics import carrier_platform_metrics
 from sitl.carrier_platform_scenario import CarrierPlatformScenario
-from sitl.plant.carrier_platform import (CarrierPlatformAirframe, CarrierPlatformPlant, disturbance_into, disturbance_record,
-                                         load_carrier_platform_airframe, step_plant)
+from sitl.plant.carrier_platform import (CarrierPlatformAirframe, CarrierPlatformPlant, disturbance_into,
+                                         disturbance_record, load_carrier_platform_airframe, step_plant)
 
 LOSS_OF_CONTROL_M = 1.0  # platform 1 m off its reference (or a non-finite state): the flight stops
 

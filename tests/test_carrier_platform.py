@@ -181,14 +181,16 @@ def test_companion_sim_flies_it_in_process_and_review_reads_the_log(tmp_path, ca
 def test_a_flight_beyond_the_carriers_thrust_stops_as_lost_control(tmp_path):
     """Eight times the seed's disturbances need more than the carrier's 36 N (docs): the
     flight stops when the platform is 1 m off its reference, says why, and the log ends there."""
+    import json
+
     from companion.review.cli import review_files
     from sitl.carrier_platform_scenario import load_carrier_platform_scenario
     from sitl.carrier_platform_sim import LOSS_OF_CONTROL_M, simulate_carrier_platform
 
     sc = load_carrier_platform_scenario("carrier-platform")
     log = tmp_path / "lost.mcap"
-    result = simulate_carrier_platform(dataclasses.replace(sc, dist_amplitude=tuple(8.0 * a for a in sc.dist_amplitude)),
-                                       log_path=log)
+    eight_times = dataclasses.replace(sc, dist_amplitude=tuple(8.0 * a for a in sc.dist_amplitude))
+    result = simulate_carrier_platform(eight_times, log_path=log)
     m, rec = result.metrics, result.series
     assert m["lost_control"] and m["stop_reason"] == "loss of control" and 100 < m["ticks"] < 1001
     assert m["u1_peak_n"] == pytest.approx(36.0)  # on its limit
@@ -196,8 +198,6 @@ def test_a_flight_beyond_the_carriers_thrust_stops_as_lost_control(tmp_path):
     assert miss[-1] > LOSS_OF_CONTROL_M and (miss[:-1] <= LOSS_OF_CONTROL_M).all()
     review = tmp_path / "r.json"
     review_files([log], metrics=review, quiet=True)
-    import json
-
     r = json.loads(review.read_text())
     assert r["lost_control"] and r["ticks"] == m["ticks"]
 

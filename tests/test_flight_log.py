@@ -47,7 +47,8 @@ def _columns(n: int, rng) -> dict[str, dict[str, np.ndarray]]:
     arrays (logged as float32), float32 scalars and matrices, an integer, a flag."""
     t = np.arange(n) * 0.01
     return {
-        "/carrier_platform/truth": {"t": t, "q": rng.standard_normal((n, 3)), "beta": rng.standard_normal(n).astype(np.float32),
+        "/carrier_platform/truth": {"t": t, "q": rng.standard_normal((n, 3)),
+                                    "beta": rng.standard_normal(n).astype(np.float32),
                                     "sigma": rng.standard_normal((n, 4)).astype(np.float32)},
         "/carrier_platform/estimate": {"t": t, "states_q": rng.standard_normal((n, 3, 4)).astype(np.float32),
                                        "states_beta": rng.standard_normal((n, 3)), "sigma_beta": rng.standard_normal(n),
