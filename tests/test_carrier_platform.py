@@ -88,6 +88,8 @@ def test_the_inverse_map_gives_back_the_generalised_forces():
 
 
 def test_the_command_filter_is_the_exact_discretisation():
+    """(s + wf)^2 with beta_c held over the tick: Af = expm(A T), Bf the held input's
+    integral, and unit DC gain (beta_r settles on a constant beta_c)."""
     from scipy.linalg import expm
 
     from companion.control.carrier_platform import command_filter
@@ -97,6 +99,7 @@ def test_the_command_filter_is_the_exact_discretisation():
     Af, Bf = command_filter(wf, T)
     np.testing.assert_allclose(Af, expm(A * T), atol=1e-14)
     np.testing.assert_allclose(Bf, np.linalg.solve(A, (expm(A * T) - np.eye(2)) @ [0.0, wf * wf]), atol=1e-14)
+    np.testing.assert_allclose(np.linalg.solve(np.eye(2) - Af, Bf), [1.0, 0.0], atol=1e-12)
 
 
 # -- flying the seed's task ----------------------------------------------------------------
@@ -126,7 +129,7 @@ def test_zeroing_the_disturbance_estimates_makes_it_at_least_five_times_worse(se
     ehgo, zeroed = seed_flights["carrier-platform"], seed_flights["carrier-platform-ablation"]
     assert zeroed["zero_estimates"] and not ehgo["zero_estimates"]
     assert zeroed["position_rms_m"] >= 5.0 * ehgo["position_rms_m"]
-    assert zeroed["angle_rms_deg"] >= 3.0 * ehgo["angle_rms_deg"]
+    assert zeroed["angle_rms_deg"] >= 5.0 * ehgo["angle_rms_deg"]
 
 
 # -- the product: companion sim, the log, companion review -------------------------------
@@ -173,6 +176,30 @@ def test_companion_sim_flies_it_in_process_and_review_reads_the_log(tmp_path, ca
     assert len(platform) == pytest.approx(10.0 * 25 + 1, abs=1)
     np.testing.assert_allclose(np.linalg.norm(carrier - platform, axis=1), 0.8, atol=1e-3)  # the rod, frame by frame
     assert 1e-3 < np.abs(platform - ghost).max() < 0.02  # the truth, not the reference, within the tracking error
+
+
+def test_a_flight_beyond_the_carriers_thrust_stops_as_lost_control(tmp_path):
+    """Eight times the seed's disturbances need more than the carrier's 36 N (docs): the
+    flight stops when the platform is 1 m off its reference, says why, and the log ends there."""
+    import json
+
+    from companion.review.cli import review_files
+    from sitl.carrier_platform_scenario import load_carrier_platform_scenario
+    from sitl.carrier_platform_sim import LOSS_OF_CONTROL_M, simulate_carrier_platform
+
+    sc = load_carrier_platform_scenario("carrier-platform")
+    log = tmp_path / "lost.mcap"
+    eight_times = dataclasses.replace(sc, dist_amplitude=tuple(8.0 * a for a in sc.dist_amplitude))
+    result = simulate_carrier_platform(eight_times, log_path=log)
+    m, rec = result.metrics, result.series
+    assert m["lost_control"] and m["stop_reason"] == "loss of control" and 100 < m["ticks"] < 1001
+    assert m["u1_peak_n"] == pytest.approx(36.0)  # on its limit
+    miss = np.hypot(*(rec["q"][:, :2] - rec["q_ref"][:, 0, :2]).T)
+    assert miss[-1] > LOSS_OF_CONTROL_M and (miss[:-1] <= LOSS_OF_CONTROL_M).all()
+    review = tmp_path / "r.json"
+    review_files([log], metrics=review, quiet=True)
+    r = json.loads(review.read_text())
+    assert r["lost_control"] and r["ticks"] == m["ticks"]
 
 
 def test_the_two_process_run_is_refused_with_a_reason(capsys):
