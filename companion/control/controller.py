@@ -56,6 +56,8 @@ from companion.control.position_control import (
 from companion.models.rotation import (body_rate_matrix, euler_rate_matrix, matvec3, rotation_from_euler, thrust_axis,
                                       wrap_angle)
 from companion.control.reduced_attitude import reduced_attitude_command
+from companion.control import relaxed_hover_lqr
+from companion.control.relaxed_hover_lqr import relaxed_hover_speeds, scheduled_design
 from companion.estimation.spin_rates import rotation_log_rate, update_spin_rates
 from companion.fault.detector import lyapunov_blocks
 from companion.fault.reconfiguration import yaw_range
@@ -321,7 +323,24 @@ def control_tick(
         u[0] = O.thrust_ref[active] + S.trim
     O.torque[:] = tau
     u[1:] = tau
-    if S.heading_reduced and P.alloc_method[active] == ALLOC_CLIP:  # yaw last: the nominal mode's WLS
+    if P.rh_on[active]:
+        # a mode that must spin: the LQR about its relaxed hover commands the rotor speeds
+        # (companion.control.relaxed_hover_lqr, RH-4); the vertical speed wanted is the
+        # reference's plus the height error at the translational law's slow pole gamma1/gamma2
+        X = S.Xt[active]
+        v_err = X[2, 1] - ref[1, 2] + (P.gamma1 / P.gamma2) * (X[2, 0] - ref[0, 2])
+        g = scheduled_design(P.rh_spin[active], omega_hat[2], P.rh_margin[active])
+        w_cmd = relaxed_hover_speeds(P.rh_gain[active, g], P.rh_n_bar[active, g], P.rh_basis[active, g],
+                                     P.rh_omega_bar[active, g], P.rh_w_bar[active, g], P.rh_running[active], P.rh_w_max,
+                                     R, omega_hat, S.w_model, O.f_t[active], v_err)
+        O.forces[:] = force_from_speed(w_cmd, P.c_fwd, P.c_rev)
+        S.f_alloc[:] = O.forces
+        O.wls_iterations = 0
+        O.w_cmd[:] = w_cmd
+        pwm = np.round(pwm_from_speed(w_cmd, P.map_fwd, P.map_rev, P.reversible, P.pwm_min, P.pwm_max))
+        O.pwm[:] = pwm
+        O.w_applied[:] = speed_from_pwm(pwm, P.map_fwd, P.map_rev, P.reversible, P.pwm_min, P.pwm_max)
+    elif S.heading_reduced and P.alloc_method[active] == ALLOC_CLIP:  # yaw last: the nominal mode's WLS
         allocate_pulses(P, S, O, u, active, True, P.hessian_prio, P.wls_weights_prio)
     else:
         allocate_pulses(P, S, O, u, active, P.alloc_method[active] == ALLOC_WLS, P.hessian[active], P.wls_weights[active])
@@ -357,6 +376,31 @@ def control_tick(
             ehgo.propagate(S.Xa, phi_a, P.Phi_r, P.Gamma_r)
 
 
+def _relaxed_hover_designs(vehicle: Vehicle, configs: list, period_s: float, enabled: bool) -> dict:
+    """Per mode, the gain-scheduled relaxed-hover LQR (companion.control.relaxed_hover_lqr,
+    `SCHEDULE` fractions of the mode's spin rate) of the modes that must spin
+    (`spin_rate_rad_s` != 0), from the vehicle file's mixer, inertia, thrust coefficient and
+    ESC; zeros (and `rh_on` 0) for the others."""
+    K, n, G = len(configs), vehicle.n_rotors, len(relaxed_hover_lqr.SCHEDULE)
+    out = dict(rh_on=np.zeros(K, dtype=np.int64), rh_spin=np.zeros((K, G)), rh_gain=np.zeros((K, G, n, 6 + n)),
+               rh_n_bar=np.zeros((K, G, 3)), rh_basis=np.zeros((K, G, 3, 2)), rh_omega_bar=np.zeros((K, G, 3)),
+               rh_w_bar=np.zeros((K, G, n)), rh_running=np.zeros((K, n)), rh_w_max=vehicle.esc.max_speed,
+               rh_margin=np.zeros(K))
+    for k, c in enumerate(configs):
+        if not (enabled and c.spin_rate_rad_s):
+            continue
+        for g, h in enumerate(relaxed_hover_lqr.schedule(
+                vehicle.mixer, (c.f_max > 0.0).astype(float), vehicle.thrust_coeff_fwd, vehicle.inertia.astype(float),
+                vehicle.mass_kg, GRAVITY, vehicle.esc.time_constant_s, period_s, vehicle.esc.max_speed, c.spin_rate_rad_s)):
+            out["rh_spin"][k, g] = abs(h.spin)
+            out["rh_gain"][k, g], out["rh_n_bar"][k, g], out["rh_basis"][k, g] = h.gain, h.n_bar, h.basis
+            out["rh_omega_bar"][k, g], out["rh_w_bar"][k, g] = h.omega_bar, h.w_bar
+            out["rh_running"][k] = h.running
+        out["rh_on"][k] = 1
+        out["rh_margin"][k] = relaxed_hover_lqr.SCHEDULE_MARGIN * abs(c.spin_rate_rad_s)
+    return out
+
+
 @dataclass(frozen=True)
 class ControllerOptions:
     """Choices a scenario or a user makes on top of the vehicle file."""
@@ -372,6 +416,7 @@ class ControllerOptions:
     reduced_attitude: bool = True  # a yaw-free mode flies the thrust direction on S^2 (reduced_attitude)
     heading_law: str = "euler"  # "reduced": modes that keep yaw fly the thrust direction plus a heading loop
     attitude: str = "euler"  # "geometric": the attitude on SO(3) (companion.control.geometric_controller)
+    relaxed_hover_lqr: bool = True  # a mode that must spin flies the LQR about its relaxed hover (relaxed_hover_lqr)
 
 
 class FlightController:
@@ -417,6 +462,7 @@ class FlightController:
         yaw_excess_limit = 0.0
         if options.heading_law == "euler" and yaw_all.feasible:
             yaw_excess_limit = YAW_EXCESS_FRACTION * min(-yaw_all.tau_min, yaw_all.tau_max) / vehicle.inertia[2]
+        rh = _relaxed_hover_designs(vehicle, configs, self.period_s, options.relaxed_hover_lqr)
         self.modes = modes
         self.params = Record(
             mass=vehicle.mass_kg, gravity=GRAVITY, inertia=vehicle.inertia.astype(float),
@@ -445,6 +491,7 @@ class FlightController:
             actuator_model=options.actuator_model, use_disturbance=options.use_disturbance_estimates,
             trim_gain=self.period_s / c.thrust_trim_s if c.thrust_trim_s > 0 else 0.0,
             trim_limit=0.1 * vehicle.mass_kg * GRAVITY,
+            **rh,
         )
         self.state = Record(
             Xt=np.zeros((K, 3, rho_t)), Xr=np.zeros((K, 3, rho_r)), w_model=np.zeros(n),
