@@ -48,6 +48,7 @@ H = 0.002  # s, integration step
 TICK = 0.01  # s, the controller's period (quad-x: 100 Hz)
 SUB = int(round(TICK / H))
 SOFT_DEG = 2.0  # temperature of the soft maximum of the tilt
+CRASH_TILT_DEG = 80.0  # the simulator's crash criterion (companion.flight.metrics.CRASH_TILT_RAD)
 
 
 @numba.njit(cache=False)
@@ -208,47 +209,72 @@ class Problem:
                 "spin_rad_s": float(e[12]), "rates_xy_rad_s": float(np.hypot(e[10], e[11])), "end": e}
 
 
-def relaxed_hover(p: Problem) -> rh.RelaxedHover:
-    """The LQR of RH-3 about the relaxed hover the reconfiguration picks for these rotors
-    (`companion.fault.reconfiguration.choose`, from the airframe's own geometry)."""
+def relaxed_hovers(p: Problem) -> list[rh.RelaxedHover]:
+    """The gain-scheduled LQR of RH-3 (`relaxed_hover_lqr.schedule`) about the relaxed hover
+    the reconfiguration picks for these rotors (`companion.fault.reconfiguration.choose`, from
+    the airframe's own geometry)."""
     n = p.af.n_rotors
     lost = int(np.flatnonzero(p.health == 0)[0])
     choice = choose(p.M, p.J[2], p.m, np.zeros(n), np.full(n, p.c * p.w_max ** 2), lost + 1,
                     inertia_xy=float(np.mean(p.J[:2])))
     running = np.ones(n)
     running[[j - 1 for j in choice.stopped]] = 0.0
-    return rh.design(p.M, running, p.c, p.J, p.m, GRAVITY, p.tau_m, TICK, p.w_max, choice.spin_rate_rad_s)
+    return rh.schedule(p.M, running, p.c, p.J, p.m, GRAVITY, p.tau_m, TICK, p.w_max, choice.spin_rate_rad_s)
 
 
-def capture(p: Problem, y_start: np.ndarray, seconds: float = 3.0, k_pos: float = 0.6, k_vel: float = 1.2,
-            max_tilt_deg: float = 15.0) -> dict:
-    """Table 2: the relaxed-hover LQR (RH-4) flown with the true state from `y_start`, its spin
-    axis steered back over the failure point (the origin) by a slow position loop
-    (`a = -k_pos p - k_vel v`, horizontal, `wanted_axis`)."""
-    design = relaxed_hover(p)
+def fly_lqr(p: Problem, y_start: np.ndarray, seconds: float, frozen_ticks: int = 0, scheduled: bool = True,
+            k_pos: float = 0.6, k_vel: float = 1.2) -> dict:
+    """The relaxed-hover LQR (RH-4) flown with the true state from `y_start` (after
+    `frozen_ticks` at the start's rotor commands), its spin axis steered back over the
+    failure point (the origin) and its height held by a slow position loop
+    (`a = -k_pos p - k_vel v`, `wanted_axis`, at most `WANTED_AXIS_MAX_TILT_RAD`; the vertical
+    speed error `v_d + (k_pos / k_vel) z`). `scheduled` False: only the design at r*."""
+    designs = relaxed_hovers(p)
+    if not scheduled:
+        designs = designs[-1:]
+    spins = np.array([abs(h.spin) for h in designs])
+    margin = rh.SCHEDULE_MARGIN * spins[-1]
     y = y_start.copy()
     n = p.y0.shape[0] - 13
-    tilts = np.empty(1)
-    peak, spin_min, spin_max, dist_max = 0.0, math.inf, 0.0, 0.0
-    axis_tilts = []
+    tilts, wcmd, ends = np.empty(1), np.empty((1, n)), np.empty(y.shape[0])
+    peak, dist_max, crash, zeta = 0.0, 0.0, None, 0.0
+    spin_last, axis_last = [], []
     for t in range(int(seconds / TICK)):
-        R = rotation_from_quat(y[6:10])
-        d = rh.wanted_axis(-k_pos * y[0:3] - k_vel * y[3:6], GRAVITY, math.radians(max_tilt_deg))
-        wc = rh.command(design, R.T @ d, y[10:13], y[13:], y[5])
-        wcmd = np.empty((1, n))
-        wcmd[0] = wc
-        ends = np.empty(y.shape[0])
+        if t < frozen_ticks:
+            wcmd[0] = y_start[13:]
+        else:
+            R = rotation_from_quat(y[6:10])
+            d = rh.wanted_axis(-k_pos * y[0:3] - k_vel * y[3:6], GRAVITY, rh.WANTED_AXIS_MAX_TILT_RAD)
+            h = designs[rh.scheduled_design(spins, y[12], margin)]
+            v_err = y[5] + (k_pos / k_vel) * y[2]
+            zeta += TICK * v_err
+            wcmd[0] = rh.command(h, R.T @ d, y[10:13], y[13:], v_err, zeta)
         _simulate(y, wcmd, p.Bf, p.Bq, p.health, p.c, p.k, p.J, p.m, GRAVITY, p.tau_m, H, SUB, tilts, ends)
-        y = ends
+        y = ends.copy()
         peak = max(peak, math.degrees(tilts[0]))
         dist_max = max(dist_max, float(np.hypot(y[0], y[1])))
+        if peak > CRASH_TILT_DEG:
+            crash = t * TICK
+            break
         if t * TICK > seconds - 1.0:
-            spin_min, spin_max = min(spin_min, abs(y[12])), max(spin_max, abs(y[12]))
-            axis_tilts.append(math.degrees(rh.axis_tilt(y[6:10], y[10:13])))
-    return {"peak_tilt_deg": peak, "spin": (spin_min, spin_max),
-            "axis_tilt_last_s_deg": float(np.max(axis_tilts)), "v_down_m_s": float(y[5]),
-            "speed_h_m_s": float(np.hypot(y[3], y[4])), "dist_max_m": dist_max,
-            "dist_end_m": float(np.hypot(y[0], y[1])), "alt_m": float(-y[2]), "end": y, "eq_spin": design.spin}
+            spin_last.append(abs(y[12]))
+            axis_last.append(math.degrees(rh.axis_tilt(y[6:10], y[10:13])))
+    out = {"peak_tilt_deg": peak, "crash_s": crash, "dist_max_m": dist_max, "dist_end_m": float(np.hypot(y[0], y[1])),
+           "height_change_m": float(-y[2]), "speed_m_s": float(np.linalg.norm(y[3:6]))}
+    if crash is None:
+        out.update(spin=(min(spin_last), max(spin_last)), axis_tilt_deg=max(axis_last))
+    return out
+
+
+def _row(prefix: str, c: dict) -> str:
+    if c["crash_s"] is not None:
+        return f"{prefix}  {c['peak_tilt_deg']:15.1f}  passes {CRASH_TILT_DEG:.0f} deg at {c['crash_s']:.2f} s"
+    return (f"{prefix}  {c['peak_tilt_deg']:15.1f}  {c['spin'][0]:8.1f} .. {c['spin'][1]:5.1f}  {c['axis_tilt_deg']:12.1f}"
+            f"  {c['dist_max_m']:9.2f} / {c['dist_end_m']:4.2f}  {c['height_change_m']:13.2f}  {c['speed_m_s']:9.2f}")
+
+
+CAPTURE_HEADER = ("peak tilt (deg)  spin last s (rad/s)  axis tilt (deg)  from failure point max / end (m)"
+                  "  height change (m)  speed (m/s)")
 
 
 def main() -> None:
@@ -258,15 +284,18 @@ def main() -> None:
     ap.add_argument("--horizon", type=float, default=1.0, help="s of optimised commands")
     ap.add_argument("--delays", default="0,30,40,50", help="ms, comma-separated")
     ap.add_argument("--iters", type=int, default=150)
+    ap.add_argument("--lqr-only", action="store_true", help="table 3 only (seconds, not minutes)")
     args = ap.parse_args()
     af = load_airframe(args.airframe)
     print(f"{af.name}, rotor {args.rotor} lost in hover; ESC {af.esc.time_constant_s * 1e3:.0f} ms, "
           f"horizon {args.horizon:g} s, commands every {TICK * 1e3:.0f} ms")
+    found = {}
+    if args.lqr_only:
+        args.delays = ""
     print("\n1. the best input found (true state, commands frozen at hover for the delay)")
     print("   delay (ms)  peak tilt (deg)  tilt at end  alt. loss (m)  drift (m)  speed h (m/s)  v down (m/s)"
           "  spin (rad/s)  xy rates (rad/s)  time (s)")
-    found = {}
-    for delay in (float(d) / 1e3 for d in args.delays.split(",")):
+    for delay in (float(d) / 1e3 for d in args.delays.split(",") if d):
         t0 = time.perf_counter()
         p = Problem(af, args.rotor - 1, delay, args.horizon)
         x, _ = p.optimise(p.starts(), args.iters)
@@ -275,14 +304,18 @@ def main() -> None:
         print(f"   {delay * 1e3:10.0f}  {d['peak_tilt_deg']:15.1f}  {d['end_tilt_deg']:11.1f}  {d['alt_loss_m']:13.2f}"
               f"  {d['drift_m']:9.2f}  {d['speed_h_m_s']:13.2f}  {d['v_down_m_s']:12.2f}  {d['spin_rad_s']:12.1f}"
               f"  {d['rates_xy_rad_s']:16.1f}  {time.perf_counter() - t0:8.1f}")
-    print("\n2. then the relaxed-hover LQR (true state, 3 s)")
-    print("   delay (ms)  peak tilt (deg)  spin last s (rad/s)  spin-axis tilt last s (deg)  v down (m/s)"
-          "  speed h (m/s)  from the failure point: max / end (m)  height change (m)")
+    print("\n2. then the scheduled relaxed-hover LQR (true state, 4 s); axis tilt: the body rate vector's"
+          " from vertical, last s")
+    print(f"   delay (ms)  {CAPTURE_HEADER}")
     for delay, (p, d) in found.items():
-        c = capture(p, d["end"])
-        print(f"   {delay * 1e3:10.0f}  {c['peak_tilt_deg']:15.1f}  {c['spin'][0]:8.1f} .. {c['spin'][1]:5.1f}"
-              f"  {c['axis_tilt_last_s_deg']:27.1f}  {c['v_down_m_s']:12.2f}  {c['speed_h_m_s']:13.2f}"
-              f"  {c['dist_max_m']:18.2f} / {c['dist_end_m']:4.2f}  {c['alt_m']:17.2f}")
+        print(_row(f"   {delay * 1e3:10.0f}", fly_lqr(p, d["end"], 4.0)))
+    print("\n3. the scheduled LQR alone from the failure (what the companion flies), true state, 6 s")
+    print(f"   rotor  delay (ms)  schedule  {CAPTURE_HEADER}")
+    for delay in (0.03, 0.04, 0.05, 0.06):
+        p = Problem(af, args.rotor - 1, delay, 1.0)
+        for sched in (True, False):
+            c = fly_lqr(p, p.y0, 6.0, p.n_frozen, sched)
+            print(_row(f"   {args.rotor:5d}  {delay * 1e3:10.0f}  {'yes' if sched else 'r* only':8s}", c))
 
 
 if __name__ == "__main__":

@@ -255,20 +255,23 @@ def test_relaxed_hover_keeps_the_thrust_along_a_tilted_axis_up_to_the_level_maxi
     assert reduced_attitude_command(*args, 10.0)[3] == pytest.approx(10.0)
 
 
-def test_quadrotor_rides_out_the_tumble_after_a_rotor_loss_in_hover():
-    """quad-x, hover at 1 m, rotor 2 lost at 3 s (isolated in 30 ms): before RA-5' and the
-    SO(3) rates it passed 80 deg of tilt 0.45 s after the failure. Now the tilt peaks below
-    80 deg and comes back under 40 deg within 0.95 s while the spin builds. (It does not land: the
-    issue-13 quadrotor target is not met; docs/fault-tolerance.md, section 4.)"""
+def test_quadrotor_captures_the_relaxed_hover_and_lands_after_a_rotor_loss_in_hover():
+    """quad-x, hover at 1 m, rotor 2 lost at 3 s (isolated in 30 ms). Before the relaxed-hover
+    LQR (companion.control.relaxed_hover_lqr) it rode out the tumble and crashed 1.3-1.5 s
+    after the failure, 60-75 deg off, drifting away. Now the gain-scheduled LQR about the
+    spinning equilibrium catches it: the tilt peaks below 80 deg, the spin builds towards the
+    relaxed hover's 29 rad/s, and the recovery landing puts it down within 1 m of where it
+    lost the rotor at under 1.5 m/s (issue 13's quadrotor target; docs/fault-tolerance.md, 4.2)."""
     r = _fly("hover", "quad-x", 2, 3.0, 4.0)
     m, rec = r.metrics, r.series
-    assert m["isolated_rotor"] == 2
-    window = (rec["t"] > 3.0) & (rec["t"] < 3.95)
-    assert rec["t"][-1] > 3.95  # flown past the tumble
-    tilt = np.degrees(rec["tilt"][window])
-    assert tilt.max() < 80.0
-    assert tilt[np.argmax(tilt):].min() < 40.0
-    assert abs(rec["spin_rate"][window]).max() > 5.0
+    assert m["isolated_rotor"] == 2 and m["detection_delay_s"] <= 0.04
+    assert not m["crashed"] and m["recovered"]
+    tumble = (rec["t"] > 3.0) & (rec["t"] < 4.0)
+    assert np.degrees(rec["tilt"][tumble]).max() < 80.0
+    assert m["spin_rate_max_rad_s"] > 0.8 * 29.3  # it spins into the relaxed hover
+    assert m["landed"] and m["touchdown_speed_m_s"] <= 1.5
+    assert m["landing_distance_from_failure_m"] <= 1.0
+    assert "stop_reason" not in m
 
 
 def test_octorotor_yaw_authority_is_below_chapter3_even_with_every_rotor():

@@ -327,12 +327,15 @@ def control_tick(
         # a mode that must spin: the LQR about its relaxed hover commands the rotor speeds
         # (companion.control.relaxed_hover_lqr, RH-4); the vertical speed wanted is the
         # reference's plus the height error at the translational law's slow pole gamma1/gamma2
-        X = S.Xt[active]
-        v_err = X[2, 1] - ref[1, 2] + (P.gamma1 / P.gamma2) * (X[2, 0] - ref[0, 2])
+        # (-(f_t,z + g) / gamma2 = e_v + (gamma1 / gamma2) e_z + sigma_z / gamma2: the translational
+        # law's vertical demand as a speed error, its disturbance estimate included), and its
+        # integral, which takes out what the linearisation gets wrong off the design spin
+        v_err = -(O.f_t[active, 2] + P.gravity) / P.gamma2
+        S.rh_zeta += T * v_err
         g = scheduled_design(P.rh_spin[active], omega_hat[2], P.rh_margin[active])
         w_cmd = relaxed_hover_speeds(P.rh_gain[active, g], P.rh_n_bar[active, g], P.rh_basis[active, g],
                                      P.rh_omega_bar[active, g], P.rh_w_bar[active, g], P.rh_running[active], P.rh_w_max,
-                                     R, omega_hat, S.w_model, O.f_t[active], v_err)
+                                     R, omega_hat, S.w_model, O.f_t[active], v_err, S.rh_zeta)
         O.forces[:] = force_from_speed(w_cmd, P.c_fwd, P.c_rev)
         S.f_alloc[:] = O.forces
         O.wls_iterations = 0
@@ -382,7 +385,7 @@ def _relaxed_hover_designs(vehicle: Vehicle, configs: list, period_s: float, ena
     (`spin_rate_rad_s` != 0), from the vehicle file's mixer, inertia, thrust coefficient and
     ESC; zeros (and `rh_on` 0) for the others."""
     K, n, G = len(configs), vehicle.n_rotors, len(relaxed_hover_lqr.SCHEDULE)
-    out = dict(rh_on=np.zeros(K, dtype=np.int64), rh_spin=np.zeros((K, G)), rh_gain=np.zeros((K, G, n, 6 + n)),
+    out = dict(rh_on=np.zeros(K, dtype=np.int64), rh_spin=np.zeros((K, G)), rh_gain=np.zeros((K, G, n, 7 + n)),
                rh_n_bar=np.zeros((K, G, 3)), rh_basis=np.zeros((K, G, 3, 2)), rh_omega_bar=np.zeros((K, G, 3)),
                rh_w_bar=np.zeros((K, G, n)), rh_running=np.zeros((K, n)), rh_w_max=vehicle.esc.max_speed,
                rh_margin=np.zeros(K))
@@ -498,7 +501,7 @@ class FlightController:
             f_alloc=np.zeros(n), working=np.zeros(n, dtype=np.int64), trim=0.0,
             yaw_track=np.zeros((K, 2)), xi_prev=np.zeros((3, 2)), Xa=np.zeros((3, rho_r)),
             R_prev=np.eye(3), omega_sr=np.zeros(3), tau_known=np.zeros(3), rates_valid=False,
-            yaw_excess=0.0, heading_reduced=False,
+            yaw_excess=0.0, heading_reduced=False, rh_zeta=0.0,
         )
         self.output = Record(
             eta_r=np.zeros((K, 3)), eta_r_dot=np.zeros((K, 3)), thrust_ref=np.zeros(K), torque=np.zeros(3),
@@ -522,6 +525,7 @@ class FlightController:
         self.state.set("rates_valid", False)
         self.state.set("yaw_excess", 0.0)
         self.state.set("heading_reduced", False)
+        self.state.set("rh_zeta", 0.0)
         S.Xt[:] = 0.0
         S.Xt[:, :, 0] = position
         S.Xt[:, :, 1] = velocity

@@ -51,13 +51,21 @@ from scipy.optimize import least_squares
 
 from companion._kernels.jit import kernel
 
-# LQR weights (RH-3): the down direction in the body most (it is the tilt), then the rates
-# normal to the spin; the spin itself and the vertical speed gently, the rotor speeds barely
+# LQR weights (RH-3): the down direction in the body most (it is the tilt); the rates normal
+# to the spin, the vertical speed and its integral gently, the rotor speeds barely. The spin:
+# while it builds (every design of the schedule but the last) spinning up is what turns the
+# tumble's axis under the two neighbours' differential. Perfect state, from a hover with 6 deg
+# of tilt in the worst direction, 40 ms detection (benchmarks/quad_rotor_loss_optimum.py):
+# peak tilt 77 deg with 0.5, 67 with 2, 61 with 5, but with 5 the spin axis leaned, the
+# vehicle drifted 4-5 m and sank 0.7 m (2: 1.5 m, 0.2 m); 10 and more saturate the rotors.
+# At r* the spin is weighted Q_SPIN
 Q_N = 400.0
 Q_OMEGA_XY = 1.0
 Q_SPIN = 0.5
+Q_SPIN_CAPTURE = 2.0
 Q_W = 1e-6
 Q_V = 4.0
+Q_Z = 4.0
 R_U = 2e-5
 
 
@@ -72,7 +80,7 @@ class RelaxedHover:
     w_bar: np.ndarray  # (n,) rotor speeds, 0 for the stopped rotors
     running: np.ndarray  # (n,) 1 for a running rotor, 0 for a stopped one
     basis: np.ndarray  # (3, 2) E, tangent to n_bar
-    gain: np.ndarray  # (n, 6 + n) K on [dn (2), dOmega (3), dw (n), dv_down]
+    gain: np.ndarray  # (n, 7 + n) K on [dn (2), dOmega (3), dw (n), dv_down, zeta]
     w_max: float
 
 
@@ -91,8 +99,8 @@ def _rhs(x, u, eq, M, c, J, m, g, tau_m):
     om_dot = (wr[1:] - np.cross(om, J * om)) / J
     w_dot = (wc - w[alive]) / tau_m
     v_dot = g - wr[0] * n[2] / m
-    # n' in the tangent plane: dn' = E^T n' (E orthonormal, normal to n_bar)
-    return np.concatenate((eq["E"].T @ n_dot, om_dot, w_dot, [v_dot]))
+    # n' in the tangent plane: dn' = E^T n' (E orthonormal, normal to n_bar); zeta' = v_d
+    return np.concatenate((eq["E"].T @ n_dot, om_dot, w_dot, [v_dot, x[5 + na]]))
 
 
 def equilibrium(M, running, c, J, m, g, spin, pair):
@@ -125,13 +133,13 @@ def equilibrium(M, running, c, J, m, g, spin, pair):
 
 
 def design(M: np.ndarray, running: np.ndarray, c: float, J: np.ndarray, m: float, g: float, tau_m: float,
-           T: float, w_max: float, spin: float) -> RelaxedHover:
+           T: float, w_max: float, spin: float, q_spin: float = Q_SPIN) -> RelaxedHover:
     """The relaxed hover at `spin` (rad/s, signed) of the rotors with `running` (n,) 1 and its
     discrete LQR for the tick T (s). `M` (4, n): thrust up (N) and body torque (N m, FRD) per
     newton of each rotor's force (spec 2.1, drag torque included); `c` the thrust coefficient
     (N s^2), `J` (3,) kg m^2, `m` kg, `tau_m` the ESC's time constant (s), `w_max` rad/s.
     The free parameter of RH-2 is fixed by making the two running rotors nearest the stopped
-    ones turn equally fast."""
+    ones turn equally fast. `q_spin` weights the spin in Q."""
     J = np.asarray(J, float)
     running = np.asarray(running, float)
     stopped = np.flatnonzero(running == 0)
@@ -146,7 +154,7 @@ def design(M: np.ndarray, running: np.ndarray, c: float, J: np.ndarray, m: float
     E = np.column_stack((e1, np.cross(n_bar, e1)))
     eq = {"n_bar": n_bar, "E": E, "omega_bar": spin * n_bar, "w_bar": w_bar, "alive": alive}
     na = len(alive)
-    nx = 5 + na + 1
+    nx = 5 + na + 2
     args = (eq, M, c, J, m, g, tau_m)
     x0, u0 = np.zeros(nx), np.zeros(na)
     f0 = _rhs(x0, u0, *args)
@@ -161,15 +169,16 @@ def design(M: np.ndarray, running: np.ndarray, c: float, J: np.ndarray, m: float
     along = np.outer(n_bar, n_bar)  # the rates split into the spin (along n_bar) and the rest
     Q = np.zeros((nx, nx))
     Q[:2, :2] = Q_N * np.eye(2)
-    Q[2:5, 2:5] = Q_OMEGA_XY * (np.eye(3) - along) + Q_SPIN * along
+    Q[2:5, 2:5] = Q_OMEGA_XY * (np.eye(3) - along) + q_spin * along
     Q[5:5 + na, 5:5 + na] = Q_W * np.eye(na)
-    Q[-1, -1] = Q_V
+    Q[-2, -2] = Q_V
+    Q[-1, -1] = Q_Z
     R = R_U * np.eye(na)
     P = solve_discrete_are(A, B, Q, R)
     K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
     n_rot = M.shape[1]
-    gain = np.zeros((n_rot, 6 + n_rot))
-    cols = np.concatenate((np.arange(5), 5 + alive, [5 + n_rot]))
+    gain = np.zeros((n_rot, 7 + n_rot))
+    cols = np.concatenate((np.arange(5), 5 + alive, [5 + n_rot, 6 + n_rot]))
     gain[np.ix_(alive, cols)] = K
     return RelaxedHover(float(spin), n_bar, eq["omega_bar"], w_bar, running.copy(), E, gain, float(w_max))
 
@@ -177,12 +186,13 @@ def design(M: np.ndarray, running: np.ndarray, c: float, J: np.ndarray, m: float
 @kernel
 def lqr_speeds(K: np.ndarray, n_bar: np.ndarray, E: np.ndarray, omega_bar: np.ndarray, w_bar: np.ndarray,
                running: np.ndarray, w_max: float, down: np.ndarray, omega: np.ndarray, w: np.ndarray,
-               v_down: float) -> np.ndarray:
+               v_down: float, zeta: float) -> np.ndarray:
     """RH-4: rotor speed commands (rad/s; 0 for a stopped rotor) from the down direction (or
     the wanted thrust axis) in body coordinates `down`, the body rates `omega` (rad/s), the
-    rotor speeds `w` (rad/s) and the vertical speed error `v_down` (m/s, down)."""
+    rotor speeds `w` (rad/s), the vertical speed error `v_down` (m/s, down) and its integral
+    `zeta` (m)."""
     n = w.shape[0]
-    x = np.empty(6 + n)
+    x = np.empty(7 + n)
     # n's deviation in the tangent plane (its component along n_bar is second order)
     for i in range(2):
         x[i] = E[0, i] * down[0] + E[1, i] * down[1] + E[2, i] * down[2]
@@ -191,6 +201,7 @@ def lqr_speeds(K: np.ndarray, n_bar: np.ndarray, E: np.ndarray, omega_bar: np.nd
     for j in range(n):
         x[5 + j] = (w[j] - w_bar[j]) if running[j] > 0.0 else 0.0
     x[5 + n] = v_down
+    x[6 + n] = zeta
     out = np.zeros(n)
     for j in range(n):
         if running[j] > 0.0:
@@ -212,8 +223,10 @@ SCHEDULE_MARGIN = 0.1
 
 def schedule(M: np.ndarray, running: np.ndarray, c: float, J: np.ndarray, m: float, g: float, tau_m: float,
              T: float, w_max: float, spin: float) -> list[RelaxedHover]:
-    """`design` at each `SCHEDULE` fraction of `spin` (rad/s, signed), slowest first."""
-    return [design(M, running, c, J, m, g, tau_m, T, w_max, f * spin) for f in SCHEDULE]
+    """`design` at each `SCHEDULE` fraction of `spin` (rad/s, signed), slowest first; the
+    spin weighted `Q_SPIN_CAPTURE` below r*, `Q_SPIN` at r*."""
+    return [design(M, running, c, J, m, g, tau_m, T, w_max, f * spin, Q_SPIN if f == SCHEDULE[-1] else Q_SPIN_CAPTURE)
+            for f in SCHEDULE]
 
 
 @kernel
@@ -232,13 +245,13 @@ WANTED_AXIS_MAX_TILT_RAD = 0.3  # the wanted thrust axis stays this close to dow
 @kernel
 def relaxed_hover_speeds(K: np.ndarray, n_bar: np.ndarray, E: np.ndarray, omega_bar: np.ndarray, w_bar: np.ndarray,
                          running: np.ndarray, w_max: float, R: np.ndarray, omega: np.ndarray, w: np.ndarray,
-                         f_t: np.ndarray, v_down_error: float) -> np.ndarray:
+                         f_t: np.ndarray, v_down_error: float, zeta: float) -> np.ndarray:
     """One tick of the relaxed-hover capture in the controller: the translational law's
     specific-thrust command `f_t` (NED, m/s^2, spec 4 [2.17]) gives the wanted thrust axis
     `d = -f_t / |f_t|`, its tilt from down limited to `WANTED_AXIS_MAX_TILT_RAD`; the LQR
     (RH-4) is flown on `n = R^T d` (R body -> NED), the body rates `omega`, the modelled
-    rotor speeds `w` and the vertical speed error (m/s, down). Returns the rotor speed
-    commands (rad/s)."""
+    rotor speeds `w`, the vertical speed error (m/s, down) and its integral `zeta` (m).
+    Returns the rotor speed commands (rad/s)."""
     d = np.empty(3)
     norm = math.sqrt(f_t[0] * f_t[0] + f_t[1] * f_t[1] + f_t[2] * f_t[2])
     for a in range(3):
@@ -252,13 +265,15 @@ def relaxed_hover_speeds(K: np.ndarray, n_bar: np.ndarray, E: np.ndarray, omega_
     down = np.empty(3)
     for i in range(3):
         down[i] = R[0, i] * d[0] + R[1, i] * d[1] + R[2, i] * d[2]
-    return lqr_speeds(K, n_bar, E, omega_bar, w_bar, running, w_max, down, omega, w, v_down_error)
+    return lqr_speeds(K, n_bar, E, omega_bar, w_bar, running, w_max, down, omega, w, v_down_error, zeta)
 
 
-def command(h: RelaxedHover, down_body: np.ndarray, omega: np.ndarray, w: np.ndarray, v_down: float) -> np.ndarray:
+def command(h: RelaxedHover, down_body: np.ndarray, omega: np.ndarray, w: np.ndarray, v_down: float,
+            zeta: float) -> np.ndarray:
     """`lqr_speeds` for a design `h`."""
     return lqr_speeds(h.gain, h.n_bar, h.basis, h.omega_bar, h.w_bar, h.running, h.w_max,
-                      np.asarray(down_body, float), np.asarray(omega, float), np.asarray(w, float), float(v_down))
+                      np.asarray(down_body, float), np.asarray(omega, float), np.asarray(w, float), float(v_down),
+                      float(zeta))
 
 
 def wanted_axis(accel_ned: np.ndarray, g: float, max_tilt_rad: float) -> np.ndarray:
