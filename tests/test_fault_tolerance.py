@@ -271,6 +271,9 @@ def test_quadrotor_captures_the_relaxed_hover_and_lands_after_a_rotor_loss_in_ho
     assert m["spin_rate_max_rad_s"] > 0.8 * 29.3  # it spins into the relaxed hover
     assert m["landed"] and m["touchdown_speed_m_s"] <= 1.5
     assert m["landing_distance_from_failure_m"] <= 1.0
+    # down and disarmed with the plan (2 s hold, 1 m descent: about 9.1 s), not hovering a
+    # centimetre above the ground (without the vertical integral: 18.9 s)
+    assert m["duration_s"] < 10.0
     assert "stop_reason" not in m
 
 
