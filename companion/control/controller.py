@@ -325,11 +325,10 @@ def control_tick(
     u[1:] = tau
     if P.rh_on[active]:
         # a mode that must spin: the LQR about its relaxed hover commands the rotor speeds
-        # (companion.control.relaxed_hover_lqr, RH-4); the vertical speed wanted is the
-        # reference's plus the height error at the translational law's slow pole gamma1/gamma2
-        # (-(f_t,z + g) / gamma2 = e_v + (gamma1 / gamma2) e_z + sigma_z / gamma2: the translational
-        # law's vertical demand as a speed error, its disturbance estimate included), and its
-        # integral, which takes out what the linearisation gets wrong off the design spin
+        # (companion.control.relaxed_hover_lqr, RH-4). Its vertical speed error is the
+        # translational law's vertical demand, -(f_t,z + g) / gamma2 = e_v + (gamma1 / gamma2) e_z
+        # + sigma_z / gamma2 (disturbance estimate included), and its integral takes out what the
+        # linearisation gets wrong off the design spin (without it: hovering 1 cm over the ground)
         v_err = -(O.f_t[active, 2] + P.gravity) / P.gamma2
         S.rh_zeta += T * v_err
         g = scheduled_design(P.rh_spin[active], omega_hat[2], P.rh_margin[active])

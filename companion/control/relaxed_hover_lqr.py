@@ -1,43 +1,46 @@
 """A discrete LQR about the relaxed hover of a multirotor that spins after a rotor loss
-(docs/fault-tolerance.md, section 4.2, RH-1..RH-4).
+(docs/fault-tolerance.md, section 4.3, RH-1..RH-4).
 
 Mueller and D'Andrea (IJRR 35(8), 2016, "Relaxed hover solutions for multicopters"; ICRA 2014
 for the quadrocopter) control a vehicle that must spin by linearising its rotational dynamics
 about a constant-rate equilibrium in body coordinates and closing an LQR on that linearisation.
-This module is that idea for this project's plant model: the rotors left behind their
-first-order ESCs, no aerodynamic yaw drag (so the spin is held by the rotors' yaw torque, not
-by drag). The equation numbers RH-1..RH-4 are ours.
+This module is that idea for this project's model: the rotors left behind their first-order
+ESCs (the lag is a state), no aerodynamic yaw drag (so the spin is held by the rotors' yaw
+torque, not by drag). The equation numbers RH-1..RH-4 are ours.
 
 State (body FRD, SI): `n = R^T e3` the NED down direction seen in the body (R body -> NED), the
 body rates Omega (rad/s), the running rotors' speeds w (rad/s), the vertical speed v_d (m/s,
-down). With the rotor forces `f = c w^2` and drag torques `k w^2` through the airframe's wrench
-matrices, `[F_b; tau] = B_f f + B_q q`:
+down) and its integral zeta (m). With the rotor forces `f = c w^2` and the mixer M (spec 2.1:
+thrust up and body torque per newton, drag torque included), `[u; tau] = M f`:
 
     (RH-1)  n' = -Omega x n,   J Omega' = tau(w) - Omega x J Omega,
-            w' = (w_cmd - w) / tau_m,   v_d' = g + F_b,z(w) n_z / m
+            w' = (w_cmd - w) / tau_m,   v_d' = g - u(w) n_z / m,   zeta' = v_d
 
 The relaxed hover is an equilibrium with Omega parallel to n (the spin axis vertical):
 
-    (RH-2)  Omega_bar = r n_bar,   tau(w_bar) = Omega_bar x J Omega_bar,   -F_b,z(w_bar) n_bar,z = m g,
-            w_bar,a = w_bar,b  (the two rotors either side of the lost one equal: the free
-            parameter fixed as Mueller and D'Andrea fix it, by symmetry)
+    (RH-2)  Omega_bar = r n_bar,   tau(w_bar) = Omega_bar x J Omega_bar,   u(w_bar) n_bar,z = m g,
+            w_bar,a = w_bar,b  (the two running rotors nearest the stopped one equally fast:
+            the one free parameter, fixed by symmetry)
 
 solved for the spin r chosen (`design`). Linearised about it, with the perturbation of n in
 the plane normal to n_bar (`n = (n_bar + E dn) / |.|`, E two tangent vectors), the state
-`x = [dn (2), dOmega (3), dw (m), dv_d]` and the input `dw_cmd (m)`, and discretised with the
-controller's zero-order hold over T (exact, the matrix exponential):
+`x = [dn (2), dOmega (3), dw (running rotors), v_d, zeta]` and the input `dw_cmd`, and
+discretised with the controller's zero-order hold over T (exact, the matrix exponential):
 
     (RH-3)  x_{k+1} = A x_k + B u_k,   u_k = -K x_k,   K from the discrete Riccati equation
-            with Q = diag(q_n, q_n, q_om..., q_w..., q_v), R = r_u I
+            with Q = diag(Q_N, Q_N, rates, Q_W..., Q_V, Q_Z), R = R_U I
 
 The command is the equilibrium's plus the feedback, clipped to the rotors' range:
 
     (RH-4)  w_cmd = clip(w_bar - K x, 0, w_max)
 
 A thrust direction other than down is flown by using `n = R^T d` with d the wanted thrust axis
-(NED, unit, `-thrust` direction): the LQR then brings the spin axis to d.
+(NED, unit, `-thrust` direction): the LQR then brings the spin axis to d. The equilibrium exists
+only above a spin where the cone gets too wide, so the vehicle, which starts at rest, flies a
+schedule of designs (`schedule`, `scheduled_design`).
 
-Pure: arrays in, arrays out; `design` is numpy/scipy (once, at set-up), `command` a kernel.
+Pure: arrays in, arrays out; `design` is numpy/scipy (once, at set-up), the per-tick functions
+are kernels.
 """
 
 from __future__ import annotations
@@ -55,7 +58,8 @@ from companion._kernels.jit import kernel
 # to the spin, the vertical speed and its integral gently, the rotor speeds barely. The spin:
 # while it builds (every design of the schedule but the last) spinning up is what turns the
 # tumble's axis under the two neighbours' differential. Perfect state, from a hover with 6 deg
-# of tilt in the worst direction, 40 ms detection (benchmarks/quad_rotor_loss_optimum.py):
+# of tilt in the worst of 8 directions, 40 ms detection (the rigid body and LQR of
+# benchmarks/quad_rotor_loss_optimum.py, a one-off script over the initial tilt):
 # peak tilt 77 deg with 0.5, 67 with 2, 61 with 5, but with 5 the spin axis leaned, the
 # vehicle drifted 4-5 m and sank 0.7 m (2: 1.5 m, 0.2 m); 10 and more saturate the rotors.
 # At r* the spin is weighted Q_SPIN
