@@ -22,10 +22,12 @@ the partner cut and the neighbours at full force, which spins up fastest; random
 kept. This is a local optimiser: its result is an upper bound on the best peak tilt, a
 sequence that exists, not proof that nothing better does.
 
-Then the capture (table 2): from the optimum's end state, a discrete LQR about the relaxed
-hover (Mueller and D'Andrea, IJRR 2016, section on the linearised spinning dynamics;
-`companion.control.relaxed_hover_lqr`), with perfect state, flown on the same rigid body and
-ESCs for 3 s: does the vehicle settle into the relaxed hover, and at what tilt.
+Then the capture. Table 2: from each optimum's end state, the gain-scheduled discrete LQR
+about the relaxed hover (Mueller and D'Andrea's approach, IJRR 2016;
+`companion.control.relaxed_hover_lqr`, RH-1..RH-4), true state, on the same rigid body and
+ESCs for 4 s, with a slow position loop over the failure point. Table 3 (`--lqr-only`, seconds):
+that LQR alone from the failure, per detection delay, scheduled and with the design at r*
+only: what the companion flies, with perfect knowledge.
 """
 
 from __future__ import annotations
@@ -107,7 +109,7 @@ def _simulate(y0, wcmd, Bf, Bq, health, c, k, J, m, g, tau_m, h, sub, tilts, end
     ends[:] = y
 
 
-@numba.njit(cache=False, parallel=False)
+@numba.njit(cache=False)
 def _batch(y0, base, pert, alive, w_max, n_frozen, Bf, Bq, health, c, k, J, m, g, tau_m, h, sub, tilts, ends):
     """Trajectory b of the batch flies `base + pert[b]` (free ticks x alive rotors, fractions
     of w_max) after `n_frozen` ticks at the hover commands in `y0`."""
