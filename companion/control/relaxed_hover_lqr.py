@@ -217,10 +217,11 @@ def lqr_speeds(K: np.ndarray, n_bar: np.ndarray, E: np.ndarray, omega_bar: np.nd
 
 
 # Gain scheduling on the spin: the vehicle reaches the relaxed hover from rest, and an LQR
-# linearised at r* = 29 rad/s let the tilt pass 80 deg while the spin was still at 10 rad/s
-# (benchmarks/quad_rotor_loss_optimum.py); designs at these fractions of r* (the lowest,
-# 0.7 r*, near the slowest spin with an equilibrium: the partner's torque at a 45 deg cone), each flown while the
-# spin is more than SCHEDULE_MARGIN r* below its own, so the one flown always asks for more spin
+# linearised at r* = 29 rad/s let the tilt pass 80 deg 0.8-1.1 s after the failure
+# (benchmarks/quad_rotor_loss_optimum.py, table 3); designs at these fractions of r* (the
+# lowest, 0.7 r*, near the slowest spin with an equilibrium: quad-x has none at 19 rad/s), each
+# flown while the spin is more than SCHEDULE_MARGIN r* below its own, so the one flown always
+# asks for more spin
 SCHEDULE = (0.7, 0.775, 0.85, 0.925, 1.0)
 SCHEDULE_MARGIN = 0.1
 
