@@ -253,7 +253,8 @@ def test_mavlink_attitude_at_200_hz_with_dds_motors(tmp_path):
                            "--timeout", "120", "--quiet"])
     m = json.loads(out.read_text())
     ref = simulate(load_scenario(scenario)).metrics
-    assert code == 0 and m["landed"] and m["transport"] == "dds+mavlink" and m["link_rx_errors"] == 0
+    assert code == 0 and m["landed"] and m["transport"] == "dds+mavlink" and m["link_rx_errors"] == 0, \
+        f"exit {code}, stop reason {m.get('stop_reason')!r}, false alarms {m.get('false_alarms')}"
     assert m["ticks"] == pytest.approx(ref["ticks"], rel=0.01) and m["ticks"] > 2000  # 200 Hz over ~12 s
     assert abs(m["position_rms_m"] / ref["position_rms_m"] - 1) < 0.02
     link = [d for _, _, d in messages(log, "/sitl/link")][-1]
