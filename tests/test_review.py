@@ -5,6 +5,7 @@ recovered to every complete chunk, bad files give one line and no traceback."""
 from __future__ import annotations
 
 import base64
+import dataclasses
 import importlib.util
 import json
 import math
@@ -54,13 +55,18 @@ def logs(tmp_path_factory) -> dict[str, tuple[Path, dict]]:
     for name in ("hover", "seed-ch2", "seed-ch3", "rotor-failure", "mission-ch3"):
         r = simulate(load_scenario(name), log_path=d / f"{name}.mcap")
         out[name] = (d / f"{name}.mcap", r.metrics)
-    # a failure flight that crashes: the quadrotor cannot catch a rotor loss (docs/fault-tolerance.md,
-    # section 4); the hexrotor now recovers from this one under chapter 3
+    # a failure flight that crashes: the quadrotor with detection only ([failure_handling]
+    # recovery = "none"), so its nominal controller flies on three rotors (with the recovery it
+    # lands: docs/fault-tolerance.md, section 4.3)
     data = tomllib.loads((SCENARIO_DIR / "seed-ch2.toml").read_text())
     data["name"] = "seed-ch2-quad-rotor4"
     data["vehicle"] = "quad-x"
     data["failure"] = [{"rotor": 4, "time_s": 14.0}]
-    r = simulate(parse_scenario(data), log_path=d / "rotor4.mcap")
+    scenario = parse_scenario(data)
+    mission = scenario.mission
+    scenario = scenario.with_overrides(mission=mission.with_overrides(
+        failure=dataclasses.replace(mission.failure, recovery="none")))
+    r = simulate(scenario, log_path=d / "rotor4.mcap")
     out["rotor4"] = (d / "rotor4.mcap", r.metrics)
     path = d / "full.mcap"
     _bench().generate_log(path, duration_s=20.0, rate_hz=100.0)
