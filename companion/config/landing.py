@@ -18,9 +18,12 @@ class LandingParams:
     descend_error_m: float = 0.04  # horizontal error under which the descent may begin (spec 8: 4 cm)
     descend_dwell_s: float = 1.0  # ... held this long
     target_eps: float = 0.1  # time scale of the target's fourth-order chain (s; alpha: observer.reference_alpha)
+    target_feedforward_s: float = 0.0  # time scale of its acceleration and jerk fed forward (s; 0: the chain's own)
+    target_feedforward_noise_m: tuple[float, float] = (0.0, 0.0)  # ... blended in from [0] to [1] of estimated noise (m)
     target_velocity_m_s: float = 5.0  # saturation of the target's estimated velocity (spec 5.3)
     target_acceleration_m_s2: float = 5.0  # ... acceleration
     target_jerk_m_s3: float = 20.0  # ... jerk
+    gear_radius_m: float = 0.0  # horizontal distance of the feet from the centre of mass (m): a tilt lowers one by r sin(tilt)
     flare_height_m: float = 0.05  # the descent stops with the feet this far above the deck ...
     touchdown_tilt_deg: float = 4.0  # ... until the reference tilt is under this and falling (a level touchdown)
     flare_wait_s: float = 4.0  # ... or this long has passed
@@ -53,9 +56,13 @@ def parse_vehicle_landing(t: Table) -> LandingParams:
         descend_error_m=t.number("descend_error_m", d.descend_error_m, positive=True),
         descend_dwell_s=t.number("descend_dwell_s", d.descend_dwell_s, nonnegative=True),
         target_eps=t.number("target_eps", d.target_eps, positive=True),
+        target_feedforward_s=t.number("target_feedforward_s", d.target_feedforward_s, lo=0.0, hi=2.0),
+        target_feedforward_noise_m=t.vector("target_feedforward_noise_m", 2, d.target_feedforward_noise_m,
+                                            nonnegative=True),
         target_velocity_m_s=t.number("target_velocity_m_s", d.target_velocity_m_s, positive=True),
         target_acceleration_m_s2=t.number("target_acceleration_m_s2", d.target_acceleration_m_s2, positive=True),
         target_jerk_m_s3=t.number("target_jerk_m_s3", d.target_jerk_m_s3, positive=True),
+        gear_radius_m=t.number("gear_radius_m", d.gear_radius_m, nonnegative=True),
         flare_height_m=t.number("flare_height_m", d.flare_height_m, nonnegative=True),
         touchdown_tilt_deg=t.number("touchdown_tilt_deg", d.touchdown_tilt_deg, positive=True, hi=45.0),
         flare_wait_s=t.number("flare_wait_s", d.flare_wait_s, nonnegative=True),
@@ -64,6 +71,9 @@ def parse_vehicle_landing(t: Table) -> LandingParams:
         touchdown_speed_m_s=t.number("touchdown_speed_m_s", d.touchdown_speed_m_s, positive=True),
         touchdown_hold_s=t.number("touchdown_hold_s", d.touchdown_hold_s, nonnegative=True),
     )
+    if p.target_feedforward_noise_m[1] < p.target_feedforward_noise_m[0]:
+        raise t.error("target_feedforward_noise_m",
+                      f"[from, to]: to must not be below from, got {list(p.target_feedforward_noise_m)}")
     t.finish()
     return p
 

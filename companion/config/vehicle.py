@@ -95,6 +95,9 @@ class ControlParams:
     geometric_gains_yaw: tuple[float, float] = (40.0, 20.0)  # ... about body z (default beta_yaw)
     geometric_error: str = "lee"  # "half-angle": attitude error of size 2 sin(theta/2) (companion.control.geometric_attitude)
     flip_recovery_tilt_rad: float = 0.0  # Euler mode: beyond this tilt switch to the geometric mode for good (0: never)
+    disturbance_filter_s: float = 0.0  # time scale of the band-limited sigma_rho^ feed-forward (0: the observer's own)
+    rotation_disturbance_filter_s: float = 0.0  # ... of varsigma_xi^ in the Euler attitude law (0: the observer's own)
+    disturbance_filter_noise_m: tuple[float, float] = (0.0, 0.0)  # both blend in from [0] to [1] of estimated mocap noise
 
 
 @dataclass(frozen=True)
@@ -258,6 +261,11 @@ def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
     geo_gains_yaw = ctl.vector("geometric_gains_yaw", 2, beta_yaw, positive=True)
     geo_error = ctl.string("geometric_error", "lee", choices=["lee", "half-angle"])
     flip_tilt = math.radians(ctl.number("flip_recovery_tilt_deg", 0.0, lo=0.0, hi=170.0))
+    dist_filter = ctl.number("disturbance_filter_s", 0.0, lo=0.0, hi=2.0)
+    rot_filter = ctl.number("rotation_disturbance_filter_s", 0.0, lo=0.0, hi=2.0)
+    filter_noise = ctl.vector("disturbance_filter_noise_m", 2, (0.0, 0.0), nonnegative=True)
+    if filter_noise[1] < filter_noise[0]:
+        raise ctl.error("disturbance_filter_noise_m", f"[from, to]: to must not be below from, got {list(filter_noise)}")
     if flip_tilt and attitude != "euler":
         raise ctl.error("flip_recovery_tilt_deg", "only for attitude = \"euler\" (the geometric mode flies every attitude)")
     if flip_tilt and flip_tilt <= max_tilt:
@@ -328,7 +336,8 @@ def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
         thrust_coeff_rev=c_rev if reversible else 0.0,
         esc=esc,
         control=ControlParams(rate, beta, beta_yaw, gamma, max_tilt, thrust_trim, model_limit, model_window,
-                              attitude_law, attitude, geo_gains, geo_gains_yaw, geo_error, flip_tilt),
+                              attitude_law, attitude, geo_gains, geo_gains_yaw, geo_error, flip_tilt, dist_filter, rot_filter,
+                              filter_noise),
         observer=observer,
         attitude_std_rad=attitude_std,
         airframe=airframe,

@@ -56,6 +56,7 @@ from companion.control.position_control import (
 from companion.models.rotation import (body_rate_matrix, euler_rate_matrix, matvec3, rotation_from_euler, thrust_axis,
                                       wrap_angle)
 from companion.control.reduced_attitude import reduced_attitude_command
+from companion.estimation.noise_level import NOISE_WINDOW_S, filter_weight, innovation_gain
 from companion.estimation.spin_rates import rotation_log_rate, update_spin_rates
 from companion.fault.detector import lyapunov_blocks
 from companion.fault.reconfiguration import yaw_range
@@ -134,6 +135,7 @@ def _detector_signals(P, S, O, eta: np.ndarray, f_now: np.ndarray, T: float) -> 
 YAW_EXCESS_FRACTION = 0.8  # the yaw disturbance, of what every rotor together can answer at hover, that gives up heading first
 YAW_EXCESS_TAU_S = 0.1  # the yaw disturbance estimate is averaged over about this long before it is compared
 SPIN_RATE_GAIN = 0.3  # SR-3's correction gain (companion.estimation.spin_rates)
+DISTURBANCE_FILTER_ALPHA = (2.0, 1.0)  # the band-limited sigma_rho^ chain: (s + 1/tau)^2, control.disturbance_filter_s
 @kernel
 def allocate_pulses(P, S, O, u: np.ndarray, active: int, wls: bool, hessian: np.ndarray, weights: np.ndarray) -> None:
     """Step 3 of a tick for wrench `u` = [thrust N, torque N m FRD] (spec 6): the forces of
@@ -204,16 +206,29 @@ def control_tick(
     f_now = force_from_speed(S.w_model, P.c_fwd, P.c_rev)
     dist = 1.0 if P.use_disturbance else 0.0
     T = P.period
+    w_filter = filter_weight(S.innovation_ms, P.innovation_gain, P.filter_noise[0], P.filter_noise[1])
 
     # 1-2: every model's translational observer, law and rotational observer
     for k in range(K):
         if has_position:  # no new mocap sample this tick: the observer only predicts
+            if k == active and (P.dist_filter or P.rot_filter):
+                ms = 0.0
+                for a in range(3):
+                    ms += (p_meas[a] - S.Xt[k, a, 0]) ** 2
+                S.innovation_ms += P.noise_rate * (ms / 3.0 - S.innovation_ms)
             ehgo.correct(S.Xt[k], p_meas, P.Lc_t)
         rel = S.Xt[k].copy()
         for a in range(3):
             rel[a, 0] -= ref[0, a]
             rel[a, 1] -= ref[1, a]
         rho1, rho2, sig, sig_rate = _saturated_block(rel, P.sat_t, P.position_bound, True)
+        if P.dist_filter:
+            # the feed-forward takes sigma_rho^ through a slower ramp-tracking chain: the
+            # observer's bandwidth is there for the state; a disturbance is slow, and at 1 mm
+            # mocap noise the raw estimate swings the thrust direction by degrees (spec 5.6)
+            ehgo.correct(S.sig_f[k], sig, P.Lc_d)
+            sig = sig + w_filter * (S.sig_f[k, :, 0] - sig)
+            sig_rate = sig_rate + w_filter * (S.sig_f[k, :, 1] - sig_rate)
         f_t = acceleration_command(rho1, rho2, dist * sig, ref[2], P.gamma1, P.gamma2, P.gravity)
         f_t = limit_tilt(f_t, P.max_tilt, P.gravity)
         if P.yaw_free[k]:
@@ -309,6 +324,13 @@ def control_tick(
         O.thrust_ref[active] = ra[3]
     else:
         xi1, xi2, vs, _ = _saturated_block(S.Xr[active], P.sat_r, 0.0, False)
+        if P.rot_filter:
+            # the same for varsigma_xi^: it holds -eta_r'' differentiated from a reference that
+            # carries the position noise, and cancelled at the chain's bandwidth it made the
+            # body chase that noise (3x the reference's jitter at 1 mm, docs/deck-landing.md 4)
+            ehgo.correct(S.vs_f, vs, P.Lc_rd)
+            vs = vs + w_filter * (S.vs_f[:, 0] - vs)
+            ehgo.propagate(S.vs_f, np.zeros(3), P.Phi_rd, P.Gamma_rd)
         if P.yaw_free[active]:
             # No yaw demand: the yaw acceleration is whatever the tied yaw torque makes it, and
             # a fictitious demand would leak into roll and pitch through W (by sin(theta) ...).
@@ -350,6 +372,8 @@ def control_tick(
         eta2 = S.Xr[k, :, 1] + O.eta_r_dot[k]
         phi_r = rotational_known_part(eta, eta2, u_bar[1:], P.inertia)
         ehgo.propagate(S.Xt[k], phi_t, P.Phi_t, P.Gamma_t)
+        if P.dist_filter:
+            ehgo.propagate(S.sig_f[k], np.zeros(3), P.Phi_d, P.Gamma_d)
         ehgo.propagate(S.Xr[k], phi_r, P.Phi_r, P.Gamma_r)
         if k == active:  # the absolute chain runs on the active model's known part
             S.tau_known[:] = u_bar[1:]
@@ -390,6 +414,13 @@ class FlightController:
         tr, rt = obs.translation, obs.rotation
         self.trans_design = ehgo.design_chain(tr.alpha, tr.eps, self.period_s, 2, options.discretisation)
         self.rot_design = ehgo.design_chain(rt.alpha, rt.eps, self.period_s, 2, options.discretisation)
+        dist_filter_s = vehicle.control.disturbance_filter_s
+        rot_filter_s = vehicle.control.rotation_disturbance_filter_s
+        self.rdist_design = ehgo.design_chain(DISTURBANCE_FILTER_ALPHA, rot_filter_s or 1.0, self.period_s, 1,
+                                              options.discretisation)
+        # sigma_rho^ -> [sigma_f, sigma_f']: s^2 + 2 s / tau + 1 / tau^2 (critically damped, exact on a ramp)
+        self.dist_design = ehgo.design_chain(DISTURBANCE_FILTER_ALPHA, dist_filter_s or 1.0, self.period_s, 1,
+                                             options.discretisation)
         rho_t, rho_r = len(tr.alpha), len(rt.alpha)
         n = vehicle.n_rotors
         modes = tuple(options.modes)
@@ -445,13 +476,18 @@ class FlightController:
             actuator_model=options.actuator_model, use_disturbance=options.use_disturbance_estimates,
             trim_gain=self.period_s / c.thrust_trim_s if c.thrust_trim_s > 0 else 0.0,
             trim_limit=0.1 * vehicle.mass_kg * GRAVITY,
+            dist_filter=dist_filter_s > 0, Phi_d=self.dist_design.Phi, Gamma_d=self.dist_design.Gamma,
+            Lc_d=self.dist_design.Lc,
+            rot_filter=rot_filter_s > 0, Phi_rd=self.rdist_design.Phi, Gamma_rd=self.rdist_design.Gamma,
+            Lc_rd=self.rdist_design.Lc, innovation_gain=innovation_gain(self.trans_design),
+            filter_noise=np.array(vehicle.control.disturbance_filter_noise_m, float), noise_rate=self.period_s / NOISE_WINDOW_S,
         )
         self.state = Record(
             Xt=np.zeros((K, 3, rho_t)), Xr=np.zeros((K, 3, rho_r)), w_model=np.zeros(n),
             f_alloc=np.zeros(n), working=np.zeros(n, dtype=np.int64), trim=0.0,
             yaw_track=np.zeros((K, 2)), xi_prev=np.zeros((3, 2)), Xa=np.zeros((3, rho_r)),
             R_prev=np.eye(3), omega_sr=np.zeros(3), tau_known=np.zeros(3), rates_valid=False,
-            yaw_excess=0.0, heading_reduced=False,
+            yaw_excess=0.0, heading_reduced=False, sig_f=np.zeros((K, 3, 2)), vs_f=np.zeros((3, 2)), innovation_ms=0.0,
         )
         self.output = Record(
             eta_r=np.zeros((K, 3)), eta_r_dot=np.zeros((K, 3)), thrust_ref=np.zeros(K), torque=np.zeros(3),
@@ -479,6 +515,9 @@ class FlightController:
         S.Xt[:, :, 0] = position
         S.Xt[:, :, 1] = velocity
         S.Xr[:] = 0.0
+        S.sig_f[:] = 0.0
+        S.vs_f[:] = 0.0
+        self.state.set("innovation_ms", 0.0)
         S.w_model[:] = rotor_speeds
         S.f_alloc[:] = force_from_speed(np.asarray(rotor_speeds, float), self.params.c_fwd, self.params.c_rev)
         S.working[:] = 0

@@ -80,7 +80,8 @@ class DeckLanding:
         self.p, self.m = params, mission
         self.estimator = TargetEstimator(period_s, params.target_eps, reference_alpha,
                                          (params.target_velocity_m_s, params.target_acceleration_m_s2,
-                                          params.target_jerk_m_s3), discretisation)
+                                          params.target_jerk_m_s3), discretisation, params.target_feedforward_s,
+                                         params.target_feedforward_noise_m)
         self.phase = LandingPhase.APPROACH
         self.events: list[tuple[float, str, dict]] = []  # (tau, kind, detail), drained by the session
         self.history: list[tuple[float, str]] = []  # (tau, phase) of every change, kept
@@ -95,6 +96,7 @@ class DeckLanding:
         self._below_since: float | None = None
         self._down_since: float | None = None
         self._drop_at: float | None = None  # tau of the final descent from the flare
+        self._lift = 0.0  # the descent's lift for the tilt's lowest foot (m), as at the final descent
         self._consistent_since: float | None = None
         self._started = 0.0
         self._duration = math.inf
@@ -144,13 +146,14 @@ class DeckLanding:
                 self._lose(tau, own, "stale" if sample_age_s > self.m.lost_after_s else "jumping")
             elif tau - self._started > self._duration:
                 self._set(tau, LandingPhase.ABORT, {"reason": f"not down {self._duration:g} s after the start"})
-        ref = self._reference(tau, own)
+        tilt = self._tilt_ahead(f_t, f_t_dot) if self.phase == LandingPhase.DESCEND and self._drop_at is None else 0.0
+        ref = self._reference(tau, own, tilt)
         if self.phase == LandingPhase.APPROACH:
             self._check_descend(tau, own, ref)
         elif self.phase == LandingPhase.DESCEND:
             if self._drop_at is None:
-                self._check_flare(tau, self._tilt_ahead(f_t, f_t_dot), own, ref)
-            elif tau - self._drop_at >= self.p.flare_height_m / self.p.final_descent_speed_m_s:
+                self._check_flare(tau, tilt, own, ref)
+            elif tau - self._drop_at >= (self.p.flare_height_m + self._lift) / self.p.final_descent_speed_m_s:
                 # the reference is at the surface or below it: a vehicle that has stopped there stands on it
                 # (earlier, a vehicle hovering just over the flare point would pass for one that is down)
                 self._check_touchdown(tau, own)
@@ -160,7 +163,7 @@ class DeckLanding:
         return ref
 
     # -- phases ------------------------------------------------------------------------
-    def _reference(self, tau: float, own: np.ndarray) -> np.ndarray:
+    def _reference(self, tau: float, own: np.ndarray, tilt: float = 0.0) -> np.ndarray:
         est = self.estimator
         if self.phase == LandingPhase.TARGET_LOST or (self.phase == LandingPhase.ABORT and self._hold is not None):
             return self._hold.sample(tau - self._lost_at)[0]
@@ -168,9 +171,12 @@ class DeckLanding:
             ref = est.reference(np.zeros(3), self._lag)
             if self._drop_at is None:
                 ref += self._descent.sample(tau - self._descent_start)[0]  # vertical offset and derivatives
+                # a tilted vehicle's lowest foot hangs lower: keep the flare's clearance under it
+                self._lift = self.p.gear_radius_m * math.sin(tilt)
+                ref[0, 2] -= self._lift
             else:
                 v = self.p.final_descent_speed_m_s
-                start = -(self.p.gear_height_m + self.p.flare_height_m)
+                start = -(self.p.gear_height_m + self.p.flare_height_m + self._lift)
                 end = -self.p.gear_height_m + self.m.press_m
                 offset = start + v * (tau - self._drop_at)
                 ref[0, 2] += min(offset, end)
@@ -243,7 +249,7 @@ class DeckLanding:
         closing = own[2, 1] - X[2, 1]  # vertical speed towards it (m/s)
         # at 1 mm mocap noise the speed estimates are too noisy to settle: once the reference is
         # press_m below the surface, a vehicle that stays at it is held up by the deck
-        pressed = tau - self._drop_at >= (self.p.flare_height_m + self.m.press_m) / self.p.final_descent_speed_m_s
+        pressed = tau - self._drop_at >= (self.p.flare_height_m + self._lift + self.m.press_m) / self.p.final_descent_speed_m_s
         if height > self.p.touchdown_height_m or (abs(closing) > self.p.touchdown_speed_m_s and not pressed):
             self._down_since = None
             return
