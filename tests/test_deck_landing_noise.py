@@ -105,3 +105,26 @@ def test_at_1_mm_mocap_noise_it_lands_within_the_limits_and_not_without_the_band
         assert m["touchdown_tilt_deg"] <= 3.0, (name, m["touchdown_tilt_deg"])
     m = simulate(flights["line 2 m/s"], vehicle=raw).metrics
     assert m["touchdown_tilt_deg"] > 5.0, m["touchdown_tilt_deg"]  # the raw estimates' noise tilts it
+
+
+def test_a_tilted_vehicle_waits_at_the_flare_with_its_lowest_foot_clear():
+    """Held at the flare by a 10 deg command (no level moment), the reference keeps the
+    flare's clearance under the lowest foot: `gear_radius_m sin(10 deg)` higher."""
+    from companion.config.landing import LandingMission, LandingParams
+    from companion.flight.deck_landing import DeckLanding, LandingPhase
+    p = LandingParams(gear_radius_m=0.17, flare_height_m=0.03, flare_wait_s=30.0)
+    landing = DeckLanding(p, LandingMission(), ALPHA, T)
+    landing.start(0.0, 60.0)
+    own = np.zeros((3, 2))
+    own[:, 0] = [-3.0, 0.0, -3.0]
+    tilt = np.radians(10.0)
+    f_t = np.array([9.81 * np.tan(tilt), 0.0, -9.81])
+    refs = []
+    for k in range(3000):
+        ref = landing.step(k * T, np.array([0.0, 0.0, -0.5]), 0.0, own, f_t, np.zeros(3))
+        own[:, 0], own[:, 1] = ref[0], ref[1]
+        if landing.phase == LandingPhase.DESCEND:
+            refs.append(ref[0, 2])
+    assert landing.phase == LandingPhase.DESCEND and landing._drop_at is None  # still waiting for a level moment
+    expected = -0.5 - p.gear_height_m - p.flare_height_m - 0.17 * np.sin(tilt)
+    assert refs[-1] == pytest.approx(expected, abs=1e-6)
