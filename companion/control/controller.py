@@ -135,7 +135,7 @@ def _detector_signals(P, S, O, eta: np.ndarray, f_now: np.ndarray, T: float) -> 
 YAW_EXCESS_FRACTION = 0.8  # the yaw disturbance, of what every rotor together can answer at hover, that gives up heading first
 YAW_EXCESS_TAU_S = 0.1  # the yaw disturbance estimate is averaged over about this long before it is compared
 SPIN_RATE_GAIN = 0.3  # SR-3's correction gain (companion.estimation.spin_rates)
-DISTURBANCE_FILTER_ALPHA = (2.0, 1.0)  # the band-limited sigma_rho^ chain: (s + 1/tau)^2, control.disturbance_filter_s
+DISTURBANCE_FILTER_ALPHA = (2.0, 1.0)  # the band-limited disturbance chains: (s + 1/tau)^2, control.*disturbance_filter_s
 @kernel
 def allocate_pulses(P, S, O, u: np.ndarray, active: int, wls: bool, hessian: np.ndarray, weights: np.ndarray) -> None:
     """Step 3 of a tick for wrench `u` = [thrust N, torque N m FRD] (spec 6): the forces of
@@ -414,13 +414,14 @@ class FlightController:
         tr, rt = obs.translation, obs.rotation
         self.trans_design = ehgo.design_chain(tr.alpha, tr.eps, self.period_s, 2, options.discretisation)
         self.rot_design = ehgo.design_chain(rt.alpha, rt.eps, self.period_s, 2, options.discretisation)
+        # sigma_rho^ -> [sigma_f, sigma_f'] and varsigma_xi^ -> [varsigma_f, .]: s^2 + 2 s / tau + 1 / tau^2
+        # (critically damped, exact on a ramp); tau 0 = off (the designs are then unused)
         dist_filter_s = vehicle.control.disturbance_filter_s
         rot_filter_s = vehicle.control.rotation_disturbance_filter_s
-        self.rdist_design = ehgo.design_chain(DISTURBANCE_FILTER_ALPHA, rot_filter_s or 1.0, self.period_s, 1,
-                                              options.discretisation)
-        # sigma_rho^ -> [sigma_f, sigma_f']: s^2 + 2 s / tau + 1 / tau^2 (critically damped, exact on a ramp)
         self.dist_design = ehgo.design_chain(DISTURBANCE_FILTER_ALPHA, dist_filter_s or 1.0, self.period_s, 1,
                                              options.discretisation)
+        self.rdist_design = ehgo.design_chain(DISTURBANCE_FILTER_ALPHA, rot_filter_s or 1.0, self.period_s, 1,
+                                              options.discretisation)
         rho_t, rho_r = len(tr.alpha), len(rt.alpha)
         n = vehicle.n_rotors
         modes = tuple(options.modes)

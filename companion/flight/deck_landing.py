@@ -25,7 +25,9 @@ Phases (`LandingPhase`), every change an event:
   (predicted from its acceleration command f_t and that command's rate f_t', spec 4:
   the thrust direction of `f_t + f_t' s` for s from now to the contact, `flare_height_m /
   final_descent_speed_m_s` plus `CONTACT_LAG_S`), or after `flare_wait_s`, and with the
-  horizontal error under `descend_error_m`, the feet go down at `final_descent_speed_m_s`
+  horizontal error under `descend_error_m` (while it waits, a tilt theta lowers the lowest
+  foot by `gear_radius_m sin(theta)`: the flare holds that much higher), the feet go down at
+  `final_descent_speed_m_s`
   (a constant speed: the contact speed is that speed, not a point on a profile) to at
   most `press_m` below the surface. Touchdown (looked for once that reference has reached
   the surface) when the estimated feet are within `touchdown_height_m` of the deck's
