@@ -102,6 +102,12 @@ class TargetEstimator:
             ehgo.propagate(self.A, self._phi, self.ff_design.Phi, self.ff_design.Gamma)
         ehgo.propagate(self.X, self._phi, self.design.Phi, self.design.Gamma)
 
+    @property
+    def noise_weight(self) -> float:
+        """0 to 1: how far the mocap noise measured on this body (its innovations) is into the
+        band `feedforward_noise_m` where the band-limited paths take over (noise_level)."""
+        return noise_level.filter_weight(self.innovation_ms, self.innovation_gain, *self.feedforward_noise_m)
+
     def reference(self, offset: np.ndarray, ahead_s: float = 0.0) -> np.ndarray:
         """(5, 3) reference: the target's estimate predicted `ahead_s` (s) on plus `offset`
         (NED, m), then its saturated velocity, acceleration and jerk, and 0 snap."""
@@ -113,7 +119,7 @@ class TargetEstimator:
         ref[1] = np.clip(X[:, 1] + s * X[:, 2] + 0.5 * s * s * X[:, 3], -self.bounds[0], self.bounds[0])
         acc, jerk = X[:, 2], X[:, 3]
         if self.feedforward_s:
-            w = noise_level.filter_weight(self.innovation_ms, self.innovation_gain, *self.feedforward_noise_m)
+            w = self.noise_weight
             acc, jerk = acc + w * (self.A[:, 0] - acc), jerk + w * (self.A[:, 1] - jerk)
         ref[2] = np.clip(acc + s * jerk, -self.bounds[1], self.bounds[1])
         ref[3] = np.clip(jerk, -self.bounds[2], self.bounds[2])

@@ -174,7 +174,9 @@ class DeckLanding:
             if self._drop_at is None:
                 ref += self._descent.sample(tau - self._descent_start)[0]  # vertical offset and derivatives
                 # a tilted vehicle's lowest foot hangs lower: keep the flare's clearance under it
-                self._lift = self.p.gear_radius_m * math.sin(tilt)
+                # where noise makes the tilt jitter (at 0.1 mm the lift only delays the contact
+                # past the level moment: the seed case's tilt 3.4-4.5 deg became 4.1-5.8 deg)
+                self._lift = self.p.gear_radius_m * math.sin(tilt) * est.noise_weight
                 ref[0, 2] -= self._lift
             else:
                 v = self.p.final_descent_speed_m_s
