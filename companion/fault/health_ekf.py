@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from companion._kernels.jit import kernel
 from companion.models.dynamics import rotational_known_part
 from companion.models.rotation import euler_rate_matrix, wrap_angle
 from companion.config.vehicle import Vehicle
@@ -36,7 +37,7 @@ class RotorHealthEKF:
         self.T = period_s
         self.n = vehicle.n_rotors
         self.inertia = vehicle.inertia.astype(float)
-        self.M_tau = vehicle.mixer[1:4]
+        self.M_tau = np.ascontiguousarray(vehicle.mixer[1:4], float)
         dim = 6 + self.n
         self.x = np.zeros(dim)
         self.x[6:] = 1.0
@@ -44,8 +45,6 @@ class RotorHealthEKF:
         self.Q = np.diag([1e-12] * 3 + [(config.rate_process_std * period_s) ** 2] * 3
                          + [config.health_process_std ** 2 * period_s] * self.n)
         self.R = np.eye(3) * config.attitude_std_rad ** 2
-        self.H = np.zeros((3, dim))
-        self.H[:, :3] = np.eye(3)
         self.failed_rotor = 0  # 1-based, 0 = none declared
         self.failed_at: float | None = None
 
@@ -58,37 +57,56 @@ class RotorHealthEKF:
     def health(self) -> np.ndarray:
         return self.x[6:]
 
-    def _accel(self, x: np.ndarray, forces: np.ndarray) -> np.ndarray:
-        tau = self.M_tau @ (x[6:] * forces)
-        return rotational_known_part(x[:3].copy(), x[3:6].copy(), tau, self.inertia)
-
     def update(self, t: float, eta: np.ndarray, forces: np.ndarray) -> None:
         """Predict over one tick with the modelled rotor forces (N), correct with eta."""
-        T, x = self.T, self.x
-        dim = x.shape[0]
-        acc = self._accel(x, forces)
-        # Jacobian of the acceleration: by finite differences in (eta, eta'); exact in h
-        J_acc = np.zeros((3, dim))
-        for i in range(6):
-            d = np.zeros(dim)
-            d[i] = 1e-6
-            J_acc[:, i] = (self._accel(x + d, forces) - self._accel(x - d, forces)) / 2e-6
-        Psi = euler_rate_matrix(x[0], x[1])
-        J_acc[:, 6:] = Psi @ (self.M_tau * forces / self.inertia[:, None])
-        F = np.eye(dim)
-        F[:3, 3:6] = T * np.eye(3)
-        F[3:6, :] += T * J_acc
-        x_pred = x.copy()
-        x_pred[:3] += T * x[3:6] + 0.5 * T * T * acc
-        x_pred[3:6] += T * acc
-        P = F @ self.P @ F.T + self.Q
-        innovation = np.array([wrap_angle(eta[i] - x_pred[i]) for i in range(3)])
-        S = self.H @ P @ self.H.T + self.R
-        K = P @ self.H.T @ np.linalg.inv(S)
-        self.x = x_pred + K @ innovation
-        self.x[6:] = np.clip(self.x[6:], 0.0, 1.5)
-        self.P = (np.eye(dim) - K @ self.H) @ P
+        self.x, self.P = _ekf_step(self.x, self.P, self.Q, self.R, self.M_tau, self.inertia,
+                                   np.asarray(forces, float), np.asarray(eta, float), self.T)
         if not self.failed_rotor:
             j = int(np.argmin(self.x[6:]))
             if self.x[6 + j] < self.config.cutoff:
                 self.failed_rotor, self.failed_at = j + 1, t
+
+
+@kernel
+def _accel(x: np.ndarray, forces: np.ndarray, M_tau: np.ndarray, inertia: np.ndarray) -> np.ndarray:
+    tau = M_tau @ (x[6:] * forces)
+    return rotational_known_part(x[:3].copy(), x[3:6].copy(), tau, inertia)
+
+
+@kernel
+def _ekf_step(x: np.ndarray, P: np.ndarray, Q: np.ndarray, R: np.ndarray, M_tau: np.ndarray, inertia: np.ndarray,
+              forces: np.ndarray, eta: np.ndarray, T: float) -> tuple[np.ndarray, np.ndarray]:
+    """One predict (the rotational model of spec 3 with health-scaled forces, Euler step) and
+    correct (the measured attitude) of the health EKF: the new (x, P). A kernel: it ran at
+    0.3 ms a tick in numpy, a third of a flight's time when the baseline is on."""
+    dim = x.shape[0]
+    acc = _accel(x, forces, M_tau, inertia)
+    # Jacobian of the acceleration: by finite differences in (eta, eta'); exact in h
+    J_acc = np.zeros((3, dim))
+    for i in range(6):
+        d = np.zeros(dim)
+        d[i] = 1e-6
+        J_acc[:, i] = (_accel(x + d, forces, M_tau, inertia) - _accel(x - d, forces, M_tau, inertia)) / 2e-6
+    Psi = euler_rate_matrix(x[0], x[1])
+    J_acc[:, 6:] = Psi @ (M_tau * forces / inertia.reshape(3, 1))
+    F = np.eye(dim)
+    for i in range(3):
+        F[i, 3 + i] = T
+    F[3:6, :] += T * J_acc
+    x_pred = x.copy()
+    x_pred[:3] += T * x[3:6] + 0.5 * T * T * acc
+    x_pred[3:6] += T * acc
+    P_pred = F @ P @ F.T + Q
+    innovation = np.empty(3)
+    for i in range(3):
+        innovation[i] = wrap_angle(eta[i] - x_pred[i])
+    # H = [I3, 0]: H P H^T is P's top-left block, P H^T its first three columns
+    S = P_pred[:3, :3] + R
+    K = np.ascontiguousarray(P_pred[:, :3]) @ np.linalg.inv(S)
+    x_new = x_pred + K @ innovation
+    for j in range(6, dim):
+        x_new[j] = min(max(x_new[j], 0.0), 1.5)
+    KH = np.zeros((dim, dim))
+    KH[:, :3] = K
+    P_new = (np.eye(dim) - KH) @ P_pred
+    return x_new, P_new
