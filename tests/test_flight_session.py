@@ -97,3 +97,43 @@ def test_an_output_outside_the_pulse_limits_stops_commanding(session):
     assert r.pwm is None and "outside the pulse limits" in r.reason
     assert np.all(s.controller.output.pwm > hi)  # what it would have sent
     _assert_stopped_for_good(s, 0.10, "outside the pulse limits")
+
+
+WARM_UP_PROBE = """
+import sys
+from numba.core.registry import CPUDispatcher
+from companion.config.vehicle import load_vehicle
+from companion.flight.session import FlightSession, controller_options
+from sitl.inprocess import simulate
+from sitl.scenario import Failure, load_scenario
+
+def calls():
+    return {f"{d.__module__}.{d.__name__}": len(d.signatures) for name, mod in list(sys.modules.items())
+            if name.startswith("companion.") for d in list(vars(mod).values()) if isinstance(d, CPUDispatcher)}
+
+scenario = load_scenario("mission-hover").with_overrides(failures=(Failure(3, 3.5),))
+vehicle = load_vehicle(scenario.vehicle)
+FlightSession(vehicle, scenario.mission, controller_options(scenario.mission, vehicle)).warm_up()
+before = calls()
+m = simulate(scenario, vehicle=vehicle, seed=1).metrics
+after = calls()
+print(m["isolated_rotor"], m["landed"], *sorted(k for k in after if after[k] > before.get(k, 0)))
+"""
+
+
+def test_warm_up_calls_every_companion_kernel_a_flight_with_a_rotor_failure_calls():
+    """A kernel first called in flight is compiled (cold cache) or loaded there: on a Pi
+    seconds, and the attitude watchdog stops the flight. A ground start's warm-up stands on
+    the ground, below where the detector runs; before it fed the detector by hand, a
+    cold-cache flight stalled 0.6 s at lift-off. A fresh process, so that nothing is called
+    already; the flight takes off, loses rotor 3 in the climb and lands under the recovery."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    out = subprocess.run([sys.executable, "-c", WARM_UP_PROBE], capture_output=True, text=True, timeout=300,
+                         cwd=Path(__file__).parents[1])
+    assert out.returncode == 0, out.stderr[-2000:]
+    isolated, landed, *first_called_in_flight = out.stdout.split()
+    assert isolated == "3" and landed == "True"
+    assert first_called_in_flight == [], "kernels warm_up does not call"

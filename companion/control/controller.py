@@ -228,7 +228,7 @@ def control_tick(
             # the feed-forward takes sigma_rho^ through a slower ramp-tracking chain: the
             # observer's bandwidth is there for the state; a disturbance is slow, and at 1 mm
             # mocap noise the raw estimate swings the thrust direction by degrees (spec 5.6)
-            ehgo.correct(S.sig_f[k], sig, P.Lc_d)
+            ehgo.correct(S.sig_f[k], sig, P.Lc_ff)
             sig = sig + w_filter * (S.sig_f[k, :, 0] - sig)
             sig_rate = sig_rate + w_filter * (S.sig_f[k, :, 1] - sig_rate)
         f_t = acceleration_command(rho1, rho2, dist * sig, ref[2], P.gamma1, P.gamma2, P.gravity)
@@ -394,7 +394,7 @@ def control_tick(
         phi_r = rotational_known_part(eta, eta2, u_bar[1:], P.inertia)
         ehgo.propagate(S.Xt[k], phi_t, P.Phi_t, P.Gamma_t)
         if P.dist_filter:
-            ehgo.propagate(S.sig_f[k], np.zeros(3), P.Phi_d, P.Gamma_d)
+            ehgo.propagate(S.sig_f[k], np.zeros(3), P.Phi_ff, P.Gamma_ff)
         ehgo.propagate(S.Xr[k], phi_r, P.Phi_r, P.Gamma_r)
         if k == active:  # the absolute chain runs on the active model's known part
             S.tau_known[:] = u_bar[1:]
@@ -525,8 +525,8 @@ class FlightController:
             actuator_model=options.actuator_model, use_disturbance=options.use_disturbance_estimates,
             trim_gain=self.period_s / c.thrust_trim_s if c.thrust_trim_s > 0 else 0.0,
             trim_limit=0.1 * vehicle.mass_kg * GRAVITY,
-            dist_filter=dist_filter_s > 0, Phi_d=self.dist_design.Phi, Gamma_d=self.dist_design.Gamma,
-            Lc_d=self.dist_design.Lc,
+            dist_filter=dist_filter_s > 0, Phi_ff=self.dist_design.Phi, Gamma_ff=self.dist_design.Gamma,
+            Lc_ff=self.dist_design.Lc,
             rot_filter=rot_filter_s > 0, Phi_rd=self.rdist_design.Phi, Gamma_rd=self.rdist_design.Gamma,
             Lc_rd=self.rdist_design.Lc, innovation_gain=innovation_gain(self.trans_design),
             filter_noise=np.array(vehicle.control.disturbance_filter_noise_m, float), noise_rate=self.period_s / NOISE_WINDOW_S,

@@ -146,14 +146,27 @@ class FlightSession:
         trial = copy.deepcopy(self)
         trial.begin(0.0, start)
         plan = trial.plan
-        # a few ticks in each phase of the plan
+        # a few ticks in each phase of the plan, with the detector whatever the trial's height
+        # (a ground start's trial stands on the ground; compiled at lift-off instead, the
+        # detector stalled a cold-cache flight 0.6 s at 0.3 m)
         for t0 in (0.0, plan.takeoff_end_s, plan.track_end_s):
             for k in range(3):
                 trial._t_last = None  # no attitude-gap watchdog across the jumps
-                trial.tick(t0 + k * trial.period_s, start, np.zeros(3), 0.0, np.array([1.0, 0.0, 0.0, 0.0]))
+                tau = t0 + k * trial.period_s
+                trial.tick(tau, start, np.zeros(3), 0.0, np.array([1.0, 0.0, 0.0, 0.0]))
+                if trial.detector is not None:
+                    trial._detect_at = tau
                 trial.finish_tick()
         for t in np.linspace(0.0, trial.plan.land_end_s, 25):
             trial.reference(t)
+        if self.detector is not None and self.recover:  # and what a confirmed failure runs
+            trial = copy.deepcopy(self)
+            trial.begin(0.0, start)
+            trial.controller.switch_to(1)
+            trial._begin_recovery(0.0)
+            for k in range(3):
+                trial.tick(k * trial.period_s, start, np.zeros(3), 0.0, np.array([1.0, 0.0, 0.0, 0.0]))
+                trial.finish_tick()
         if self._flip_controller is not None:  # and the geometric tick a flip recovery would switch to
             trial = copy.deepcopy(self)
             trial.begin(0.0, start)
