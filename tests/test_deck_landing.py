@@ -205,3 +205,17 @@ def test_the_seed_case_lands_on_the_moving_deck_within_the_limits():
     assert m["touchdown_offset_m"] <= 0.05
     assert 0.0 < m["touchdown_speed_m_s"] <= 0.3
     assert m["touchdown_tilt_deg"] <= 5.0
+
+
+def test_the_sim_summary_of_a_deck_landing_gives_the_touchdown_not_nan():
+    """A deck landing has no track phase to score: the summary says so and gives the
+    touchdown figures instead of 'nan cm RMS'."""
+    from companion.cli.sim import summary
+
+    m = {"scenario": "land-moving-deck", "vehicle": "hex550-landing", "seed": 1, "runner": "in-process",
+         "duration_s": 21.6, "ticks": 2155, "landed": True, "touchdown_speed_m_s": 0.153, "landed_on_deck": True,
+         "touchdown_offset_m": 0.023, "touchdown_tilt_deg": 3.39, "position_rms_m": math.nan,
+         "position_max_m": math.nan, "attitude_rms_rad": math.nan}
+    text = summary(m)
+    assert "landed on the deck: 2.3 cm from its centre, 0.15 m/s down, tilted 3.4 deg" in text
+    assert "not scored" in text and "nan" not in text

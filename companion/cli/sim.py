@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import math
 import os
 import socket
 import subprocess
@@ -284,9 +285,18 @@ def summary(m: dict, metrics_path: Path | None = None, log_path: Path | None = N
     if m.get("landed") is not None:
         lines.append(f"  mission        {'landed and disarmed' if m['landed'] else 'NOT landed'}"
                      + (f", touchdown {m['touchdown_speed_m_s']:.2f} m/s" if m.get("touchdown_speed_m_s") is not None else ""))
+    if m.get("landed_on_deck") is not None:
+        lines.append(f"  deck           {'landed on the deck' if m['landed_on_deck'] else 'NOT on the deck'}"
+                     + (f": {100 * m['touchdown_offset_m']:.1f} cm from its centre, {m['touchdown_speed_m_s']:.2f} m/s "
+                        f"down, tilted {m['touchdown_tilt_deg']:.1f} deg" if m.get("touchdown_offset_m") is not None else ""))
     scored = "track phase" if m.get("landed") is not None else "after 1 s"
-    lines.append(f"  position error {100 * m['position_rms_m']:.1f} cm RMS, {100 * m['position_max_m']:.1f} cm max (3-D, {scored})")
-    lines.append(f"  attitude error {m['attitude_rms_rad'] * 57.29578:.2f} deg RMS")
+    if math.isfinite(m.get("position_rms_m", math.nan)):
+        lines.append(f"  position error {100 * m['position_rms_m']:.1f} cm RMS, {100 * m['position_max_m']:.1f} cm max "
+                     f"(3-D, {scored})")
+    else:  # a mission without a track phase (a deck landing) has no tracking error to score
+        lines.append("  position error not scored (no track phase)")
+    if math.isfinite(m.get("attitude_rms_rad", math.nan)):
+        lines.append(f"  attitude error {m['attitude_rms_rad'] * 57.29578:.2f} deg RMS")
     if m.get("failure_time_s") is not None:
         delay = m.get("detection_delay_s")
         lines.append(f"  rotor failure  at {m['failure_time_s']:.2f} s: " + (
