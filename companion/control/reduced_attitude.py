@@ -69,18 +69,10 @@ import math
 import numpy as np
 
 from companion._kernels.jit import kernel
-from companion.models.rotation import cross, matvec3
+from companion.models.rotation import cross, matTvec3, matvec3
 
 
 HOLD_MIN_COS = 0.3  # (5'): the thrust stops growing with the tilt error beyond acos(0.3) = 73 deg
-
-
-@kernel
-def _mat_t_vec(R: np.ndarray, v: np.ndarray) -> np.ndarray:
-    out = np.empty(3)
-    for i in range(3):
-        out[i] = R[0, i] * v[0] + R[1, i] * v[1] + R[2, i] * v[2]
-    return out
 
 
 @kernel
@@ -121,8 +113,8 @@ def reduced_attitude_command(
     w_i = matvec3(R, omega)  # inertial angular velocity
     axis_dot = cross(w_i, axis)
     e_dot = cross(axis_dot, b3d) + cross(axis, b3d_dot)
-    omega_d = _mat_t_vec(R, omega_d_i) + bar  # (3)
-    omega_d_dot = -cross(omega, omega_d) + _mat_t_vec(R, k_p * e_dot)
+    omega_d = matTvec3(R, omega_d_i) + bar  # (3)
+    omega_d_dot = -cross(omega, omega_d) + matTvec3(R, k_p * e_dot)
     acc = np.zeros(3)  # (4): x, y only; the spin is free
     for a in range(2):
         acc[a] = omega_d_dot[a] + k_d * (omega_d[a] - omega[a]) - sigma_b[a]

@@ -64,12 +64,18 @@ class Decision:
 STAT_RESIDUAL, STAT_LYAPUNOV = 0, 1
 
 
+@kernel
+def arming_clock_start(first_tau: float, arming_s: float) -> float:
+    """Where a detector first fed at mission time `first_tau` (s since control began) starts
+    its arming clock: the start-up transient is the first half of the arming window after
+    control began, the noise is learned over the second half, so a detector first fed after
+    take-off has no transient to wait out and learns at once."""
+    return max(first_tau - 0.5 * arming_s, 0.0)
+
+
 def armed_at(first_tau: float, arming_s: float) -> float:
-    """When a detector first fed at mission time `first_tau` (s since control began) may
-    decide: the start-up transient is the first half of the arming window after control
-    began, the noise is learned over the second half. A detector first fed after take-off
-    has no transient to wait out (as `_detector_step` does)."""
-    return max(first_tau - 0.5 * arming_s, 0.0) + arming_s
+    """When that detector may first decide (s, mission time)."""
+    return arming_clock_start(first_tau, arming_s) + arming_s
 
 
 @kernel
@@ -85,9 +91,7 @@ def _detector_step(state: np.ndarray, params: np.ndarray, tau: float, lyapunov: 
     S.ring[S.head] = sigma_abs
     S.filled = min(S.filled + 1, R)
     if S.count == 0:
-        # tau: time since control began; a detector first fed after take-off learns the
-        # noise at once and arms half a window later (armed_at)
-        S.t0 = max(tau - 0.5 * P.arming_s, 0.0)
+        S.t0 = arming_clock_start(tau, P.arming_s)  # (tau: time since control began)
     S.count += 1
     residual = 0.0
     if S.filled > P.window:
