@@ -28,6 +28,7 @@ class LandingParams:
     touchdown_tilt_deg: float = 4.0  # ... until the reference tilt is under this and falling (a level touchdown)
     flare_wait_s: float = 4.0  # ... or this long has passed
     final_descent_speed_m_s: float = 0.2  # then the feet go down onto the deck at this speed
+    final_descent_tilt_deg: float = 0.0  # ... with the reference tilt bounded by this (0: the vehicle's max_tilt_deg)
     touchdown_height_m: float = 0.01  # down: estimated feet within this of the deck's estimated surface
     touchdown_speed_m_s: float = 0.05  # ... and the vertical speed relative to it below this
     touchdown_hold_s: float = 0.15  # ... for this long
@@ -67,6 +68,7 @@ def parse_vehicle_landing(t: Table) -> LandingParams:
         touchdown_tilt_deg=t.number("touchdown_tilt_deg", d.touchdown_tilt_deg, positive=True, hi=45.0),
         flare_wait_s=t.number("flare_wait_s", d.flare_wait_s, nonnegative=True),
         final_descent_speed_m_s=t.number("final_descent_speed_m_s", d.final_descent_speed_m_s, positive=True),
+        final_descent_tilt_deg=t.number("final_descent_tilt_deg", d.final_descent_tilt_deg, lo=0.0, hi=45.0),
         touchdown_height_m=t.number("touchdown_height_m", d.touchdown_height_m, positive=True),
         touchdown_speed_m_s=t.number("touchdown_speed_m_s", d.touchdown_speed_m_s, positive=True),
         touchdown_hold_s=t.number("touchdown_hold_s", d.touchdown_hold_s, nonnegative=True),

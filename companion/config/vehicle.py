@@ -98,6 +98,7 @@ class ControlParams:
     disturbance_filter_s: float = 0.0  # time scale of the band-limited sigma_rho^ feed-forward (0: the observer's own)
     rotation_disturbance_filter_s: float = 0.0  # ... of varsigma_xi^ in the Euler attitude law (0: the observer's own)
     disturbance_filter_noise_m: tuple[float, float] = (0.0, 0.0)  # both blend in from [0] to [1] of estimated mocap noise
+    actuator_lead: float = 1.0  # rotor forces commanded k times past the modelled ones: the ESC lag tau_m seen as tau_m / k (1: off)
 
 
 @dataclass(frozen=True)
@@ -264,6 +265,7 @@ def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
     dist_filter = ctl.number("disturbance_filter_s", 0.0, lo=0.0, hi=2.0)
     rot_filter = ctl.number("rotation_disturbance_filter_s", 0.0, lo=0.0, hi=2.0)
     filter_noise = ctl.vector("disturbance_filter_noise_m", 2, (0.0, 0.0), nonnegative=True)
+    actuator_lead = ctl.number("actuator_lead", 1.0, lo=1.0, hi=10.0)
     if filter_noise[1] < filter_noise[0]:
         raise ctl.error("disturbance_filter_noise_m", f"[from, to]: to must not be below from, got {list(filter_noise)}")
     if flip_tilt and attitude != "euler":
@@ -337,7 +339,7 @@ def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
         esc=esc,
         control=ControlParams(rate, beta, beta_yaw, gamma, max_tilt, thrust_trim, model_limit, model_window,
                               attitude_law, attitude, geo_gains, geo_gains_yaw, geo_error, flip_tilt, dist_filter, rot_filter,
-                              filter_noise),
+                              filter_noise, actuator_lead),
         observer=observer,
         attitude_std_rad=attitude_std,
         airframe=airframe,

@@ -154,6 +154,18 @@ def allocate_pulses(P, S, O, u: np.ndarray, active: int, wls: bool, hessian: np.
         O.forces[:] = allocation.clip_allocate(P.pinv[active], u, P.f_min[active], P.f_max[active])
         S.f_alloc[:] = O.forces
     O.wls_iterations = iterations
+    if P.actuator_lead != 1.0:
+        # The laws treat the wrench as applied at once, but the rotors follow their speed
+        # targets with the ESC's lag tau_m (59 ms on the seed hexrotor): under beta = [40, 20]
+        # the attitude loop's poles are those of tau_m s^3 + s^2 + beta2 s + beta1, a pair at
+        # 2.9 Hz damped 0.4, which noise excites and the translational loop destabilises
+        # (gamma2 >= 5). Commanding past the modelled force, f^ + k (f - f^), makes the
+        # first-order lag look like tau_m / k; the observers still see the modelled response
+        # to the pulses actually sent (docs/deck-landing.md 4).
+        f_model = force_from_speed(S.w_model, P.c_fwd, P.c_rev)
+        for j in range(n):
+            lead = f_model[j] + P.actuator_lead * (O.forces[j] - f_model[j])
+            O.forces[j] = min(P.f_max[active, j], max(P.f_min[active, j], lead))
     O.w_cmd[:] = speed_from_force(O.forces, P.c_fwd, P.c_rev)
     pwm = np.round(pwm_from_speed(O.w_cmd, P.map_fwd, P.map_rev, P.reversible, P.pwm_min, P.pwm_max))
     O.pwm[:] = pwm
@@ -530,6 +542,7 @@ class FlightController:
             rot_filter=rot_filter_s > 0, Phi_rd=self.rdist_design.Phi, Gamma_rd=self.rdist_design.Gamma,
             Lc_rd=self.rdist_design.Lc, innovation_gain=innovation_gain(self.trans_design),
             filter_noise=np.array(vehicle.control.disturbance_filter_noise_m, float), noise_rate=self.period_s / NOISE_WINDOW_S,
+            actuator_lead=vehicle.control.actuator_lead,
             **rh,
         )
         self.state = Record(
@@ -574,6 +587,14 @@ class FlightController:
         S.f_alloc[:] = force_from_speed(np.asarray(rotor_speeds, float), self.params.c_fwd, self.params.c_rev)
         S.working[:] = 0
         self.state.set("trim", 0.0)
+
+    def set_tilt_limit(self, tilt_rad: float | None) -> None:
+        """Bound the reference tilt from the next tick on (rad; None: the vehicle file's
+        `max_tilt_deg` again). `limit_tilt` shortens the horizontal part of f_t and keeps the
+        vertical part: a landing's final descent flies level enough to touch down flat."""
+        limit = self.vehicle.control.max_tilt_rad if tilt_rad is None else min(tilt_rad, self.vehicle.control.max_tilt_rad)
+        if limit != self.params.max_tilt:
+            self.params.set("max_tilt", limit)
 
     def switch_to(self, mode: int) -> None:
         """Make the controller of failure mode `mode` the active one (no switching back:

@@ -112,6 +112,17 @@ class DeckLanding:
         self._set(tau, LandingPhase.APPROACH, {})
 
     @property
+    def tilt_limit_rad(self) -> float | None:
+        """The bound on the reference tilt in the final descent (`final_descent_tilt_deg`),
+        None otherwise. The level moment is chosen from a prediction; over the 0.3-0.4 s to
+        the contact a deck's acceleration moves on by up to 0.8 m/s^2 (its jerk: 2 m/s^3),
+        and the command with it and with the mocap noise: bounded, the vehicle touches down
+        flat and lets the deck's remaining acceleration drift it by a centimetre or two."""
+        if self.phase == LandingPhase.DESCEND and self._drop_at is not None and self.p.final_descent_tilt_deg > 0:
+            return math.radians(self.p.final_descent_tilt_deg)
+        return None
+
+    @property
     def finished(self) -> bool:
         return self.phase in (LandingPhase.TOUCHDOWN, LandingPhase.ABORT)
 

@@ -242,6 +242,7 @@ class FlightSession:
             X = self.controller.state.Xt[self.controller.active]
             out, a = self.controller.output, self.controller.active  # (the last tick's acceleration command)
             ref = self.landing.step(tau, target, target_age_s, X[:, :2], out.f_t[a], out.f_t_dot[a])
+            self.controller.set_tilt_limit(self.landing.tilt_limit_rad)
             yaw, yaw_rate = self._landing_yaw, 0.0
         elif cached is not None and abs(cached[0] - tau) <= REFERENCE_REUSE_S:
             ref, yaw, yaw_rate = cached[1]
