@@ -28,30 +28,30 @@ NOISE_M = 1e-3
 DECK_LATENCY_S = 0.02
 
 
-def _deck(base, path_type: str, path: dict):
-    mocap = dataclasses.replace(base.deck.mocap, position_std_m=NOISE_M, latency_s=DECK_LATENCY_S)
+def _deck(base, path_type: str, path: dict, noise_m: float):
+    mocap = dataclasses.replace(base.deck.mocap, position_std_m=noise_m, latency_s=DECK_LATENCY_S)
     return dataclasses.replace(base.deck, path_type=path_type, path=path, mocap=mocap)
 
 
-def cases(seeds: int, winds: bool = False):
+def cases(seeds: int, winds: bool = False, noise_m: float = NOISE_M):
     import numpy as np
     base = load_scenario("land-moving-deck")
     if not winds:
         calm = Disturbance(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(3))
         base = base.with_overrides(rotation_disturbance=calm, translation_disturbance=calm)
     yield "circle r 3 m, 1.5 m/s", base.with_overrides(
-        position_noise_m=NOISE_M,
-        deck=_deck(base, "circle", {"centre": np.zeros(2), "radius_m": 3.0, "speed_m_s": 1.5, "start_rad": 0.0}))
+        position_noise_m=noise_m,
+        deck=_deck(base, "circle", {"centre": np.zeros(2), "radius_m": 3.0, "speed_m_s": 1.5, "start_rad": 0.0}, noise_m))
     for speed in (2.0, 3.0):
         yield f"line {speed:g} m/s", base.with_overrides(
-            position_noise_m=NOISE_M,
-            deck=_deck(base, "line", {"waypoints": np.array([[0.0, 2.0], [1.0, 2.0]]), "speed_m_s": speed}))
+            position_noise_m=noise_m,
+            deck=_deck(base, "line", {"waypoints": np.array([[0.0, 2.0], [1.0, 2.0]]), "speed_m_s": speed}, noise_m))
     for s in range(1, seeds + 1):
         yield f"driven seed {s}", base.with_overrides(
-            position_noise_m=NOISE_M, seed=s,
+            position_noise_m=noise_m, seed=s,
             deck=_deck(base, "driven", {"start": np.array([0.0, 2.0]), "heading_deg": 0.0, "max_speed_m_s": 3.0,
                                         "speed_m_s": 1.5, "max_accel_m_s2": 1.5, "max_jerk_m_s3": 2.0,
-                                        "retarget_s": 2.0, "seed": s}))
+                                        "retarget_s": 2.0, "seed": s}, noise_m))
 
 
 def _descent_start(metrics: dict) -> float | None:
@@ -82,20 +82,18 @@ def _row(name: str, m: dict, wall: float, window=None) -> str:
 
 
 def main() -> None:
-    global NOISE_M
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--quick", action="store_true", help="2 driven seeds, no loss cases")
     ap.add_argument("--winds", action="store_true", help="with the seed's chapter 2 disturbances")
     ap.add_argument("--noise", type=float, default=NOISE_M, help="mocap position noise of both bodies (m)")
     args = ap.parse_args()
-    NOISE_M = args.noise
     seeds = 2 if args.quick else args.seeds
-    print(f"limits: {LIMITS}; mocap noise {NOISE_M * 1e3:g} mm (both bodies), deck latency {DECK_LATENCY_S * 1e3:g} ms")
+    print(f"limits: {LIMITS}; mocap noise {args.noise * 1e3:g} mm (both bodies), deck latency {DECK_LATENCY_S * 1e3:g} ms")
     print(f"{'case':42s} {'deck':6s} {'ground':6s} off_m  vz_m_s tilt   ok     wall    phases")
     ok = on_ground = total = 0
     print("air:", "the chapter 2 disturbances" if args.winds else "calm")
-    for name, sc in cases(seeds, args.winds):
+    for name, sc in cases(seeds, args.winds, args.noise):
         t0 = time.perf_counter()
         m = simulate(sc).metrics
         print(_row(name, m, time.perf_counter() - t0), flush=True)

@@ -1,12 +1,14 @@
 """Landing on a moving deck at 1 mm mocap noise (issue 14; docs/deck-landing.md 4): the
 noise estimated from the innovations, the band-limited feed-forward of the deck's
-acceleration and jerk, and a 1 mm landing flown in-process, which fails without the
-band-limited feed-forwards."""
+acceleration and jerk, the final descent's tilt bound, and 1 mm landings flown in-process,
+which miss without each of their parts."""
 
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -74,37 +76,98 @@ def test_the_feed_forward_noise_band_is_refused_backwards_with_the_field_named()
         parse_vehicle(data, source="broken.toml")
 
 
-def test_at_1_mm_mocap_noise_it_lands_within_the_limits_and_not_without_the_band_limited_feed_forwards():
-    """Two of the campaign's flights (benchmarks/deck_landing.py: from the seed's start in
-    calm air, 1 mm on both bodies, 20 ms on the deck's stream): the line at 2 m/s and
-    driven path 3."""
-    from sitl.inprocess import simulate
-    from sitl.scenario import Disturbance, load_scenario
-    base = load_scenario("land-moving-deck")
-    calm = Disturbance(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(3))
-    mocap = dataclasses.replace(base.deck.mocap, position_std_m=1e-3, latency_s=0.02)
+def _campaign(*names: str) -> list:
+    """Flights of the campaign (benchmarks/deck_landing.py: from the seed's start in calm
+    air, 1 mm on both bodies, 20 ms on the deck's stream), by name."""
+    path = Path(__file__).resolve().parent.parent / "benchmarks" / "deck_landing.py"
+    spec = importlib.util.spec_from_file_location("deck_landing_campaign", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    flights = dict(bench.cases(seeds=1))
+    return [flights[name] for name in names]
 
-    def flight(path_type, path, seed=1):
-        return base.with_overrides(rotation_disturbance=calm, translation_disturbance=calm, position_noise_m=1e-3,
-                                   seed=seed, deck=dataclasses.replace(base.deck, path_type=path_type, path=path,
-                                                                       mocap=mocap))
-    flights = {
-        "line 2 m/s": flight("line", {"waypoints": np.array([[0.0, 2.0], [1.0, 2.0]]), "speed_m_s": 2.0}),
-        "driven seed 3": flight("driven", {"start": np.array([0.0, 2.0]), "heading_deg": 0.0, "max_speed_m_s": 3.0,
-                                           "speed_m_s": 1.5, "max_accel_m_s2": 1.5, "max_jerk_m_s3": 2.0,
-                                           "retarget_s": 2.0, "seed": 3}, seed=3),
-    }
+
+def _within_limits(m: dict) -> bool:
+    return (m["landed_on_deck"] and not m["touched_ground"] and m["touchdown_offset_m"] <= 0.05
+            and 0.0 < m["touchdown_speed_m_s"] <= 0.3 and m["touchdown_tilt_deg"] <= 5.0)
+
+
+def test_at_1_mm_mocap_noise_it_lands_within_the_limits_and_not_without_each_of_its_parts(tmp_path):
+    """The line at 2 m/s and driven path 1 land within the limits, the reference no more
+    than `final_descent_tilt_deg` from the level moment to the contact. Driven path 1 misses
+    with any one part taken away: the band-limited disturbance estimates (off the centre),
+    the actuator lead or the final descent's tilt bound (tilted)."""
+    from companion.review.metrics import events
+    from companion.review.reader import read_flight
+    from sitl.inprocess import simulate
     vehicle = load_vehicle("hex550-landing")
-    raw = dataclasses.replace(
-        vehicle, control=dataclasses.replace(vehicle.control, disturbance_filter_s=0.0, rotation_disturbance_filter_s=0.0),
-        landing=dataclasses.replace(vehicle.landing, target_feedforward_s=0.0))
-    for name, sc in flights.items():
-        m = simulate(sc, vehicle=vehicle).metrics
-        assert m["landed_on_deck"] and not m["touched_ground"], name
-        assert m["touchdown_offset_m"] <= 0.05 and 0.0 < m["touchdown_speed_m_s"] <= 0.3, (name, m)
-        assert m["touchdown_tilt_deg"] <= 3.0, (name, m["touchdown_tilt_deg"])
-    m = simulate(flights["line 2 m/s"], vehicle=raw).metrics
-    assert m["touchdown_tilt_deg"] > 5.0, m["touchdown_tilt_deg"]  # the raw estimates' noise tilts it
+    assert vehicle.landing.final_descent_tilt_deg == 3.0
+    line, driven = _campaign("line 2 m/s", "driven seed 1")
+    m = simulate(line, vehicle=vehicle).metrics
+    assert _within_limits(m), m
+    log = tmp_path / "driven1.mcap"
+    m = simulate(driven, vehicle=vehicle, log_path=log).metrics
+    assert _within_limits(m), m
+    flight = read_flight(log)
+    times = {kind: t for t, kind, _ in reversed(events(flight))}  # (the first of each kind)
+    ref = flight.get("/reference")
+    euler = ref.num("euler")
+    tilt = np.degrees(np.arccos(np.cos(euler[:, 0]) * np.cos(euler[:, 1])))
+    final = (ref.t > times["landing_final_descent"]) & (ref.t <= times["deck_touchdown"])
+    assert final.sum() > 20 and tilt[final].max() <= 3.0 + 1e-5, tilt[final].max()
+
+    c, p = vehicle.control, vehicle.landing
+    raw = simulate(driven, vehicle=dataclasses.replace(vehicle, control=dataclasses.replace(
+        c, disturbance_filter_s=0.0, rotation_disturbance_filter_s=0.0))).metrics
+    no_lead = simulate(driven, vehicle=dataclasses.replace(
+        vehicle, control=dataclasses.replace(c, actuator_lead=1.0))).metrics
+    no_bound = simulate(driven, vehicle=dataclasses.replace(
+        vehicle, landing=dataclasses.replace(p, final_descent_tilt_deg=0.0))).metrics
+    assert raw["touchdown_offset_m"] > 0.05, raw["touchdown_offset_m"]
+    assert no_lead["touchdown_tilt_deg"] > 5.0, no_lead["touchdown_tilt_deg"]
+    assert no_bound["touchdown_tilt_deg"] > 5.0, no_bound["touchdown_tilt_deg"]
+
+
+def test_the_tilt_bound_holds_only_in_the_final_descent():
+    """`tilt_limit_rad`: None in the approach and while waiting at the flare, the bound
+    from the level moment on, None again once the target is lost and it climbs."""
+    from companion.config.landing import LandingMission, LandingParams
+    from companion.flight.deck_landing import DeckLanding, LandingPhase
+    p = LandingParams(final_descent_tilt_deg=3.0)
+    landing = DeckLanding(p, LandingMission(lost_timeout_s=5.0), ALPHA, T)
+    landing.start(0.0, 60.0)
+    own = np.zeros((3, 2))
+    own[:, 0] = [-3.0, 0.0, -3.0]
+    seen, lost_at = [], None
+    for k in range(4000):
+        tau = k * T
+        if lost_at is None and landing._drop_at is not None:
+            lost_at = k + 5  # samples stop 50 ms into the final descent
+        sample = None if lost_at is not None and k >= lost_at else np.array([0.5 * tau, 0.0, -0.5])
+        age = 0.0 if sample is not None else tau - landing._last_used
+        ref = landing.step(tau, sample, age, own)
+        own[:, 0], own[:, 1] = ref[0], ref[1]
+        seen.append((landing.phase, landing._drop_at is not None, landing.tilt_limit_rad))
+        if landing.finished:
+            break
+    assert any(final for _, final, _ in seen)
+    for phase, final, limit in seen:
+        if phase == LandingPhase.DESCEND and final:
+            assert limit == pytest.approx(np.radians(3.0))
+        else:
+            assert limit is None, phase
+    assert LandingPhase.TARGET_LOST in [phase for phase, _, _ in seen] and seen[-1][0] == LandingPhase.ABORT
+    # off by default
+    off = DeckLanding(LandingParams(), LandingMission(), ALPHA, T)
+    off.phase, off._drop_at = LandingPhase.DESCEND, 0.0
+    assert off.tilt_limit_rad is None
+
+
+def test_the_final_descent_tilt_is_refused_outside_0_to_45_deg_with_the_field_named(tmp_path):
+    path = tmp_path / "tilt.toml"
+    path.write_text('extends = "hex550-landing"\n[landing]\nfinal_descent_tilt_deg = 50.0\n')
+    with pytest.raises(ConfigError, match=r"tilt\.toml: landing\.final_descent_tilt_deg: must be <= 45, got 50"):
+        load_vehicle(path)
 
 
 def test_a_tilted_vehicle_waits_at_the_flare_with_its_lowest_foot_clear():
