@@ -112,3 +112,53 @@ def test_link_drops_and_counts_corrupt_frames_and_keeps_parsing():
     assert link.stats.rx_bad_data >= 2 and link.stats.rx_truncated == 1 and link.rx_errors >= 3
     link.close()
     tx.close()
+
+
+def test_a_second_body_over_mavlink_is_a_landing_target_with_its_body_id():
+    """`--mocap mavlink` with a deck: LANDING_TARGET (target_num = the body id, local NED,
+    position valid) from a mocap sender reaches the target input through the flight
+    controller's link; other bodies, other frames, invalid and non-finite ones are counted
+    and dropped, and none of them touches the multirotor's own input."""
+    from companion.config.vehicle import load_vehicle
+    from companion.links.fc_link import MavlinkFcLink
+    from pymavlink.dialects.v20 import common as mavcommon
+
+    port = free_port()
+    mocap = MocapInput(None, target_body=2)
+
+    class Events:  # what the runtime does with them (CompanionRuntime.on_vision), the rest unused
+        def on_vision(self, msg):
+            mocap.accept_mavlink(msg)
+
+        def __getattr__(self, name):
+            return lambda *args, **kwargs: None
+
+    link = MavlinkFcLink(f"udpin:127.0.0.1:{port}", load_vehicle("hex550-landing"))
+    bridge = make_mavlink(srcSystem=1, srcComponent=197)  # a mocap relay on the link
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    ned, body_frd = mavcommon.MAV_FRAME_LOCAL_NED, mavcommon.MAV_FRAME_BODY_FRD
+
+    def target(num, frame=ned, valid=1, x=1.0):
+        return bridge.landing_target_encode(20_000, num, frame, 0, 0, 0, 0, 0, x, 2.0, -0.5, (1, 0, 0, 0), 0, valid)
+
+    messages = [bridge.vision_position_estimate_encode(10_000, 0.5, 0.0, -1.0, 0.0, 0.0, 0.0),
+                target(3), target(2, frame=body_frd), target(2, valid=0), target(2, x=math.nan), target(2)]
+
+    async def run():
+        link.start(asyncio.get_running_loop(), Events())
+        for msg in messages:
+            tx.sendto(msg.pack(bridge), ("127.0.0.1", port))
+        await asyncio.sleep(0.05)
+        link.poll()
+
+    asyncio.run(run())
+    mocap.note_attitude(0.03, time.time())
+    own, deck = mocap.take(), mocap.target.take()
+    assert own.position.tolist() == [0.5, 0.0, -1.0] and own.body == 0
+    assert deck.position.tolist() == [1.0, 2.0, -0.5] and deck.body == 2 and deck.time_usec == 20_000
+    assert deck.quaternion.tolist() == [1.0, 0.0, 0.0, 0.0]
+    assert mocap.stats.rejected["other_body"] == 1 and mocap.stats.rejected["landing_target_not_local_ned"] == 2
+    assert mocap.target.stats.rejected["nonfinite"] == 1
+    assert mocap.stats.rx == 1 and mocap.target.stats.rx == 1
+    link.close()
+    tx.close()

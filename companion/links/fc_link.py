@@ -35,6 +35,9 @@ from firmware_bridge.protocol import (MSG_ID_BRIDGE_STATUS, BridgeStatus, MotorC
 FC_SYSID, FC_COMPID = 1, 1
 OWN_SYSID, OWN_COMPID = 1, 191  # MAV_COMP_ID_ONBOARD_COMPUTER
 HEARTBEAT_S = 1.0
+# mocap samples another sender may put on the link (`MocapInput.accept_mavlink`): the
+# multirotor's own body, and a second body (a deck) as a landing target
+MOCAP_MESSAGES = ("VISION_POSITION_ESTIMATE", "ATT_POS_MOCAP", "LANDING_TARGET")
 BRIDGE_STATUS_RATE_HZ = 20.0
 
 
@@ -60,7 +63,8 @@ class FcEvents(Protocol):
         """A text the flight controller sent (STATUSTEXT)."""
 
     def on_vision(self, msg: object) -> None:
-        """MAVLink only: VISION_POSITION_ESTIMATE / ATT_POS_MOCAP from another sender (`--mocap mavlink`)."""
+        """MAVLink only: VISION_POSITION_ESTIMATE / ATT_POS_MOCAP (the multirotor) or LANDING_TARGET
+        (another mocap body) from another sender (`--mocap mavlink`)."""
 
     def on_link_fault(self, reason: str) -> None:
         """The link cannot fly with this peer (for example a PX4 of another release): nothing more goes out."""
@@ -227,7 +231,7 @@ class MavlinkFcLink:
             ev.on_ack(msg.command, msg.result)
         elif msg.get_msgId() == MSG_ID_BRIDGE_STATUS:
             ev.on_bridge_status(BridgeStatus.from_message(msg), msg)
-        elif kind in ("VISION_POSITION_ESTIMATE", "ATT_POS_MOCAP") and msg.get_srcComponent() != OWN_COMPID:
+        elif kind in MOCAP_MESSAGES and msg.get_srcComponent() != OWN_COMPID:
             ev.on_vision(msg)
         elif kind == "STATUSTEXT":
             ev.on_text(msg.severity, msg.text)

@@ -1,7 +1,8 @@
 """Motion-capture input: the newest valid sample, with counters for everything rejected.
 
 Samples come as UDP datagrams (`companion.links.mocap_datagram`) on a socket this module owns,
-or as MAVLink VISION_POSITION_ESTIMATE / ATT_POS_MOCAP handed in by the link. Invalid
+or as MAVLink VISION_POSITION_ESTIMATE / ATT_POS_MOCAP (the multirotor) and LANDING_TARGET (a
+second body, `target_num` its id) handed in by the link. Invalid
 datagrams are dropped and counted by reason; sequence gaps count as lost samples.
 
 Sample times live on the sender's clock (Unix time from a relay, simulation time from the
@@ -30,6 +31,7 @@ from collections import Counter, deque
 from dataclasses import dataclass, field
 
 import numpy as np
+from pymavlink.dialects.v20.common import MAV_FRAME_LOCAL_NED
 
 from companion.links import mocap_datagram
 from companion.links.mocap_datagram import MocapDecodeError, MocapSample
@@ -159,25 +161,45 @@ class MocapInput:
             self.target.note_attitude(control_time, arrival)
 
     def accept_mavlink(self, msg) -> None:
-        """VISION_POSITION_ESTIMATE (usec, x, y, z, roll, pitch, yaw) or ATT_POS_MOCAP
-        (time_usec, q, x, y, z) as a sample; non-finite ones are rejected."""
+        """A MAVLink mocap sample. The multirotor's own body: VISION_POSITION_ESTIMATE (usec,
+        x, y, z, roll, pitch, yaw) or ATT_POS_MOCAP (time_usec, q, x, y, z). Another body (the
+        deck): LANDING_TARGET, MAVLink's message for a landing target's position, with
+        `target_num` its body id (so at most 255 over MAVLink), `frame` MAV_FRAME_LOCAL_NED,
+        `position_valid` 1 and x, y, z (and q when it is a unit quaternion) in the mocap's NED
+        frame; it goes to `self.target` when `target_num` is the target body, else it is
+        counted and dropped, as a datagram of another body is. Non-finite samples, and a
+        LANDING_TARGET without a valid local NED position, are rejected and counted."""
         kind = msg.get_type()
-        if kind == "VISION_POSITION_ESTIMATE":
+        into = self
+        if kind == "LANDING_TARGET":
+            if not msg.position_valid or msg.frame != MAV_FRAME_LOCAL_NED:
+                self.stats.rejected["landing_target_not_local_ned"] += 1
+                return
+            if self.target is None or msg.target_num != self.target_body:
+                self.stats.rejected["other_body"] += 1
+                return
+            into, t_us = self.target, msg.time_usec
+            values = (msg.x, msg.y, msg.z)
+        elif kind == "VISION_POSITION_ESTIMATE":
             values = (msg.x, msg.y, msg.z, msg.roll, msg.pitch, msg.yaw)
             t_us = msg.usec
         else:
             values = (msg.x, msg.y, msg.z, *msg.q)
             t_us = msg.time_usec
         if not np.all(np.isfinite(values)):
-            self.stats.rejected["nonfinite"] += 1
+            into.stats.rejected["nonfinite"] += 1
             return
         if kind == "VISION_POSITION_ESTIMATE":
             q = quat_from_euler(msg.roll, msg.pitch, msg.yaw)
+        elif kind == "LANDING_TARGET":
+            q = np.array(msg.q, float)
+            q = q if np.all(np.isfinite(q)) and abs(float(q @ q) - 1.0) < 1e-3 else None
         else:
             q = np.array(msg.q, float)
-        seq = 0 if self._last_seq is None else (self._last_seq + 1) & 0xFFFFFFFF
+        seq = 0 if into._last_seq is None else (into._last_seq + 1) & 0xFFFFFFFF
         arrival = getattr(msg, "_timestamp", None) or time.time()  # set by companion.links.mavlink
-        self.accept(MocapSample(seq, int(t_us), np.array([msg.x, msg.y, msg.z], float), q), arrival)
+        body = msg.target_num if kind == "LANDING_TARGET" else 0
+        into.accept(MocapSample(seq, int(t_us), np.array([msg.x, msg.y, msg.z], float), q, body), arrival)
 
     def take(self) -> MocapSample | None:
         """The newest sample if it is new since the last call, else None."""
