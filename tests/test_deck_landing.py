@@ -219,3 +219,24 @@ def test_the_sim_summary_of_a_deck_landing_gives_the_touchdown_not_nan():
     text = summary(m)
     assert "landed on the deck: 2.3 cm from its centre, 0.15 m/s down, tilted 3.4 deg" in text
     assert "not scored" in text and "nan" not in text
+
+
+def test_companion_review_of_a_deck_landing_gives_the_touchdown_and_the_deck_section(tmp_path):
+    """`companion review` (its field selection included) of the seed case's log: the deck
+    keys as the simulator reported them, and the section with the paths, the relative
+    position and speed, the target estimate and the touchdown table."""
+    import json
+
+    from companion.review.cli import review_files
+    from sitl.inprocess import simulate
+    log, html, out, png = tmp_path / "deck.mcap", tmp_path / "deck.html", tmp_path / "m.json", tmp_path / "png"
+    sim = simulate(load_scenario("land-moving-deck"), log_path=log).metrics
+    review_files([log], html=html, metrics=out, png=png, quiet=True)
+    m = json.loads(out.read_text())
+    for key in ("landed_on_deck", "touched_ground", "deck_ok"):
+        assert m[key] == sim[key], key
+    for key in ("touchdown_offset_m", "touchdown_speed_m_s", "touchdown_tilt_deg"):
+        assert m[key] == pytest.approx(sim[key], rel=1e-9), key
+    assert {"deck-paths.png", "deck-relative.png", "deck-estimate0.png"} <= {p.name for p in png.iterdir()}
+    text = html.read_text()
+    assert "Landing on the deck" in text and "Touchdown (the plant" in text

@@ -37,6 +37,7 @@ REVIEW_FIELDS: dict[str, tuple[str, ...] | None] = {
                "failed_rotor"),
     "/timing": None, "/link": None, "/bridge_status": None, "/detector": None, "/recovery": None,
     "/attitude/geometric": ("psi",),
+    "/deck": ("position", "velocity", "on_deck", "touchdown"), "/target": ("states",),  # a landing on a deck
     "/mission": None, "/event": None, "/log": None,
 }
 REVIEW_FIELDS.update({  # the carrier-platform vehicle's (companion.review.carrier_platform)
