@@ -41,6 +41,7 @@ class LandingMission:
     target_body: int = 2  # mocap body id of the deck (0 and 1 are the multirotor itself)
     offset_m: float = 1.0  # approach height of the feet above the deck (m)
     approach_speed_m_s: float = 3.0  # peak speed, relative to the deck, of the capture onto the approach point
+    approach_accel_m_s2: float = 2.0  # ... and its peak acceleration (a start near the deck: a short, gentle capture)
     descent_speed_m_s: float = 0.5  # peak vertical speed of the descent onto the deck (rest to rest)
     press_m: float = 0.05  # the descent's reference ends this far below the deck's surface (settles on the feet)
     lost_after_s: float = 0.25  # the target is lost when its newest sample is older than this
@@ -86,6 +87,7 @@ def parse_mission_landing(t: Table) -> LandingMission:
         target_body=t.integer("target_body", d.target_body, lo=2, hi=65535),
         offset_m=t.number("offset_m", d.offset_m, positive=True),
         approach_speed_m_s=t.number("approach_speed_m_s", d.approach_speed_m_s, positive=True),
+        approach_accel_m_s2=t.number("approach_accel_m_s2", d.approach_accel_m_s2, positive=True, hi=9.0),
         descent_speed_m_s=t.number("descent_speed_m_s", d.descent_speed_m_s, positive=True),
         press_m=t.number("press_m", d.press_m, nonnegative=True),
         lost_after_s=t.number("lost_after_s", d.lost_after_s, positive=True),

@@ -11,7 +11,8 @@ Phases (`LandingPhase`), every change an event:
   then the reference starts where the vehicle is and as fast as it goes: the offset
   `(dp + dv t)(1 - h(t / T))` (h the rest-to-rest profile, so every derivative of the
   offset vanishes at T) decays onto that point (the capture, T from the peak speed
-  `approach_speed_m_s` relative to the deck). A reference that jumps 10 m
+  `approach_speed_m_s` relative to the deck and the peak acceleration `approach_accel_m_s2`:
+  `capture_duration`). A reference that jumps 10 m
   (the seed's start) is bounded by the controller's tanh (spec 5.3), but the attitude
   reference then steps to the tilt limit and the rotational chain peaks: at 13 m and
   1.5 m/s of deck speed its disturbance estimate tripped the model watchdog;
@@ -66,6 +67,28 @@ PEAK_OVER_MEAN_SPEED = 630.0 / 256.0  # the rest-to-rest profile's peak h'(1/2) 
 MIN_MOVE_S = 1.0
 CONTACT_LAG_S = 0.1  # the vertical loop's lag behind the final descent's speed step (measured: ~0.1 s)
 SETTLE_EPS = 10.0  # the target chain has settled this many time scales after its first sample
+
+
+# the rest-to-rest profile h(s) on [0, 1]: h' and h'' (per unit duration), for the capture's peak acceleration
+_S = np.linspace(0.0, 1.0, 201)
+_H1, _H2 = np.array([traj.RestToRest(np.zeros(1), np.ones(1), 1.0).sample(s)[0][1:3, 0] for s in _S]).T
+
+
+def capture_duration(delta: np.ndarray, speed_m_s: float, accel_m_s2: float) -> float:
+    """Duration T (s) of the capture `(dp + dv t)(1 - h(t / T))` of an offset `delta` = [dp; dv]
+    (2, 3: m, m/s) onto the approach point: long enough for a peak speed `speed_m_s` over
+    `|dp| + |dv| MIN_MOVE_S`, at least MIN_MOVE_S, and, from there, lengthened in 5 % steps
+    until the offset's peak acceleration `|dp h''(s) / T^2 + dv (s h''(s) + 2 h'(s)) / T|`
+    (sampled over s) is under `accel_m_s2`. The speed alone lets a short capture be violent:
+    0.8 m in the 1 s floor peaks at 7 m/s^2, which saturated the rotors and tumbled a vehicle
+    starting 0.7 m from the approach point; far starts (the seed's 10 m) are bound by speed."""
+    dp, dv = np.asarray(delta[0], float), np.asarray(delta[1], float)
+    distance = float(np.linalg.norm(dp)) + float(np.linalg.norm(dv)) * MIN_MOVE_S
+    duration = max(MIN_MOVE_S, PEAK_OVER_MEAN_SPEED * distance / speed_m_s)
+    u, v = np.outer(-_H2, dp), np.outer(-(_S * _H2 + 2.0 * _H1), dv)
+    while float(np.max(np.linalg.norm(u / duration ** 2 + v / duration, axis=1))) > accel_m_s2:
+        duration *= 1.05  # (the peak falls as 1/T for large T: this ends)
+    return duration
 
 
 class LandingPhase(str, Enum):
@@ -200,8 +223,7 @@ class DeckLanding:
         ref = est.reference(self._approach, self._lag)
         if self._capture is None:  # (first sight, or back after a loss)
             delta = (own[:, :2] - ref[:2].T).T  # [dp; dv]
-            distance = float(np.linalg.norm(delta[0])) + float(np.linalg.norm(delta[1])) * MIN_MOVE_S
-            duration = max(MIN_MOVE_S, PEAK_OVER_MEAN_SPEED * distance / self.m.approach_speed_m_s)
+            duration = capture_duration(delta, self.m.approach_speed_m_s, self.m.approach_accel_m_s2)
             self._capture = (tau, delta, traj.RestToRest(np.zeros(3), np.ones(3), duration))
         return ref + self._capture_offset(tau)
 
