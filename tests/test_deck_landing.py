@@ -240,3 +240,60 @@ def test_companion_review_of_a_deck_landing_gives_the_touchdown_and_the_deck_sec
     assert {"deck-paths.png", "deck-relative.png", "deck-estimate0.png"} <= {p.name for p in png.iterdir()}
     text = html.read_text()
     assert "Landing on the deck" in text and "Touchdown (the plant" in text
+
+
+def _with_path(scenario, path: dict):
+    """The scenario with its deck moving along `path` (a `[deck.path]` table), all else kept."""
+    import dataclasses
+    from companion.config.validated_toml import Table
+    from sitl.plant.deck import parse_deck
+    d = parse_deck(Table({"path": path}, "t"))
+    return dataclasses.replace(scenario, deck=dataclasses.replace(scenario.deck, path_type=d.path_type, path=d.path))
+
+
+def _capture_peak_accel(delta: np.ndarray, duration: float) -> float:
+    """Peak acceleration (m/s^2) of the capture offset (dp + dv t)(1 - h(t/T)), by finite
+    differences of the trajectory the landing itself samples (not of capture_duration's table)."""
+    from companion.flight import trajectory as traj
+    h = traj.RestToRest(np.zeros(1), np.ones(1), duration)
+    t = np.linspace(0.0, duration, 4001)
+    off = np.array([(delta[0] + delta[1] * tk) * (1.0 - h.sample(tk)[0][0, 0]) for tk in t])
+    acc = np.diff(off, 2, axis=0) / (t[1] - t[0]) ** 2
+    return float(np.max(np.linalg.norm(acc, axis=1)))
+
+
+def test_the_capture_s_duration_keeps_a_short_capture_under_the_peak_acceleration():
+    from companion.flight.deck_landing import MIN_MOVE_S, capture_duration
+    near = np.array([[0.5, 0.6, 0.1], [-0.05, 0.0, 0.0]])  # 0.8 m from the approach point, deck at 0.05 m/s
+    T = capture_duration(near, 3.0, 2.0)
+    assert T > MIN_MOVE_S  # the speed alone gives the 1 s floor
+    assert _capture_peak_accel(near, T) <= 2.0 * 1.01
+    assert _capture_peak_accel(near, MIN_MOVE_S) > 5.0  # what the floor alone gave
+    # far (the seed's 10 m start): the speed binds, the acceleration bound changes nothing
+    far = np.array([[-10.0, 3.0, -3.0], [-1.0, 0.0, 0.0]])
+    assert capture_duration(far, 3.0, 2.0) == capture_duration(far, 3.0, 1e6)
+    assert _capture_peak_accel(far, capture_duration(far, 3.0, 2.0)) <= 2.0
+
+
+def test_a_start_near_a_slow_deck_is_captured_gently_and_lands_on_it():
+    """Found by a sweep of starts (calm air): 0.7 m from the approach point over a 0.05 m/s deck, the
+    speed-bound capture took 1 s, peaked at 7 m/s^2, saturated the rotors and tumbled the
+    vehicle at 1.6 s. With the acceleration bound it lands on the deck."""
+    import dataclasses
+    from sitl.inprocess import simulate
+    from sitl.scenario import Disturbance
+    calm = Disturbance(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(3))
+    base = load_scenario("land-moving-deck").with_overrides(rotation_disturbance=calm, translation_disturbance=calm)
+    slow = {"type": "line", "waypoints": [[0.0, 2.0], [1.0, 2.0]], "speed_m_s": 0.05}
+    sc = dataclasses.replace(_with_path(base, slow), start_position=(0.5, 2.5, -2.0))
+    m = simulate(sc).metrics
+    assert m["landed_on_deck"] and not m["touched_ground"], m
+    assert m["touchdown_offset_m"] <= 0.05 and m["touchdown_tilt_deg"] <= 5.0
+
+
+def test_the_capture_s_peak_acceleration_is_refused_outside_0_to_9_m_s2_with_the_field_named(tmp_path):
+    for value, why in (("0.0", "must be > 0"), ("20.0", "must be <= 9")):
+        path = tmp_path / "accel.toml"
+        path.write_text(f'extends = "land-on-target"\n[landing]\napproach_accel_m_s2 = {value}\n')
+        with pytest.raises(ConfigError, match=rf"accel\.toml: landing\.approach_accel_m_s2: {why}"):
+            load_mission(path)
