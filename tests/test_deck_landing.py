@@ -264,15 +264,18 @@ def _capture_peak_accel(delta: np.ndarray, duration: float) -> float:
 
 def test_the_capture_s_duration_keeps_a_short_capture_under_the_peak_acceleration():
     from companion.flight.deck_landing import MIN_MOVE_S, capture_duration
-    near = np.array([[0.5, 0.6, 0.1], [-0.05, 0.0, 0.0]])  # 0.8 m from the approach point, deck at 0.05 m/s
-    T = capture_duration(near, 3.0, 2.0)
-    assert T > MIN_MOVE_S  # the speed alone gives the 1 s floor
-    assert _capture_peak_accel(near, T) <= 2.0 * 1.01
-    assert _capture_peak_accel(near, MIN_MOVE_S) > 5.0  # what the floor alone gave
+    m = LandingMission()
+    speed, accel = m.approach_speed_m_s, m.approach_accel_m_s2
+    near = np.array([[0.5, 0.5, -0.3], [-0.05, 0.0, 0.0]])  # 0.8 m from the approach point, deck at 0.05 m/s
+    for bound in (accel, 2.0):
+        T = capture_duration(near, speed, bound)
+        assert T > MIN_MOVE_S  # the speed alone gives the 1 s floor
+        assert _capture_peak_accel(near, T) <= bound * 1.01
+    assert _capture_peak_accel(near, MIN_MOVE_S) > 6.5  # what the floor alone gave
     # far (the seed's 10 m start): the speed binds, the acceleration bound changes nothing
     far = np.array([[-10.0, 3.0, -3.0], [-1.0, 0.0, 0.0]])
-    assert capture_duration(far, 3.0, 2.0) == capture_duration(far, 3.0, 1e6)
-    assert _capture_peak_accel(far, capture_duration(far, 3.0, 2.0)) <= 2.0
+    assert capture_duration(far, speed, accel) == capture_duration(far, speed, 1e6)
+    assert _capture_peak_accel(far, capture_duration(far, speed, accel)) <= accel
 
 
 def test_a_start_near_a_slow_deck_is_captured_gently_and_lands_on_it():

@@ -2,12 +2,14 @@
 
     companion doctor --fc CONN --mocap HOST:PORT|mavlink [--vehicle NAME|PATH]
                      [--params FILE] [--log-dir DIR] [--window S] [--no-params]
+                     [--target-body N | --mission NAME|PATH]
     companion doctor --fc dds[:DOMAIN] [--attitude CONN] --mocap HOST:PORT [--px4 RELEASE] ...
 
 Checks, one line each (`ok`, `FAIL ...; fix: ...`, or `skip` where there is nothing to
 judge): the link to PX4 and its release (AUTOPILOT_VERSION, v1.15 or later), the attitude
 stream at the vehicle's control rate and its arrival jitter, the flight controller's
-clock (running, TIMESYNC round trip and offset), the mocap stream's rate and age, the
+clock (running, TIMESYNC round trip and offset), the mocap stream's rate and age (and, for
+a landing on a deck, the deck's body: `--target-body`, or the `--mission`'s [landing]), the
 PX4 parameters that matter against the vehicle's expected set (`--params FILE`, by
 default `companion px4-params VEHICLE`'s), free disk where the logs go, and the CPU
 frequency governor. Exit code 0 when nothing failed, 1 when something did, 2 for bad
@@ -33,11 +35,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--attitude", default=None, metavar="CONN",
                    help="with --fc dds: PX4's MAVLink link the flight takes its attitude from (companion run --attitude)")
     p.add_argument("--mocap", required=True, help="HOST:PORT mocap datagrams arrive on, or 'mavlink'")
-    p.add_argument("--vehicle", default=DEFAULT_VEHICLE, help=f"vehicle name or path (default {DEFAULT_VEHICLE})")
+    p.add_argument("--vehicle", default=None, help=f"vehicle name or path (default: the mission's, else {DEFAULT_VEHICLE})")
     p.add_argument("--params", type=Path, help="the expected PX4 parameters (.params; default: the vehicle's own set)")
     p.add_argument("--no-params", action="store_true", help="do not read and compare the PX4 parameters")
     p.add_argument("--log-dir", type=Path, default=Path("."), help="where flight logs go (free disk; default .)")
     p.add_argument("--window", type=float, default=2.0, help="seconds to watch the streams (default 2)")
+    p.add_argument("--target-body", type=int, default=None, metavar="N",
+                   help="also check the stream of mocap body N, the deck a landing mission lands on")
+    p.add_argument("--mission", default=None, metavar="NAME|PATH",
+                   help="the mission to be flown: its vehicle (unless --vehicle) and, with [landing], its deck's body")
     p.add_argument("--px4", default=None, metavar="RELEASE|any",
                    help="the PX4 release the flight's DDS messages are for (default: the vehicle file's [px4] release); "
                         "'any': v1.15 or later (a MAVLink bridge firmware)")
@@ -52,7 +58,20 @@ def main(args: argparse.Namespace) -> int:
 
     if args.window <= 0.2:
         raise ConfigError("--window must be longer than 0.2 s")
-    vehicle = load_vehicle(args.vehicle)
+    target_body = args.target_body
+    mission = None
+    if args.mission is not None:
+        from companion.config.mission import load_mission
+
+        mission = load_mission(args.mission)
+        if mission.landing is not None:
+            if target_body is not None and target_body != mission.landing.target_body:
+                raise ConfigError(f"--target-body {target_body}: the mission {mission.name} lands on body "
+                                  f"{mission.landing.target_body}")
+            target_body = mission.landing.target_body
+    if target_body is not None and target_body < 2:
+        raise ConfigError(f"--target-body {target_body}: bodies 0 and 1 are the multirotor's own; a deck is 2 or more")
+    vehicle = load_vehicle(args.vehicle or (mission.vehicle if mission is not None else DEFAULT_VEHICLE))
     expected = Expected()
     if not args.no_params:
         if args.params is not None:
@@ -75,12 +94,13 @@ def main(args: argparse.Namespace) -> int:
             raise ConfigError("--mocap mavlink needs a MAVLink link to PX4; with --fc dds give HOST:PORT (or --attitude)")
         facts = dds_facts.gather(int(domain or 0), mocap, release=release, rate_hz=vehicle.control.rate_hz,
                                  window_s=args.window, attitude_conn=args.attitude,
-                                 param_names=list(expected.params) if args.attitude else None)
+                                 param_names=list(expected.params) if args.attitude else None,
+                                 target_body=target_body)
     else:
         if args.attitude is not None:
             raise ConfigError("--attitude is for --fc dds: a MAVLink link carries the attitude itself")
         facts = mavlink_facts.gather(args.fc, mocap, rate_hz=vehicle.control.rate_hz, window_s=args.window,
-                                     param_names=list(expected.params))
+                                     param_names=list(expected.params), target_body=target_body)
     facts.log_dir = str(args.log_dir)
     facts.free_bytes = host_facts.free_bytes(args.log_dir)
     facts.governors = host_facts.governors()

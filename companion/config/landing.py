@@ -41,7 +41,7 @@ class LandingMission:
     target_body: int = 2  # mocap body id of the deck (0 and 1 are the multirotor itself)
     offset_m: float = 1.0  # approach height of the feet above the deck (m)
     approach_speed_m_s: float = 3.0  # peak speed, relative to the deck, of the capture onto the approach point
-    approach_accel_m_s2: float = 2.0  # ... and its peak acceleration (a start near the deck: a short, gentle capture)
+    approach_accel_m_s2: float = 4.0  # ... and its peak acceleration (a start near the deck: a short capture, not a violent one)
     descent_speed_m_s: float = 0.5  # peak vertical speed of the descent onto the deck (rest to rest)
     press_m: float = 0.05  # the descent's reference ends this far below the deck's surface (settles on the feet)
     lost_after_s: float = 0.25  # the target is lost when its newest sample is older than this

@@ -28,6 +28,7 @@ from pymavlink.dialects.v20 import common as mavcommon
 from companion.config.vehicle import Vehicle
 from companion.links import px4_modes
 from companion.links.mavlink import AsyncLink
+from companion.links.mocap_input import MOCAP_MESSAGES
 from companion.models.rotation import euler_from_quat
 from firmware_bridge.protocol import (MSG_ID_BRIDGE_STATUS, BridgeStatus, MotorCommandFlags, motor_command_message,
                                      output_scale)
@@ -35,9 +36,6 @@ from firmware_bridge.protocol import (MSG_ID_BRIDGE_STATUS, BridgeStatus, MotorC
 FC_SYSID, FC_COMPID = 1, 1
 OWN_SYSID, OWN_COMPID = 1, 191  # MAV_COMP_ID_ONBOARD_COMPUTER
 HEARTBEAT_S = 1.0
-# mocap samples another sender may put on the link (`MocapInput.accept_mavlink`): the
-# multirotor's own body, and a second body (a deck) as a landing target
-MOCAP_MESSAGES = ("VISION_POSITION_ESTIMATE", "ATT_POS_MOCAP", "LANDING_TARGET")
 BRIDGE_STATUS_RATE_HZ = 20.0
 
 

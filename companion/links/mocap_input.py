@@ -38,6 +38,9 @@ from companion.links.mocap_datagram import MocapDecodeError, MocapSample
 from companion.models.rotation import quat_from_euler
 from companion.links.transport import receive_stamped, stamp_arrivals
 
+# the mocap samples another sender may put on the flight controller's link (`accept_mavlink`):
+# the multirotor's own body, and a second body (a deck) as a landing target
+MOCAP_MESSAGES = ("VISION_POSITION_ESTIMATE", "ATT_POS_MOCAP", "LANDING_TARGET")
 MAX_PENDING = 256  # samples kept while no attitude sample comes to release them (the oldest go)
 
 

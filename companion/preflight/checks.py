@@ -57,6 +57,9 @@ class Facts:
     mocap_source: str = ""  # where mocap frames were expected
     mocap_rate_hz: float | None = None
     mocap_age_ms: float | None = None  # p95 age at attitude samples (ClockMap)
+    target_body: int | None = None  # a second mocap body the flight lands on (doctor --target-body): checked too
+    target_rate_hz: float | None = None
+    target_age_ms: float | None = None  # p95 age at attitude samples, on the multirotor's clock map (as the runtime)
     params: dict[str, tuple[int | float, int]] | None = None  # name -> (value, MAV_PARAM_TYPE) read back
     params_note: str = ""  # why params is None or incomplete
     log_dir: str = ""
@@ -270,6 +273,30 @@ def check_host(f: Facts, lim: Limits) -> list[Result]:
     return out
 
 
+def check_target(f: Facts, lim: Limits) -> list[Result]:
+    """The stream of the deck a landing mission lands on (mission [landing] target_body): as
+    the multirotor's, at the mocap rate and age limits (the landing calls the target lost
+    at 0.25 s)."""
+    if f.target_body is None:
+        return []
+    b = f.target_body
+    if f.mocap_error:
+        return [Result("deck", True, f"body {b} not watched: the mocap input did not open", skipped=True)]
+    if not f.target_rate_hz:
+        return [Result("deck", False, f"no frames of mocap body {b} (the deck) on {f.mocap_source} in {f.window_s:.1f} s",
+                       f"stream the deck as rigid body {b} (the mission's [landing] target_body); over MAVLink "
+                       f"as LANDING_TARGET with target_num {b}, frame LOCAL_NED, position_valid 1 (docs/interfaces.md)")]
+    out = [Result("deck", f.target_rate_hz >= lim.mocap_rate_hz,
+                  f"body {b}: {f.target_rate_hz:.0f} Hz on {f.mocap_source} (at least {lim.mocap_rate_hz:g} Hz)",
+                  "raise the deck's stream rate in the mocap system or fix frame loss on the mocap network")]
+    if f.target_age_ms is not None:
+        out.append(Result("deck-age", f.target_age_ms <= lim.mocap_age_ms,
+                          f"body {b}: newest frame {f.target_age_ms:.1f} ms old p95 at attitude samples "
+                          f"(limit {lim.mocap_age_ms:g} ms)", "reduce the deck's latency: a wired network, "
+                          "the same relay as the multirotor's body"))
+    return out
+
+
 def run_checks(f: Facts, lim: Limits, expected: Expected) -> list[Result]:
     """Every check, in report order."""
     out = check_link(f, lim)
@@ -278,7 +305,7 @@ def run_checks(f: Facts, lim: Limits, expected: Expected) -> list[Result]:
     if f.link_error:
         out.append(Result("mocap", True, "not watched: the flight-controller link did not open", skipped=True))
     else:
-        out += check_mocap(f, lim)
+        out += check_mocap(f, lim) + check_target(f, lim)
     if f.heartbeat:
         out += check_params(f, expected)
     return out + check_host(f, lim)

@@ -34,20 +34,22 @@ SETTLE_S = 0.25
 
 
 def gather(domain: int, mocap: str | None, *, release: str, rate_hz: float, window_s: float = 2.0,
-           attitude_conn: str | None = None, param_names: list[str] | None = None) -> Facts:
+           attitude_conn: str | None = None, param_names: list[str] | None = None,
+           target_body: int | None = None) -> Facts:
     """Measure the facts (see the module docstring). `mocap`: HOST:PORT to receive datagrams
-    on (None: over `attitude_conn`'s MAVLink); `release`: the PX4 release of the companion's messages."""
+    on (None: over `attitude_conn`'s MAVLink); `release`: the PX4 release of the companion's
+    messages; `target_body`: a deck's mocap body to measure too."""
     rel = msgs.release(release)
     if attitude_conn is not None:
         facts = mavlink_facts.gather(attitude_conn, mocap, rate_hz=rate_hz, window_s=window_s,
-                                     param_names=param_names)
+                                     param_names=param_names, target_body=target_body)
         if facts.link_error or facts.mocap_error:
             return facts
         facts.link = f"dds:{domain} + attitude from MAVLink {attitude_conn}"
         facts.link_kind = "dds+mavlink"
     else:
         facts = Facts(link=f"dds:{domain}", link_kind="dds", mocap_source=mocap or "", window_s=window_s,
-                      params_note="PX4 has no parameter topics on DDS")
+                      params_note="PX4 has no parameter topics on DDS", target_body=target_body)
     try:
         dp = participant(domain)
     except Exception as exc:  # a domain out of range, no network interface
@@ -64,12 +66,13 @@ def gather(domain: int, mocap: str | None, *, release: str, rate_hz: float, wind
     mocap_input = None
     if attitude_conn is None:
         try:
-            mocap_input = MocapInput(mocap)
+            mocap_input = MocapInput(mocap, target_body)
         except OSError as exc:
             facts.mocap_error = exc.strerror or str(exc)
             inbox.close()
             return facts
         ages: list[float] = []
+        target_ages: list[float] = []
 
         def on_attitude(s, arrival: float) -> None:
             t = s.timestamp_sample * 1e-6
@@ -79,6 +82,8 @@ def gather(domain: int, mocap: str | None, *, release: str, rate_hz: float, wind
                 attitude.append((t, arrival))
                 if mocap_input.newest is not None:
                     ages.append(mocap_input.age(t))
+                if mocap_input.target is not None and mocap_input.target.newest is not None:
+                    target_ages.append(mocap_input.target.age_on(mocap_input.clock, t))
 
         inbox.subscribe(rel.topic("vehicle_attitude", "out"), rel.types["VehicleAttitude"], on_attitude)
     measuring = False
@@ -92,6 +97,8 @@ def gather(domain: int, mocap: str | None, *, release: str, rate_hz: float, wind
         _pump(inbox, SETTLE_S)
         measuring = True
         rx0 = mocap_input.stats.rx if mocap_input is not None else 0
+        target = mocap_input.target if mocap_input is not None else None
+        target_rx0 = target.stats.rx if target is not None else 0
         start = time.monotonic()
         _pump(inbox, window_s)
         measuring = False
@@ -101,6 +108,10 @@ def gather(domain: int, mocap: str | None, *, release: str, rate_hz: float, wind
             facts.mocap_rate_hz = (mocap_input.stats.rx - rx0) / facts.window_s
             if ages:
                 facts.mocap_age_ms = float(1e3 * np.percentile(ages, 95))
+            if target is not None:
+                facts.target_rate_hz = (target.stats.rx - target_rx0) / facts.window_s
+                if target_ages:
+                    facts.target_age_ms = float(1e3 * np.percentile(target_ages, 95))
     finally:
         inbox.close()
         if mocap_input is not None:

@@ -11,7 +11,8 @@ runtime's), then for `window_s` seconds of wall time:
   serial link; unanswered names are asked again), waits `SETTLE_S` for the new rate, and
   sends TIMESYNC requests every 0.2 s while it watches;
 - records each ATTITUDE's sample time against its arrival stamp, releases mocap frames
-  at attitude samples as the runtime does and records the newest frame's age there.
+  at attitude samples as the runtime does and records the newest frame's age there (with
+  `target_body`, the same for a deck's body: datagrams of that body, or LANDING_TARGET).
 
 From these: the attitude rate (arrivals per second), the arrival jitter (p95 minus
 minimum of arrival - sample time, ms), the FC clock rate (sample-time span / arrival
@@ -31,7 +32,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavcommon
 
 from companion.links.mavlink import MavlinkLink
-from companion.links.mocap_input import MocapInput
+from companion.links.mocap_input import MOCAP_MESSAGES, MocapInput
 from companion.links.transport import open_endpoint, parse_connection
 from companion.preflight.checks import Facts
 
@@ -77,10 +78,10 @@ def attitude_facts(facts: Facts, attitude: list[tuple[float, float]], offset_fro
 
 
 class _Session:
-    def __init__(self, fc: str, mocap: str | None) -> None:
+    def __init__(self, fc: str, mocap: str | None, target_body: int | None) -> None:
         self.link = MavlinkLink(open_endpoint(parse_connection(fc)), 1, OWN_COMPID)
         try:
-            self.mocap = MocapInput(mocap)
+            self.mocap = MocapInput(mocap, target_body)
         except OSError:
             self.link.transport.close()
             raise
@@ -111,14 +112,16 @@ class _Session:
 
 
 def gather(fc: str, mocap: str | None, *, rate_hz: float, window_s: float = 2.0,
-           param_names: list[str] | None = None) -> Facts:
+           param_names: list[str] | None = None, target_body: int | None = None) -> Facts:
     """Measure the facts (see the module docstring). `mocap`: HOST:PORT to receive mocap
     datagrams on, or None for VISION_POSITION_ESTIMATE / ATT_POS_MOCAP on the FC link.
-    `param_names`: the parameters to read (PARAM_REQUEST_READ by name); None: none. A link
+    `param_names`: the parameters to read (PARAM_REQUEST_READ by name); None: none.
+    `target_body`: a deck's mocap body to measure too (None: none). A link
     or mocap port that cannot be opened is a fact too (`link_error`, `mocap_error`)."""
-    facts = Facts(link=fc, mocap_source=mocap or "the MAVLink link (VISION_POSITION_ESTIMATE)", window_s=window_s)
+    facts = Facts(link=fc, mocap_source=mocap or "the MAVLink link (VISION_POSITION_ESTIMATE)", window_s=window_s,
+                  target_body=target_body)
     try:
-        s = _Session(fc, mocap)
+        s = _Session(fc, mocap, target_body)
     except (OSError, ValueError) as exc:
         reason = getattr(exc, "strerror", None) or str(exc)
         try:  # which of the two failed
@@ -138,6 +141,7 @@ def gather(fc: str, mocap: str | None, *, rate_hz: float, window_s: float = 2.0,
 def _measure(s: _Session, facts: Facts, rate_hz: float, window_s: float, param_names: list[str]) -> None:
     attitude: list[tuple[float, float]] = []  # (sample time s, arrival s)
     ages: list[float] = []
+    target_ages: list[float] = []
     params: dict[str, tuple[int | float, int]] = {}
     timesync: list[tuple[float, float]] = []  # (round trip s, offset s)
     last_beat = last_sync = -1.0
@@ -145,7 +149,7 @@ def _measure(s: _Session, facts: Facts, rate_hz: float, window_s: float, param_n
 
     def handle(msg) -> None:
         if msg.get_srcSystem() != FC_SYSID or msg.get_srcComponent() != FC_COMPID:
-            if msg.get_type() in ("VISION_POSITION_ESTIMATE", "ATT_POS_MOCAP") and s.mocap.sock is None:
+            if msg.get_type() in MOCAP_MESSAGES and s.mocap.sock is None:
                 s.mocap.accept_mavlink(msg)
             return
         kind = msg.get_type()
@@ -160,6 +164,8 @@ def _measure(s: _Session, facts: Facts, rate_hz: float, window_s: float, param_n
                 attitude.append((t, arrival))
                 if s.mocap.newest is not None:
                     ages.append(s.mocap.age(t))
+                if s.mocap.target is not None and s.mocap.target.newest is not None:
+                    target_ages.append(s.mocap.target.age_on(s.mocap.clock, t))
         elif kind == "AUTOPILOT_VERSION":
             v = msg.flight_sw_version
             facts.px4_release = (v >> 24 & 0xFF, v >> 16 & 0xFF, v >> 8 & 0xFF)
@@ -171,7 +177,7 @@ def _measure(s: _Session, facts: Facts, rate_hz: float, window_s: float, param_n
             rtt = (now_ns - msg.ts1) * 1e-9
             if 0 <= rtt < 5.0:
                 timesync.append((rtt, (msg.tc1 - (msg.ts1 + (now_ns - msg.ts1) / 2)) * 1e-9))
-        elif kind in ("VISION_POSITION_ESTIMATE", "ATT_POS_MOCAP") and s.mocap.sock is None:
+        elif kind in MOCAP_MESSAGES and s.mocap.sock is None:
             s.mocap.accept_mavlink(msg)
 
     def pump(seconds: float) -> None:
@@ -201,6 +207,7 @@ def _measure(s: _Session, facts: Facts, rate_hz: float, window_s: float, param_n
     pump(SETTLE_S)
     measuring = True
     rx0 = s.mocap.stats.rx
+    target_rx0 = s.mocap.target.stats.rx if s.mocap.target is not None else 0
     window_start = time.monotonic()
     pump(window_s / 2)
     if facts.px4_release is None:
@@ -212,6 +219,8 @@ def _measure(s: _Session, facts: Facts, rate_hz: float, window_s: float, param_n
     s.mocap.poll()
     facts.window_s = time.monotonic() - window_start
     facts.mocap_rate_hz = (s.mocap.stats.rx - rx0) / facts.window_s
+    if s.mocap.target is not None:
+        facts.target_rate_hz = (s.mocap.target.stats.rx - target_rx0) / facts.window_s
     measuring = False
     # 3. parameters that did not answer: once more
     for _ in range(PARAM_RETRIES):
@@ -233,3 +242,5 @@ def _measure(s: _Session, facts: Facts, rate_hz: float, window_s: float, param_n
         facts.clock_offset_source = f"TIMESYNC, best of {len(timesync)}"
     if ages:
         facts.mocap_age_ms = float(1e3 * np.percentile(ages, 95))
+    if target_ages:
+        facts.target_age_ms = float(1e3 * np.percentile(target_ages, 95))
