@@ -127,6 +127,9 @@ def test_good_facts_pass():
     (dict(params={"CA_R_REV": (63, 6)}), "COM_OF_LOSS_T missing on the flight controller"),
     (dict(params=None), "parameters not read: no MAVLink parameter protocol"),
     (dict(params={}, params_note="0 of 2 read by name"), "no parameter answered (0 of 2 read by name)"),
+    (dict(target_body=2, target_rate_hz=None), "deck      no frames of mocap body 2 (the deck) on x:1"),
+    (dict(target_body=2, target_rate_hz=20.0, target_age_ms=5.0), "deck      body 2: 20 Hz on x:1"),
+    (dict(target_body=2, target_rate_hz=100.0, target_age_ms=120.0), "deck-age  body 2: newest frame 120.0 ms old"),
     (dict(link_error="No such file or directory"), "cannot open udpout:x: No such file or directory"),
     (dict(mocap_error="Address already in use"), "cannot receive on x:1: Address already in use"),
     (dict(free_bytes=100 << 20), "0.1 GiB free in /logs"),
@@ -138,6 +141,48 @@ def test_each_failure_is_one_line_naming_the_fix(change, words):
         setattr(facts, key, value)
     lines = failures(facts)
     assert len(lines) == 1 and words in lines[0] and "; fix: " in lines[0], lines
+
+
+def test_a_deck_s_good_stream_passes_and_is_not_watched_without_a_mocap_input():
+    facts = good_facts()
+    facts.target_body, facts.target_rate_hz, facts.target_age_ms = 2, 100.0, 5.0
+    assert failures(facts) == []
+    facts.mocap_error = "Address already in use"
+    lines = [r.line() for r in run_checks(facts, Limits(attitude_rate_hz=100.0, px4_release="1.16"), expected())]
+    assert "skip  deck      body 2 not watched: the mocap input did not open" in lines
+
+
+@pytest.mark.xdist_group("wall_clock")
+def test_doctor_checks_the_deck_s_body_of_a_landing_mission_and_names_a_missing_one():
+    """A real-time SITL of the seed's deck case (the deck is mocap body 2): `--mission
+    land-on-target` checks body 2 (ok), `--target-body 3` finds no frames of it. (The scenario
+    starts in the air, so the doctor also says the vehicle is armed: not judged here.)"""
+    mocap_port = free_udp_port()
+    sitl = ServerThread(ServerConfig(scenario=load_scenario("land-moving-deck"), vehicle=load_vehicle("hex550-landing"),
+                                     mavlink="udpin:127.0.0.1:0", mocap=f"127.0.0.1:{mocap_port}", seed=1,
+                                     lockstep=False, px4_params=None))
+    try:
+        outputs = []
+        for extra in (["--mission", "land-on-target"], ["--vehicle", "hex550-landing", "--target-body", "3"]):
+            run = subprocess.run([PY, "-m", "companion", "doctor", "--fc", f"udpout:127.0.0.1:{sitl.port}", "--mocap",
+                                  f"127.0.0.1:{mocap_port}", "--no-params", "--window", "0.8", "--px4", "any", *extra],
+                                 capture_output=True, text=True, timeout=60)
+            outputs.append(run.stdout + run.stderr)
+    finally:
+        sitl.stop()
+    good, missing = outputs
+    assert "ok    deck      body 2: " in good and "deck-age  body 2: newest frame" in good, good
+    assert "FAIL  deck      no frames of mocap body 3 (the deck)" in missing, missing
+    assert "ok    mocap     " in missing  # the multirotor's own stream is there
+    assert "ok    deck" not in missing
+
+
+def test_a_mission_that_lands_on_another_body_than_the_one_named_is_refused(capsys):
+    for extra, words in ((["--mission", "land-on-target", "--target-body", "3"],
+                          "--target-body 3: the mission land-on-target lands on body 2"),
+                         (["--target-body", "1"], "--target-body 1: bodies 0 and 1 are the multirotor's own")):
+        assert companion_main(["doctor", "--fc", "udpout:127.0.0.1:9", "--mocap", "127.0.0.1:0", *extra]) == 2
+        assert words in capsys.readouterr().err
 
 
 def test_host_facts_read_the_governor_and_say_when_there_is_none(tmp_path):

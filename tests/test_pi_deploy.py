@@ -95,6 +95,7 @@ def test_the_units_command_lines_are_accepted_by_the_cli():
     assert argv[0].endswith("/companion") and argv[1] == "doctor"
     args = build_parser("doctor").parse_args(argv[1:])
     assert args.fc == env["COMPANION_DOCTOR_FC"] and str(args.params) == "/etc/ehgo-companion/vehicle.params"
+    assert args.mission == env["COMPANION_MISSION"]  # (a landing mission: its deck is checked too)
     run = (PI / "companion-run.sh").read_text()
     body = run[run.index("companion run"):].replace("\\\n", " ")
     words = shlex.split(body.splitlines()[0])

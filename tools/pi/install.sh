@@ -208,7 +208,7 @@ Next:
      Tools > Load from file) and reboot it
   3. edit $ETC/companion.env (links, mocap address, mission)
   4. before every flight:  sudo -u $SERVICE_USER $PREFIX/venv/bin/companion doctor \\
-         --fc <MAVLink link> --mocap <HOST:PORT> --vehicle $ETC/vehicle.toml --params $ETC/vehicle.params
+         --fc <MAVLink link> --mocap <HOST:PORT> --vehicle $ETC/vehicle.toml --mission <mission> --params $ETC/vehicle.params
   5. fly:                  sudo systemctl start ehgo-companion; journalctl -fu ehgo-companion
      flight logs:          $STATE/flights
 EOF
