@@ -283,6 +283,8 @@ def simulate(
         log.close()
     rec = {key: v[:ticks] for key, v in rec.items()}
     scored = mission_metrics_mask(rec["t"], 0.0, session.plan)
+    if session.landing is not None:  # approach and descent, no track phase: unscored, as the review of its log
+        scored[:] = False
     metrics = tracking_metrics(rec["t"], rec["position"], rec["position_ref"], rec["euler"], rec["euler_ref"],
                                rec["tilt"], scored=scored, crash_tilt_rad=math.pi + 1.0 if geometric else CRASH_TILT_RAD)
     if session.landing is not None and crash_distance is not None:  # (the approach starts far from its reference)

@@ -237,6 +237,10 @@ def test_companion_review_of_a_deck_landing_gives_the_touchdown_and_the_deck_sec
         assert m[key] == sim[key], key
     for key in ("touchdown_offset_m", "touchdown_speed_m_s", "touchdown_tilt_deg"):
         assert m[key] == pytest.approx(sim[key], rel=1e-9), key
+    # no track phase, so no tracking score, in process as in the review of the log (the
+    # in-process runner scored the approach and descent: 2.5 cm RMS against the review's none)
+    for key in ("position_rms_m", "position_max_m", "attitude_rms_rad"):
+        assert math.isnan(sim[key]) and (m[key] is None or math.isnan(m[key])), (key, sim[key], m[key])
     assert {"deck-paths.png", "deck-relative.png", "deck-estimate0.png"} <= {p.name for p in png.iterdir()}
     text = html.read_text()
     assert "Landing on the deck" in text and "Touchdown (the plant" in text
@@ -300,3 +304,4 @@ def test_the_capture_s_peak_acceleration_is_refused_outside_0_to_9_m_s2_with_the
         path.write_text(f'extends = "land-on-target"\n[landing]\napproach_accel_m_s2 = {value}\n')
         with pytest.raises(ConfigError, match=rf"accel\.toml: landing\.approach_accel_m_s2: {why}"):
             load_mission(path)
+
