@@ -238,6 +238,23 @@ def test_doctor_over_dds_passes_names_a_release_mismatch_and_reads_parameters_ov
         assert line in both.stdout, line
 
 
+@pytest.mark.xdist_group("wall_clock")
+def test_doctor_over_dds_checks_the_deck_s_body_and_names_a_missing_one():
+    from test_flight_dds import Sitl, private_domain
+
+    domain = private_domain()
+    sitl = Sitl("land-moving-deck", domain, "--realtime")  # (starts in the air: armed, not judged here)
+    mocap = sitl.ready.split("mocap=")[1].split()[0]
+    try:
+        good = dds_doctor(domain, mocap, "--no-params", "--mission", "land-on-target")
+        missing = dds_doctor(domain, mocap, "--no-params", "--vehicle", "hex550-landing", "--target-body", "3")
+    finally:
+        sitl.stop()
+    assert "ok    deck      body 2: " in good.stdout and "deck-age  body 2: newest frame" in good.stdout, good.stdout
+    assert "FAIL  deck      no frames of mocap body 3 (the deck)" in missing.stdout, missing.stdout
+    assert "ok    mocap     " in missing.stdout
+
+
 def test_a_control_rate_above_what_dds_sends_fails_with_the_fix():
     facts = Facts(link="dds:0", link_kind="dds", heartbeat=True, autopilot=12, status_topic="rt/fmu/out/vehicle_status_v1",
                   attitude_rate_hz=100.0)
