@@ -191,3 +191,34 @@ def test_a_tilted_vehicle_waits_at_the_flare_with_its_lowest_foot_clear():
     assert landing.phase == LandingPhase.DESCEND and landing._drop_at is None  # still waiting for a level moment
     expected = -0.5 - p.gear_height_m - p.flare_height_m - 0.17 * np.sin(tilt)
     assert refs[-1] == pytest.approx(expected, abs=1e-6)
+
+
+def test_at_low_noise_the_flare_lifts_only_what_keeps_the_lowest_foot_clear():
+    """At 0.1 mm (noise weight 0) the flare's whole lift delayed the contact past the level
+    moment, so none was applied; but a vehicle waiting at the 3 cm flare tilted 10 deg has its
+    lowest foot 0.17 sin(10 deg) = 3.0 cm lower: it is lifted just enough to keep 1 cm."""
+    from companion.config.landing import LandingMission, LandingParams
+    from companion.flight.deck_landing import DeckLanding
+    p = LandingParams(gear_radius_m=0.17, flare_height_m=0.03, flare_clearance_m=0.01)
+    landing = DeckLanding(p, LandingMission(), ALPHA, T)
+    for deg, weight, lift in ((10.0, 0.0, 0.17 * np.sin(np.radians(10.0)) - 0.02), (3.0, 0.0, 0.0),
+                              (3.0, 1.0, 0.17 * np.sin(np.radians(3.0))), (10.0, 1.0, 0.17 * np.sin(np.radians(10.0)))):
+        assert landing.flare_lift(np.radians(deg), weight) == pytest.approx(lift, abs=1e-12), (deg, weight)
+
+
+def test_a_vehicle_tilted_at_the_flare_in_the_seed_s_winds_does_not_put_a_foot_on_the_deck():
+    """The seed's case (0.1 mm) with the deck lost for 1 s in the descent and a slow recapture
+    (approach_accel_m_s2 = 2): it waited at the flare tilted 12-18 deg to follow the deck, its
+    lowest foot touched the deck at 11.9 deg and dragged for 9 s until the model watchdog
+    stopped the flight. With the clearance lift it waits clear and lands level."""
+    from sitl.inprocess import simulate
+    from sitl.scenario import load_scenario
+    base = load_scenario("land-moving-deck")
+    mission = dataclasses.replace(base.mission, landing=dataclasses.replace(base.mission.landing,
+                                                                            approach_accel_m_s2=2.0))
+    deck = dataclasses.replace(base.deck, mocap=dataclasses.replace(base.deck.mocap, dropouts=((14.04, 1.0),)))
+    m = simulate(dataclasses.replace(base, mission=mission, deck=deck)).metrics
+    phases = [phase for _, phase in m["landing_phases"]]
+    assert phases == ["approach", "descend", "target_lost", "approach", "descend", "touchdown"], phases
+    assert m["landed_on_deck"] and m.get("stop_reason") is None, m.get("stop_reason")
+    assert m["touchdown_tilt_deg"] <= 5.0 and m["touchdown_offset_m"] <= 0.05

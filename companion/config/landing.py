@@ -25,6 +25,7 @@ class LandingParams:
     target_jerk_m_s3: float = 20.0  # ... jerk
     gear_radius_m: float = 0.0  # horizontal distance of the feet from the centre of mass (m): a tilt lowers one by r sin(tilt)
     flare_height_m: float = 0.05  # the descent stops with the feet this far above the deck ...
+    flare_clearance_m: float = 0.01  # ... and the lowest foot of a tilted vehicle at least this far (m)
     touchdown_tilt_deg: float = 4.0  # ... until the reference tilt is under this and falling (a level touchdown)
     flare_wait_s: float = 4.0  # ... or this long has passed
     final_descent_speed_m_s: float = 0.2  # then the feet go down onto the deck at this speed
@@ -66,6 +67,7 @@ def parse_vehicle_landing(t: Table) -> LandingParams:
         target_jerk_m_s3=t.number("target_jerk_m_s3", d.target_jerk_m_s3, positive=True),
         gear_radius_m=t.number("gear_radius_m", d.gear_radius_m, nonnegative=True),
         flare_height_m=t.number("flare_height_m", d.flare_height_m, nonnegative=True),
+        flare_clearance_m=t.number("flare_clearance_m", d.flare_clearance_m, nonnegative=True),
         touchdown_tilt_deg=t.number("touchdown_tilt_deg", d.touchdown_tilt_deg, positive=True, hi=45.0),
         flare_wait_s=t.number("flare_wait_s", d.flare_wait_s, nonnegative=True),
         final_descent_speed_m_s=t.number("final_descent_speed_m_s", d.final_descent_speed_m_s, positive=True),

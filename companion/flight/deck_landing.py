@@ -27,7 +27,8 @@ Phases (`LandingPhase`), every change an event:
   the thrust direction of `f_t + f_t' s` for s from now to the contact, `flare_height_m /
   final_descent_speed_m_s` plus `CONTACT_LAG_S`), or after `flare_wait_s`, and with the
   horizontal error under `descend_error_m` (while it waits, a tilt theta lowers the lowest
-  foot by `gear_radius_m sin(theta)`: the flare holds that much higher), the feet go down at
+  foot by `gear_radius_m sin(theta)`: the flare holds higher, by enough to keep that foot
+  `flare_clearance_m` above the deck, by all of it at high noise: `flare_lift`), the feet go down at
   `final_descent_speed_m_s`
   (a constant speed: the contact speed is that speed, not a point on a profile) to at
   most `press_m` below the surface. Touchdown (looked for once that reference has reached
@@ -207,10 +208,7 @@ class DeckLanding:
             ref = est.reference(np.zeros(3), self._lag)
             if self._drop_at is None:
                 ref += self._descent.sample(tau - self._descent_start)[0]  # vertical offset and derivatives
-                # a tilted vehicle's lowest foot hangs lower: keep the flare's clearance under it
-                # where noise makes the tilt jitter (at 0.1 mm the lift only delays the contact
-                # past the level moment: the seed case's tilt 3.4-4.5 deg became 4.1-5.8 deg)
-                self._lift = self.p.gear_radius_m * math.sin(tilt) * est.noise_weight
+                self._lift = self.flare_lift(tilt, est.noise_weight)
                 ref[0, 2] -= self._lift
             else:
                 v = self.p.final_descent_speed_m_s
@@ -226,6 +224,18 @@ class DeckLanding:
             duration = capture_duration(delta, self.m.approach_speed_m_s, self.m.approach_accel_m_s2)
             self._capture = (tau, delta, traj.RestToRest(np.zeros(3), np.ones(3), duration))
         return ref + self._capture_offset(tau)
+
+    def flare_lift(self, tilt: float, noise_weight: float) -> float:
+        """How much higher (m) the flare holds a vehicle whose tilt until the contact is
+        predicted to be `tilt` (rad): its lowest foot hangs `gear_radius_m sin(tilt)` below
+        the others. Where noise makes the tilt jitter (weight 1 at 1 mm), all of that; and
+        always enough to keep that foot `flare_clearance_m` above the deck. (At 0.1 mm the
+        whole lift only delayed the contact past the level moment: the seed case's tilt
+        3.4-4.5 deg became 4.1-5.8 deg; without any, a vehicle waiting at the 3 cm flare
+        tilted 12 deg to follow the deck in the seed's winds put a foot on it, dragged it
+        for 9 s and the model watchdog stopped the flight.)"""
+        drop = self.p.gear_radius_m * math.sin(tilt)
+        return max(drop * noise_weight, drop - (self.p.flare_height_m - self.p.flare_clearance_m), 0.0)
 
     def _capture_offset(self, tau: float) -> np.ndarray:
         """`(dp + dv t)(1 - h(t/T))` and its first four derivatives (5, 3) at t = tau - start."""
