@@ -10,8 +10,9 @@ mocap noise on both bodies and 20 ms latency on the deck's, it flies
   random driven paths (speed <= 3 m/s, acceleration <= 1.5 m/s^2, jerk <= 2 m/s^3);
 - the seed's case with the deck's samples lost for 1 s (and for 5 s, past the 3 s
   timeout) 1 s into the descent,
-(`--starts`: instead the sweep of `start_cases`), and prints one row per flight (landed on the deck, touchdown offset, relative vertical
-speed, tilt, within the limits) and the totals. The limits: `companion.review.deck.LIMITS`.
+(`--starts`: instead the sweep of `start_cases`), and prints one row per flight (landed on
+the deck, touchdown offset, relative vertical speed, tilt, within the limits) and the
+totals. The limits: `companion.review.deck.LIMITS`.
 """
 
 from __future__ import annotations
