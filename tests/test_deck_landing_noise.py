@@ -222,3 +222,61 @@ def test_a_vehicle_tilted_at_the_flare_in_the_seed_s_winds_does_not_put_a_foot_o
     assert phases == ["approach", "descend", "target_lost", "approach", "descend", "touchdown"], phases
     assert m["landed_on_deck"] and m.get("stop_reason") is None, m.get("stop_reason")
     assert m["touchdown_tilt_deg"] <= 5.0 and m["touchdown_offset_m"] <= 0.05
+
+
+def _wait_at_flare(p, command_tilt_deg: float, offset_m: float, seconds: float):
+    """Fly the manoeuvre ideally (the vehicle on its reference, `offset_m` north of it) over a
+    still deck with the controller commanding a constant tilt: (landing, the final descent's
+    event or None)."""
+    from companion.config.landing import LandingMission
+    from companion.flight.deck_landing import DeckLanding
+    landing = DeckLanding(p, LandingMission(), ALPHA, T)
+    landing.start(0.0, 120.0)
+    own = np.zeros((3, 2))
+    own[:, 0] = [-3.0, 0.0, -3.0]
+    tilt = np.radians(command_tilt_deg)
+    f_t = np.array([9.81 * np.tan(tilt), 0.0, -9.81])
+    for k in range(int(seconds / T)):
+        ref = landing.step(k * T, np.array([0.0, 0.0, -0.5]), 0.0, own, f_t, np.zeros(3))
+        own[:, 0], own[:, 1] = ref[0], ref[1]
+        if landing._drop_at is None and landing._descent is not None:
+            own[0, 0] += offset_m  # (only while it waits: the approach needs the 4 cm to descend)
+        if landing._drop_at is not None:
+            break
+    final = [e for e in landing.events if e[1] == "landing_final_descent"]
+    return landing, (final[0][2] if final else None)
+
+
+def test_the_flare_takes_a_level_moment_with_twice_the_error_after_its_wait_and_drops_tilted_after_twice_it():
+    from companion.config.landing import LandingParams
+    p = LandingParams(gear_radius_m=0.17, flare_height_m=0.03, final_descent_tilt_deg=3.0, flare_wait_s=4.0,
+                      touchdown_tilt_deg=3.5)
+    # level, 6 cm off: not over the deck (4 cm), until the wait is over; the bound stays 3 deg
+    landing, final = _wait_at_flare(p, 1.0, 0.06, 30.0)
+    assert final is not None and 4.0 <= final["waited_s"] < 4.05 and final["horizontal_error_m"] == pytest.approx(0.06)
+    assert landing.tilt_limit_rad == pytest.approx(np.radians(3.0))
+    # level, 9 cm off: never
+    landing, final = _wait_at_flare(p, 1.0, 0.09, 30.0)
+    assert final is None
+    # over the deck but the deck asks for 8 deg throughout (a circle): down after twice the
+    # wait, the bound raised to the tilt it needs (bounded at 3 deg, the deck ran away under it)
+    landing, final = _wait_at_flare(p, 8.0, 0.0, 30.0)
+    assert final is not None and 8.0 <= final["waited_s"] < 8.05
+    assert landing.tilt_limit_rad == pytest.approx(np.radians(8.0), abs=1e-6)
+
+
+def test_over_the_seed_s_path_with_100_ms_of_deck_latency_it_lands_on_the_deck_level():
+    """Calm air, 1 mm, the deck's stream 100 ms late: no level moment came within 4 cm, the
+    wait ran out, the feet went down at a 10.9 deg prediction with the tilt bounded at 3 deg,
+    the deck ran away under them (0.57 m/s horizontally at the contact) and the vehicle
+    tripped over. Now it takes a level moment within 8 cm and lands on the deck, level."""
+    from sitl.inprocess import simulate
+    from sitl.scenario import Disturbance, load_scenario
+    calm = Disturbance(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(3))
+    base = load_scenario("land-moving-deck").with_overrides(rotation_disturbance=calm, translation_disturbance=calm,
+                                                            position_noise_m=1e-3)
+    deck = dataclasses.replace(base.deck, mocap=dataclasses.replace(base.deck.mocap, position_std_m=1e-3, latency_s=0.1))
+    m = simulate(base.with_overrides(deck=deck)).metrics
+    assert m["landed_on_deck"] and not m["crashed"], m
+    assert m["touchdown_tilt_deg"] <= 5.0 and m["touchdown_horizontal_speed_m_s"] <= 0.1
+    assert m["touchdown_offset_m"] <= 0.08

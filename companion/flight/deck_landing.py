@@ -25,8 +25,9 @@ Phases (`LandingPhase`), every change an event:
   controller will command until the feet reach the deck stays under `touchdown_tilt_deg`
   (predicted from its acceleration command f_t and that command's rate f_t', spec 4:
   the thrust direction of `f_t + f_t' s` for s from now to the contact, `flare_height_m /
-  final_descent_speed_m_s` plus `CONTACT_LAG_S`), or after `flare_wait_s`, and with the
-  horizontal error under `descend_error_m` (while it waits, a tilt theta lowers the lowest
+  final_descent_speed_m_s` plus `CONTACT_LAG_S`) and the horizontal error under
+  `descend_error_m` (twice that after `flare_wait_s`; after twice `flare_wait_s` at any
+  tilt: `_check_flare`) (while it waits, a tilt theta lowers the lowest
   foot by `gear_radius_m sin(theta)`: the flare holds higher, by enough to keep that foot
   `flare_clearance_m` above the deck, by all of it at high noise: `flare_lift`), the feet go down at
   `final_descent_speed_m_s`
@@ -122,6 +123,7 @@ class DeckLanding:
         self._below_since: float | None = None
         self._down_since: float | None = None
         self._drop_at: float | None = None  # tau of the final descent from the flare
+        self._drop_tilt = 0.0  # the tilt (rad) predicted then, if it was the wait's end (not a level moment)
         self._lift = 0.0  # the descent's lift for the tilt's lowest foot (m), as at the final descent
         self._consistent_since: float | None = None
         self._started = 0.0
@@ -143,7 +145,10 @@ class DeckLanding:
         and the command with it and with the mocap noise: bounded, the vehicle touches down
         flat and lets the deck's remaining acceleration drift it by a centimetre or two."""
         if self.phase == LandingPhase.DESCEND and self._drop_at is not None and self.p.final_descent_tilt_deg > 0:
-            return math.radians(self.p.final_descent_tilt_deg)
+            # a drop at the wait's end is not level: the deck asks for that tilt, and bounded
+            # below it the vehicle fell behind the deck (0.57 m/s at the contact, over the seed's
+            # path with 100 ms of deck latency: it tripped over)
+            return max(math.radians(self.p.final_descent_tilt_deg), self._drop_tilt)
         return None
 
     @property
@@ -281,14 +286,29 @@ class DeckLanding:
         return worst
 
     def _check_flare(self, tau: float, tilt: float, own: np.ndarray, ref: np.ndarray) -> None:
-        """At the flare height: start the final descent at a level moment over the deck."""
+        """At the flare height: start the final descent at a level moment (the tilt predicted
+        to the contact under `touchdown_tilt_deg`) over the deck (the horizontal error under
+        `descend_error_m`). After `flare_wait_s`, a level moment with up to twice that error
+        will do: with 50 ms of latency on the deck's stream the error over the seed's path is
+        largest (4-5 cm) just when the deck stops accelerating, and no level moment came
+        within 4 cm. After twice `flare_wait_s` (a deck on a circle asks for a constant tilt)
+        the feet go down at the predicted tilt, and the final descent's tilt bound is raised
+        to it (`tilt_limit_rad`)."""
         if tau - self._descent_start < self._descent.duration_s:
             return
         waited = tau - self._descent_start - self._descent.duration_s
-        over = math.hypot(own[0, 0] - ref[0, 0], own[1, 0] - ref[0, 1]) < self.p.descend_error_m
-        if over and (tilt < math.radians(self.p.touchdown_tilt_deg) or waited >= self.p.flare_wait_s):
-            self._drop_at = tau
-            self.events.append((tau, "landing_final_descent", {"predicted_tilt_deg": math.degrees(tilt), "waited_s": waited}))
+        error = math.hypot(own[0, 0] - ref[0, 0], own[1, 0] - ref[0, 1])
+        level = tilt < math.radians(self.p.touchdown_tilt_deg)
+        late = waited >= self.p.flare_wait_s
+        if level and error < self.p.descend_error_m * (2.0 if late else 1.0):
+            self._drop_tilt = 0.0
+        elif waited >= 2.0 * self.p.flare_wait_s and error < self.p.descend_error_m:
+            self._drop_tilt = tilt
+        else:
+            return
+        self._drop_at = tau
+        self.events.append((tau, "landing_final_descent", {"predicted_tilt_deg": math.degrees(tilt), "waited_s": waited,
+                                                           "horizontal_error_m": error}))
 
     def _check_touchdown(self, tau: float, own: np.ndarray) -> None:
         X = self.estimator.X
