@@ -68,7 +68,7 @@ class ServerConfig:
     scenario: Scenario
     vehicle: Vehicle
     mavlink: str | None  # MAVLink connection string; None with `dds`
-    mocap: str
+    mocap: str  # [udpout:]HOST:PORT for the datagrams, or "mavlink": on the MAVLink link (sitl.mocap_relay)
     seed: int
     lockstep: bool = True
     log_path: Path | None = None
@@ -86,7 +86,12 @@ class SitlServer:
             raise ValueError("give a MAVLink connection, a DDS domain, or both (PX4 with both links)")
         if config.mavlink is not None:
             parse_connection(config.mavlink)  # a bad string fails before anything is opened
-        mocap_destination = parse_udp_destination(config.mocap)
+        if config.mocap == "mavlink":
+            if config.mavlink is None or config.dds_domain is not None:
+                raise ValueError("mocap over MAVLink needs the MAVLink link alone (--mavlink, without --dds)")
+            mocap_destination = None
+        else:
+            mocap_destination = parse_udp_destination(config.mocap)
         self._link_kind = ("mavlink" if config.dds_domain is None else "dds" if config.mavlink is None
                            else "dds+mavlink")
         self._warm_up()  # also rejects a configuration the simulator cannot run, before anything is opened
@@ -107,7 +112,12 @@ class SitlServer:
             from sitl.dual_port import DualPort
 
             self.port = DualPort(config.mavlink, config.dds_domain, config.px4_release, self.sim)
-        self.mocap = UdpSender(*mocap_destination)
+        if mocap_destination is None:
+            from sitl.mocap_relay import MavlinkMocapRelay
+
+            self.mocap = MavlinkMocapRelay(self.port.link)
+        else:
+            self.mocap = UdpSender(*mocap_destination)
         self.mocap_sent = 0
         self.handler_errors = 0
         self._stop = threading.Event()

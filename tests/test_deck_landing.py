@@ -4,6 +4,7 @@ fourth-order chain, the landing manoeuvre, the seed's case flown in-process."""
 from __future__ import annotations
 
 import math
+from collections import Counter
 
 import numpy as np
 import pytest
@@ -305,3 +306,33 @@ def test_the_capture_s_peak_acceleration_is_refused_outside_0_to_9_m_s2_with_the
         with pytest.raises(ConfigError, match=rf"accel\.toml: landing\.approach_accel_m_s2: {why}"):
             load_mission(path)
 
+
+
+def test_over_mavlink_mocap_the_deck_comes_as_landing_target_and_is_landed_on(tmp_path):
+    """`companion sim --mocap-mavlink`: the SITL's mocap relay puts both bodies on the MAVLink
+    link (ATT_POS_MOCAP from component 197 for the multirotor, LANDING_TARGET with target_num 2
+    for the deck), the companion flies `--mocap mavlink` and lands on the deck as over the
+    datagrams. The tlog (what the companion received) holds the relay's messages."""
+    import json
+
+    from pymavlink import mavutil
+
+    from companion.cli import main as companion_main
+    log, out = tmp_path / "deck.mcap", tmp_path / "m.json"
+    assert companion_main(["sim", "land-moving-deck", "--mocap-mavlink", "--log", str(log), "--metrics", str(out),
+                           "--quiet", "--timeout", "120"]) == 0
+    m = json.loads(out.read_text())
+    assert m["landed_on_deck"] and not m["touched_ground"], m
+    assert m["touchdown_offset_m"] <= 0.05 and m["touchdown_speed_m_s"] <= 0.3 and m["touchdown_tilt_deg"] <= 5.0
+    seen = Counter()
+    tlog = mavutil.mavlink_connection(str(log.with_suffix(".tlog")))
+    while (msg := tlog.recv_match(type=["ATT_POS_MOCAP", "LANDING_TARGET"])) is not None:
+        seen[msg.get_type(), msg.get_srcComponent(), getattr(msg, "target_num", None)] += 1
+    assert seen[("ATT_POS_MOCAP", 197, None)] > 1500 and seen[("LANDING_TARGET", 197, 2)] > 1500, seen
+    assert m["mocap_rx"] > 1500  # the multirotor's own frames, taken from the link
+
+
+def test_mocap_over_mavlink_is_refused_where_there_is_no_mavlink_link():
+    from companion.cli import main as companion_main
+    assert companion_main(["sim", "land-moving-deck", "--mocap-mavlink", "--in-process"]) == 2
+    assert companion_main(["sim", "land-moving-deck", "--mocap-mavlink", "--link", "dds"]) == 2

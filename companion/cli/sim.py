@@ -1,6 +1,6 @@
 """`companion sim`: fly a scenario in simulation and summarise it.
 
-    companion sim [SCENARIO] [--in-process] [--realtime] [--serial] [--vehicle NAME|PATH]
+    companion sim [SCENARIO] [--in-process] [--realtime] [--serial] [--mocap-mavlink] [--vehicle NAME|PATH]
                   [--airframe NAME|PATH] [--seed N] [--fail-rotor N --fail-at T]
                   [--position-noise M] [--log flight.mcap] [--metrics out.json]
 
@@ -9,7 +9,9 @@ the simulated world around it; the companion gets only the mission file and its 
 file, the SITL the scenario (and the airframe it simulates, `--airframe`, by default the
 vehicle file's). By default it starts the SITL (`sitl serve`) and the companion
 (`companion run`) as two processes talking MAVLink over UDP (`--serial`: over a pseudo-terminal pair at 921600
-baud) in lockstep (`--realtime`: on the wall clock), flies SCENARIO (default
+baud) in lockstep (`--realtime`: on the wall clock; `--mocap-mavlink`: the mocap stream
+on that link, as a relay's ATT_POS_MOCAP and LANDING_TARGET, `companion run --mocap
+mavlink`, instead of UDP datagrams), flies SCENARIO (default
 `mission-ch3`: take off, the chapter 3 trajectory with its disturbances, land), merges
 both flight logs into `flight.mcap` (the SITL's ground truth included) next to
 `flight.tlog` (the raw MAVLink the companion received), computes the metrics from that
@@ -44,6 +46,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--in-process", action="store_true", help="controller and plant in one process, no MAVLink")
     p.add_argument("--realtime", action="store_true", help="SITL on the wall clock instead of lockstep")
     p.add_argument("--serial", action="store_true", help="MAVLink over a pseudo-terminal pair (921600 baud) instead of UDP")
+    p.add_argument("--mocap-mavlink", action="store_true",
+                   help="the mocap stream on the MAVLink link (ATT_POS_MOCAP, LANDING_TARGET) instead of UDP datagrams")
     p.add_argument("--link", choices=("mavlink", "dds", "dds+mavlink"), default="mavlink",
                    help="flight-controller link of the two processes: MAVLink (default), PX4's uXRCE-DDS topics, "
                         "or both (motors over DDS, attitude from MAVLink ATTITUDE: control above 100 Hz)")
@@ -75,6 +79,8 @@ def main(args: argparse.Namespace) -> int:
     scenario = with_cli_overrides(load_scenario(args.scenario), args.fail_rotor, args.fail_at, args.position_noise,
                                   args.seed, args.airframe)
     vehicle = load_vehicle(args.vehicle or scenario.vehicle)
+    if args.mocap_mavlink and (args.link != "mavlink" or args.in_process):
+        raise ConfigError("--mocap-mavlink is for the two processes over MAVLink (--link mavlink, not --in-process)")
     if args.link != "mavlink" and (args.serial or args.in_process):
         raise ConfigError(f"--link {args.link} is a two-process link of its own: not with --serial or --in-process")
     if args.px4 is not None and args.link == "mavlink":
@@ -160,15 +166,16 @@ def _two_process(scenario, vehicle, args):
         else:  # the port is chosen here so both processes can start at once
             port = _free_udp_port()
             sitl_fc, companion_fc = ["--mavlink", f"udpin:127.0.0.1:{port}"], f"udpout:127.0.0.1:{port}"
+        mocap = "mavlink" if args.mocap_mavlink else f"127.0.0.1:{mocap_port}"
         sitl_cmd = [sys.executable, "-m", "sitl.cli", "serve", scenario_arg, "--vehicle", vehicle_arg,
-                    *sitl_fc, "--mocap", f"127.0.0.1:{mocap_port}", "--log", str(sitl_log), *overrides]
+                    *sitl_fc, "--mocap", mocap, "--log", str(sitl_log), *overrides]
         busy_wait = [] if args.realtime or args.no_busy_wait else ["--busy-wait"]
         sitl_cmd += ["--realtime"] if args.realtime else busy_wait
         sitl = stack.enter_context(_process(sitl_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE))
         started = time.perf_counter()
         mission = scenario.mission
         mission_arg = str(mission.path) if mission.path else mission.name
-        companion_cmd = [sys.executable, "-m", "companion", "run", "--fc", companion_fc, "--mocap", f"127.0.0.1:{mocap_port}",
+        companion_cmd = [sys.executable, "-m", "companion", "run", "--fc", companion_fc, "--mocap", mocap,
                          "--mission", mission_arg, "--vehicle", vehicle_arg, "--log", str(companion_log), *attitude,
                          *(["--tlog", str(tlog_path)] if tlog_path else []), *(release if dds else []),
                          "--metrics", str(run_json),

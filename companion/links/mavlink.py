@@ -94,11 +94,14 @@ class MavlinkLink:
                 self.transport.adopt(source)
         return out
 
-    def send(self, msg: mavlink.MAVLink_message, now: bool = False) -> None:
+    def send(self, msg: mavlink.MAVLink_message, now: bool = False, source=None) -> None:
         """Queue `msg` for the next `flush()` (which happens first if the batch is full);
-        with `now`, send it and whatever is queued at once."""
-        data = msg.pack(self.mav)
-        self.mav.seq = (self.mav.seq + 1) % 256
+        with `now`, send it and whatever is queued at once. `source`: the encoder (system,
+        component, sequence) of another component sharing this link, as a router merges
+        them (default: this link's own)."""
+        source = source or self.mav
+        data = msg.pack(source)
+        source.seq = (source.seq + 1) % 256
         self.counters.tx_msgs += 1
         self.counters.tx_bytes += len(data)
         if now and not self._batch:  # the common case of a command: no copy into the batch
