@@ -234,8 +234,11 @@ def test_companion_review_of_a_deck_landing_gives_the_touchdown_and_the_deck_sec
     sim = simulate(load_scenario("land-moving-deck"), log_path=log).metrics
     review_files([log], html=html, metrics=out, png=png, quiet=True)
     m = json.loads(out.read_text())
-    for key in ("landed_on_deck", "touched_ground", "deck_ok"):
+    for key in ("landed_on_deck", "touched_ground", "deck_ok", "target_samples_rejected"):
         assert m[key] == sim[key], key
+    assert [p for _, p in m["landing_phases"]] == [p for _, p in sim["landing_phases"]] == \
+        ["approach", "descend", "touchdown"]
+    assert [t for t, _ in m["landing_phases"]] == pytest.approx([t for t, _ in sim["landing_phases"]], abs=0.02)
     for key in ("touchdown_offset_m", "touchdown_speed_m_s", "touchdown_tilt_deg"):
         assert m[key] == pytest.approx(sim[key], rel=1e-9), key
     # no track phase, so no tracking score, in process as in the review of the log (the
@@ -330,6 +333,7 @@ def test_over_mavlink_mocap_the_deck_comes_as_landing_target_and_is_landed_on(tm
         seen[msg.get_type(), msg.get_srcComponent(), getattr(msg, "target_num", None)] += 1
     assert seen[("ATT_POS_MOCAP", 197, None)] > 1500 and seen[("LANDING_TARGET", 197, 2)] > 1500, seen
     assert m["mocap_rx"] > 1500  # the multirotor's own frames, taken from the link
+    assert [p for _, p in m["landing_phases"]] == ["approach", "descend", "touchdown"]
 
 
 def test_mocap_over_mavlink_is_refused_where_there_is_no_mavlink_link():

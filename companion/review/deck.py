@@ -5,7 +5,8 @@ Metrics (`deck_metrics_from_log`): the SITL's `deck_touchdown` event carries the
 figures at the first contact with the deck (horizontal offset of the centre of mass from
 the deck's centre, vertical and horizontal speed relative to it, tilt); the flight landed
 on the deck when that event exists, no ground `touchdown` followed and the last `/deck`
-sample has a foot on it. `LIMITS` are the issue's targets (`deck_ok`).
+sample has a foot on it. `LIMITS` are the issue's targets (`deck_ok`). `landing_phases`
+and `target_samples_rejected` come from the companion's `landing_*` events.
 
 Figures (`section_deck`): the deck's path with the multirotor's (top view), the relative
 position and speed in the approach and descent (from the truth when the log has `/deck`,
@@ -49,6 +50,15 @@ def deck_metrics_from_log(flight, ev: list[tuple[float, str, dict]]) -> dict:
         "deck_touchdown_time_s": touch.get("time_s") if touch else None,
     }
     m["deck_ok"] = deck_verdict(m)
+    # the manoeuvre's phases and rejected samples from the companion's events, as the
+    # in-process runner reports them from its session (times: the log's, not mission time)
+    from companion.flight.deck_landing import LandingPhase
+
+    kinds = {f"landing_{p.value}": p.value for p in LandingPhase}
+    phases = [[round(t, 3), kinds[k]] for t, k, _ in ev if k in kinds]
+    if phases:
+        m["landing_phases"] = phases
+        m["target_samples_rejected"] = sum(k == "landing_target_jump" for _, k, _ in ev)
     return m
 
 
