@@ -334,6 +334,7 @@ def test_over_mavlink_mocap_the_deck_comes_as_landing_target_and_is_landed_on(tm
     assert seen[("ATT_POS_MOCAP", 197, None)] > 1500 and seen[("LANDING_TARGET", 197, 2)] > 1500, seen
     assert m["mocap_rx"] > 1500  # the multirotor's own frames, taken from the link
     assert [p for _, p in m["landing_phases"]] == ["approach", "descend", "touchdown"]
+    assert m["mocap_transport"] == "mavlink"
 
 
 def test_mocap_over_mavlink_is_refused_where_there_is_no_mavlink_link():

@@ -204,6 +204,7 @@ def _two_process(scenario, vehicle, args):
         "commands_sent": run["commands_sent"], "watchdog_events": run["watchdog_events"],
         "mocap_rx": run["mocap_rx"], "mocap_lost": run["mocap_lost"],
         "tlog": str(tlog_path) if tlog_path else None,
+        "mocap_transport": "mavlink" if args.mocap_mavlink else "udp",
     })
     if run.get("phase") != "done":
         metrics["stop_reason"] = run.get("reason") or run.get("phase")
@@ -286,6 +287,8 @@ def summary(m: dict, metrics_path: Path | None = None, log_path: Path | None = N
     how = m.get("runner", "")
     if how == "two-process":
         how = f"two processes over {m['transport'].upper()}, {m['pacing']}"
+        if m.get("mocap_transport") == "mavlink":
+            how += ", mocap on the MAVLink link"
     lines = [f"scenario {m['scenario']}  vehicle {m['vehicle']}  seed {m['seed']}  ({how})"]
     crash = f"   CRASHED at {m['crash_time_s']:.2f} s" if m.get("crashed") else ""
     lines.append(f"  flown          {m['duration_s']:.1f} s, {m['ticks']} ticks" + crash)

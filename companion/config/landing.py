@@ -27,7 +27,7 @@ class LandingParams:
     flare_height_m: float = 0.05  # the descent stops with the feet this far above the deck ...
     flare_clearance_m: float = 0.01  # ... and the lowest foot of a tilted vehicle at least this far (m)
     touchdown_tilt_deg: float = 4.0  # ... until the reference tilt is under this and falling (a level touchdown)
-    flare_wait_s: float = 4.0  # ... or this long has passed
+    flare_wait_s: float = 4.0  # ... after this long within twice descend_error_m; after twice this long at any tilt
     final_descent_speed_m_s: float = 0.2  # then the feet go down onto the deck at this speed
     final_descent_tilt_deg: float = 0.0  # ... with the reference tilt bounded by this (0: the vehicle's max_tilt_deg)
     touchdown_height_m: float = 0.01  # down: estimated feet within this of the deck's estimated surface

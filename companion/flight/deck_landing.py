@@ -145,7 +145,7 @@ class DeckLanding:
         and the command with it and with the mocap noise: bounded, the vehicle touches down
         flat and lets the deck's remaining acceleration drift it by a centimetre or two."""
         if self.phase == LandingPhase.DESCEND and self._drop_at is not None and self.p.final_descent_tilt_deg > 0:
-            # a drop at the wait's end is not level: the deck asks for that tilt, and bounded
+            # a drop after twice the wait is not level: the deck asks for that tilt, and bounded
             # below it the vehicle fell behind the deck (0.57 m/s at the contact, over the seed's
             # path with 100 ms of deck latency: it tripped over)
             return max(math.radians(self.p.final_descent_tilt_deg), self._drop_tilt)
