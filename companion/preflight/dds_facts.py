@@ -24,7 +24,7 @@ import time
 import numpy as np
 
 from companion.links.dds import px4_msgs as msgs
-from companion.links.dds.participant import Inbox, participant
+from companion.links.dds.participant import Inbox, delete_participant, participant
 from companion.links.mocap_input import MocapInput
 from companion.preflight import mavlink_facts
 from companion.preflight.checks import Facts
@@ -114,6 +114,7 @@ def gather(domain: int, mocap: str | None, *, release: str, rate_hz: float, wind
                     facts.target_age_ms = float(1e3 * np.percentile(target_ages, 95))
     finally:
         inbox.close()
+        delete_participant(dp)
         if mocap_input is not None:
             mocap_input.close()
     own = statuses.get(rel.name)
