@@ -32,7 +32,7 @@ import numpy as np
 
 from companion.links import px4_modes
 from companion.links.dds import px4_msgs as msgs
-from companion.links.dds.participant import QOS, QOS_QUEUE, Inbox, participant
+from companion.links.dds.participant import QOS, QOS_QUEUE, Inbox, delete_participant, participant
 from firmware_bridge.generated import ehgo_bridge as mavlink
 from sitl.flight_controller import px4
 from sitl.flight_controller.offboard import OFFBOARD_FLAGS
@@ -177,3 +177,4 @@ class DdsPort:
 
     def close(self) -> None:
         self._inbox.close()
+        delete_participant(self._dp)  # (not at interpreter shutdown: see delete_participant)

@@ -260,3 +260,44 @@ def test_mavlink_attitude_at_200_hz_with_dds_motors(tmp_path):
     link = [d for _, _, d in messages(log, "/sitl/link")][-1]
     # the motors came over DDS; nothing was taken from the MAVLink side as a motor command
     assert link["dds_rx_msgs"] > m["commands_sent"] > 2000 and link["rx_ignored"] == 0
+
+
+def test_deleting_one_participant_leaves_another_on_its_domain_working():
+    """`delete_participant` (explicit, not at interpreter shutdown, where Cyclone's deletion
+    sometimes hung): a second participant of the same process on the domain keeps receiving;
+    the domain goes with the last one and comes back with the next; a second delete is a no-op."""
+    from dataclasses import dataclass
+
+    from cyclonedds.idl import IdlStruct
+    from cyclonedds.idl.types import int32
+    from cyclonedds.pub import DataWriter
+    from cyclonedds.topic import Topic
+
+    from companion.links.dds import participant as part
+
+    @dataclass
+    class Ping(IdlStruct, typename="test::Ping"):
+        n: int32
+
+    domain = private_domain()
+    a, b = part.participant(domain), part.participant(domain)
+    part.delete_participant(a)
+    part.delete_participant(a)
+    assert part._users[domain] == 1 and domain in part._domains
+    cls = Ping
+    got = []
+    inbox = part.Inbox(b)
+    inbox.subscribe("rt/test/status", cls, lambda s, t: got.append(s))
+    writer = DataWriter(b, Topic(b, "rt/test/status", cls, qos=part.QOS), qos=part.QOS)
+    deadline = time.monotonic() + 5.0
+    while not got and time.monotonic() < deadline:
+        writer.write(cls(n=1))
+        inbox.wait(0.05)
+        inbox.drain()
+    assert got, "the remaining participant received nothing"
+    inbox.close()
+    part.delete_participant(b)
+    assert part._users[domain] == 0 and domain not in part._domains
+    c = part.participant(domain)
+    assert domain in part._domains
+    part.delete_participant(c)

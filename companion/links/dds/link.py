@@ -45,7 +45,7 @@ import numpy as np
 from companion.config.vehicle import Vehicle
 from companion.links import px4_modes
 from companion.links.dds import px4_msgs as msgs
-from companion.links.dds.participant import QOS, QOS_QUEUE, Inbox, participant
+from companion.links.dds.participant import QOS, QOS_QUEUE, Inbox, delete_participant, participant
 from companion.links.fc_link import FC_COMPID, OWN_COMPID, OWN_SYSID, FcEvents, FcLinkStats
 from companion.models.rotation import euler_from_quat
 from firmware_bridge.protocol import output_scale
@@ -199,6 +199,7 @@ class DdsFcLink:
         if self._loop is not None:
             self._loop.remove_reader(self._inbox.fileno())
         self._inbox.close()
+        delete_participant(self._dp)  # (not at interpreter shutdown: see delete_participant)
 
     # -- received samples (event-loop thread) ----------------------------------------------
     def _send_mode(self, t_us: int) -> None:

@@ -79,8 +79,11 @@ def delete_participant(dp: DomainParticipant) -> None:
     hung in `Entity.__del__` (3 runs in about 45; none in 56 with this). The binding deletes
     through `__del__` (it has no other call); the children's own finalizers then find their
     handles gone, which Cyclone answers with an error code."""
+    if getattr(dp, "_deleted_here", False):
+        return  # (a second close)
     domain = dp.get_domain_id()
     dp.__del__()
+    dp._deleted_here = True
     _users[domain] = _users.get(domain, 1) - 1
     if _users[domain] <= 0 and domain in _domains:
         _domains.pop(domain).__del__()
