@@ -76,7 +76,7 @@ def delete_participant(dp: DomainParticipant) -> None:
     its domain, the domain configured for it: now, in that order, while the interpreter is
     whole. Left to interpreter shutdown, whose finalizers run in no set order, Cyclone's
     dds_delete sometimes never returned: `companion doctor --fc dds` printed its report and
-    hung in `Entity.__del__` (3 runs in about 45; none in 56 with this). The binding deletes
+    hung in `Entity.__del__` (about 1 run in 15; none in 112 with this). The binding deletes
     through `__del__` (it has no other call); the children's own finalizers then find their
     handles gone, which Cyclone answers with an error code."""
     if getattr(dp, "_deleted_here", False):
