@@ -211,13 +211,20 @@ def check_mocap(f: Facts, lim: Limits) -> list[Result]:
     if not f.mocap_rate_hz:
         return [Result("mocap", False, f"no motion-capture frames on {f.mocap_source} in {f.window_s:.1f} s",
                        "start the mocap relay and check it sends to this address (mocap network, docs/deploy-pi.md)")]
-    out = [Result("mocap", f.mocap_rate_hz >= lim.mocap_rate_hz,
-                  f"{f.mocap_rate_hz:.0f} Hz on {f.mocap_source} (at least {lim.mocap_rate_hz:g} Hz)",
-                  "raise the mocap system's stream rate or fix frame loss on the mocap network")]
-    if f.mocap_age_ms is not None:
-        out.append(Result("mocap-age", f.mocap_age_ms <= lim.mocap_age_ms,
-                          f"newest frame {f.mocap_age_ms:.1f} ms old p95 at attitude samples "
-                          f"(limit {lim.mocap_age_ms:g} ms)", "reduce mocap latency: wired network, relay on the Pi"))
+    return _stream("mocap", "", f.mocap_rate_hz, f.mocap_age_ms, f.mocap_source, lim,
+                   "raise the mocap system's stream rate or fix frame loss on the mocap network",
+                   "reduce mocap latency: wired network, relay on the Pi")
+
+
+def _stream(name: str, prefix: str, rate_hz: float, age_ms: float | None, source: str, lim: Limits,
+            rate_fix: str, age_fix: str) -> list[Result]:
+    """A mocap body's stream that arrives: its rate, and its age when measured (`NAME-age`)."""
+    out = [Result(name, rate_hz >= lim.mocap_rate_hz,
+                  f"{prefix}{rate_hz:.0f} Hz on {source} (at least {lim.mocap_rate_hz:g} Hz)", rate_fix)]
+    if age_ms is not None:
+        out.append(Result(f"{name}-age", age_ms <= lim.mocap_age_ms,
+                          f"{prefix}newest frame {age_ms:.1f} ms old p95 at attitude samples "
+                          f"(limit {lim.mocap_age_ms:g} ms)", age_fix))
     return out
 
 
@@ -286,15 +293,9 @@ def check_target(f: Facts, lim: Limits) -> list[Result]:
         return [Result("deck", False, f"no frames of mocap body {b} (the deck) on {f.mocap_source} in {f.window_s:.1f} s",
                        f"stream the deck as rigid body {b} (the mission's [landing] target_body); over MAVLink "
                        f"as LANDING_TARGET with target_num {b}, frame LOCAL_NED, position_valid 1 (docs/interfaces.md)")]
-    out = [Result("deck", f.target_rate_hz >= lim.mocap_rate_hz,
-                  f"body {b}: {f.target_rate_hz:.0f} Hz on {f.mocap_source} (at least {lim.mocap_rate_hz:g} Hz)",
-                  "raise the deck's stream rate in the mocap system or fix frame loss on the mocap network")]
-    if f.target_age_ms is not None:
-        out.append(Result("deck-age", f.target_age_ms <= lim.mocap_age_ms,
-                          f"body {b}: newest frame {f.target_age_ms:.1f} ms old p95 at attitude samples "
-                          f"(limit {lim.mocap_age_ms:g} ms)", "reduce the deck's latency: a wired network, "
-                          "the same relay as the multirotor's body"))
-    return out
+    return _stream("deck", f"body {b}: ", f.target_rate_hz, f.target_age_ms, f.mocap_source, lim,
+                   "raise the deck's stream rate in the mocap system or fix frame loss on the mocap network",
+                   "reduce the deck's latency: a wired network, the same relay as the multirotor's body")
 
 
 def run_checks(f: Facts, lim: Limits, expected: Expected) -> list[Result]:
