@@ -20,7 +20,8 @@ CASES = [(rel, name) for rel in px4_msgs.RELEASES for name in px4_msgs.RELEASES[
 def test_every_supported_release_is_in_the_digest():
     assert set(px4_msgs.RELEASES) == set(DIGEST)
     for rel, r in px4_msgs.RELEASES.items():
-        assert set(r.types) == set(DIGEST[rel]["messages"]), rel
+        # (the digest also holds topics only the SITL's ULog writes: tests/test_px4_ulog.py)
+        assert set(r.types) <= set(DIGEST[rel]["messages"]), rel
 
 
 @pytest.mark.parametrize("rel,name", CASES, ids=[f"{r}-{n}" for r, n in CASES])

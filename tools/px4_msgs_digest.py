@@ -21,7 +21,7 @@ import sys
 from pathlib import Path
 
 MESSAGES = ("ActuatorMotors", "OffboardControlMode", "VehicleCommand", "VehicleCommandAck", "VehicleStatus",
-            "VehicleAttitude", "VehicleOdometry", "TimesyncStatus")
+            "VehicleAttitude", "VehicleOdometry", "TimesyncStatus", "BatteryStatus", "ActuatorOutputs")
 RELEASES = ("1.16", "1.17", "1.18")
 _FIELD = re.compile(r"^(?P<type>[A-Za-z0-9_/]+)(\[(?P<len>\d+)\])?\s+(?P<name>[a-z_][a-z0-9_]*)$")
 _CONSTANT = re.compile(r"^(?P<type>[A-Za-z0-9_]+)\s+(?P<name>[A-Z_][A-Z0-9_]*)\s*=\s*(?P<value>\S+)$")
