@@ -19,9 +19,9 @@ import numpy as np
 
 from companion.config.carrier_platform import load_carrier_platform_vehicle
 from companion.control.carrier_platform import CarrierPlatformController
-from sitl.carrier_platform_log import write_carrier_platform_log
-from sitl.carrier_platform_scenario import load_carrier_platform_scenario
-from sitl.carrier_platform_sim import simulate_carrier_platform
+from sitl.carrier_platform.log import write_carrier_platform_log
+from sitl.carrier_platform.scenario import load_carrier_platform_scenario
+from sitl.carrier_platform.simulation import simulate_carrier_platform
 from sitl.plant.carrier_platform import CarrierPlatformPlant, disturbance_record, load_carrier_platform_airframe
 
 

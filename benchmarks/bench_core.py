@@ -26,7 +26,7 @@ from companion.control.controller import ControllerOptions, FlightController
 from sitl.scenario import airframe_for, load_scenario
 from companion.config.vehicle import load_vehicle
 from sitl.inprocess import simulate
-from sitl.sensors import Sensors
+from sitl.sensing.sensors import Sensors
 from sitl.plant.vehicle import SimulatedVehicle
 
 

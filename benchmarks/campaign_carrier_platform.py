@@ -14,8 +14,8 @@ import dataclasses
 import itertools
 import time
 
-from sitl.carrier_platform_scenario import load_carrier_platform_scenario
-from sitl.carrier_platform_sim import simulate_carrier_platform
+from sitl.carrier_platform.scenario import load_carrier_platform_scenario
+from sitl.carrier_platform.simulation import simulate_carrier_platform
 
 END_POSES = ((1.0, 1.0, 1.0), (-1.0, 0.5, 0.5), (0.5, -1.0, -0.8), (1.5, 0.5, -1.0), (0.0, 1.0, 1.2), (-0.8, -0.6, 0.0))
 DURATIONS_S = (3.0, 5.0, 8.0)

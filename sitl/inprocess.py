@@ -44,7 +44,7 @@ from firmware_bridge.protocol import (MSG_ID_BRIDGE_STATUS, MotorCommandFlags, m
                                       output_scale)
 from sitl.flight_controller import px4
 from sitl.scenario import Scenario, airframe_for, check_rates
-from sitl.deck_metrics import deck_metrics
+from sitl.plant.deck_metrics import deck_metrics
 from sitl.simulator import MOCAP, Simulator
 from sitl.sitl_log import SitlLog, open_sim_log
 

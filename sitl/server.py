@@ -48,7 +48,7 @@ from companion.config.vehicle import Vehicle
 from firmware_bridge.generated import ehgo_bridge as mavlink
 from companion.runtime.busy_wait import SPIN_WINDOW_S, busy_wait_possible
 from companion.links.transport import UdpSender, parse_connection, parse_udp_destination
-from sitl.fc_port import MavlinkPort
+from sitl.ports.mavlink import MavlinkPort
 from sitl.simulator import MAVLINK, Simulator
 from sitl.sitl_log import SitlLog
 
@@ -105,15 +105,15 @@ class SitlServer:
         if config.dds_domain is None:
             self.port = MavlinkPort(config.mavlink, self.sim)
         elif config.mavlink is None:
-            from sitl.dds_port import DdsPort
+            from sitl.ports.dds import DdsPort
 
             self.port = DdsPort(config.dds_domain, config.px4_release, self.sim)
         else:
-            from sitl.dual_port import DualPort
+            from sitl.ports.dual import DualPort
 
             self.port = DualPort(config.mavlink, config.dds_domain, config.px4_release, self.sim)
         if mocap_destination is None:
-            from sitl.mocap_relay import MavlinkMocapRelay
+            from sitl.ports.mocap_relay import MavlinkMocapRelay
 
             self.mocap = MavlinkMocapRelay(self.port.link)
         else:

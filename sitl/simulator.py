@@ -47,10 +47,10 @@ from sitl.flight_controller.position_control import LAND_SPEED_M_S, FailsafeCont
 from sitl.flight_controller.estimator import FcEstimate, FcEstimator
 from sitl.flight_controller.parameters import Px4Parameters
 from sitl.flight_controller.timesync import timesync_answer
-from sitl.mocap_stream import MocapStream
+from sitl.sensing.mocap_stream import MocapStream
 from sitl.plant.vehicle import SimulatedVehicle
 from sitl.scenario import MocapConfig, Scenario, airframe_for, start_state
-from sitl.sensors import Sensors
+from sitl.sensing.sensors import Sensors
 from sitl.sitl_log import SitlLog
 
 MAVLINK, MOCAP = "mavlink", "mocap"  # output channels

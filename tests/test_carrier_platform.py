@@ -106,8 +106,8 @@ def test_the_command_filter_is_the_exact_discretisation():
 
 @pytest.fixture(scope="module")
 def seed_flights():
-    from sitl.carrier_platform_scenario import load_carrier_platform_scenario
-    from sitl.carrier_platform_sim import simulate_carrier_platform
+    from sitl.carrier_platform.scenario import load_carrier_platform_scenario
+    from sitl.carrier_platform.simulation import simulate_carrier_platform
 
     return {name: simulate_carrier_platform(load_carrier_platform_scenario(name)).metrics
             for name in ("carrier-platform", "carrier-platform-ablation")}
@@ -184,8 +184,8 @@ def test_a_flight_beyond_the_carriers_thrust_stops_as_lost_control(tmp_path):
     import json
 
     from companion.review.cli import review_files
-    from sitl.carrier_platform_scenario import load_carrier_platform_scenario
-    from sitl.carrier_platform_sim import LOSS_OF_CONTROL_M, simulate_carrier_platform
+    from sitl.carrier_platform.scenario import load_carrier_platform_scenario
+    from sitl.carrier_platform.simulation import LOSS_OF_CONTROL_M, simulate_carrier_platform
 
     sc = load_carrier_platform_scenario("carrier-platform")
     log = tmp_path / "lost.mcap"
@@ -211,7 +211,7 @@ def test_the_two_process_run_is_refused_with_a_reason(capsys):
 
 def test_bad_files_name_the_field_and_the_reason(tmp_path):
     from companion.config.validated_toml import ConfigError
-    from sitl.carrier_platform_scenario import load_carrier_platform_scenario
+    from sitl.carrier_platform.scenario import load_carrier_platform_scenario
     from companion.config.carrier_platform import parse_carrier_platform_vehicle
     from companion.config.validated_toml import load_toml
     from companion.config.carrier_platform import MULTIBODY_VEHICLE_DIR

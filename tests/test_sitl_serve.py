@@ -21,8 +21,8 @@ from firmware_bridge.generated import ehgo_bridge as mavlink
 from firmware_bridge.protocol import BridgeState
 from sitl.flight_controller import px4
 from sitl.scenario import airframe_for, start_state
-from sitl.pty_pair import PtyPair
-from sitl.sensors import Sensors
+from sitl.ports.pty_pair import PtyPair
+from sitl.sensing.sensors import Sensors
 from sitl.plant.vehicle import SimulatedVehicle
 from test_sitl_harness import Client, Mocap, hover_with, scenario_from, serving
 

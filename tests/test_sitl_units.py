@@ -21,9 +21,9 @@ from sitl.flight_controller.autopilot import Autopilot, FlightTask, RxCounters, 
 from companion.links.transport import Endpoint, parse_connection, parse_udp_destination
 from sitl.flight_controller.position_control import FailsafeController, Setpoint
 from sitl.flight_controller.estimator import FcEstimator
-from sitl.mocap_stream import MocapStream
-from sitl.pty_pair import PtyPair
-from sitl.sensors import Sensors
+from sitl.sensing.mocap_stream import MocapStream
+from sitl.ports.pty_pair import PtyPair
+from sitl.sensing.sensors import Sensors
 from sitl.plant.vehicle import SimulatedVehicle
 from sitl.flight_controller.streams import StreamSchedule
 

@@ -67,7 +67,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from companion.config.vehicle import load_vehicle
-    from sitl.carrier_platform_scenario import find_carrier_platform_scenario
+    from sitl.carrier_platform.scenario import find_carrier_platform_scenario
     from sitl.scenario import load_scenario
 
     carrier_platform = find_carrier_platform_scenario(args.scenario)
@@ -159,7 +159,7 @@ def _two_process(scenario, vehicle, args):
                 sitl_fc += ["--mavlink", f"udpin:127.0.0.1:{port}"]
                 attitude = ["--attitude", f"udpout:127.0.0.1:{port}"]
         elif args.serial:
-            from sitl.pty_pair import PtyPair
+            from sitl.ports.pty_pair import PtyPair
 
             fc_end, companion_end = stack.enter_context(PtyPair()).paths
             sitl_fc, companion_fc = ["--mavlink", f"{fc_end},921600"], f"{companion_end},921600"

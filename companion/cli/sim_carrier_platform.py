@@ -23,8 +23,8 @@ REFUSED = (("fail_rotor", "--fail-rotor"), ("fail_at", "--fail-at"), ("px4_param
 
 def main(args: argparse.Namespace, scenario_path: Path) -> int:
     from companion.config.carrier_platform import load_carrier_platform_vehicle
-    from sitl.carrier_platform_scenario import load_carrier_platform_scenario
-    from sitl.carrier_platform_sim import simulate_carrier_platform
+    from sitl.carrier_platform.scenario import load_carrier_platform_scenario
+    from sitl.carrier_platform.simulation import simulate_carrier_platform
     from sitl.plant.carrier_platform import load_carrier_platform_airframe
 
     if not args.in_process:

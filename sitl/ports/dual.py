@@ -13,8 +13,8 @@ MAVLink is the project's dialect, which a stock PX4 does not know: counted as ig
 from __future__ import annotations
 
 from firmware_bridge.protocol import MSG_ID_MOTOR_COMMAND
-from sitl.dds_port import DdsPort
-from sitl.fc_port import MavlinkPort
+from sitl.ports.dds import DdsPort
+from sitl.ports.mavlink import MavlinkPort
 from sitl.simulator import Simulator
 
 

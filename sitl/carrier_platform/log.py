@@ -13,7 +13,7 @@ import numpy as np
 
 from companion.config.carrier_platform import CarrierPlatformVehicle
 from companion.flightlog.writer import FlightLog
-from sitl.carrier_platform_scenario import KIND, CarrierPlatformScenario
+from sitl.carrier_platform.scenario import KIND, CarrierPlatformScenario
 from sitl.plant.carrier_platform import CarrierPlatformAirframe
 
 

@@ -28,7 +28,7 @@ import numpy as np
 
 from companion.links import mocap_datagram
 from sitl.scenario import MocapConfig
-from sitl.sensors import Sensors
+from sitl.sensing.sensors import Sensors
 
 
 class _Frame(NamedTuple):  # a NamedTuple: one is built per frame

@@ -24,7 +24,7 @@ import numpy as np
 from companion.config.validated_toml import ConfigError, Table, load_toml, resolve_named_file
 from companion.flight.trajectory import RestToRest, Sequence
 
-MULTIBODY_SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios" / "multibody"
+MULTIBODY_SCENARIO_DIR = Path(__file__).resolve().parents[1] / "scenarios" / "multibody"
 KIND = "carrier-platform"
 
 

@@ -26,7 +26,7 @@ from companion.config.carrier_platform import CarrierPlatformVehicle, load_carri
 from companion.config.validated_toml import ConfigError
 from companion.control.carrier_platform import BETA_C, U_DEMAND, U_SENT, CarrierPlatformController, control_tick
 from companion.flight.carrier_platform_metrics import carrier_platform_metrics
-from sitl.carrier_platform_scenario import CarrierPlatformScenario
+from sitl.carrier_platform.scenario import CarrierPlatformScenario
 from sitl.plant.carrier_platform import (CarrierPlatformAirframe, CarrierPlatformPlant, disturbance_into,
                                          disturbance_record, load_carrier_platform_airframe, step_plant)
 
@@ -124,7 +124,7 @@ def simulate_carrier_platform(scenario: CarrierPlatformScenario, vehicle: Carrie
     if stop:
         metrics["stop_reason"] = stop
     if log_path is not None:
-        from sitl.carrier_platform_log import write_carrier_platform_log
+        from sitl.carrier_platform.log import write_carrier_platform_log
 
         write_carrier_platform_log(log_path, scenario, vehicle, airframe, rec, metrics)
     return CarrierPlatformResult(metrics, rec)
