@@ -41,7 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --dds: the PX4 release whose topics and types to speak (1.16, 1.17, 1.18; "
                         "default: the vehicle file's)")
     p.add_argument("--mocap", required=True, help="where mocap datagrams go: [udpout:]HOST:PORT, or 'mavlink': on the "
-                                                  "MAVLink link as ATT_POS_MOCAP and LANDING_TARGET (sitl.mocap_relay)")
+                                                  "MAVLink link as ATT_POS_MOCAP and LANDING_TARGET (sitl.ports.mocap_relay)")
     p.add_argument("--vehicle", help="vehicle name or path (default: the scenario's)")
     add_override_arguments(p)
     pace = p.add_mutually_exclusive_group()

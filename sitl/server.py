@@ -49,6 +49,7 @@ from firmware_bridge.generated import ehgo_bridge as mavlink
 from companion.runtime.busy_wait import SPIN_WINDOW_S, busy_wait_possible
 from companion.links.transport import UdpSender, parse_connection, parse_udp_destination
 from sitl.ports.mavlink import MavlinkPort
+from sitl.ports.port import FlightControllerPort, MocapSender
 from sitl.simulator import MAVLINK, Simulator
 from sitl.sitl_log import SitlLog
 
@@ -68,7 +69,7 @@ class ServerConfig:
     scenario: Scenario
     vehicle: Vehicle
     mavlink: str | None  # MAVLink connection string; None with `dds`
-    mocap: str  # [udpout:]HOST:PORT for the datagrams, or "mavlink": on the MAVLink link (sitl.mocap_relay)
+    mocap: str  # [udpout:]HOST:PORT for the datagrams, or "mavlink": on the MAVLink link (sitl.ports.mocap_relay)
     seed: int
     lockstep: bool = True
     log_path: Path | None = None
@@ -102,6 +103,8 @@ class SitlServer:
         self.sim = Simulator(config.vehicle, config.scenario, config.seed, frozen=config.lockstep, log=self.log,
                              link=self._link_kind, parameters=config.px4_params,
                              px4_release=None if config.dds_domain is None else config.px4_release)
+        self.port: FlightControllerPort
+        self.mocap: MocapSender
         if config.dds_domain is None:
             self.port = MavlinkPort(config.mavlink, self.sim)
         elif config.mavlink is None:
@@ -265,7 +268,7 @@ class SitlServer:
         `answer`: lockstep waiting for the companion's command; a port whose input arrives on
         threads of its own (DDS) then blocks in its own wait (no thread hop through a pipe),
         in slices short enough to see `stop()`."""
-        if answer and hasattr(self.port, "wait"):
+        if answer and hasattr(self.port, "wait"):  # a WaitingPort
             if self.port.wait(min(timeout_s, STOP_CHECK_S)):
                 return True, self.port.receive()
             return self._stop.is_set(), []

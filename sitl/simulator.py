@@ -62,7 +62,7 @@ FC_RATE_HZ = 250.0  # the autopilot's own control loop
 # change, and here at 5 Hz besides: rendered from HEARTBEAT); BRIDGE_STATUS does not exist.
 DDS_STREAM_INTERVALS_US: dict[int, int] = {mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 10_000,
                                            mavlink.MAVLINK_MSG_ID_HEARTBEAT: 200_000}
-# PX4 with both links ("dds+mavlink", `sitl.dual_port`): the DDS streams and the MAVLink
+# PX4 with both links ("dds+mavlink", `sitl.ports.dual`): the DDS streams and the MAVLink
 # instance's own (ATTITUDE at the rate the companion asks, up to the grid), no BRIDGE_STATUS
 DUAL_STREAM_INTERVALS_US: dict[int, int] = {
     **DDS_STREAM_INTERVALS_US,

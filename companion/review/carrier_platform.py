@@ -1,7 +1,7 @@
 """`companion review` of a carrier-platform flight (spec 10): metrics, figures, an animation.
 
 A log whose `flight` metadata says `vehicle_kind = carrier-platform` (written by
-`sitl.carrier_platform_log`) is reviewed here instead of by the multirotor sections:
+`sitl.carrier_platform.log`) is reviewed here instead of by the multirotor sections:
 
 - metrics: `companion.flight.carrier_platform_metrics`, the simulator's definitions, on the
   log's `/carrier_platform/*` channels (truth pose, reference, commands, estimates);

@@ -19,7 +19,7 @@ from sitl.plant.carrier_platform import CarrierPlatformAirframe
 
 def write_carrier_platform_log(path: str | Path, scenario: CarrierPlatformScenario, vehicle: CarrierPlatformVehicle,
                                airframe: CarrierPlatformAirframe, rec: dict[str, np.ndarray], metrics: dict) -> None:
-    """Write the recorded series `rec` (`sitl.carrier_platform_sim`) to `path`."""
+    """Write the recorded series `rec` (`sitl.carrier_platform.simulation`) to `path`."""
     with FlightLog(path, epoch="sim", metadata={
         "vehicle": vehicle.name, "scenario": scenario.name, "seed": scenario.seed, "runner": "in-process",
         "vehicle_kind": KIND, "control_rate_hz": vehicle.rate_hz, "rod_length_m": vehicle.rod_length_m,

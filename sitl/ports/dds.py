@@ -45,7 +45,7 @@ VEHICLE_TYPE_ROTARY_WING = 1  # vehicle_status.vehicle_type
 ATTITUDE_MIN_INTERVAL_US = round(1e6 / px4_modes.DDS_OUT_TOPIC_MAX_HZ)  # PX4's uxrce_dds_client cap
 
 
-class DdsPort:
+class DdsPort:  # a WaitingPort (sitl.ports.port)
     def __init__(self, domain: int, release: str, sim: Simulator) -> None:
         self.release = msgs.release(release)
         self.domain = domain

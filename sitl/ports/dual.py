@@ -1,6 +1,6 @@
 """The emulated PX4 with both links to the companion (`sitl serve --dds [DOMAIN] --mavlink CONN`):
-its uXRCE-DDS client (`sitl.dds_port.DdsPort`: the offboard direct-actuator path, commands,
-vehicle_status) and a MAVLink instance (`sitl.fc_port.MavlinkPort`: the streams it is asked
+its uXRCE-DDS client (`sitl.ports.dds.DdsPort`: the offboard direct-actuator path, commands,
+vehicle_status) and a MAVLink instance (`sitl.ports.mavlink.MavlinkPort`: the streams it is asked
 for, ATTITUDE up to 200 Hz; commands; vision), as a PX4 with the agent on TELEM2 and MAVLink
 on another port. This is what `companion run --fc dds --attitude CONN` flies
 (`companion.links.split_link`).
@@ -18,7 +18,7 @@ from sitl.ports.mavlink import MavlinkPort
 from sitl.simulator import Simulator
 
 
-class DualPort:
+class DualPort:  # a WaitingPort (sitl.ports.port)
     def __init__(self, conn: str, domain: int, release: str, sim: Simulator) -> None:
         self.sim = sim
         self.mav = MavlinkPort(conn, sim)

@@ -1,20 +1,7 @@
-"""The emulated flight controller's port to the companion: MAVLink (`MavlinkPort`, here) or
-PX4's uXRCE-DDS topics (`sitl.dds_port.DdsPort`). `sitl.server.SitlServer` drives either:
-
-    filenos()         file descriptors readable when input is waiting (for select)
-    receive()         the input that has arrived, in order
-    deliver(item)     hand one input to the simulator; the sample time (us) of the motor
-                      command it carried, else None (lockstep waits for that)
-    send(message)     one of the simulator's MAVLink outputs, rendered for the link
-    flush()           write what send() queued
-    describe()        for the ready line: "mavlink=udpin:127.0.0.1:PORT", "dds=domain:N px4=1.16"
-    counters()        link counters for the /link log channel
-    close()
-
-and, for a port whose input arrives on threads of its own (DDS), optionally
-
-    wait(timeout)     block until input is waiting (lockstep waits for its answer here
-                      rather than in select, which would cost a thread hop through a pipe)
+"""The emulated flight controller's port to the companion over MAVLink (`MavlinkPort`, a
+`sitl.ports.port.FlightControllerPort`; PX4's uXRCE-DDS topics are `sitl.ports.dds.DdsPort`).
+The link's messages reach the simulator as they are; a MOTOR_COMMAND's `time_usec` is the
+sample time lockstep waits for.
 """
 
 from __future__ import annotations
@@ -26,7 +13,7 @@ from sitl.flight_controller import px4
 from sitl.simulator import Simulator
 
 
-class MavlinkPort:
+class MavlinkPort:  # a FlightControllerPort (sitl.ports.port)
     def __init__(self, conn: str, sim: Simulator) -> None:
         self.link = MavlinkLink(open_endpoint(parse_connection(conn)), px4.SYSTEM_ID, px4.COMPONENT_ID)
         self.sim = sim

@@ -5,7 +5,7 @@ relay on the same serial line) sends each frame from its own component: the mult
 bodies (0, 1) as ATT_POS_MOCAP (time_usec, q, x, y, z), any other body as LANDING_TARGET
 (`target_num` the body id, `frame` MAV_FRAME_LOCAL_NED, `position_valid` 1, x, y, z, q).
 The companion takes them with `--mocap mavlink` (`MocapInput.accept_mavlink`); the frames
-are the same the datagram stream carries (`sitl.mocap_stream`), only the wire differs, so
+are the same the datagram stream carries (`sitl.sensing.mocap_stream`), only the wire differs, so
 a flight over either is the same flight.
 """
 
@@ -22,8 +22,8 @@ RELAY_COMPONENT = mavlink.MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY  # 197: a vision 
 
 
 class MavlinkMocapRelay:
-    """Drop-in for the datagram sender (`send(datagram)`, `describe()`, `close()`,
-    `tx_dropped`): each datagram goes out as its MAVLink message on `link`."""
+    """A `sitl.ports.port.MocapSender`, drop-in for the datagram sender: each datagram goes
+    out as its MAVLink message on `link`."""
 
     def __init__(self, link: MavlinkLink) -> None:
         self.link = link
