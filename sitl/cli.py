@@ -9,6 +9,10 @@ Serves a simulated PX4 flight controller and vehicle (docs/sitl.md). Prints one 
 `sitl ready mavlink=... mocap=... mode=...` (`dds=domain:N px4=R` with --dds), on stdout when it serves, and nothing else
 there (warnings go to stderr). SIGINT or SIGTERM stop it cleanly (the log is closed);
 the exit code is then 0. Bad arguments or files: exit code 2.
+
+The simulation options every simulated-flight command takes (`--seed`, `--fail-rotor`,
+`--fail-at`, `--position-noise`, `--airframe`) are defined here once, for `companion sim`
+too (`add_override_arguments`, `with_cli_overrides`).
 """
 
 from __future__ import annotations
@@ -19,10 +23,49 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from sitl.scenario import add_override_arguments, with_cli_overrides
+from sitl.scenario import Failure, Scenario
 from companion.config.validated_toml import ConfigError
 
 DEFAULT_SCENARIO = "hover"
+
+
+def with_cli_overrides(scenario: Scenario, fail_rotor: int | None = None, fail_at: float | None = None,
+                       position_noise: float | None = None, seed: int | None = None,
+                       airframe: str | None = None) -> Scenario:
+    """The scenario with the command line's --fail-rotor/--fail-at/--position-noise/--seed/--airframe."""
+    changes: dict = {}
+    if (fail_rotor is None) != (fail_at is None):
+        raise ConfigError("--fail-rotor and --fail-at go together")
+    if fail_rotor is not None:
+        if fail_at < 0:
+            raise ConfigError(f"--fail-at must be >= 0, got {fail_at:g}")
+        if fail_rotor < 1:
+            raise ConfigError(f"--fail-rotor must be >= 1, got {fail_rotor}")
+        changes["failures"] = (Failure(fail_rotor, fail_at),)
+    if position_noise is not None:
+        if position_noise < 0:
+            raise ConfigError(f"--position-noise must be >= 0, got {position_noise:g}")
+        changes["position_noise_m"] = position_noise
+    if seed is not None:
+        changes["seed"] = seed
+    if airframe is not None:
+        changes["airframe"] = airframe
+    return scenario.with_overrides(**changes) if changes else scenario
+
+
+# the simulation options every simulated-flight command accepts (and `companion run` refuses)
+OVERRIDE_OPTIONS = (
+    ("--seed", dict(type=int, help="random seed of the simulated noise (overrides the scenario's)")),
+    ("--fail-rotor", dict(type=int, metavar="N", help="lose rotor N (1-based) in flight (with --fail-at)")),
+    ("--fail-at", dict(type=float, metavar="T", help="... at T seconds")),
+    ("--position-noise", dict(type=float, metavar="M", help="simulated mocap position noise std (m)")),
+    ("--airframe", dict(metavar="NAME|PATH", help="simulated airframe (sitl/airframes; default: the vehicle file's)")),
+)
+
+
+def add_override_arguments(p: argparse.ArgumentParser) -> None:
+    for flag, kw in OVERRIDE_OPTIONS:
+        p.add_argument(flag, **kw)
 
 
 def build_parser() -> argparse.ArgumentParser:

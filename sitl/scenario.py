@@ -21,7 +21,6 @@ from pathlib import Path
 
 import numpy as np
 
-from companion._kernels.jit import kernel
 from companion.config.mission import Mission, load_mission
 from companion.config.validated_toml import ConfigError, Table, load_toml, resolve_named_file
 from companion.config.vehicle import Vehicle
@@ -30,19 +29,6 @@ from sitl.plant.deck import Deck, parse_deck
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 GROUND_Z_M = 0.0  # the simulated world's floor (NED): z = 0 is the motion-capture frame's ground
-
-
-@kernel
-def disturbance_sum(t: float, amp: np.ndarray, freq: np.ndarray, phase: np.ndarray, const: np.ndarray,
-                    out: np.ndarray) -> None:
-    """`out[a] = const[a] + sum_k amp[k, a] sin(freq[k, a] t + phase[k, a])`: the one
-    definition of a scenario's disturbance, evaluated by the plant (`sitl.plant.dynamics`)
-    for its integration and for the `/truth` it logs."""
-    for a in range(3):
-        acc = const[a]
-        for k in range(amp.shape[0]):
-            acc += amp[k, a] * math.sin(freq[k, a] * t + phase[k, a])
-        out[a] = acc
 
 
 @dataclass(frozen=True)
@@ -284,42 +270,3 @@ def check_rates(scenario: Scenario, control_rate_hz: float) -> None:
             f"{scenario.source}: plant.rate_hz ({scenario.plant_rate_hz:g}) must be a whole multiple "
             f"of the control rate ({control_rate_hz:g} Hz)"
         )
-
-
-def with_cli_overrides(scenario: Scenario, fail_rotor: int | None = None, fail_at: float | None = None,
-                       position_noise: float | None = None, seed: int | None = None,
-                       airframe: str | None = None) -> Scenario:
-    """The scenario with the command line's --fail-rotor/--fail-at/--position-noise/--seed/--airframe."""
-    changes: dict = {}
-    if (fail_rotor is None) != (fail_at is None):
-        raise ConfigError("--fail-rotor and --fail-at go together")
-    if fail_rotor is not None:
-        if fail_at < 0:
-            raise ConfigError(f"--fail-at must be >= 0, got {fail_at:g}")
-        if fail_rotor < 1:
-            raise ConfigError(f"--fail-rotor must be >= 1, got {fail_rotor}")
-        changes["failures"] = (Failure(fail_rotor, fail_at),)
-    if position_noise is not None:
-        if position_noise < 0:
-            raise ConfigError(f"--position-noise must be >= 0, got {position_noise:g}")
-        changes["position_noise_m"] = position_noise
-    if seed is not None:
-        changes["seed"] = seed
-    if airframe is not None:
-        changes["airframe"] = airframe
-    return scenario.with_overrides(**changes) if changes else scenario
-
-
-# the simulation options every simulated-flight command accepts (and `companion run` refuses)
-OVERRIDE_OPTIONS = (
-    ("--seed", dict(type=int, help="random seed of the simulated noise (overrides the scenario's)")),
-    ("--fail-rotor", dict(type=int, metavar="N", help="lose rotor N (1-based) in flight (with --fail-at)")),
-    ("--fail-at", dict(type=float, metavar="T", help="... at T seconds")),
-    ("--position-noise", dict(type=float, metavar="M", help="simulated mocap position noise std (m)")),
-    ("--airframe", dict(metavar="NAME|PATH", help="simulated airframe (sitl/airframes; default: the vehicle file's)")),
-)
-
-
-def add_override_arguments(p) -> None:
-    for flag, kw in OVERRIDE_OPTIONS:
-        p.add_argument(flag, **kw)

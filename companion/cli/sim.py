@@ -35,7 +35,7 @@ import time
 from pathlib import Path
 
 from companion.config.validated_toml import ConfigError
-from sitl.scenario import add_override_arguments, with_cli_overrides
+from sitl.cli import add_override_arguments, with_cli_overrides
 
 DEFAULT_SCENARIO = "mission-ch3"
 READY_TIMEOUT_S = 120.0

@@ -45,7 +45,7 @@ from companion.models.esc_map import speed_from_pwm
 from companion.models.rotation import body_rate_matrix, euler_from_quat, quat_from_euler, rotation_from_quat, tilt_angle
 from companion.models.rotor import rotor_force
 from sitl.plant.deck import contact_wrench, deck_at
-from sitl.scenario import disturbance_sum
+from sitl.plant.disturbance import disturbance_sum
 
 RUN, BRAKE, DWELL = 0, 1, 2
 
