@@ -41,6 +41,7 @@ import math
 import numpy as np
 
 from companion._kernels.jit import kernel
+from companion._kernels.record import Record
 from companion.models.esc_map import speed_from_pwm
 from companion.models.rotation import body_rate_matrix, euler_from_quat, quat_from_euler, rotation_from_quat, tilt_angle
 from companion.models.rotor import rotor_force
@@ -50,7 +51,7 @@ from sitl.plant.disturbance import disturbance_sum
 RUN, BRAKE, DWELL = 0, 1, 2
 
 
-# Kernels take two records (see `companion._kernels.record`):
+# Kernels take three records (see `companion._kernels.record`):
 #  params - mass, inertia (3,), gravity, B_f/B_q (6, n) the airframe's wrench per unit rotor
 #           force and drag torque, c_fwd/c_rev thrust and k_fwd/k_rev drag-torque
 #           coefficients, tau_m, the ESC's own map_fwd/map_rev/reversible/pwm_min/pwm_max,
@@ -59,12 +60,19 @@ RUN, BRAKE, DWELL = 0, 1, 2
 #           per axis: rot_amp/rot_freq/rot_phase (K, 3), rot_const (3,), rot_dist_in_body,
 #           and tr_amp/tr_freq/tr_phase/tr_const for translation; has_deck and the deck's
 #           deck_dt (its path table's step), deck_z (surface), deck_half_n/_e, deck_k, deck_c,
-#           deck_mu, deck_slip (sitl.plant.deck.contact_wrench).
+#           deck_mu, deck_slip (sitl.plant.deck.contact_wrench); feet (F, 3) the landing-gear
+#           points (FRD, m), read only with a deck.
 #  state  - x (13,) = p, v, q, Omega; w (n,) rotor speeds; phase (n,) ESC phase RUN /
 #           BRAKE / DWELL; timer (n,) dwell left (s); health (n,) 1 healthy, 0 failed;
 #           time (s); landed (bool); touchdown_speed (m/s, the largest so far; NaN before one);
 #           on_deck (a foot on the deck now) and the first deck contact's deck_touch_time,
 #           deck_offset, deck_speed_v, deck_speed_h, deck_tilt (NaN before it).
+#  work   - what one step hands the derivative (`work_record`): target (n,) the ESCs' speed
+#           targets, frozen (n,) 1: rotor held stopped (DWELL; numba's records hold no bool
+#           arrays), W (3, 3) the rotational
+#           disturbance's map to body axes, sig (3, 2, 3) the (rotation, translation)
+#           disturbances at t, t + h/2, t + h, cf/ct (3,) the deck's contact force and torque.
+#           No state: each step writes a field before it reads it.
 
 
 def dwell_from_reversal_time(reversal_time_s: float, tau_m: float, w_hover: float, w_stop: float) -> float:
@@ -73,6 +81,12 @@ def dwell_from_reversal_time(reversal_time_s: float, tau_m: float, w_hover: floa
     brake = tau_m * math.log(w_hover / w_stop)
     rise = tau_m * math.log(10.0)
     return max(0.0, reversal_time_s - brake - rise)
+
+
+def work_record(n_rotors: int) -> Record:
+    """The `work` record of a plant with `n_rotors` rotors (made once per plant)."""
+    return Record(target=np.zeros(n_rotors), frozen=np.zeros(n_rotors, dtype=np.uint8), W=np.eye(3),
+                  sig=np.zeros((3, 2, 3)), cf=np.zeros(3), ct=np.zeros(3))
 
 
 def disturbances(P, t: float) -> tuple[np.ndarray, np.ndarray]:
@@ -84,15 +98,17 @@ def disturbances(P, t: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 @kernel
-def _derivative(P, Bf: np.ndarray, Bq: np.ndarray, inertia: np.ndarray, y: np.ndarray, target: np.ndarray,
-                frozen: np.ndarray, health: np.ndarray, W: np.ndarray, sig_r: np.ndarray, sig_t: np.ndarray,
-                dy: np.ndarray, t: float, deck: np.ndarray, feet: np.ndarray, cf: np.ndarray, ct: np.ndarray) -> None:
+def _derivative(P, S, K, y: np.ndarray, dy: np.ndarray, t: float, stage: int, deck: np.ndarray) -> None:
     """dy = f(t, y) for y = [p, v, q, Omega, w] (the innermost loop of every simulation).
-    `sig_r`, `sig_t` are the disturbances at t (`advance` evaluates them once per RK4 stage
-    time); `W` maps the Euler-rate one to body axes, taken at the step's start (within a
-    1 ms step the attitude moves by mrad); `Bf`, `Bq`, `inertia` are the record's arrays,
-    taken out once per call of `advance` (a record's array field is a new view at each
-    access). With a deck, its contact wrench at stage time t (`cf`, `ct` scratch)."""
+    The step's ESC targets, its disturbance map `W` (taken at the step's start: within a
+    1 ms step the attitude moves by mrad) and the disturbances at t (`K.sig[stage]`,
+    `advance` evaluates them once per RK4 stage time) are in the work record K; the health
+    is the state's. With a deck (path table `deck`), its contact wrench at stage time t
+    (K.cf, K.ct). Array fields are taken out of the records once per call (a record's
+    array field is a new view at each access)."""
+    Bf, Bq, inertia, health = P.B_f, P.B_q, P.inertia, S.health
+    target, frozen, W, cf, ct = K.target, K.frozen, K.W, K.cf, K.ct
+    sig_r, sig_t = K.sig[stage, 0], K.sig[stage, 1]
     n = target.shape[0]
     fx = fy = fz = tx = ty = tz = 0.0
     for j in range(n):
@@ -107,7 +123,7 @@ def _derivative(P, Bf: np.ndarray, Bq: np.ndarray, inertia: np.ndarray, y: np.nd
         tz += Bf[5, j] * f + Bq[5, j] * q
         dy[13 + j] = 0.0 if frozen[j] else (target[j] - w) / P.tau_m
     cf[:] = 0.0
-    if P.has_deck and contact_wrench(P, deck, feet, y, t, cf, ct) > 0:
+    if P.has_deck and contact_wrench(P, deck, P.feet, y, t, cf, ct) > 0:
         tx += ct[0]
         ty += ct[1]
         tz += ct[2]
@@ -141,8 +157,10 @@ def _derivative(P, Bf: np.ndarray, Bq: np.ndarray, inertia: np.ndarray, y: np.nd
 
 
 @kernel
-def _esc_targets(P, S, w_cmd: np.ndarray, h: float, target: np.ndarray, frozen: np.ndarray) -> None:
-    """Advance each ESC's reversal state machine by one step; set its speed target."""
+def _esc_targets(P, S, K, w_cmd: np.ndarray, h: float) -> None:
+    """Advance each ESC's reversal state machine by one step; set its speed target (K.target,
+    K.frozen)."""
+    target, frozen = K.target, K.frozen
     for j in range(S.w.shape[0]):
         frozen[j] = False
         target[j] = w_cmd[j]
@@ -169,52 +187,45 @@ def _esc_targets(P, S, w_cmd: np.ndarray, h: float, target: np.ndarray, frozen: 
 
 
 @kernel
-def advance(params: np.ndarray, state: np.ndarray, pwm: np.ndarray, duration: float, h: float,
-            deck: np.ndarray, feet: np.ndarray) -> None:
+def advance(params: np.ndarray, state: np.ndarray, work: np.ndarray, pwm: np.ndarray, duration: float, h: float,
+            deck: np.ndarray) -> None:
     """Integrate the plant over `duration` (s) in RK4 steps of `h` with pulses `pwm` held;
-    `deck` is the deck's path table (`sitl.plant.deck`) and `feet` (F, 3) the landing-gear
-    points (FRD, m), read only when `has_deck`."""
-    P, S = params[0], state[0]
+    `deck` is the deck's path table (`sitl.plant.deck`), read only when `has_deck`."""
+    P, S, K = params[0], state[0], work[0]
     n = S.w.shape[0]
     w_cmd = speed_from_pwm(pwm, P.map_fwd, P.map_rev, P.reversible, P.pwm_min, P.pwm_max)
     steps = int(round(duration / h))
-    target = np.empty(n)
-    frozen = np.empty(n, dtype=np.bool_)
     y = np.empty(13 + n)
     k1 = np.empty(13 + n)
     k2 = np.empty(13 + n)
     k3 = np.empty(13 + n)
     k4 = np.empty(13 + n)
     yt = np.empty(13 + n)
-    sig = np.empty((3, 2, 3))  # disturbances (rotation, translation) at t, t + h/2, t + h
-    W = np.eye(3)
-    cf = np.zeros(3)
-    ct = np.zeros(3)
-    Bf, Bq, inertia, health = P.B_f, P.B_q, P.inertia, S.health
+    sig, W = K.sig, K.W
     ra, rf, rp, rc, ta, tf, tp, tc = P.rot_amp, P.rot_freq, P.rot_phase, P.rot_const, P.tr_amp, P.tr_freq, P.tr_phase, P.tr_const
     for _ in range(steps):
         t = S.time
-        _esc_targets(P, S, w_cmd, h, target, frozen)
+        _esc_targets(P, S, K, w_cmd, h)
         if P.rot_dist_inertial:  # sigma_I (NED angular acceleration, spec 9): R^T to body axes
-            W = rotation_from_quat(S.x[6:10]).T.copy()
+            W[:, :] = rotation_from_quat(S.x[6:10]).T
         elif not P.rot_dist_in_body:
             eta = euler_from_quat(S.x[6:10])
-            W = body_rate_matrix(eta[0], eta[1])
+            W[:, :] = body_rate_matrix(eta[0], eta[1])
         for s in range(3):
             disturbance_sum(t + 0.5 * s * h, ra, rf, rp, rc, sig[s, 0])
             disturbance_sum(t + 0.5 * s * h, ta, tf, tp, tc, sig[s, 1])
         y[:13] = S.x
         y[13:] = S.w
-        _derivative(P, Bf, Bq, inertia, y, target, frozen, health, W, sig[0, 0], sig[0, 1], k1, t, deck, feet, cf, ct)
+        _derivative(P, S, K, y, k1, t, 0, deck)
         for i in range(y.shape[0]):
             yt[i] = y[i] + 0.5 * h * k1[i]
-        _derivative(P, Bf, Bq, inertia, yt, target, frozen, health, W, sig[1, 0], sig[1, 1], k2, t + 0.5 * h, deck, feet, cf, ct)
+        _derivative(P, S, K, yt, k2, t + 0.5 * h, 1, deck)
         for i in range(y.shape[0]):
             yt[i] = y[i] + 0.5 * h * k2[i]
-        _derivative(P, Bf, Bq, inertia, yt, target, frozen, health, W, sig[1, 0], sig[1, 1], k3, t + 0.5 * h, deck, feet, cf, ct)
+        _derivative(P, S, K, yt, k3, t + 0.5 * h, 1, deck)
         for i in range(y.shape[0]):
             yt[i] = y[i] + h * k3[i]
-        _derivative(P, Bf, Bq, inertia, yt, target, frozen, health, W, sig[2, 0], sig[2, 1], k4, t + h, deck, feet, cf, ct)
+        _derivative(P, S, K, yt, k4, t + h, 2, deck)
         for i in range(y.shape[0]):
             y[i] += (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
         norm = math.sqrt(y[6] ** 2 + y[7] ** 2 + y[8] ** 2 + y[9] ** 2)
@@ -224,7 +235,7 @@ def advance(params: np.ndarray, state: np.ndarray, pwm: np.ndarray, duration: fl
         S.w[:] = y[13:]
         S.time = t + h
         if P.has_deck:
-            _deck_touch(P, S, deck, feet, y, t + h, cf, ct)
+            _deck_touch(P, S, K, y, t + h, deck)
         if S.x[2] >= P.ground_z:
             _ground_contact(P, S)
         else:
@@ -238,9 +249,9 @@ def euler_and_tilt(x: np.ndarray):
 
 
 @kernel
-def _deck_touch(P, S, deck: np.ndarray, feet: np.ndarray, y: np.ndarray, t: float, cf: np.ndarray, ct: np.ndarray) -> None:
+def _deck_touch(P, S, K, y: np.ndarray, t: float, deck: np.ndarray) -> None:
     """After a step: is a foot on the deck, and if this is the first contact, the touchdown figures."""
-    S.on_deck = contact_wrench(P, deck, feet, y, t, cf, ct) > 0
+    S.on_deck = contact_wrench(P, deck, P.feet, y, t, K.cf, K.ct) > 0
     if S.on_deck and math.isnan(S.deck_touch_time):
         dn, de, dvn, dve = deck_at(deck, P.deck_dt, t)
         S.deck_touch_time = t

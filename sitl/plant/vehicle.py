@@ -40,7 +40,6 @@ class SimulatedVehicle:
         self.deck = deck
         # the deck's path table and the feet (read by the kernel only with a deck)
         self.deck_table = deck.table(scenario.seed) if deck is not None else np.zeros((2, 4))
-        self.feet = airframe.feet.copy() if deck is not None else np.zeros((1, 3))
         self.params = Record(
             mass=airframe.mass_kg * mm.mass,
             inertia=airframe.inertia * mm.inertia,
@@ -68,6 +67,7 @@ class SimulatedVehicle:
             deck_half_n=0.5 * deck.size_m[0] if deck else 0.0, deck_half_e=0.5 * deck.size_m[1] if deck else 0.0,
             deck_k=deck.stiffness_n_m if deck else 0.0, deck_c=deck.damping_n_s_m if deck else 0.0,
             deck_mu=deck.friction if deck else 0.0, deck_slip=deck.slip_speed_m_s if deck else 1.0,
+            feet=airframe.feet.copy() if deck is not None else np.zeros((1, 3)),
         )
         n = airframe.n_rotors
         self.hover_speed_rad_s = w_hover
@@ -77,6 +77,7 @@ class SimulatedVehicle:
             on_deck=False, deck_touch_time=math.nan, deck_offset=math.nan, deck_speed_v=math.nan,
             deck_speed_h=math.nan, deck_tilt=math.nan,
         )
+        self.work = plant.work_record(n)
         self._bind_views()
         self.step_s = 1.0 / scenario.plant_rate_hz
         self._pending_failures = sorted(scenario.failures, key=lambda f: f.time_s)
@@ -149,10 +150,11 @@ class SimulatedVehicle:
         while self._pending_failures and self._pending_failures[0].time_s < t_end - 1e-12:
             f = self._pending_failures.pop(0)
             if f.time_s > self.time:
-                plant.advance(self.params.array, self.state.array, pwm, f.time_s - self.time, self.step_s,
-                              self.deck_table, self.feet)
+                plant.advance(self.params.array, self.state.array, self.work.array, pwm, f.time_s - self.time,
+                              self.step_s, self.deck_table)
             self.fail_rotor(f.rotor)
-        plant.advance(self.params.array, self.state.array, pwm, t_end - self.time, self.step_s, self.deck_table, self.feet)
+        plant.advance(self.params.array, self.state.array, self.work.array, pwm, t_end - self.time, self.step_s,
+                      self.deck_table)
 
     def fail_rotor(self, rotor: int) -> None:
         self.state.health[rotor - 1] = 0.0
