@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from companion._kernels.jit import kernel
+from companion._kernels.record import Record
 from companion.config.carrier_platform import CarrierPlatformVehicle, load_carrier_platform_vehicle
 from companion.config.validated_toml import ConfigError
 from companion.control.carrier_platform import BETA_C, U_DEMAND, U_SENT, CarrierPlatformController, control_tick
@@ -34,31 +35,38 @@ LOSS_OF_CONTROL_M = 1.0  # platform 1 m off its reference (or a non-finite state
 
 
 @kernel
-def fly(s: np.ndarray, refs: np.ndarray, noise: np.ndarray, S: np.ndarray, SIG: np.ndarray, OUT: np.ndarray,
-        XQ: np.ndarray, XB: np.ndarray, Y: np.ndarray, Xq: np.ndarray, Xb: np.ndarray, Fb: np.ndarray,
-        out: np.ndarray, C, P, Pp, D, T: float, dt: float, substeps: int, bound: float) -> tuple[int, bool]:
-    """The flight's ticks in one kernel (no Python between them): per tick k the sensors
-    (`y = [xP, yP, alpha, beta] + noise[k]`), the controller's tick on its state (Xq, Xb,
-    Fb, out; records C, P), the rows recorded (S plant state, SIG the disturbance applied at
-    t_k = k T, OUT controller output, XQ and XB the chains, Y the measurement), the
-    loss-of-control check (platform `bound` m off `refs[k, 0]`, or a non-finite state), and
-    the plant over the tick (records Pp, D). Returns (ticks flown, lost)."""
+def fly(ticks: np.ndarray, s: np.ndarray, control: np.ndarray, C, P, Pp, D, loop: np.ndarray) -> tuple[int, bool]:
+    """The flight's ticks in one kernel (no Python between them). `ticks` has one record per
+    control tick k at t_k = k T: what goes in, the companion's reference `ref` (known ahead)
+    and the sensor noise `noise`, and what is recorded, the plant state `s`, the disturbance
+    `sigma` applied at t_k, the controller's output `out`, its chains `Xq` and `Xb`, the
+    measurement `y`. Per tick: the sensors (`y = [xP, yP, alpha, beta] + noise`), the
+    controller's tick on its state (record `control`: Xq, Xb, Fb, out; records C, P), the
+    row recorded, the loss-of-control check (platform `bound` m off the reference, or a
+    non-finite state), and the plant over the tick (its state `s`, records Pp, D). `loop`
+    holds T, dt, substeps, bound. Returns (ticks flown, lost)."""
+    L, K = loop[0], control[0]
+    T, dt, substeps, bound = L.T, L.dt, L.substeps, L.bound
+    Xq, Xb, Fb, out = K.Xq, K.Xb, K.Fb, K.out
     y = np.empty(4)
-    for k in range(refs.shape[0]):
-        y[0], y[1], y[2], y[3] = s[0] + noise[k, 0], s[1] + noise[k, 1], s[2] + noise[k, 2], s[5] + noise[k, 3]
-        control_tick(Xq, Xb, Fb, y, refs[k], out, C, P)
-        S[k] = s
-        disturbance_into(k * T, D, SIG[k])
-        OUT[k] = out
-        XQ[k] = Xq
-        XB[k] = Xb[0]
-        Y[k] = y
+    n = ticks.shape[0]
+    for k in range(n):
+        tick = ticks[k]
+        noise, ref = tick.noise, tick.ref
+        y[0], y[1], y[2], y[3] = s[0] + noise[0], s[1] + noise[1], s[2] + noise[2], s[5] + noise[3]
+        control_tick(Xq, Xb, Fb, y, ref, out, C, P)
+        tick.s[:] = s
+        disturbance_into(k * T, D, tick.sigma)
+        tick.out[:] = out
+        tick.Xq[:] = Xq
+        tick.Xb[:] = Xb[0]
+        tick.y[:] = y
         # not (d <= bound): a non-finite state counts as lost too
-        if not math.hypot(s[0] - refs[k, 0, 0], s[1] - refs[k, 0, 1]) <= bound:
+        if not math.hypot(s[0] - ref[0, 0], s[1] - ref[0, 1]) <= bound:
             return k + 1, True
-        if k + 1 < refs.shape[0]:
+        if k + 1 < n:
             step_plant(s, out[0:3], k * T, dt, substeps, Pp, D)
-    return refs.shape[0], False
+    return n, False
 
 
 @dataclass
@@ -87,22 +95,23 @@ def simulate_carrier_platform(scenario: CarrierPlatformScenario, vehicle: Carrie
     rng = np.random.default_rng(scenario.seed)
     noise = rng.standard_normal((n, 4)) * np.array([scenario.position_noise_m, scenario.position_noise_m,
                                                     scenario.angle_noise_rad, scenario.angle_noise_rad])
-    # per tick only whole rows are stored (the plant state, the controller's output and chains)
-    S = np.zeros((n, plant.s.size))
-    SIG = np.zeros((n, 4))
-    OUT = np.zeros((n, controller.out.size))
-    XQ = np.zeros((n, *controller.Xq.shape))
-    XB = np.zeros((n, controller.Xb.shape[1]))
-    Y = np.zeros((n, 4))
     s = plant.s
     y0 = np.array([s[0], s[1], s[2], s[5]]) + noise[0]
     controller.reset(y0)
-    args = (controller.Xq, controller.Xb, controller.Fb, controller.out, controller.C, controller.P, plant.P, plant.D,
-            T, plant.dt, round(ratio), LOSS_OF_CONTROL_M)
-    fly(s.copy(), refs[:0], noise[:0], S[:0], SIG[:0], OUT[:0], XQ[:0], XB[:0], Y[:0], *args)  # compile or load first
+    # the kernel steps a copy of the controller's state taken here (the object itself is not stepped)
+    control = Record(Xq=controller.Xq, Xb=controller.Xb, Fb=controller.Fb, out=controller.out)
+    # one record per tick: the inputs, and only whole rows stored (the plant state, the controller's output and chains)
+    row = Record(ref=refs[0], noise=noise[0], s=s, sigma=np.zeros(4), out=controller.out, Xq=controller.Xq,
+                 Xb=controller.Xb[0], y=np.zeros(4))
+    table = np.zeros(n, dtype=row.array.dtype)
+    table["ref"], table["noise"] = refs, noise
+    loop = Record(T=T, dt=plant.dt, substeps=round(ratio), bound=LOSS_OF_CONTROL_M)
+    args = (control.array, controller.C, controller.P, plant.P, plant.D, loop.array)
+    fly(table[:0], s.copy(), *args)  # compile or load first
     wall0 = time.perf_counter()
-    ticks, lost = fly(s, refs, noise, S, SIG, OUT, XQ, XB, Y, *args)
+    ticks, lost = fly(table, s, *args)
     wall = time.perf_counter() - wall0
+    S, SIG, OUT, XQ, XB, Y = (table[name] for name in ("s", "sigma", "out", "Xq", "Xb", "y"))
     stop = "loss of control" if lost else None
     m = ticks
     t_all = t_all[:m]
