@@ -84,3 +84,121 @@ def test_the_checker_sees_a_forbidden_import_wherever_it_is(tmp_path, monkeypatc
                      "companion/flight/sneaky.py: imports sitl.inprocess.simulate",
                      "companion/flight/other.py: imports sitl", "companion/flight/other.py: imports sitl.scenario"]
     assert violations([other], ("time",)) == ["companion/flight/other.py: imports time"]
+
+
+# -- sitl/ grouped by kind; the ports implement their contract (sitl.ports.port) ------------------
+
+MAX_SITL_TOP_LEVEL_MODULES = 8
+# every module of sitl/ports/: the class it holds and the Protocol of sitl.ports.port it implements
+PORT_IMPLEMENTATIONS = {
+    "sitl.ports.mavlink": ("MavlinkPort", "FlightControllerPort"),
+    "sitl.ports.dds": ("DdsPort", "WaitingPort"),
+    "sitl.ports.dual": ("DualPort", "WaitingPort"),
+    "sitl.ports.mocap_relay": ("MavlinkMocapRelay", "MocapSender"),
+}
+NOT_PORTS = ("sitl.ports", "sitl.ports.port", "sitl.ports.pty_pair")  # the package, the contract, a cable
+
+
+def protocol_members(protocol: type) -> tuple[dict[str, object], set[str]]:
+    """(methods by name, data attributes) a Protocol asks for, its Protocol bases' included."""
+    methods: dict[str, object] = {}
+    data: set[str] = set()
+    for base in reversed(protocol.__mro__):
+        if not getattr(base, "_is_protocol", False) or base.__module__ == "typing":
+            continue
+        data.update(getattr(base, "__annotations__", {}))
+        methods.update({k: v for k, v in vars(base).items() if callable(v) and not k.startswith("_")})
+    return methods, data
+
+
+def _set_on_self(cls: type) -> set[str]:
+    """Attributes a class's methods assign on `self` (its instances' data, seen without making one)."""
+    import inspect
+    import textwrap
+
+    names = set()
+    for node in ast.walk(ast.parse(textwrap.dedent(inspect.getsource(cls)))):
+        targets = node.targets if isinstance(node, ast.Assign) else [node.target] if isinstance(
+            node, (ast.AugAssign, ast.AnnAssign)) else []
+        for t in targets:
+            if isinstance(t, ast.Attribute) and isinstance(t.value, ast.Name) and t.value.id == "self":
+                names.add(t.attr)
+    return names
+
+
+def protocol_mismatches(cls: type, protocol: type) -> list[str]:
+    """What `cls` lacks of `protocol`, checked on the class (a port binds sockets or joins a DDS
+    domain when made): a method it does not define or defines with other parameters (count
+    and which have defaults; names may differ), a data attribute it never sets."""
+    import inspect
+
+    def params(f) -> list[inspect.Parameter]:
+        return list(inspect.signature(f).parameters.values())[1:]  # without self
+
+    def shape(f) -> list[bool]:
+        return [p.default is inspect.Parameter.empty for p in params(f)]
+
+    def spelled(f) -> str:
+        return ", ".join(p.name for p in params(f))
+
+    out = []
+    methods, data = protocol_members(protocol)
+    for name, wanted in sorted(methods.items()):
+        got = getattr(cls, name, None)
+        if not callable(got):
+            out.append(f"{cls.__name__}.{name}: missing")
+        elif shape(got) != shape(wanted):
+            out.append(f"{cls.__name__}.{name}({spelled(got)}): {protocol.__name__} has {name}({spelled(wanted)})")
+    for name in sorted(data - _set_on_self(cls) - set(dir(cls))):
+        out.append(f"{cls.__name__}.{name}: never set")
+    return out
+
+
+def test_sitl_has_few_top_level_modules():
+    """sitl/ is grouped by kind (ports/, plant/, sensing/, flight_controller/,
+    carrier_platform/); only the runners, the scenario, the log and the command line stay at
+    the top."""
+    top = sorted(p.name for p in (ROOT / "sitl").glob("*.py"))
+    assert len(top) <= MAX_SITL_TOP_LEVEL_MODULES, top
+
+
+def test_each_port_module_implements_its_protocol():
+    import importlib
+
+    from sitl.ports import port
+
+    modules = sorted(".".join(p.relative_to(ROOT).with_suffix("").parts).removesuffix(".__init__")
+                     for p in (ROOT / "sitl" / "ports").glob("*.py"))
+    assert sorted(set(modules) - set(NOT_PORTS)) == sorted(PORT_IMPLEMENTATIONS), \
+        "a module of sitl/ports/ that is not listed in PORT_IMPLEMENTATIONS (with the Protocol it implements)"
+    for module, (cls_name, protocol_name) in PORT_IMPLEMENTATIONS.items():
+        cls = getattr(importlib.import_module(module), cls_name)
+        assert protocol_mismatches(cls, getattr(port, protocol_name)) == [], module
+
+
+def test_the_protocol_check_sees_a_missing_or_different_member():
+    from sitl.ports.mavlink import MavlinkPort
+    from sitl.ports.port import FlightControllerPort, MocapSender, WaitingPort
+
+    class Incomplete(MavlinkPort):
+        flush = None  # not a method
+
+        def deliver(self, item, now_us):  # one parameter more
+            return None
+
+    assert protocol_mismatches(Incomplete, FlightControllerPort) == [
+        "Incomplete.deliver(item, now_us): FlightControllerPort has deliver(item)",
+        "Incomplete.flush: missing"]
+    assert protocol_mismatches(MavlinkPort, WaitingPort) == ["MavlinkPort.wait: missing"]
+
+    class Sender:
+        def send(self, datagram):
+            self.sent = datagram
+
+        def describe(self):
+            return "x"
+
+        def close(self):
+            pass
+
+    assert protocol_mismatches(Sender, MocapSender) == ["Sender.tx_dropped: never set"]
