@@ -3,7 +3,7 @@ its uXRCE-DDS client (`sitl.dds_port.DdsPort`: the offboard direct-actuator path
 vehicle_status) and a MAVLink instance (`sitl.fc_port.MavlinkPort`: the streams it is asked
 for, ATTITUDE up to 200 Hz; commands; vision), as a PX4 with the agent on TELEM2 and MAVLink
 on another port. This is what `companion run --fc dds --attitude CONN` flies
-(`companion.links.split_link`).
+(`companion.links.fc.split`).
 
 Every output goes to MAVLink; the DDS side renders what PX4 bridges (see `DdsPort`). Both
 sides' input reaches the one simulator in arrival order per side. A MOTOR_COMMAND over

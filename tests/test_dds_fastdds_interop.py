@@ -23,7 +23,7 @@ import pytest
 from companion.config.vehicle import load_vehicle  # noqa: E402
 from companion.flightlog.merge import merge_logs  # noqa: E402
 from companion.links.dds import px4_msgs  # noqa: E402
-from companion.links.dds.link import DdsFcLink  # noqa: E402
+from companion.links.fc.dds import DdsFcLink  # noqa: E402
 from companion.review.metrics import review_metrics  # noqa: E402
 from companion.review.reader import read_flight  # noqa: E402
 from sitl.inprocess import simulate  # noqa: E402

@@ -24,7 +24,7 @@ from cyclonedds.topic import Topic  # noqa: E402
 
 from companion.cli import main as companion_main  # noqa: E402
 from companion.config.vehicle import load_vehicle  # noqa: E402
-from companion.links.dds.link import DdsFcLink  # noqa: E402
+from companion.links.fc.dds import DdsFcLink  # noqa: E402
 from companion.links.dds.participant import QOS, Inbox, participant  # noqa: E402
 from sitl.inprocess import simulate  # noqa: E402
 from sitl.scenario import load_scenario  # noqa: E402

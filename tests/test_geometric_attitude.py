@@ -225,7 +225,7 @@ def test_ramped_figure_eight_starts_and_ends_at_rest_with_consistent_derivatives
 def test_the_mavlink_link_drives_geometric_ticks_with_the_quaternion():
     """ATTITUDE_QUATERNION (not ATTITUDE) is streamed and reaches the runtime as the
     quaternion with its Euler angles, in the geometric mode only."""
-    from companion.links.fc_link import MavlinkFcLink
+    from companion.links.fc.mavlink import MavlinkFcLink
     from companion.models.rotation import euler_from_quat, quat_from_euler
     from firmware_bridge.protocol import make_mavlink
 

@@ -120,7 +120,7 @@ def test_a_second_body_over_mavlink_is_a_landing_target_with_its_body_id():
     controller's link; other bodies, other frames, invalid and non-finite ones are counted
     and dropped, and none of them touches the multirotor's own input."""
     from companion.config.vehicle import load_vehicle
-    from companion.links.fc_link import MavlinkFcLink
+    from companion.links.fc.mavlink import MavlinkFcLink
     from pymavlink.dialects.v20 import common as mavcommon
 
     port = free_port()

@@ -1,5 +1,5 @@
 """PX4's offboard direct-actuator path as the SITL emulates it (sitl.flight_controller.offboard),
-and the companion's DDS link keeping PX4's rules (companion.links.dds.link)."""
+and the companion's DDS link keeping PX4's rules (companion.links.fc.dds)."""
 
 import math
 import time
@@ -93,7 +93,7 @@ def test_the_companion_link_streams_the_heartbeat_only_with_its_ticks_once_it_co
     it, only a tick sends it, so a stalled tick stops both streams together."""
     from companion.config.vehicle import load_vehicle
     from companion.links.dds import px4_msgs as msgs
-    from companion.links.dds.link import DdsFcLink
+    from companion.links.fc.dds import DdsFcLink
     from companion.links.dds.participant import Inbox, participant
 
     domain = 231

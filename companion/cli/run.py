@@ -8,7 +8,7 @@ CONN is `udpin:0.0.0.0:14540`, `udpout:HOST:PORT` or a serial device `/dev/ttyAM
 v1.16+ through the Micro XRCE-DDS Agent on this computer; `--px4` or the vehicle file's
 `[px4] release` names the release, and a PX4 of another release is refused). With
 `--fc dds --attitude CONN` the ticks come from PX4's MAVLink ATTITUDE on CONN (up to about
-200 Hz; DDS gives 100 Hz) and the motors go over DDS (`companion.links.split_link`).
+200 Hz; DDS gives 100 Hz) and the motors go over DDS (`companion.links.fc.split`).
 `--mocap` is where mocap datagrams arrive (`docs/interfaces.md`); `--mocap mavlink` takes
 VISION_POSITION_ESTIMATE / ATT_POS_MOCAP from the flight-controller link instead. The
 mission file (`companion/missions/`, `companion.config.mission`) says what to fly; the

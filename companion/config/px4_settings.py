@@ -31,7 +31,7 @@ EKF2_HGT_REF_BARO, EKF2_HGT_REF_VISION = 0, 3
 
 # COM_OF_LOSS_T: PX4 holds the last ActuatorMotors until the OffboardControlMode stream is this
 # old, with no control loop running: short, but five periods of the DDS link's 10 Hz
-# pre-flight keepalive (companion.links.dds.link.KEEPALIVE_HZ), so a late sample is no loss
+# pre-flight keepalive (companion.links.fc.dds.KEEPALIVE_HZ), so a late sample is no loss
 DEFAULT_OFFBOARD_LOSS_TIMEOUT_S = 0.5
 DEFAULT_OFFBOARD_LOSS_ACTION = "hold"
 DEFAULT_DDS_PORT = "TELEM2"

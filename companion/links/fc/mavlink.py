@@ -1,6 +1,6 @@
 """The flight-controller link the companion flies through: one interface (`FcLink`), two
 implementations: MAVLink with the project's motor-command dialect (`MavlinkFcLink`, here)
-and PX4's uXRCE-DDS interface (`companion.links.dds.link.DdsFcLink`, `--fc dds[:DOMAIN]`).
+and PX4's uXRCE-DDS interface (`companion.links.fc.dds.DdsFcLink`, `--fc dds[:DOMAIN]`).
 
 The runtime (`companion.runtime.process`) sees only what every flight controller gives:
 attitude samples on the flight controller's clock, its arming state and whether it is in
@@ -118,16 +118,16 @@ class FcLink(Protocol):
 def open_fc_link(conn: str, vehicle: Vehicle, tlog_path: str | Path | None = None,
                  px4_release: str | None = None, attitude_conn: str | None = None) -> FcLink:
     """The link `conn` names: `dds[:DOMAIN]` (PX4 uXRCE-DDS, release `px4_release`) or MAVLink;
-    with `attitude_conn` (DDS only), attitude from PX4's MAVLink there (`companion.links.split_link`)."""
+    with `attitude_conn` (DDS only), attitude from PX4's MAVLink there (`companion.links.fc.split`)."""
     if conn == "dds" or conn.startswith("dds:"):
         domain = conn.partition(":")[2]
         if domain and not domain.isdigit():
             raise ValueError(f"--fc {conn}: the DDS domain must be a number (dds:0)")
         if attitude_conn is not None:
-            from companion.links.split_link import SplitFcLink
+            from companion.links.fc.split import SplitFcLink
 
             return SplitFcLink(int(domain or 0), attitude_conn, vehicle, px4_release, tlog_path)
-        from companion.links.dds.link import DdsFcLink
+        from companion.links.fc.dds import DdsFcLink
 
         return DdsFcLink(int(domain or 0), vehicle, px4_release)
     if attitude_conn is not None:

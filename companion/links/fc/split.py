@@ -29,7 +29,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavcommon
 
 from companion.config.vehicle import Vehicle
-from companion.links.fc_link import FcEvents, FcLinkStats, MavlinkFcLink
+from companion.links.fc.mavlink import FcEvents, FcLinkStats, MavlinkFcLink
 
 ATTITUDE_MSG_IDS = (30, 31)  # ATTITUDE, ATTITUDE_QUATERNION
 
@@ -53,7 +53,7 @@ DDS_OWNS = frozenset({"on_status", "on_ack", "on_link_fault"})
 class SplitFcLink:
     def __init__(self, dds_domain: int, attitude_conn: str, vehicle: Vehicle, px4_release: str | None = None,
                  tlog_path: str | Path | None = None) -> None:
-        from companion.links.dds.link import DdsFcLink
+        from companion.links.fc.dds import DdsFcLink
 
         self._dds = DdsFcLink(dds_domain, vehicle, px4_release, foreign_clock=True)
         self._mav = MavlinkFcLink(attitude_conn, vehicle, tlog_path)

@@ -46,7 +46,7 @@ from companion.config.vehicle import Vehicle
 from companion.links import px4_modes
 from companion.links.dds import px4_msgs as msgs
 from companion.links.dds.participant import QOS, QOS_QUEUE, Inbox, delete_participant, participant
-from companion.links.fc_link import FC_COMPID, OWN_COMPID, OWN_SYSID, FcEvents, FcLinkStats
+from companion.links.fc.mavlink import FC_COMPID, OWN_COMPID, OWN_SYSID, FcEvents, FcLinkStats
 from companion.models.rotation import euler_from_quat
 from firmware_bridge.protocol import output_scale
 
@@ -65,7 +65,7 @@ class DdsFcLink:
                  foreign_clock: bool = False) -> None:
         """PX4 on DDS `domain`, speaking release `px4_release` (default: the vehicle file's).
         `foreign_clock`: the ticks' times are not PX4's DDS clock (attitude from MAVLink, on
-        PX4's boot clock: `companion.links.split_link`): OffboardControlMode and ActuatorMotors
+        PX4's boot clock: `companion.links.fc.split`): OffboardControlMode and ActuatorMotors
         then carry timestamp 0 (PX4 stamps them on receipt); ActuatorMotors.timestamp_sample,
         which PX4 only logs, keeps the tick's sample time."""
         self.release = msgs.release(px4_release or vehicle.px4_release)

@@ -1,0 +1,1 @@
+"""The flight-controller link the companion flies through: one module per implementation."""
