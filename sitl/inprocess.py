@@ -37,7 +37,7 @@ from companion.flight.attitude_metrics import geometric_metrics
 from companion.flightlog.recorder import FlightRecorder
 from companion.links import mocap_datagram
 from companion.links.mocap_input import MocapInput
-from companion.links.fc.mavlink import BRIDGE_STATUS_RATE_HZ, OWN_COMPID
+from companion.links.fc.interface import BRIDGE_STATUS_RATE_HZ, OWN_COMPID
 from companion.runtime.process import vision_due
 from firmware_bridge.generated import ehgo_bridge as mavlink
 from firmware_bridge.protocol import (MSG_ID_BRIDGE_STATUS, MotorCommandFlags, make_mavlink, motor_command_message,

@@ -1,6 +1,6 @@
 """The companion process: asyncio edge around the pure flight session.
 
-    FC link (companion.links.fc.mavlink: MAVLink over serial or UDP, or PX4 uXRCE-DDS)
+    FC link (companion.links.fc: MAVLink over serial or UDP, or PX4 uXRCE-DDS)
         --attitude sample--> tick: drain mocap -> FlightSession.tick -> motor pulses -> flight log
     mocap (UDP datagrams or MAVLink vision) -> newest sample -> vision to the flight controller
 
@@ -48,7 +48,8 @@ from companion.flightlog.writer import FlightLog, LogHandler
 from companion.flightlog.recorder import FlightRecorder, bridge_status_message
 from companion.flight.session import ATTITUDE_GAP_PERIODS, FlightSession
 from companion.links import px4_modes
-from companion.links.fc.mavlink import FcLink, open_fc_link
+from companion.links.fc.factory import open_fc_link
+from companion.links.fc.interface import FcLink
 from companion.flight.plan import Phase
 from companion.links.mocap_input import MocapInput
 from companion.config.mission import Mission

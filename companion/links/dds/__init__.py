@@ -1,7 +1,7 @@
-"""PX4's uXRCE-DDS interface: the px4_msgs types per release (`px4_msgs`), the topic
-names and QoS PX4 uses (`topics`), and the companion's flight-controller link over it
-(`link`). Needs Eclipse Cyclone DDS's Python binding (`pip install 'ehgo-companion[dds]'`);
-the rest of the companion does not.
+"""PX4's uXRCE-DDS interface: the px4_msgs types per release (`px4_msgs`) and the process's
+participant with the QoS PX4 uses (`participant`). The companion's flight-controller link over
+them is `companion.links.fc.dds`. Needs Eclipse Cyclone DDS's Python binding
+(`pip install 'ehgo-companion[dds]'`); the rest of the companion does not.
 """
 
 from __future__ import annotations

@@ -46,7 +46,7 @@ from companion.config.vehicle import Vehicle
 from companion.links import px4_modes
 from companion.links.dds import px4_msgs as msgs
 from companion.links.dds.participant import QOS, QOS_QUEUE, Inbox, delete_participant, participant
-from companion.links.fc.mavlink import FC_COMPID, OWN_COMPID, OWN_SYSID, FcEvents, FcLinkStats
+from companion.links.fc.interface import FC_COMPID, OWN_COMPID, OWN_SYSID, FcEvents, FcLinkStats
 from companion.models.rotation import euler_from_quat
 from firmware_bridge.protocol import output_scale
 

@@ -1,138 +1,28 @@
-"""The flight-controller link the companion flies through: one interface (`FcLink`), two
-implementations: MAVLink with the project's motor-command dialect (`MavlinkFcLink`, here)
-and PX4's uXRCE-DDS interface (`companion.links.fc.dds.DdsFcLink`, `--fc dds[:DOMAIN]`).
-
-The runtime (`companion.runtime.process`) sees only what every flight controller gives:
-attitude samples on the flight controller's clock, its arming state and whether it is in
-companion control (PX4 OFFBOARD), command acknowledgements and text; and asks only what
-every one takes: commands (PX4's command ids and MAV_RESULT codes are the same on both
-links), the motor pulses of a tick, a keep-alive, vision, and "stop commanding". How a
-link spells these (HEARTBEAT or VehicleStatus, MOTOR_COMMAND or ActuatorMotors with
-OffboardControlMode) stays inside it.
-
-`open_fc_link(conn, ...)` picks the link from the connection string: `dds` or `dds:DOMAIN`
-for DDS, anything else (`udpin:`, `udpout:`, `DEVICE,BAUD`) for MAVLink.
+"""The flight controller over MAVLink 2 with the project's motor-command dialect
+(`MavlinkFcLink`, firmware_bridge, docs/bridge-protocol.md): one implementation of
+`companion.links.fc.interface.FcLink`.
 """
 
 from __future__ import annotations
 
 import asyncio
 import time
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavcommon
 
 from companion.config.vehicle import Vehicle
 from companion.links import px4_modes
+from companion.links.fc.interface import (BRIDGE_STATUS_RATE_HZ, FC_COMPID, FC_SYSID, OWN_COMPID, OWN_SYSID, FcEvents,
+                                          FcLinkStats)
 from companion.links.mavlink import AsyncLink
 from companion.links.mocap_input import MOCAP_MESSAGES
 from companion.models.rotation import euler_from_quat
 from firmware_bridge.protocol import (MSG_ID_BRIDGE_STATUS, BridgeStatus, MotorCommandFlags, motor_command_message,
                                      output_scale)
 
-FC_SYSID, FC_COMPID = 1, 1
-OWN_SYSID, OWN_COMPID = 1, 191  # MAV_COMP_ID_ONBOARD_COMPUTER
 HEARTBEAT_S = 1.0
-BRIDGE_STATUS_RATE_HZ = 20.0
-
-
-class FcEvents(Protocol):
-    """What a link reports to the runtime, on the event-loop thread, in arrival order."""
-
-    def on_attitude(self, t_s: float, eta: np.ndarray, rx_wall: float, quaternion: np.ndarray | None = None) -> None:
-        """An attitude sample taken at `t_s` (flight-controller clock, s): Z-Y-X Euler angles
-        roll, pitch, yaw (rad, FRD body to NED), received at `rx_wall` (Unix s), and the
-        quaternion (w, x, y, z) when the link carries it (the geometric attitude mode)."""
-
-    def on_status(self, armed: bool, companion_control: bool, mode: str, rx_wall: float) -> None:
-        """The flight controller's arming state and whether it is in companion control
-        (OFFBOARD); `mode` describes its mode for messages."""
-
-    def on_ack(self, command: int, result: int) -> None:
-        """A command acknowledgement: PX4's command id and MAV_RESULT / vehicle_command_ack result."""
-
-    def on_bridge_status(self, status: BridgeStatus, msg: object) -> None:
-        """MAVLink dialect only: the motor-command bridge's BRIDGE_STATUS."""
-
-    def on_text(self, severity: int, text: str) -> None:
-        """A text the flight controller sent (STATUSTEXT)."""
-
-    def on_vision(self, msg: object) -> None:
-        """MAVLink only: VISION_POSITION_ESTIMATE / ATT_POS_MOCAP (the multirotor) or LANDING_TARGET
-        (another mocap body) from another sender (`--mocap mavlink`)."""
-
-    def on_link_fault(self, reason: str) -> None:
-        """The link cannot fly with this peer (for example a PX4 of another release): nothing more goes out."""
-
-
-@dataclass
-class FcLinkStats:
-    rx_msgs: int = 0  # usable messages (samples) received
-    rx_bytes: int = 0
-    rx_errors: int = 0  # received and unusable: bad frames, unknown ids, wrong-layout or non-finite samples
-    rx_dropped: int = 0  # known lost on the way (sequence gaps)
-    tx_msgs: int = 0
-
-
-class FcLink(Protocol):
-    conn: str
-
-    def start(self, loop: asyncio.AbstractEventLoop, events: FcEvents) -> None: ...
-
-    def poll(self, wait_s: float = 0.0) -> None:
-        """Dispatch everything that has arrived (busy-wait polling); a link whose input is
-        moved by threads of its own (DDS) may first block up to `wait_s` for it."""
-
-    def stream_requests(self, period_s: float) -> list[tuple[int, tuple[float, ...], str]]:
-        """The commands that set the telemetry the runtime needs (attitude every `period_s`),
-        as (command, params, what); raises ValueError when the link cannot give that rate."""
-
-    def send_command(self, command: int, params: tuple[float, ...]) -> None: ...
-
-    async def prepare_companion_control(self) -> None:
-        """Return when the flight controller may be asked for companion control (OFFBOARD)."""
-
-    def send_motors(self, pwm: np.ndarray, t_us: int, recovery: bool) -> None:
-        """The pulses (us, per motor) of the tick of the sample taken at `t_us` (FC clock)."""
-
-    def keepalive(self) -> None:
-        """Call often (every housekeeping pass); the link sends its keep-alive when due."""
-
-    def stop_motors(self) -> None:
-        """Stop commanding for good: nothing that keeps companion control alive goes out after this."""
-
-    def send_vision(self, position: np.ndarray, quaternion: np.ndarray | None, t_us: int) -> None:
-        """A mocap sample (NED m, quaternion w,x,y,z body to NED) captured at `t_us` (FC clock)."""
-
-    def stats(self) -> FcLinkStats: ...
-
-    def no_peer_hint(self) -> str:
-        """What to check when nothing has been heard from the flight controller."""
-
-    def close(self) -> None: ...
-
-
-def open_fc_link(conn: str, vehicle: Vehicle, tlog_path: str | Path | None = None,
-                 px4_release: str | None = None, attitude_conn: str | None = None) -> FcLink:
-    """The link `conn` names: `dds[:DOMAIN]` (PX4 uXRCE-DDS, release `px4_release`) or MAVLink;
-    with `attitude_conn` (DDS only), attitude from PX4's MAVLink there (`companion.links.fc.split`)."""
-    if conn == "dds" or conn.startswith("dds:"):
-        domain = conn.partition(":")[2]
-        if domain and not domain.isdigit():
-            raise ValueError(f"--fc {conn}: the DDS domain must be a number (dds:0)")
-        if attitude_conn is not None:
-            from companion.links.fc.split import SplitFcLink
-
-            return SplitFcLink(int(domain or 0), attitude_conn, vehicle, px4_release, tlog_path)
-        from companion.links.fc.dds import DdsFcLink
-
-        return DdsFcLink(int(domain or 0), vehicle, px4_release)
-    if attitude_conn is not None:
-        raise ValueError("--attitude is for --fc dds: a MAVLink flight-controller link carries the attitude itself")
-    return MavlinkFcLink(conn, vehicle, tlog_path)
 
 
 class MavlinkFcLink:

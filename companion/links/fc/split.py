@@ -29,7 +29,8 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavcommon
 
 from companion.config.vehicle import Vehicle
-from companion.links.fc.mavlink import FcEvents, FcLinkStats, MavlinkFcLink
+from companion.links.fc.interface import FcEvents, FcLinkStats
+from companion.links.fc.mavlink import MavlinkFcLink
 
 ATTITUDE_MSG_IDS = (30, 31)  # ATTITUDE, ATTITUDE_QUATERNION
 
