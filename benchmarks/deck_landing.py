@@ -12,7 +12,7 @@ mocap noise on both bodies and 20 ms latency on the deck's, it flies
   timeout) 1 s into the descent,
 (`--starts`: instead the sweep of `start_cases`), and prints one row per flight (landed on
 the deck, touchdown offset, relative vertical speed, tilt, within the limits) and the
-totals. The limits: `companion.review.deck.LIMITS`.
+totals. The limits: `companion.review.metrics.DECK_LIMITS`.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import argparse
 import dataclasses
 import time
 
-from companion.review.deck import LIMITS
+from companion.review.metrics import DECK_LIMITS as LIMITS
 from sitl.inprocess import simulate
 from sitl.scenario import Disturbance, load_scenario
 

@@ -4,12 +4,12 @@
 ground, and at the end it stands on the deck. The touchdown figures are the plant's at the
 first contact (`sitl.plant.vehicle.SimulatedVehicle.deck_touchdown`): horizontal offset of
 the centre of mass from the deck's centre, vertical and horizontal speed relative to the
-deck, tilt. `deck_ok` applies the issue's limits (`companion.review.deck.LIMITS`).
+deck, tilt. `deck_ok` applies the issue's limits (`companion.review.metrics.DECK_LIMITS`).
 """
 
 from __future__ import annotations
 
-from companion.review.deck import deck_verdict
+from companion.review.metrics import deck_verdict
 from sitl.plant.vehicle import SimulatedVehicle
 
 

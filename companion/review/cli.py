@@ -86,9 +86,12 @@ def review_files(paths: list[Path], html: Path | None = None, metrics: Path | No
     Raises LogError for a log that cannot be read. `out`/`err`: default stdout/stderr."""
     out = out or sys.stdout
     err = err or sys.stderr
-    from companion.review import carrier_platform, figures, summary
+    from companion.review import carrier_platform, summary
     from companion.review.html import render
     from companion.review.metrics import review_metrics
+    from companion.review.sections import build_sections as multirotor_sections
+    from companion.review.sections import carrier_platform as carrier_platform_sections
+    from companion.review.views import make_views
 
     stages: dict[str, float] = {}
     t0 = time.perf_counter()
@@ -101,16 +104,16 @@ def review_files(paths: list[Path], html: Path | None = None, metrics: Path | No
                   file=err)
         for w in f.warnings:
             print(f"companion review: warning: {f.path}: {w}", file=err)
-    metrics_of, build_sections, summary_lines = review_metrics, figures.build_sections, summary.summary_lines
+    metrics_of, build_sections, summary_lines = review_metrics, multirotor_sections, summary.summary_lines
     if any(carrier_platform.is_carrier_platform(f) for f in flights):  # the chapter 4 vehicle: its own review
         if not all(carrier_platform.is_carrier_platform(f) for f in flights):
             raise LogError("a carrier-platform log compares only with another carrier-platform log")
-        metrics_of, build_sections, summary_lines = (carrier_platform.review_metrics, carrier_platform.build_sections,
+        metrics_of, build_sections, summary_lines = (carrier_platform.review_metrics, carrier_platform_sections.build_sections,
                                                      carrier_platform.summary_lines)
     t0 = time.perf_counter()
     all_metrics = [metrics_of(f) for f in flights]
     stages["metrics"] = time.perf_counter() - t0
-    views = figures.make_views(flights)
+    views = make_views(flights)
     lines = [summary_lines(v, m) for v, m in zip(views, all_metrics)]
     if metrics is not None:
         data = _json_safe(all_metrics[0]) if len(flights) == 1 else {str(f.path): _json_safe(m) for f, m in zip(flights, all_metrics)}

@@ -14,7 +14,8 @@ import math
 import re
 from datetime import datetime, timezone
 
-from companion.review.figures import FlightView, Section, Table
+from companion.review.sections.content import Section, Table
+from companion.review.views import FlightView
 
 _URL = re.compile(r"(?i)\b(https?|ftp|wss?):")
 

@@ -19,7 +19,11 @@ tick.
 Failure keys appear when the failure detector ran (a `/detector` channel, detection
 events, or the attached mission file says so), baseline keys when the EKF baseline ran,
 mission keys (`landed`, `touchdown_speed_m_s`) for a mission, link keys when the log has
-`/link`.
+`/link`; deck keys (`deck_metrics_from_log`, limits `DECK_LIMITS`) for a flight over a deck.
+
+The figures the report's sections print beside these keys (detection latency, estimate
+errors, recovery, attitude-recovery and timing figures, channel rates) are computed here
+too: the sections (`companion.review.sections`) take them and only draw and format.
 """
 
 from __future__ import annotations
@@ -427,7 +431,6 @@ def deck_landing_metrics(flight: FlightData, ev, tr: Tracking | None, mission) -
     reference, which the fixed `CRASH_POSITION_ERROR_M` would call a crash (the largest error of
     the first 2 s is taken as that start: the reference jumps to the target at its first sight)."""
     from companion.flight.metrics import CRASH_POSITION_ERROR_M, CRASH_TILT_RAD
-    from companion.review.deck import deck_metrics_from_log
 
     m = deck_metrics_from_log(flight, ev)
     if mission is not None and mission.landing is not None and tr is not None and len(tr.t):
@@ -437,3 +440,134 @@ def deck_landing_metrics(flight: FlightData, ev, tr: Tracking | None, mission) -
     if m.get("touchdown_speed_m_s") is None:
         m.pop("touchdown_speed_m_s", None)  # (the ground touchdown's, when there was no deck contact)
     return m
+
+
+# a landing on a moving deck (docs/deck-landing.md): the issue's targets (`deck_ok`)
+DECK_LIMITS = {"touchdown_offset_m": 0.05, "touchdown_speed_m_s": 0.3, "touchdown_tilt_deg": 5.0}
+
+
+def deck_verdict(m: dict) -> bool:
+    """Landed on the deck within `DECK_LIMITS`."""
+    return bool(m.get("landed_on_deck") and all(m.get(k) is not None and abs(m[k]) <= v for k, v in DECK_LIMITS.items()))
+
+
+def deck_metrics_from_log(flight: FlightData, ev: list[tuple[float, str, dict]]) -> dict:
+    """The deck keys of `companion sim --metrics`, from a log with a deck (else {}): the
+    plant's touchdown figures ride on `/deck` (in a merged two-process log the SITL's events
+    are not on `/event`)."""
+    deck = flight.get("/deck")
+    touch = deck_touchdown(deck)
+    if touch is None and deck is None:
+        return {}
+    on_ground = touchdown_speed(flight, ev) is not None  # the ground's touchdown event, or the truth reaching z = 0
+    on_deck_at_end = bool(deck.text("on_deck")[-1]) if deck is not None and len(deck) else touch is not None
+    m = {
+        "landed_on_deck": touch is not None and not on_ground and on_deck_at_end,
+        "touched_ground": on_ground,
+        "touchdown_offset_m": touch.get("offset_m") if touch else None,
+        "touchdown_speed_m_s": touch.get("speed_m_s") if touch else None,
+        "touchdown_horizontal_speed_m_s": touch.get("horizontal_speed_m_s") if touch else None,
+        "touchdown_tilt_deg": touch.get("tilt_deg") if touch else None,
+        "deck_touchdown_time_s": touch.get("time_s") if touch else None,
+    }
+    m["deck_ok"] = deck_verdict(m)
+    # the manoeuvre's phases and rejected samples from the companion's events, as the
+    # in-process runner reports them from its session (times: the log's, not mission time)
+    from companion.flight.deck_landing import LandingPhase
+
+    kinds = {f"landing_{p.value}": p.value for p in LandingPhase}
+    phases = [[round(t, 3), kinds[k]] for t, k, _ in ev if k in kinds]
+    if phases:
+        m["landing_phases"] = phases
+        m["target_samples_rejected"] = sum(k == "landing_target_jump" for _, k, _ in ev)
+    return m
+
+
+def deck_touchdown(deck: Channel | None) -> dict | None:
+    """The plant's figures at the first contact with the deck (the last `/deck` touchdown record), or None."""
+    if deck is None or not len(deck) or not deck.has("touchdown"):
+        return None
+    last = deck.text("touchdown")[-1]
+    return last if isinstance(last, dict) and last else None
+
+
+def deck_offset_at_end_m(position: np.ndarray, deck_position: np.ndarray) -> float:
+    """Horizontal distance (m) of the multirotor from the deck's centre at the last sample (NED rows)."""
+    return math.hypot(*(position[-1, :2] - deck_position[-1, :2]))
+
+
+# -- the figures the review's sections print (companion.review.sections) --------------
+
+def channel_rate_hz(ch: Channel) -> float | None:
+    """A channel's mean message rate (Hz) over its span; None under 10 messages or over no time."""
+    if len(ch) < 10:
+        return None
+    span = float(ch.t[-1] - ch.t[0])
+    return (len(ch) - 1) / span if span > 0 else None
+
+
+def percentile(x: np.ndarray, q: float) -> float:
+    """The `q` percentile of `x` ignoring NaN; NaN for no samples."""
+    return float(np.nanpercentile(x, q)) if len(x) else math.nan
+
+
+def tick_periods(t: np.ndarray) -> np.ndarray:
+    """Tick periods (s) from sample times (s) when the log has no `/timing`."""
+    return np.round(np.diff(t), 7)  # sample times are exact to well under 0.1 us
+
+
+def estimate_error_rms(t: np.ndarray, estimate: np.ndarray, matched: np.ndarray, truth: np.ndarray) -> np.ndarray | None:
+    """Per-axis RMS of an estimate against the truth: `estimate` (rows at times `t`, s) at the
+    samples `matched` (indices) against `truth` (one row per matched sample), after the first
+    `SETTLE_S` s; None when no matched sample is that late."""
+    scored = t[matched] >= t[0] + SETTLE_S
+    if not scored.any():
+        return None
+    d = estimate[matched][scored] - truth[scored]
+    return np.sqrt(np.nanmean(d ** 2, axis=0))
+
+
+@dataclass
+class DetectionLatency:
+    """The first detection at or after the failure and the first isolation (times on the
+    metrics clock, s), and how long after the failure each came (s; None without one)."""
+
+    detected_at: float | None
+    detection_s: float | None
+    isolated_at: float | None
+    isolated_rotor: int | None
+    isolation_s: float | None
+
+
+def detection_latencies(tl: FailureTimeline) -> DetectionLatency:
+    """Detection and isolation latency of a failure timeline (docs/fault-tolerance.md)."""
+    after = [t for t in tl.detections if tl.injected_at is None or t >= tl.injected_at - 1e-9]
+    detected_at = after[0] if after else None
+    isolated_at, rotor = tl.isolations[0] if tl.isolations else (None, None)
+    known = tl.injected_at is not None
+    return DetectionLatency(detected_at, detected_at - tl.injected_at if known and detected_at is not None else None,
+                            isolated_at, rotor, isolated_at - tl.injected_at if known and isolated_at is not None else None)
+
+
+def recovery_figures(ch: Channel) -> dict:
+    """After a rotor failure, from `/recovery`: the rotor lost (the failure mode), whether yaw
+    was given up at the end (None: not logged), the largest spin rate (rad/s) and the median
+    and largest thrust-direction error (deg)."""
+    spin = ch.num("spin_rate_rad_s")
+    err = np.degrees(ch.num("tilt_error_rad"))
+    return {"rotor_lost": int(ch.num("mode")[0]), "yaw_free": bool(ch.flag("yaw_free")[-1]) if ch.has("yaw_free") else None,
+            "spin_max_rad_s": float(np.max(np.abs(spin))), "tilt_error_median_deg": float(np.percentile(err, 50)),
+            "tilt_error_max_deg": float(np.max(err))}
+
+
+PSI_SETTLED = 0.01  # the geometric attitude error Psi counted as recovered below this
+
+
+def psi_settled_after(t: np.ndarray, psi: np.ndarray) -> float | None:
+    """Seconds from the first sample (times `t`, s) until the attitude error Psi
+    (docs/geometric-flight.md) stays below `PSI_SETTLED` for good; None when the last sample
+    is still above it."""
+    above = np.flatnonzero(psi >= PSI_SETTLED)
+    if len(above) and above[-1] == len(psi) - 1:
+        return None
+    return float((t[above[-1] + 1] if len(above) else t[0]) - t[0])

@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from companion.flight.metrics import RECOVERY_BOUND_M
-from companion.review.figures import FlightView
+from companion.review.views import FlightView
 
 
 def _ms(x: float) -> str:
