@@ -84,3 +84,125 @@ def test_the_checker_sees_a_forbidden_import_wherever_it_is(tmp_path, monkeypatc
                      "companion/flight/sneaky.py: imports sitl.inprocess.simulate",
                      "companion/flight/other.py: imports sitl", "companion/flight/other.py: imports sitl.scenario"]
     assert violations([other], ("time",)) == ["companion/flight/other.py: imports time"]
+
+
+# -- no import cycle ------------------------------------------------------------------
+
+CYCLE_PACKAGES = ("companion", "sitl", "firmware_bridge")
+
+
+def module_name(path: Path, root: Path) -> str:
+    """The dotted name of the module at `path` (a package's `__init__.py`: the package)."""
+    parts = path.relative_to(root).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def project_imports(path: Path, root: Path, modules: set[str]) -> set[str]:
+    """The project's modules `path` imports, at the top or inside a function: `from P import x`
+    is an import of the module P.x when there is one, and of P (whose `__init__` runs) too."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    own = module_name(path, root)
+    package = own if path.name == "__init__.py" else own.rpartition(".")[0]
+    names: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                up = package.split(".")[:len(package.split(".")) - (node.level - 1)]
+                base = ".".join(up + ([base] if base else []))
+            names.add(base)
+            names.update(f"{base}.{alias.name}" for alias in node.names)
+    found = set()
+    for name in names:
+        while name and name not in modules:  # `import a.b.c` of a function or class name: its module
+            name = name.rpartition(".")[0]
+        if name and name != own:
+            found.add(name)
+    return found
+
+
+def import_graph(root: Path, packages: tuple[str, ...]) -> dict[str, set[str]]:
+    """module -> the project's modules it imports, over every module of `packages` under `root`."""
+    files = [p for pkg in packages for p in sorted((root / pkg).rglob("*.py")) if "generated" not in p.parts]
+    modules = {module_name(p, root) for p in files}
+    return {module_name(p, root): project_imports(p, root, modules) for p in files}
+
+
+def import_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan, iterative), each sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    cycles = []
+    for start in sorted(graph):
+        if start in index:
+            continue
+        work = [(start, iter(sorted(graph[start])))]
+        index[start] = low[start] = len(index)
+        stack.append(start)
+        on_stack.add(start)
+        while work:
+            v, children = work[-1]
+            w = next(children, None)
+            if w is not None:
+                if w not in graph:
+                    continue
+                if w not in index:
+                    index[w] = low[w] = len(index)
+                    stack.append(w)
+                    on_stack.add(w)
+                    work.append((w, iter(sorted(graph[w]))))
+                elif w in on_stack:
+                    low[v] = min(low[v], index[w])
+                continue
+            work.pop()
+            if work:
+                low[work[-1][0]] = min(low[work[-1][0]], low[v])
+            if low[v] == index[v]:
+                component = []
+                while True:
+                    w = stack.pop()
+                    on_stack.discard(w)
+                    component.append(w)
+                    if w == v:
+                        break
+                if len(component) > 1:
+                    cycles.append(sorted(component))
+    return sorted(cycles)
+
+
+def test_no_import_cycle_anywhere():
+    """No module of the product reaches itself through its imports, at the top or inside a
+    function (a cycle means two modules that are one concept, or a shared part not yet its own)."""
+    graph = import_graph(ROOT, CYCLE_PACKAGES)
+    assert len(graph) > 120
+    assert import_cycles(graph) == []
+
+
+def test_the_cycle_checker_sees_a_cycle_wherever_it_is(tmp_path):
+    """The check above can fail: a cycle through an import inside a function, through
+    `from package import module` and through a relative import is reported; a package whose
+    `__init__` imports its modules is not a cycle by itself."""
+    pkg = tmp_path / "companion" / "review"
+    (pkg / "sections").mkdir(parents=True)
+    (tmp_path / "companion" / "__init__.py").write_text("")
+    (pkg / "__init__.py").write_text("")
+    (pkg / "figures.py").write_text("import math\n\nfrom companion.review.metrics import match\n")
+    (pkg / "metrics.py").write_text("def f():\n    from companion.review import deck\n    return deck.g\n")
+    (pkg / "deck.py").write_text("from companion.review.figures import Figure\n")
+    (pkg / "sections" / "__init__.py").write_text("from companion.review.sections.a import section_a\n")
+    (pkg / "sections" / "a.py").write_text("from companion.review.sections.b import helper\n")
+    (pkg / "sections" / "b.py").write_text("from . import a\n")
+    (pkg / "sections" / "c.py").write_text("from companion.review.sections.a import section_a\n")
+    graph = import_graph(tmp_path, ("companion",))
+    assert graph["companion.review.figures"] == {"companion.review.metrics"}
+    assert graph["companion.review.metrics"] == {"companion.review", "companion.review.deck"}
+    assert import_cycles(graph) == [["companion.review.deck", "companion.review.figures", "companion.review.metrics"],
+                                    ["companion.review.sections", "companion.review.sections.a",
+                                     "companion.review.sections.b"]]
+    (pkg / "sections" / "b.py").write_text("helper = 1\n")
+    (pkg / "metrics.py").write_text("def f():\n    return 1\n")
+    assert import_cycles(import_graph(tmp_path, ("companion",))) == []
