@@ -119,42 +119,54 @@ def _record(rec) -> bytes:
     return b.end()
 
 
-def _splice(src: Path, dst: Path, buf: memoryview) -> Recovery | None:
-    """Keep the complete records, add the summary; None if a chunk is unreadable."""
-    scan = McapScan(buf, name=str(src))
-    scan.check_magic()
-    out = Recovery(source=src, output=dst, size=len(buf), readable=0, was_finished=False, problem=None)
-    schemas: dict[int, Schema] = {}
-    channels: dict[int, Channel] = {}
-    counts: dict[int, int] = {}
-    chunk_indexes: list[ChunkIndex] = []
-    attachments: list[AttachmentIndex] = []
-    metadata: list[MetadataIndex] = []
-    times: list[int] = []
-    keep = 8
-    header = False
-    pending: dict | None = None  # the chunk whose message indexes are being read
-    tail = b""  # message indexes rebuilt for the last chunk, when the cut took them
+class _Summary:
+    """What the splice has read so far and writes as the summary: schemas, channels, message
+    counts and times, and the chunk, attachment and metadata indexes."""
 
-    def add_channel(content) -> None:
+    def __init__(self, src: Path, out: Recovery) -> None:
+        self.src, self.out = src, out
+        self.schemas: dict[int, Schema] = {}
+        self.channels: dict[int, Channel] = {}
+        self.counts: dict[int, int] = {}
+        self.chunk_indexes: list[ChunkIndex] = []
+        self.attachments: list[AttachmentIndex] = []
+        self.metadata: list[MetadataIndex] = []
+        self.times: list[int] = []
+
+    def add_channel(self, content) -> None:
         c = read_channel(content)
-        channels.setdefault(c.id, c)
-        counts.setdefault(c.id, 0)
+        self.channels.setdefault(c.id, c)
+        self.counts.setdefault(c.id, 0)
 
-    def add_schema(content) -> None:
+    def add_schema(self, content) -> None:
         sc = read_schema(content)
-        schemas.setdefault(sc.id, sc)
+        self.schemas.setdefault(sc.id, sc)
 
-    def finish_chunk(p: dict, last: bool) -> bytes | None:
-        """Check and count a chunk. Its message indexes are kept when they are all there;
-        for the last chunk, whose indexes a cut may have taken, they are rebuilt and
-        returned (to be written right after the chunk); a chunk elsewhere without them
-        gets none (they are optional)."""
-        chunk: Chunk = p["chunk"]
+    def add_message(self, cid: int, log_time: int) -> None:
+        if cid not in self.channels:
+            raise LogError(f"{self.src}: a message on channel {cid}, which was never defined")
+        self.counts[cid] = self.counts.get(cid, 0) + 1
+        self.times.extend((log_time, log_time))
+
+    def add_metadata(self, content, offset: int, end: int) -> None:
+        m = read_metadata(content)
+        self.metadata.append(MetadataIndex(offset=offset, length=end - offset, name=m.name))
+        self.out.metadata.append(m.name)
+
+    def add_attachment(self, content, offset: int, end: int) -> None:
+        a = read_attachment(content)
+        self.attachments.append(AttachmentIndex(offset=offset, length=end - offset, log_time=a.log_time,
+                                                create_time=a.create_time, data_size=len(a.data), name=a.name,
+                                                media_type=a.media_type))
+        self.out.attachments.append(a.name)
+
+    def _chunk_messages(self, chunk: Chunk) -> dict:
+        """channel id -> (log times, message starts, message ends) of a chunk; raises `_Skip`
+        when it does not decompress."""
         try:
             data = chunk.decompress()
         except LogError as exc:
-            out.chunks_skipped.append(str(exc))
+            self.out.chunks_skipped.append(str(exc))
             raise _Skip from None
         index = indexed_messages(chunk, data)
         if index is None:  # schema/channel records inside, or no message indexes: walk it
@@ -167,9 +179,18 @@ def _splice(src: Path, dst: Path, buf: memoryview) -> Recovery | None:
                     index[cid][1].append(cs + MESSAGE_HEADER)
                     index[cid][2].append(ce)
                 elif op == Op.SCHEMA:
-                    add_schema(data[cs:ce])
+                    self.add_schema(data[cs:ce])
                 elif op == Op.CHANNEL:
-                    add_channel(data[cs:ce])
+                    self.add_channel(data[cs:ce])
+        return index
+
+    def finish_chunk(self, p: dict, last: bool) -> bytes | None:
+        """Check and count a chunk. Its message indexes are kept when they are all there;
+        for the last chunk, whose indexes a cut may have taken, they are rebuilt and
+        returned (to be written right after the chunk); a chunk elsewhere without them
+        gets none (they are optional)."""
+        chunk: Chunk = p["chunk"]
+        index = self._chunk_messages(chunk)
         rebuilt = None
         offsets, index_bytes = dict(p["indexes"]), p["index_bytes"]
         if set(offsets) != set(index):
@@ -184,18 +205,40 @@ def _splice(src: Path, dst: Path, buf: memoryview) -> Recovery | None:
                     rebuilt += rec
                 index_bytes = len(rebuilt)
         for cid, (ts, _s, _e) in index.items():
-            if cid not in channels:
-                raise LogError(f"{src}: a message on channel {cid}, which was never defined")
-            counts[cid] = counts.get(cid, 0) + len(ts)
+            if cid not in self.channels:
+                raise LogError(f"{self.src}: a message on channel {cid}, which was never defined")
+            self.counts[cid] = self.counts.get(cid, 0) + len(ts)
             if len(ts):
-                times.extend((int(min(ts)), int(max(ts))))
-        chunk_indexes.append(ChunkIndex(
+                self.times.extend((int(min(ts)), int(max(ts))))
+        self.chunk_indexes.append(ChunkIndex(
             message_start_time=chunk.start_time, message_end_time=chunk.end_time, chunk_start_offset=p["offset"],
             chunk_length=p["end"] - p["offset"], message_index_offsets=offsets, message_index_length=index_bytes,
             compression=chunk.compression, compressed_size=len(chunk.data), uncompressed_size=chunk.uncompressed_size))
-        out.chunks += 1
+        self.out.chunks += 1
         return rebuilt
 
+    def records(self) -> bytes:
+        """The summary section: schemas, channels, statistics, then the indexes."""
+        counts, times = self.counts, self.times
+        parts = [_record(x) for x in self.schemas.values()] + [_record(x) for x in self.channels.values()]
+        parts.append(_record(Statistics(
+            message_count=sum(counts.values()), schema_count=len(self.schemas), channel_count=len(self.channels),
+            attachment_count=len(self.attachments), metadata_count=len(self.metadata),
+            chunk_count=len(self.chunk_indexes), message_start_time=min(times) if times else 0,
+            message_end_time=max(times) if times else 0, channel_message_counts=dict(counts))))
+        parts += ([_record(x) for x in self.chunk_indexes] + [_record(x) for x in self.attachments]
+                  + [_record(x) for x in self.metadata])
+        return b"".join(parts)
+
+
+def _scan_records(scan: McapScan, buf: memoryview, summary: _Summary) -> tuple[int, bytes, bool] | None:
+    """Read the records of the data section into `summary`: (bytes to keep, message indexes
+    rebuilt for the last chunk, whether there was a header), or None when a record does not
+    parse (the rewrite keeps what it can)."""
+    keep = 8
+    header = False
+    pending: dict | None = None  # the chunk whose message indexes are being read
+    tail = b""  # message indexes rebuilt for the last chunk, when the cut took them
     try:
         for op, offset, s, e in scan.records():
             if op == Op.MESSAGE_INDEX and pending is not None:
@@ -205,38 +248,29 @@ def _splice(src: Path, dst: Path, buf: memoryview) -> Recovery | None:
                 keep = e
                 continue
             if pending is not None:
-                finish_chunk(pending, last=False)
+                summary.finish_chunk(pending, last=False)
                 pending = None
             if op == Op.DATA_END:
                 break
             if op == Op.HEADER:
                 header = True
             elif op == Op.SCHEMA:
-                add_schema(buf[s:e])
+                summary.add_schema(buf[s:e])
             elif op == Op.CHANNEL:
-                add_channel(buf[s:e])
+                summary.add_channel(buf[s:e])
             elif op == Op.MESSAGE:
                 cid, _seq, log_time, _pub = MESSAGE_FIELDS.unpack_from(buf, s)
-                if cid not in channels:
-                    raise LogError(f"{src}: a message on channel {cid}, which was never defined")
-                counts[cid] = counts.get(cid, 0) + 1
-                times.extend((log_time, log_time))
+                summary.add_message(cid, log_time)
             elif op == Op.CHUNK:
                 pending = {"chunk": Chunk.parse(buf, offset, s, e), "offset": offset, "end": e, "indexes": {},
                            "index_bytes": 0}
             elif op == Op.METADATA:
-                m = read_metadata(buf[s:e])
-                metadata.append(MetadataIndex(offset=offset, length=e - offset, name=m.name))
-                out.metadata.append(m.name)
+                summary.add_metadata(buf[s:e], offset, e)
             elif op == Op.ATTACHMENT:
-                a = read_attachment(buf[s:e])
-                attachments.append(AttachmentIndex(offset=offset, length=e - offset, log_time=a.log_time,
-                                                   create_time=a.create_time, data_size=len(a.data), name=a.name,
-                                                   media_type=a.media_type))
-                out.attachments.append(a.name)
+                summary.add_attachment(buf[s:e], offset, e)
             keep = e
         if pending is not None:
-            rebuilt = finish_chunk(pending, last=True)
+            rebuilt = summary.finish_chunk(pending, last=True)
             if rebuilt is not None:  # drop what is left of its own indexes, write the rebuilt ones
                 keep, tail = pending["end"], rebuilt
     except _Skip:
@@ -245,6 +279,19 @@ def _splice(src: Path, dst: Path, buf: memoryview) -> Recovery | None:
         raise
     except Exception:  # a record whose content does not parse: let the rewrite keep what it can
         return None
+    return keep, tail, header
+
+
+def _splice(src: Path, dst: Path, buf: memoryview) -> Recovery | None:
+    """Keep the complete records, add the summary; None if a chunk is unreadable."""
+    scan = McapScan(buf, name=str(src))
+    scan.check_magic()
+    out = Recovery(source=src, output=dst, size=len(buf), readable=0, was_finished=False, problem=None)
+    summary = _Summary(src, out)
+    read = _scan_records(scan, buf, summary)
+    if read is None:
+        return None
+    keep, tail, header = read
     if not header:
         return None
     with open(dst, "wb") as fh:
@@ -254,20 +301,13 @@ def _splice(src: Path, dst: Path, buf: memoryview) -> Recovery | None:
         fh.write(tail)
         fh.write(_record(DataEnd(data_section_crc=0)))
         summary_start = keep + len(tail) + len(_record(DataEnd(data_section_crc=0)))
-        parts = [_record(x) for x in schemas.values()] + [_record(x) for x in channels.values()]
-        parts.append(_record(Statistics(
-            message_count=sum(counts.values()), schema_count=len(schemas), channel_count=len(channels),
-            attachment_count=len(attachments), metadata_count=len(metadata), chunk_count=len(chunk_indexes),
-            message_start_time=min(times) if times else 0, message_end_time=max(times) if times else 0,
-            channel_message_counts=dict(counts))))
-        parts += [_record(x) for x in chunk_indexes] + [_record(x) for x in attachments] + [_record(x) for x in metadata]
-        fh.write(b"".join(parts))
+        fh.write(summary.records())
         fh.write(_record(Footer(summary_start=summary_start, summary_offset_start=0, summary_crc=0)))
         fh.write(MAGIC)
-    for cid, c in channels.items():
-        out.messages[c.topic] = out.messages.get(c.topic, 0) + counts.get(cid, 0)
-    if times:
-        out.first_time_ns, out.last_time_ns = min(times), max(times)
+    for cid, c in summary.channels.items():
+        out.messages[c.topic] = out.messages.get(c.topic, 0) + summary.counts.get(cid, 0)
+    if summary.times:
+        out.first_time_ns, out.last_time_ns = min(summary.times), max(summary.times)
     out.readable = keep
     out.was_finished = scan.finished
     out.problem = scan.problem
