@@ -99,7 +99,7 @@ def fixed_cdr(cls: type) -> type:
     """XCDR1 little-endian (de)serialization of a fixed-size final struct with one precompiled
     `struct.Struct`, installed on `cls` (a decorator, not a base class: Cyclone reads a base
     as IDL inheritance). Cyclone's pure-Python serializer takes 30-100 us a message, which a
-    100 Hz control tick pays three or four times (companion.links.dds.link). Each primitive is
+    100 Hz control tick pays three or four times (companion.links.fc.dds). Each primitive is
     aligned to its own size (at most 8) from the start of the payload, arrays by their
     element, as XCDR1 lays out a final struct without a DHEADER. Reading refuses what is not
     an XCDR1 sample of the struct's size (`MalformedSample`). Anything else (XCDR2,
