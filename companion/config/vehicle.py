@@ -191,20 +191,83 @@ def shipped_vehicles() -> list[str]:
 
 
 def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
+    """A validated `Vehicle` from a vehicle file's merged tables (docs/files.md, "Vehicle
+    file"): one reader per table, in the file's order, then the checks across tables."""
     top = Table(data, source)
     name = top.string("name")
     description = top.string("description", "")
     airframe = top.string("airframe", name)
+    mass, inertia = _parse_body(top.table("body"))
+    rotors = _parse_rotors(top.table("rotors"))
+    esc = _parse_esc(top.table("esc"), rotors)
+    control = _parse_control(top.table("control"))
+    observer = _parse_observer(top.table("observer"))
+    px4_table = top.table("px4", optional=True)
+    px4_release = px4_table.string("release", DEFAULT_PX4_RELEASE, choices=list(PX4_RELEASES))
+    px4 = parse_px4_table(px4_table, reversible=esc.reversible, esc_min_us=esc.pwm_min_us, esc_max_us=esc.pwm_max_us)
+    attitude_std = _parse_sensors(top.table("sensors", optional=True))
+    landing = parse_vehicle_landing(top.table("landing", optional=True))
+    top.finish()
 
-    body = top.table("body")
+    angles, yaw_signs, M = _rotor_geometry(rotors)
+    vehicle = Vehicle(
+        name=name,
+        source=source,
+        description=description,
+        mass_kg=mass,
+        inertia=inertia,
+        layout=rotors.layout,
+        angles_rad=angles,
+        yaw_signs=yaw_signs,
+        arm_length_m=rotors.arm_length_m,
+        drag_ratio_m=rotors.drag_ratio_m,
+        thrust_coeff_fwd=rotors.thrust_coeff_fwd,
+        thrust_coeff_rev=rotors.thrust_coeff_rev if esc.reversible else 0.0,
+        esc=esc,
+        control=control,
+        observer=observer,
+        attitude_std_rad=attitude_std,
+        airframe=airframe,
+        mixer=M,
+        px4_release=px4_release,
+        px4=px4,
+        landing=landing,
+    )
+    if vehicle.hover_force_n >= vehicle.max_force_n:
+        raise ConfigError(
+            f"{source}: cannot hover: {vehicle.hover_force_n:.2f} N a rotor needed, "
+            f"{vehicle.max_force_n:.2f} N at esc.pwm_max_us (check body.mass_kg, rotors.thrust_coeff_fwd, esc.map_fwd)"
+        )
+    return vehicle
+
+
+def _parse_body(body: Table) -> tuple[float, np.ndarray]:
+    """`[body]`: mass (kg) and the principal moments of inertia (kg m^2, FRD)."""
     mass = body.number("mass_kg", positive=True)
     inertia = np.array(body.vector("inertia_kg_m2", 3, positive=True))
     body.finish()
     jx, jy, jz = inertia
     if jx + jy < jz or jy + jz < jx or jx + jz < jy:
         raise body.error("inertia_kg_m2", "violates the triangle inequality of a rigid body's principal moments")
+    return mass, inertia
 
-    rotors = top.table("rotors")
+
+@dataclass(frozen=True)
+class _Rotors:
+    """`[rotors]` as read, with its table: the ESC table and the rank check name its keys."""
+
+    table: Table
+    layout: str
+    angles_deg: tuple[float, ...]  # clockwise from the nose
+    yaw_signs: tuple[float, ...]
+    arm_length_m: float
+    drag_ratio_m: float
+    thrust_coeff_fwd: float  # N s^2
+    thrust_coeff_rev: float  # N s^2 (0 when not given)
+    thrust_coeff_rev_given: bool
+
+
+def _parse_rotors(rotors: Table) -> _Rotors:
     layout = rotors.string("layout", choices=[*mixer.LAYOUTS, "custom"])
     if layout == "custom":
         angles_deg = rotors.vector("angles_deg", min_length=4)
@@ -222,8 +285,23 @@ def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
     c_rev_given = rotors.has("thrust_coeff_rev")
     c_rev = rotors.number("thrust_coeff_rev", 0.0, positive=c_rev_given)
     rotors.finish()
+    return _Rotors(table=rotors, layout=layout, angles_deg=angles_deg, yaw_signs=signs, arm_length_m=arm,
+                   drag_ratio_m=drag, thrust_coeff_fwd=c_fwd, thrust_coeff_rev=c_rev, thrust_coeff_rev_given=c_rev_given)
 
-    esc_t = top.table("esc")
+
+def _rotor_geometry(rotors: _Rotors) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(angles (rad), yaw signs, mixer (4, n), spec 2.1); the mixer must have rank 4."""
+    angles = np.radians(np.array(rotors.angles_deg, float))
+    yaw_signs = np.array(rotors.yaw_signs, float)
+    M = mixer.mixer_matrix(angles, rotors.arm_length_m, yaw_signs, rotors.drag_ratio_m)
+    if np.linalg.matrix_rank(M) < 4:
+        raise rotors.table.error("layout", "rotor geometry cannot produce thrust, roll, pitch and yaw independently "
+                                           "(rank < 4)")
+    return angles, yaw_signs, M
+
+
+def _parse_esc(esc_t: Table, rotors: _Rotors) -> EscParams:
+    """`[esc]`; a reversible ESC also needs `rotors.thrust_coeff_rev`."""
     reversible = esc_t.boolean("reversible")
     tau_m = esc_t.number("time_constant_s", positive=True)
     pwm_min = esc_t.number("pwm_min_us", lo=500.0, hi=2500.0)
@@ -234,20 +312,22 @@ def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
     if reversible:
         map_rev = np.array(esc_t.vector("map_rev", 3))
         reversal = esc_t.number("reversal_time_s", positive=True)
-        if not c_rev_given:
-            raise rotors.error("thrust_coeff_rev", "missing (required when esc.reversible = true)")
+        if not rotors.thrust_coeff_rev_given:
+            raise rotors.table.error("thrust_coeff_rev", "missing (required when esc.reversible = true)")
     else:
-        for key in ("map_rev",):
-            if esc_t.has(key):
-                raise esc_t.error(key, "only for a reversible ESC (esc.reversible = true)")
+        if esc_t.has("map_rev"):
+            raise esc_t.error("map_rev", "only for a reversible ESC (esc.reversible = true)")
         map_rev = np.zeros(3)
         reversal = esc_t.number("reversal_time_s", 0.0, nonnegative=True)
     min_speed = esc_t.number("min_speed_rad_s", 0.0, nonnegative=True)
     esc_t.finish()
     _check_esc_maps(esc_t, map_fwd, map_rev, reversible, pwm_min, pwm_max)
-    esc = EscParams(reversible, tau_m, reversal, pwm_min, pwm_max, map_fwd, map_rev, min_speed)
+    return EscParams(reversible=reversible, time_constant_s=tau_m, reversal_time_s=reversal, pwm_min_us=pwm_min,
+                     pwm_max_us=pwm_max, map_fwd=map_fwd, map_rev=map_rev, min_speed_rad_s=min_speed)
 
-    ctl = top.table("control")
+
+def _parse_control(ctl: Table) -> ControlParams:
+    """`[control]`: rate, gains and the attitude mode, with the checks between them."""
     rate = ctl.number("rate_hz", positive=True)
     beta = ctl.vector("beta", 2, positive=True)
     beta_yaw = ctl.vector("beta_yaw", 2, beta, positive=True)
@@ -277,8 +357,18 @@ def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
         raise ctl.error("attitude", f"'geometric' flies every attitude on SO(3); attitude_law = '{attitude_law}' "
                                     "is an Euler-mode law (leave it 'euler')")
     ctl.finish()
+    return ControlParams(
+        rate_hz=rate, beta=beta, beta_yaw=beta_yaw, gamma=gamma, max_tilt_rad=max_tilt, thrust_trim_s=thrust_trim,
+        model_disturbance_limit=model_limit, model_disturbance_window_s=model_window, attitude_law=attitude_law,
+        attitude=attitude, geometric_gains=geo_gains, geometric_gains_yaw=geo_gains_yaw, geometric_error=geo_error,
+        flip_recovery_tilt_rad=flip_tilt, disturbance_filter_s=dist_filter, rotation_disturbance_filter_s=rot_filter,
+        disturbance_filter_noise_m=filter_noise, actuator_lead=actuator_lead,
+    )
 
-    obs = top.table("observer")
+
+def _parse_observer(obs: Table) -> ObserverParams:
+    """`[observer]`: the EHGO's eps and chain gains (Hurwitz), per block where given, and
+    its `[observer.saturation]` (spec 5.1-5.3)."""
     eps = obs.number("eps", positive=True)
     alpha = obs.vector("alpha", min_length=3, positive=True)
     _check_hurwitz(obs, "alpha", alpha)
@@ -287,7 +377,7 @@ def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
         bt = obs.table(block, optional=True)
         b_alpha = bt.vector("alpha", None, alpha, min_length=3, positive=True)
         _check_hurwitz(bt, "alpha", b_alpha)
-        blocks[block] = ChainParams(bt.number("eps", eps, positive=True), b_alpha)
+        blocks[block] = ChainParams(eps=bt.number("eps", eps, positive=True), alpha=b_alpha)
         bt.finish()
     ref_alpha = obs.vector("reference_alpha", 4, (4.0, 6.0, 4.0, 1.0), positive=True)
     _check_hurwitz(obs, "reference_alpha", ref_alpha)
@@ -308,52 +398,14 @@ def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
     )
     sat.finish()
     obs.finish()
-    px4_table = top.table("px4", optional=True)
-    px4_release = px4_table.string("release", DEFAULT_PX4_RELEASE, choices=list(PX4_RELEASES))
-    px4 = parse_px4_table(px4_table, reversible=reversible, esc_min_us=pwm_min, esc_max_us=pwm_max)
-    sensors = top.table("sensors", optional=True)
+    return observer
+
+
+def _parse_sensors(sensors: Table) -> float:
+    """`[sensors]`: the expected noise of the flight controller's attitude estimate (rad)."""
     attitude_std = math.radians(sensors.number("attitude_std_deg", 0.1, positive=True))
     sensors.finish()
-    landing = parse_vehicle_landing(top.table("landing", optional=True))
-    top.finish()
-
-    angles = np.radians(np.array(angles_deg, float))
-    yaw_signs = np.array(signs, float)
-    M = mixer.mixer_matrix(angles, arm, yaw_signs, drag)
-    if np.linalg.matrix_rank(M) < 4:
-        raise rotors.error("layout", "rotor geometry cannot produce thrust, roll, pitch and yaw independently (rank < 4)")
-
-    vehicle = Vehicle(
-        name=name,
-        source=source,
-        description=description,
-        mass_kg=mass,
-        inertia=inertia,
-        layout=layout,
-        angles_rad=angles,
-        yaw_signs=yaw_signs,
-        arm_length_m=arm,
-        drag_ratio_m=drag,
-        thrust_coeff_fwd=c_fwd,
-        thrust_coeff_rev=c_rev if reversible else 0.0,
-        esc=esc,
-        control=ControlParams(rate, beta, beta_yaw, gamma, max_tilt, thrust_trim, model_limit, model_window,
-                              attitude_law, attitude, geo_gains, geo_gains_yaw, geo_error, flip_tilt, dist_filter, rot_filter,
-                              filter_noise, actuator_lead),
-        observer=observer,
-        attitude_std_rad=attitude_std,
-        airframe=airframe,
-        mixer=M,
-        px4_release=px4_release,
-        px4=px4,
-        landing=landing,
-    )
-    if vehicle.hover_force_n >= vehicle.max_force_n:
-        raise ConfigError(
-            f"{source}: cannot hover: {vehicle.hover_force_n:.2f} N a rotor needed, "
-            f"{vehicle.max_force_n:.2f} N at esc.pwm_max_us (check body.mass_kg, rotors.thrust_coeff_fwd, esc.map_fwd)"
-        )
-    return vehicle
+    return attitude_std
 
 
 def _check_hurwitz(table: Table, key: str, coeffs: tuple[float, ...]) -> None:
