@@ -35,7 +35,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from sitl.scenario import Failure, load_scenario
-from companion.config.validated_toml import Table, load_toml, resolve_named_file
+from companion.config.validated_toml import Table, hint_missing_keys, load_toml, resolve_named_file
 from companion.config.vehicle import ChainParams, load_vehicle
 
 CAMPAIGN_DIR = Path(__file__).resolve().parent / "campaigns"
@@ -71,7 +71,12 @@ class Campaign:
 
 def load_campaign(name_or_path: str) -> Campaign:
     path = resolve_named_file(name_or_path, CAMPAIGN_DIR, "campaign")
-    t = Table(load_toml(path), path.name)
+    return parse_campaign(load_toml(path), path.name)
+
+
+@hint_missing_keys
+def parse_campaign(data: dict, source: str) -> Campaign:
+    t = Table(data, source)
     name = t.string("name")
     scenarios = [str(s) for s in t._get("scenarios", ["seed-ch2"])]
     rotors = [int(r) for r in t.vector("rotors", None, (4,))]

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.config.validated_toml import ConfigError, Table, load_toml, resolve_named_file
+from companion.config.validated_toml import ConfigError, Table, hint_missing_keys, load_toml, resolve_named_file
 from companion.flight.trajectory import RestToRest, Sequence
 
 MULTIBODY_SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios" / "multibody"
@@ -80,6 +80,7 @@ def load_carrier_platform_scenario(name_or_path: str | Path) -> CarrierPlatformS
     return parse_carrier_platform_scenario(load_toml(path), path.name, path.resolve())
 
 
+@hint_missing_keys
 def parse_carrier_platform_scenario(data: dict, source: str = "<scenario>", path: Path | None = None) -> CarrierPlatformScenario:
     top = Table(data, source)
     top.string("kind", choices=[KIND])

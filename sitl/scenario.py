@@ -23,7 +23,7 @@ import numpy as np
 
 from companion._kernels.jit import kernel
 from companion.config.mission import Mission, load_mission
-from companion.config.validated_toml import ConfigError, Table, load_toml, resolve_named_file
+from companion.config.validated_toml import ConfigError, Table, hint_missing_keys, load_toml, resolve_named_file
 from companion.config.vehicle import Vehicle
 from sitl.plant.airframe import Airframe, load_airframe, shipped_airframes
 from sitl.plant.deck import Deck, parse_deck
@@ -134,6 +134,7 @@ def shipped_scenarios() -> list[str]:
     return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
 
 
+@hint_missing_keys
 def parse_scenario(data: dict, source: str = "<scenario>", directory: Path | None = None) -> Scenario:
     """Parse a scenario table. `mission` names a mission file (shipped name, or a path
     relative to `directory`), or is a Mission object already (tests)."""

@@ -77,3 +77,26 @@ def test_a_scenario_without_a_mission_or_with_a_wrong_one_says_so(tmp_path):
     path.write_text('name = "s"\nmission = "no-such-mission"\n')
     with pytest.raises(ConfigError, match="no such mission"):
         load_scenario(path)
+
+
+def test_every_kind_of_file_names_the_misspelling_behind_a_missing_key(tmp_path):
+    """Mission, scenario, airframe and campaign files: a misspelt required key is named."""
+    from sitl.campaign import load_campaign
+    from sitl.plant.airframe import AIRFRAME_DIR, load_airframe
+
+    mission = tmp_path / "m.toml"
+    mission.write_text((load_mission("mission-hover").path).read_text().replace("duration_s", "duraton_s", 1))
+    with pytest.raises(ConfigError, match=r"m.toml: duration_s: missing; duraton_s is not a key \(a misspelling of duration_s\?\)"):
+        load_mission(mission)
+    scenario = tmp_path / "s.toml"
+    scenario.write_text('nme = "s"\nmission = "mission-hover"\n')
+    with pytest.raises(ConfigError, match=r"s.toml: name: missing; nme is not a key \(a misspelling of name\?\)"):
+        load_scenario(scenario)
+    airframe = tmp_path / "a.toml"
+    airframe.write_text((AIRFRAME_DIR / "quad-x.toml").read_text().replace("torque_coeff_fwd", "torque_coef_fwd"))
+    with pytest.raises(ConfigError, match=r"propeller.torque_coeff_fwd: missing; propeller.torque_coef_fwd is not a key"):
+        load_airframe(airframe)
+    campaign = tmp_path / "c.toml"
+    campaign.write_text('nam = "c"\n')
+    with pytest.raises(ConfigError, match=r"c.toml: name: missing; nam is not a key \(a misspelling of name\?\)"):
+        load_campaign(str(campaign))

@@ -111,3 +111,26 @@ def test_not_toml_and_missing_file(tmp_path):
         load_vehicle(str(bad))
     with pytest.raises(ConfigError, match="no such vehicle.*did you mean 'hex550'"):
         load_vehicle("hex55")
+
+
+def _renamed(table: dict, old: str, new: str) -> None:
+    table[new] = table.pop(old)
+
+
+@pytest.mark.parametrize("mutate, expected", [
+    (lambda d: _renamed(d["body"], "mass_kg", "mas_kg"),
+     "broken.toml: body.mass_kg: missing; body.mas_kg is not a key (a misspelling of mass_kg?)"),
+    (lambda d: _renamed(d["observer"]["saturation"], "velocity_m_s", "velocity_ms"),
+     "observer.saturation.velocity_m_s: missing; observer.saturation.velocity_ms is not a key"),
+    (lambda d: _renamed(d, "body", "bdy"), "broken.toml: body: missing; bdy is not a key (a misspelling of body?)"),
+])
+def test_a_misspelt_required_key_is_named_beside_the_missing_one(mutate, expected):
+    assert _broken(mutate) == expected if expected.startswith("broken.toml") else expected in _broken(mutate)
+
+
+@pytest.mark.parametrize("table, missing, present", [
+    ("esc", "pwm_min_us", "pwm_max_us"), ("rotors", "thrust_coeff_fwd", "thrust_coeff_rev")])
+def test_a_missing_key_is_never_blamed_on_a_real_key_of_close_spelling(table, missing, present):
+    """pwm_max_us is read by the parser: it is no misspelling of pwm_min_us."""
+    message = _broken(lambda d: d[table].pop(missing))
+    assert message == f"broken.toml: {table}.{missing}: missing" and present not in message

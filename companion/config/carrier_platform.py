@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
 
-from companion.config.validated_toml import Table, load_toml_extending
+from companion.config.validated_toml import Table, hint_missing_keys, load_toml_extending
 
 MULTIBODY_VEHICLE_DIR = Path(__file__).resolve().parents[1] / "vehicles" / "multibody"
 
@@ -119,6 +119,7 @@ def _pair(t: Table, key: str) -> tuple[float, float]:
     return a, b
 
 
+@hint_missing_keys
 def parse_carrier_platform_vehicle(data: dict, source: str = "<vehicle>", path: Path | None = None) -> CarrierPlatformVehicle:
     top = Table(data, source)
     top.string("kind", choices=["carrier-platform"])

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from companion.config.landing import LandingMission, parse_mission_landing
-from companion.config.validated_toml import ConfigError, Table, load_toml_extending
+from companion.config.validated_toml import ConfigError, Table, hint_missing_keys, load_toml_extending
 from companion.flight import trajectory as traj
 
 MISSION_DIR = Path(__file__).resolve().parents[1] / "missions"
@@ -142,6 +142,7 @@ def shipped_missions() -> list[str]:
     return sorted(p.stem for p in MISSION_DIR.glob("*.toml"))
 
 
+@hint_missing_keys
 def parse_mission(data: dict, source: str = "<mission>") -> Mission:
     for key, why in SIMULATION_ONLY.items():
         if key in data:

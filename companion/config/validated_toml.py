@@ -2,22 +2,43 @@
 
 Vehicle and scenario files are written by people; a typo must not become a silently
 ignored key or a stack trace. `Table` wraps one TOML table, hands out typed values and,
-on `finish()`, rejects keys nobody asked for (with a did-you-mean hint).
+on `finish()`, rejects keys nobody asked for (with a did-you-mean hint). A parser wrapped
+in `hint_missing_keys` also names the misspelling behind a missing required key
+(`body.mass_kg: missing; body.mas_kg is not a key (a misspelling of mass_kg?)`).
 
 Errors are `ConfigError("hex550.toml: body.mass_kg: must be > 0, got -1")`.
 """
 
 from __future__ import annotations
 
+import copy
 import difflib
+import functools
 import math
 import tomllib
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any, Callable, Iterable, Sequence, TypeVar
 
 
 class ConfigError(ValueError):
     """A configuration file is wrong; the message names file, field and reason."""
+
+
+class MissingKey(ConfigError):
+    """A required key is absent from `table` (the table's dict, at `path`); `candidates`:
+    keys of that table nobody has read yet whose spelling is close to it."""
+
+    def __init__(self, message: str, table: dict, path: str, key: str, candidates: list[str]) -> None:
+        super().__init__(message)
+        self.table, self.path, self.key, self.candidates = table, path, key, candidates
+
+
+class UnknownKey(ConfigError):
+    """`keys` of `table` (the table's dict) were read by no accessor."""
+
+    def __init__(self, message: str, table: dict, keys: list[str]) -> None:
+        super().__init__(message)
+        self.table, self.keys = table, keys
 
 
 _MISSING = object()
@@ -60,7 +81,9 @@ class Table:
         if key in self._data:
             return self._data[key]
         if default is _MISSING:
-            raise self.error(key, "missing")
+            unread = [k for k in self._data if k not in self._seen and isinstance(k, str)]
+            raise MissingKey(str(self.error(key, "missing")), self._data, self._path, key,
+                             difflib.get_close_matches(key, unread, n=3))
         return default
 
     # -- accessors -----------------------------------------------------------------
@@ -155,7 +178,7 @@ class Table:
             key = unknown[0]
             hint = difflib.get_close_matches(key, sorted(self._seen), n=1)
             extra = f" (did you mean '{hint[0]}'?)" if hint else ""
-            raise self.error(key, f"unknown key{extra}")
+            raise UnknownKey(str(self.error(key, f"unknown key{extra}")), self._data, unknown)
 
     def _check_number(self, key, value, positive, nonnegative, lo, hi) -> None:
         if not math.isfinite(value):
@@ -168,6 +191,53 @@ class Table:
             raise self.error(key, f"must be >= {lo:g}, got {value:g}")
         if hi is not None and value > hi:
             raise self.error(key, f"must be <= {hi:g}, got {value:g}")
+
+
+Parse = TypeVar("Parse", bound=Callable[..., Any])
+
+
+def hint_missing_keys(parse: Parse) -> Parse:
+    """`parse(data, ...)` whose "missing" error also names the misspelling behind it.
+
+    A key can be told to be a misspelling only once it is known that no accessor of its
+    table reads it, so the parse is run again on a copy with the missing key given the
+    close key's value: if that table then refuses the close key as unknown, the error names
+    it (`body.mass_kg: missing; body.mas_kg is not a key (a misspelling of mass_kg?)`). A
+    legitimate key of close spelling (`pwm_max_us` beside a missing `pwm_min_us`) is read,
+    so it is never named. Only on the error path; the parse itself is unchanged."""
+
+    @functools.wraps(parse)
+    def parse_with_hints(data: dict, *args: Any, **kwargs: Any) -> Any:
+        try:
+            return parse(data, *args, **kwargs)
+        except MissingKey as exc:
+            misspelt = _misspelling(parse, data, args, kwargs, exc)
+            if misspelt is None:
+                raise
+            where = f"{exc.path}.{misspelt}" if exc.path else misspelt
+            raise ConfigError(f"{exc}; {where} is not a key (a misspelling of {exc.key}?)") from None
+
+    return parse_with_hints  # type: ignore[return-value]
+
+
+def _misspelling(parse: Callable[..., Any], data: dict, args: tuple, kwargs: dict, exc: MissingKey) -> str | None:
+    """The candidate of `exc` that the parse refuses as an unknown key once the missing key
+    is given its value (None: none is, or the missing key is not in `data`'s tables)."""
+    for candidate in exc.candidates:
+        memo: dict = {}
+        probe = copy.deepcopy(data, memo)
+        table = memo.get(id(exc.table))
+        if table is None:  # a table of another file (a mission read by a scenario): its own parser hints
+            return None
+        table[exc.key] = table[candidate]
+        try:
+            parse(probe, *args, **kwargs)
+        except UnknownKey as refused:
+            if refused.table is table and candidate in refused.keys:
+                return candidate
+        except Exception:  # noqa: BLE001 -- the probe failed elsewhere first: no verdict on the candidate
+            pass
+    return None
 
 
 def _kind(value: Any) -> str:

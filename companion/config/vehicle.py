@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from companion.models import esc_map, mixer
-from companion.config.validated_toml import ConfigError, Table, load_toml_extending, with_base
+from companion.config.validated_toml import ConfigError, Table, hint_missing_keys, load_toml_extending, with_base
 from companion.config.px4_settings import Px4Settings, parse_px4_table
 from companion.config.landing import LandingParams, parse_vehicle_landing
 
@@ -190,6 +190,7 @@ def shipped_vehicles() -> list[str]:
     return sorted(p.stem for p in VEHICLE_DIR.glob("*.toml"))
 
 
+@hint_missing_keys
 def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
     """A validated `Vehicle` from a vehicle file's merged tables (docs/files.md, "Vehicle
     file"): one reader per table, in the file's order, then the checks across tables."""

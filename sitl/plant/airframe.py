@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.config.validated_toml import ConfigError, Table, load_toml_extending
+from companion.config.validated_toml import ConfigError, Table, hint_missing_keys, load_toml_extending
 
 AIRFRAME_DIR = Path(__file__).resolve().parents[1] / "airframes"
 
@@ -85,6 +85,7 @@ def shipped_airframes() -> list[str]:
     return sorted(p.stem for p in AIRFRAME_DIR.glob("*.toml"))
 
 
+@hint_missing_keys
 def parse_airframe(data: dict, source: str = "<airframe>", path: Path | None = None) -> Airframe:
     top = Table(data, source)
     name = top.string("name")

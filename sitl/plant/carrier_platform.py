@@ -43,7 +43,7 @@ import numpy as np
 from companion._kernels.jit import kernel
 from companion._kernels.record import Record
 from companion.config.carrier_platform import parse_bodies
-from companion.config.validated_toml import Table, load_toml_extending
+from companion.config.validated_toml import Table, hint_missing_keys, load_toml_extending
 
 MULTIBODY_AIRFRAME_DIR = Path(__file__).resolve().parents[1] / "airframes" / "multibody"
 
@@ -82,6 +82,7 @@ def load_carrier_platform_airframe(name_or_path: str | Path) -> CarrierPlatformA
     return parse_carrier_platform_airframe(data, path.name, path.resolve())
 
 
+@hint_missing_keys
 def parse_carrier_platform_airframe(data: dict, source: str = "<airframe>", path: Path | None = None) -> CarrierPlatformAirframe:
     top = Table(data, source)
     top.string("kind", choices=["carrier-platform"])
