@@ -32,3 +32,17 @@ def test_campaign_vehicle_axis_skips_rotors_an_airframe_does_not_have(tmp_path):
     plain = tmp_path / "p.toml"
     plain.write_text('name = "p"\nscenarios = ["hover"]\nrotors = [4]\n')
     assert [r.vehicle for r in load_campaign(str(plain)).runs] == [None]
+
+
+def test_campaign_rows_and_summary_are_strict_json_when_a_metric_is_nan(tmp_path):
+    """A rotor lost in the take-off leaves no track phase to score (NaN): null in both files."""
+    def refuse(constant):
+        raise ValueError(f"not JSON: {constant}")
+
+    spec = tmp_path / "nan.toml"
+    spec.write_text('name = "nan"\nscenarios = ["mission-hover"]\nrotors = [1]\nfailure_times_s = [1.5]\nbaseline = false\n')
+    out = tmp_path / "res"
+    companion_main(["campaign", str(spec), "--jobs", "1", "--out", str(out), "--quiet"])
+    rows = json.loads(out.with_suffix(".json").read_text(), parse_constant=refuse)
+    assert rows[0]["position_rms_m"] is None
+    json.loads((tmp_path / "res-summary.json").read_text(), parse_constant=refuse)

@@ -12,9 +12,10 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
 import sys
 from pathlib import Path
+
+from companion.review.strict_json import write_json
 
 COLUMNS = [
     ("vehicle", "vehicle", "{}"), ("scenario", "scenario", "{}"), ("noise", "position_noise_m", "{:g}"), ("strategy", "recovery", "{}"),
@@ -50,9 +51,9 @@ def main(args: argparse.Namespace) -> int:
         writer = csv.DictWriter(fh, fieldnames=keys)
         writer.writeheader()
         writer.writerows(rows)
-    out.with_suffix(".json").write_text(json.dumps(rows, indent=1, default=str) + "\n")
+    write_json(out.with_suffix(".json"), rows, indent=1)
     summary = summarise(rows)
-    Path(f"{out}-summary.json").write_text(json.dumps(summary, indent=1, default=str) + "\n")
+    write_json(Path(f"{out}-summary.json"), summary, indent=1)
     print(format_table(summary))
     print(f"\nrows: {out.with_suffix('.csv')}, {out.with_suffix('.json')}; summary: {out}-summary.json")
     return 1 if any(s["errors"] for s in summary) else 0

@@ -23,12 +23,12 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import json
 import logging
 import sys
 from pathlib import Path
 
 from companion.config.validated_toml import ConfigError
+from companion.review.strict_json import write_json
 
 DEFAULT_MISSION = "mission-ch3"
 # options of `companion sim` / `sitl serve` that describe the simulated world
@@ -97,7 +97,7 @@ def main(args: argparse.Namespace) -> int:
                                px4_release=args.px4, attitude_conn=args.attitude)
     result = asyncio.run(runtime.run())
     if args.metrics:
-        args.metrics.write_text(json.dumps({"phase": result.phase, "reason": result.reason, **result.stats}, indent=2) + "\n")
+        write_json(args.metrics, {"phase": result.phase, "reason": result.reason, **result.stats})
     if result.exit_code:
         print(f"companion run: stopped in phase {result.phase}: {result.reason}", file=sys.stderr)
     return result.exit_code

@@ -35,6 +35,7 @@ import time
 from pathlib import Path
 
 from companion.config.validated_toml import ConfigError
+from companion.review.strict_json import write_json
 from sitl.scenario import add_override_arguments, with_cli_overrides
 
 DEFAULT_SCENARIO = "mission-ch3"
@@ -92,7 +93,7 @@ def main(args: argparse.Namespace) -> int:
             raise ConfigError("--no-log is for --in-process: a two-process flight is always logged")
         metrics, log_path = _two_process(scenario, vehicle, args)
     if args.metrics:
-        args.metrics.write_text(json.dumps(metrics, indent=2, default=str) + "\n")
+        write_json(args.metrics, metrics)
     if not args.quiet:
         print(summary(metrics, args.metrics, log_path))
     if metrics.get("stop_reason"):  # the companion stopped commanding (watchdog), in either runner

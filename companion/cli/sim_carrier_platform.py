@@ -12,10 +12,10 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 from pathlib import Path
 
 from companion.config.validated_toml import ConfigError
+from companion.review.strict_json import write_json
 
 REFUSED = (("fail_rotor", "--fail-rotor"), ("fail_at", "--fail-at"), ("px4_params", "--px4-params"),
            ("px4", "--px4"), ("realtime", "--realtime"), ("serial", "--serial"))
@@ -50,7 +50,7 @@ def main(args: argparse.Namespace, scenario_path: Path) -> int:
     metrics = simulate_carrier_platform(scenario, vehicle, airframe, log_path=log_path).metrics
     metrics["runner"] = "in-process"
     if args.metrics:
-        args.metrics.write_text(json.dumps(metrics, indent=2, default=str) + "\n")
+        write_json(args.metrics, metrics)
     if not args.quiet:
         print(summary(metrics, args.metrics, log_path))
     return 3 if metrics.get("lost_control") else 0

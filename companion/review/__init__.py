@@ -10,5 +10,6 @@ One concept per module:
 - `summary`: the short text summary;
 - `html`: the self-contained HTML report;
 - `recover`: rewrite a cut-off log as a finished one;
+- `strict_json`: metrics and summary files as strict JSON (null for a metric not computed);
 - `cli` (`companion review`), `log_cli` (`companion log recover | info`).
 """

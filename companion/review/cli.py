@@ -16,14 +16,13 @@ line on stderr and exit status 1, never a traceback (set COMPANION_DEBUG=1 to ge
 from __future__ import annotations
 
 import argparse
-import json
-import math
 import os
 import sys
 import time
 from pathlib import Path
 
 from companion.review.records import LogError
+from companion.review.strict_json import write_json
 
 # What the review decodes; other fields (and other channels) are skipped.
 REVIEW_FIELDS: dict[str, tuple[str, ...] | None] = {
@@ -60,10 +59,6 @@ def default_output(logs: list[Path]) -> Path:
     if len(logs) == 1:
         return logs[0].with_suffix(".html")
     return logs[0].parent / f"{logs[0].stem}-vs-{logs[1].stem}.html"
-
-
-def _json_safe(m: dict) -> dict:
-    return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in m.items()}
 
 
 def read_logs(paths: list[Path]):
@@ -113,9 +108,9 @@ def review_files(paths: list[Path], html: Path | None = None, metrics: Path | No
     views = figures.make_views(flights)
     lines = [summary_lines(v, m) for v, m in zip(views, all_metrics)]
     if metrics is not None:
-        data = _json_safe(all_metrics[0]) if len(flights) == 1 else {str(f.path): _json_safe(m) for f, m in zip(flights, all_metrics)}
+        data = all_metrics[0] if len(flights) == 1 else {str(f.path): m for f, m in zip(flights, all_metrics)}
         metrics.parent.mkdir(parents=True, exist_ok=True)
-        metrics.write_text(json.dumps(data, indent=2) + "\n")
+        write_json(metrics, data)
     if html is not None or png is not None:
         t0 = time.perf_counter()
         sections = build_sections(views)
