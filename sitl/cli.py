@@ -1,7 +1,7 @@
 """`sitl` command line.
 
     sitl serve [SCENARIO] (--mavlink CONN | --dds [DOMAIN] [--px4 RELEASE] [--mavlink CONN]) --mocap CONN
-               [--vehicle NAME|PATH] [--airframe NAME|PATH] [--seed N]
+               [--vehicle NAME|PATH] [--airframe NAME|PATH [--airframe-mismatch-ok]] [--seed N]
                [--lockstep | --realtime] [--log sitl.mcap] [--mocap-rate HZ] [--mocap-latency S]
                [--lockstep-timeout S] [--busy-wait] [--px4-params FILE]
 
@@ -44,6 +44,8 @@ def build_parser() -> argparse.ArgumentParser:
                                                   "MAVLink link as ATT_POS_MOCAP and LANDING_TARGET (sitl.mocap_relay)")
     p.add_argument("--vehicle", help="vehicle name or path (default: the scenario's)")
     add_override_arguments(p)
+    p.add_argument("--airframe-mismatch-ok", action="store_true",
+                   help="simulate an airframe the vehicle file does not describe (refused otherwise)")
     pace = p.add_mutually_exclusive_group()
     pace.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
                       help="step with the companion's motor commands (default)")
@@ -87,6 +89,8 @@ def _server(args: argparse.Namespace):
 
     scenario = with_cli_overrides(load_scenario(args.scenario), args.fail_rotor, args.fail_at, args.position_noise,
                                   args.seed, args.airframe)
+    if args.airframe_mismatch_ok:
+        scenario = scenario.with_overrides(airframe_mismatch_ok=True)
     mocap = scenario.mocap
     if args.mocap_rate is not None:
         if args.mocap_rate <= 0:

@@ -25,7 +25,7 @@ from companion._kernels.jit import kernel
 from companion.config.mission import Mission, load_mission
 from companion.config.validated_toml import ConfigError, Table, hint_missing_keys, load_toml, resolve_named_file
 from companion.config.vehicle import Vehicle
-from sitl.plant.airframe import Airframe, load_airframe, shipped_airframes
+from sitl.plant.airframe import Airframe, load_airframe, require_same_aircraft, shipped_airframes
 from sitl.plant.deck import Deck, parse_deck
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
@@ -107,6 +107,7 @@ class Scenario:
     deck: Deck | None = None  # a ground vehicle's deck to land on (sitl.plant.deck)
     start_attitude_deg: tuple[float, float, float] | None = None  # [start] Z-Y-X roll, pitch, yaw; None: level
     start_body_rates: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [start] body rates (rad/s, FRD)
+    airframe_mismatch_ok: bool = False  # fly an airframe the vehicle file does not describe (sitl.plant.airframe.mismatches)
 
     def with_overrides(self, **changes) -> "Scenario":
         return replace(self, **changes)
@@ -260,7 +261,8 @@ def start_state(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, float, bool
 def airframe_for(scenario: Scenario, vehicle: Vehicle) -> Airframe:
     """The airframe the plant simulates: the scenario's (`[plant] airframe`, `--airframe`),
     else the one the companion's vehicle file says it describes (`airframe`, default its
-    name). It must have as many rotors as the vehicle file drives outputs."""
+    name). It must have as many rotors as the vehicle file drives outputs and, unless the
+    scenario's `airframe_mismatch_ok`, be the aircraft the vehicle file describes."""
     choice = scenario.airframe if scenario.airframe is not None else vehicle.airframe
     if isinstance(choice, Airframe):
         airframe = choice
@@ -274,6 +276,7 @@ def airframe_for(scenario: Scenario, vehicle: Vehicle) -> Airframe:
     if airframe.n_rotors != vehicle.n_rotors:
         raise ConfigError(f"airframe {airframe.name} has {airframe.n_rotors} rotors, vehicle {vehicle.name} drives "
                           f"{vehicle.n_rotors} outputs")
+    require_same_aircraft(airframe, vehicle, scenario.airframe_mismatch_ok)
     return airframe
 
 

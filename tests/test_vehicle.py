@@ -134,3 +134,40 @@ def test_a_missing_key_is_never_blamed_on_a_real_key_of_close_spelling(table, mi
     """pwm_max_us is read by the parser: it is no misspelling of pwm_min_us."""
     message = _broken(lambda d: d[table].pop(missing))
     assert message == f"broken.toml: {table}.{missing}: missing" and present not in message
+
+
+def _file(tmp_path, text: str) -> str:
+    path = tmp_path / "v.toml"
+    path.write_text(text)
+    return str(path)
+
+
+def test_drop_removes_inherited_keys_so_a_one_way_copy_of_hex550_loads(tmp_path):
+    """Without `drop`, hex550's reverse map cannot be left out of a one-way copy."""
+    oneway = 'extends = "hex550"\nname = "v"\n[esc]\nreversible = false\nmap_fwd = [6.48e-4, 0.427, 1075.0]\n'
+    with pytest.raises(ConfigError, match=r"esc.map_rev: only for a reversible ESC"):
+        load_vehicle(_file(tmp_path, oneway))
+    v = load_vehicle(_file(tmp_path, 'drop = ["rotors.thrust_coeff_rev", "esc.map_rev", "esc.reversal_time_s"]\n' + oneway))
+    assert not v.esc.reversible and v.thrust_coeff_rev == 0.0 and v.esc.reversal_time_s == 0.0
+    assert v.mass_kg == load_vehicle("hex550").mass_kg  # the rest inherited
+    shipped = load_vehicle("hex550-oneway")
+    assert not shipped.esc.reversible and shipped.esc.map_fwd.tolist() == v.esc.map_fwd.tolist()
+
+
+def test_drop_takes_a_whole_table_and_the_file_may_give_it_again(tmp_path):
+    v = load_vehicle(_file(tmp_path, 'extends = "hex550-tuned"\nname = "v"\ndrop = ["observer.translation"]\n'))
+    base = load_vehicle("hex550")
+    assert v.observer.translation.alpha == base.observer.translation.alpha  # the tuned block gone: the observer's own
+    assert load_vehicle("hex550-tuned").observer.translation.alpha != base.observer.translation.alpha
+
+
+@pytest.mark.parametrize("text, message", [
+    ('extends = "hex550"\nname = "v"\ndrop = ["esc.map_reverse"]\n',
+     "v.toml: drop: 'esc.map_reverse' is not in the base 'hex550' (did you mean 'esc.map_rev'?)"),
+    ('extends = "hex550"\nname = "v"\ndrop = "esc.map_rev"\n', "v.toml: drop: expected an array of dotted key names"),
+    ('name = "v"\ndrop = ["esc.map_rev"]\n', "v.toml: drop: only with extends"),
+])
+def test_a_wrong_drop_is_named(tmp_path, text, message):
+    with pytest.raises(ConfigError) as err:
+        load_vehicle(_file(tmp_path, text))
+    assert str(err.value).startswith(message)

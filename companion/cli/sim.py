@@ -1,7 +1,7 @@
 """`companion sim`: fly a scenario in simulation and summarise it.
 
     companion sim [SCENARIO] [--in-process] [--realtime] [--serial] [--mocap-mavlink] [--vehicle NAME|PATH]
-                  [--airframe NAME|PATH] [--seed N] [--fail-rotor N --fail-at T]
+                  [--airframe NAME|PATH [--airframe-mismatch-ok]] [--seed N] [--fail-rotor N --fail-at T]
                   [--position-noise M] [--log flight.mcap] [--metrics out.json]
 
 SCENARIO (`sitl/scenarios/`, `sitl.scenario`) names the mission the companion flies and
@@ -55,6 +55,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--px4", default=None, metavar="RELEASE", help="with --link dds: the PX4 release (default: the vehicle's)")
     p.add_argument("--vehicle", help="vehicle name or path (overrides the scenario's)")
     add_override_arguments(p)
+    p.add_argument("--airframe-mismatch-ok", action="store_true",
+                   help="fly an airframe the vehicle file does not describe (other ESCs, rotors elsewhere or spinning "
+                        "the other way; refused otherwise): a deliberate mismatch study")
     p.add_argument("--log", type=Path, default=Path("flight.mcap"), help="flight log to write (default flight.mcap)")
     p.add_argument("--no-log", action="store_true", help="in-process only: do not write a flight log")
     p.add_argument("--metrics", type=Path, help="write the flight metrics to this JSON file")
@@ -69,7 +72,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     from companion.config.vehicle import load_vehicle
     from sitl.carrier_platform_scenario import find_carrier_platform_scenario
-    from sitl.scenario import load_scenario
+    from sitl.scenario import airframe_for, load_scenario
 
     carrier_platform = find_carrier_platform_scenario(args.scenario)
     if carrier_platform is not None:  # the chapter 4 vehicle: a kind of its own, in-process only
@@ -79,7 +82,10 @@ def main(args: argparse.Namespace) -> int:
 
     scenario = with_cli_overrides(load_scenario(args.scenario), args.fail_rotor, args.fail_at, args.position_noise,
                                   args.seed, args.airframe)
+    if args.airframe_mismatch_ok:
+        scenario = scenario.with_overrides(airframe_mismatch_ok=True)
     vehicle = load_vehicle(args.vehicle or scenario.vehicle)
+    airframe_for(scenario, vehicle)  # a vehicle file flown on an airframe it does not describe: refused here, by name
     if args.mocap_mavlink and (args.link != "mavlink" or args.in_process):
         raise ConfigError("--mocap-mavlink is for the two processes over MAVLink (--link mavlink, not --in-process)")
     if args.link != "mavlink" and (args.serial or args.in_process):
@@ -146,7 +152,7 @@ def _two_process(scenario, vehicle, args):
     parts = Path(tempfile.mkdtemp(prefix="companion-sim-", dir=log_path.parent if log_path.parent.exists() else None))
     sitl_log, companion_log, run_json = parts / "sitl.mcap", parts / "companion.mcap", parts / "run.json"
     mocap_port = _free_udp_port()
-    overrides = _override_args(args)
+    overrides = _override_args(args) + (["--airframe-mismatch-ok"] if args.airframe_mismatch_ok else [])
     if args.px4_params is not None:
         overrides += ["--px4-params", str(args.px4_params)]
     with contextlib.ExitStack() as stack:

@@ -271,7 +271,9 @@ def resolve_named_file(name_or_path: str, builtin_dir: Path, kind: str) -> Path:
 def load_toml_extending(name_or_path: str, builtin_dir: Path, kind: str) -> tuple[Path, dict[str, Any]]:
     """A shipped file by name or any file by path, with its `extends` chain merged in:
     `extends = "NAME"` (a shipped file, or a path relative to the file) loads the base first
-    and merges this file's tables over it key by key. Returns (path, merged data)."""
+    and merges this file's tables over it key by key; `drop = ["esc.map_rev", ...]` removes
+    keys (or whole tables) of the base first, so a file can leave out what its base has (a
+    one-way ESC has no reverse map). Returns (path, merged data)."""
     path = resolve_named_file(name_or_path, builtin_dir, kind)
     return path, with_base(load_toml(path), path, builtin_dir, kind)
 
@@ -280,7 +282,10 @@ def with_base(data: dict[str, Any], path: Path, builtin_dir: Path, kind: str,
               chain: tuple[Path, ...] = ()) -> dict[str, Any]:
     """`data` (read from `path`) merged over the file its `extends` names, recursively."""
     base_name = data.pop("extends", None)
+    drop = data.pop("drop", None)
     if base_name is None:
+        if drop is not None:
+            raise ConfigError(f"{path.name}: drop: only with extends (it removes keys the file would inherit)")
         return data
     if not isinstance(base_name, str):
         raise ConfigError(f"{path.name}: extends: expected a {kind} name or path, got {base_name!r}")
@@ -289,7 +294,32 @@ def with_base(data: dict[str, Any], path: Path, builtin_dir: Path, kind: str,
     if base_path.resolve() in chain or base_path.resolve() == path.resolve():
         raise ConfigError(f"{path.name}: extends: '{base_name}' extends itself (cycle)")
     base = with_base(load_toml(base_path), base_path, builtin_dir, kind, chain + (path.resolve(),))
-    return merge_tables(base, data)
+    return merge_tables(without(base, drop, f"{path.name}: drop", base_name), data)
+
+
+def without(base: dict[str, Any], drop: Any, where: str, base_name: str) -> dict[str, Any]:
+    """A copy of `base` without the dotted keys of `drop` (`"esc.map_rev"`, a whole table
+    `"observer.translation"`, a top-level `"description"`); each must be in the base."""
+    if drop is None:
+        return base
+    if not isinstance(drop, list) or not all(isinstance(k, str) and k for k in drop):
+        raise ConfigError(f"{where}: expected an array of dotted key names (\"esc.map_rev\"), got {drop!r}")
+    out = copy.deepcopy(base)
+    for dotted in drop:
+        table = out
+        parts = dotted.split(".")
+        for depth, part in enumerate(parts):
+            if not isinstance(table, dict) or part not in table:
+                known = sorted(table) if isinstance(table, dict) else []
+                hint = difflib.get_close_matches(part, known, n=1)
+                prefix = ".".join(parts[:depth])
+                extra = f" (did you mean '{prefix + '.' if prefix else ''}{hint[0]}'?)" if hint else ""
+                raise ConfigError(f"{where}: '{dotted}' is not in the base '{base_name}'{extra}")
+            if depth == len(parts) - 1:
+                del table[part]
+            else:
+                table = table[part]
+    return out
 
 
 def merge_tables(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:

@@ -18,6 +18,11 @@ yaw in FRD), -1 for clockwise; PX4's `computeEffectivenessMatrix` writes the sam
 
 `[landing_gear] feet_m` (optional): the points (FRD, m, from the centre of mass) the
 vehicle stands on; the deck contact of `sitl.plant.deck` pushes on them.
+
+Flying a vehicle file on an airframe it does not describe (another ESC kind, rotors
+elsewhere or spinning the other way) is refused by name unless asked for
+(`require_same_aircraft`; `companion sim --airframe-mismatch-ok` for the studies that mean
+it): the simulation would otherwise report on an aircraft nobody has.
 """
 
 from __future__ import annotations
@@ -29,8 +34,11 @@ from pathlib import Path
 import numpy as np
 
 from companion.config.validated_toml import ConfigError, Table, hint_missing_keys, load_toml_extending
+from companion.config.vehicle import Vehicle
 
 AIRFRAME_DIR = Path(__file__).resolve().parents[1] / "airframes"
+POSITION_TOLERANCE_M = 0.01  # a rotor of the vehicle file this far (horizontally) from the airframe's is elsewhere
+AXIS_TOLERANCE_RAD = math.radians(1.0)  # a thrust axis tilted more than this is not the vehicle file's (straight up)
 
 
 @dataclass(frozen=True)
@@ -157,3 +165,47 @@ def parse_airframe(data: dict, source: str = "<airframe>", path: Path | None = N
     if np.linalg.matrix_rank(effect) < 4:
         raise ConfigError(f"{source}: rotor: geometry and spins cannot produce thrust, roll, pitch and yaw independently")
     return airframe
+
+
+def mismatches(airframe: Airframe, vehicle: Vehicle, position_tolerance_m: float = POSITION_TOLERANCE_M,
+               axis_tolerance_rad: float = AXIS_TOLERANCE_RAD) -> list[str]:
+    """Where the companion's vehicle file and the simulated airframe describe different
+    aircraft, one phrase each (empty: the same aircraft): the rotor count, the ESC kind
+    (reversible or one-way), and per output j (1-based) the rotor's horizontal position
+    (the vehicle file's `arm_length_m` at `angles_deg[j]` clockwise from the nose, FRD, m),
+    its spin (`yaw_signs[j]` +1 = ccw seen from above, the airframe's `spin`) and its thrust
+    axis (the vehicle file's mixer assumes straight up, FRD [0, 0, -1]). Mass, inertia,
+    coefficients and maps may differ: that is model error, which the simulation is for."""
+    if airframe.n_rotors != vehicle.n_rotors:
+        return [f"{vehicle.n_rotors} rotors in the vehicle file, {airframe.n_rotors} on the airframe"]
+    out = []
+    if airframe.esc.reversible != vehicle.esc.reversible:
+        kind = {True: "reversible", False: "one-way"}
+        out.append(f"ESCs {kind[vehicle.esc.reversible]} in the vehicle file (esc.reversible = "
+                   f"{str(vehicle.esc.reversible).lower()}), {kind[airframe.esc.reversible]} on the airframe")
+    believed = vehicle.arm_length_m * np.column_stack((np.cos(vehicle.angles_rad), np.sin(vehicle.angles_rad)))
+    spin = {1.0: "ccw", -1.0: "cw"}
+    for j in range(vehicle.n_rotors):
+        apart = float(np.linalg.norm(believed[j] - airframe.positions[j, :2]))
+        if apart > position_tolerance_m:
+            out.append(f"rotor {j + 1} at ({believed[j][0]:.3f}, {believed[j][1]:.3f}) m in the vehicle file, "
+                       f"({airframe.positions[j, 0]:.3f}, {airframe.positions[j, 1]:.3f}) m on the airframe "
+                       f"({apart:.3f} m apart)")
+        if vehicle.yaw_signs[j] != airframe.spins[j]:
+            out.append(f"rotor {j + 1} spins {spin[float(vehicle.yaw_signs[j])]} in the vehicle file, "
+                       f"{spin[float(airframe.spins[j])]} on the airframe")
+        tilt = math.acos(min(1.0, max(-1.0, -float(airframe.axes[j, 2]))))
+        if tilt > axis_tolerance_rad:
+            out.append(f"rotor {j + 1} is tilted {math.degrees(tilt):.1f} deg on the airframe, straight up in the vehicle file")
+    return out
+
+
+def require_same_aircraft(airframe: Airframe, vehicle: Vehicle, mismatch_ok: bool = False) -> None:
+    """ConfigError naming both files and every `mismatches` unless `mismatch_ok` (a
+    deliberate study: a wrongly numbered vehicle file flown on the aircraft as built)."""
+    found = mismatches(airframe, vehicle)
+    if found and not mismatch_ok:
+        raise ConfigError(
+            f"vehicle {vehicle.name} does not describe airframe {airframe.name}: {'; '.join(found)}. Fix the vehicle "
+            f"file's `airframe` (or --airframe) to name the aircraft it describes, or fly the mismatch on purpose "
+            f"with --airframe-mismatch-ok")
