@@ -2,22 +2,43 @@
 
 Vehicle and scenario files are written by people; a typo must not become a silently
 ignored key or a stack trace. `Table` wraps one TOML table, hands out typed values and,
-on `finish()`, rejects keys nobody asked for (with a did-you-mean hint).
+on `finish()`, rejects keys nobody asked for (with a did-you-mean hint). A parser wrapped
+in `hint_missing_keys` also names the misspelling behind a missing required key
+(`body.mass_kg: missing; body.mas_kg is not a key (a misspelling of mass_kg?)`).
 
 Errors are `ConfigError("hex550.toml: body.mass_kg: must be > 0, got -1")`.
 """
 
 from __future__ import annotations
 
+import copy
 import difflib
+import functools
 import math
 import tomllib
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any, Callable, Iterable, Sequence, TypeVar
 
 
 class ConfigError(ValueError):
     """A configuration file is wrong; the message names file, field and reason."""
+
+
+class MissingKey(ConfigError):
+    """A required key is absent from `table` (the table's dict, at `path`); `candidates`:
+    keys of that table nobody has read yet whose spelling is close to it."""
+
+    def __init__(self, message: str, table: dict, path: str, key: str, candidates: list[str]) -> None:
+        super().__init__(message)
+        self.table, self.path, self.key, self.candidates = table, path, key, candidates
+
+
+class UnknownKey(ConfigError):
+    """`keys` of `table` (the table's dict) were read by no accessor."""
+
+    def __init__(self, message: str, table: dict, keys: list[str]) -> None:
+        super().__init__(message)
+        self.table, self.keys = table, keys
 
 
 _MISSING = object()
@@ -60,7 +81,9 @@ class Table:
         if key in self._data:
             return self._data[key]
         if default is _MISSING:
-            raise self.error(key, "missing")
+            unread = [k for k in self._data if k not in self._seen and isinstance(k, str)]
+            raise MissingKey(str(self.error(key, "missing")), self._data, self._path, key,
+                             difflib.get_close_matches(key, unread, n=3))
         return default
 
     # -- accessors -----------------------------------------------------------------
@@ -155,7 +178,7 @@ class Table:
             key = unknown[0]
             hint = difflib.get_close_matches(key, sorted(self._seen), n=1)
             extra = f" (did you mean '{hint[0]}'?)" if hint else ""
-            raise self.error(key, f"unknown key{extra}")
+            raise UnknownKey(str(self.error(key, f"unknown key{extra}")), self._data, unknown)
 
     def _check_number(self, key, value, positive, nonnegative, lo, hi) -> None:
         if not math.isfinite(value):
@@ -168,6 +191,53 @@ class Table:
             raise self.error(key, f"must be >= {lo:g}, got {value:g}")
         if hi is not None and value > hi:
             raise self.error(key, f"must be <= {hi:g}, got {value:g}")
+
+
+Parse = TypeVar("Parse", bound=Callable[..., Any])
+
+
+def hint_missing_keys(parse: Parse) -> Parse:
+    """`parse(data, ...)` whose "missing" error also names the misspelling behind it.
+
+    A key can be told to be a misspelling only once it is known that no accessor of its
+    table reads it, so the parse is run again on a copy with the missing key given the
+    close key's value: if that table then refuses the close key as unknown, the error names
+    it (`body.mass_kg: missing; body.mas_kg is not a key (a misspelling of mass_kg?)`). A
+    legitimate key of close spelling (`pwm_max_us` beside a missing `pwm_min_us`) is read,
+    so it is never named. Only on the error path; the parse itself is unchanged."""
+
+    @functools.wraps(parse)
+    def parse_with_hints(data: dict, *args: Any, **kwargs: Any) -> Any:
+        try:
+            return parse(data, *args, **kwargs)
+        except MissingKey as exc:
+            misspelt = _misspelling(parse, data, args, kwargs, exc)
+            if misspelt is None:
+                raise
+            where = f"{exc.path}.{misspelt}" if exc.path else misspelt
+            raise ConfigError(f"{exc}; {where} is not a key (a misspelling of {exc.key}?)") from None
+
+    return parse_with_hints  # type: ignore[return-value]
+
+
+def _misspelling(parse: Callable[..., Any], data: dict, args: tuple, kwargs: dict, exc: MissingKey) -> str | None:
+    """The candidate of `exc` that the parse refuses as an unknown key once the missing key
+    is given its value (None: none is, or the missing key is not in `data`'s tables)."""
+    for candidate in exc.candidates:
+        memo: dict = {}
+        probe = copy.deepcopy(data, memo)
+        table = memo.get(id(exc.table))
+        if table is None:  # a table of another file (a mission read by a scenario): its own parser hints
+            return None
+        table[exc.key] = table[candidate]
+        try:
+            parse(probe, *args, **kwargs)
+        except UnknownKey as refused:
+            if refused.table is table and candidate in refused.keys:
+                return candidate
+        except Exception:  # noqa: BLE001 -- the probe failed elsewhere first: no verdict on the candidate
+            pass
+    return None
 
 
 def _kind(value: Any) -> str:
@@ -201,7 +271,9 @@ def resolve_named_file(name_or_path: str, builtin_dir: Path, kind: str) -> Path:
 def load_toml_extending(name_or_path: str, builtin_dir: Path, kind: str) -> tuple[Path, dict[str, Any]]:
     """A shipped file by name or any file by path, with its `extends` chain merged in:
     `extends = "NAME"` (a shipped file, or a path relative to the file) loads the base first
-    and merges this file's tables over it key by key. Returns (path, merged data)."""
+    and merges this file's tables over it key by key; `drop = ["esc.map_rev", ...]` removes
+    keys (or whole tables) of the base first, so a file can leave out what its base has (a
+    one-way ESC has no reverse map). Returns (path, merged data)."""
     path = resolve_named_file(name_or_path, builtin_dir, kind)
     return path, with_base(load_toml(path), path, builtin_dir, kind)
 
@@ -210,7 +282,10 @@ def with_base(data: dict[str, Any], path: Path, builtin_dir: Path, kind: str,
               chain: tuple[Path, ...] = ()) -> dict[str, Any]:
     """`data` (read from `path`) merged over the file its `extends` names, recursively."""
     base_name = data.pop("extends", None)
+    drop = data.pop("drop", None)
     if base_name is None:
+        if drop is not None:
+            raise ConfigError(f"{path.name}: drop: only with extends (it removes keys the file would inherit)")
         return data
     if not isinstance(base_name, str):
         raise ConfigError(f"{path.name}: extends: expected a {kind} name or path, got {base_name!r}")
@@ -219,7 +294,32 @@ def with_base(data: dict[str, Any], path: Path, builtin_dir: Path, kind: str,
     if base_path.resolve() in chain or base_path.resolve() == path.resolve():
         raise ConfigError(f"{path.name}: extends: '{base_name}' extends itself (cycle)")
     base = with_base(load_toml(base_path), base_path, builtin_dir, kind, chain + (path.resolve(),))
-    return merge_tables(base, data)
+    return merge_tables(without(base, drop, f"{path.name}: drop", base_name), data)
+
+
+def without(base: dict[str, Any], drop: Any, where: str, base_name: str) -> dict[str, Any]:
+    """A copy of `base` without the dotted keys of `drop` (`"esc.map_rev"`, a whole table
+    `"observer.translation"`, a top-level `"description"`); each must be in the base."""
+    if drop is None:
+        return base
+    if not isinstance(drop, list) or not all(isinstance(k, str) and k for k in drop):
+        raise ConfigError(f"{where}: expected an array of dotted key names (\"esc.map_rev\"), got {drop!r}")
+    out = copy.deepcopy(base)
+    for dotted in drop:
+        table = out
+        parts = dotted.split(".")
+        for depth, part in enumerate(parts):
+            if not isinstance(table, dict) or part not in table:
+                known = sorted(table) if isinstance(table, dict) else []
+                hint = difflib.get_close_matches(part, known, n=1)
+                prefix = ".".join(parts[:depth])
+                extra = f" (did you mean '{prefix + '.' if prefix else ''}{hint[0]}'?)" if hint else ""
+                raise ConfigError(f"{where}: '{dotted}' is not in the base '{base_name}'{extra}")
+            if depth == len(parts) - 1:
+                del table[part]
+            else:
+                table = table[part]
+    return out
 
 
 def merge_tables(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
