@@ -30,15 +30,16 @@ import numpy as np
 
 from companion.config.vehicle import Vehicle, load_vehicle
 from companion.control.controller import ControllerOptions
-from companion.flight.metrics import (CRASH_POSITION_ERROR_M, CRASH_TILT_RAD, failure_metrics, score_touchdown,
-                                      tracking_metrics)
+from companion.flight.metrics import (CRASH_POSITION_ERROR_M, CRASH_TILT_RAD, LANDING_START_WINDOW_S, failure_metrics,
+                                      landing_crash, landing_error_limit_m, score_touchdown, tracking_metrics)
+from companion.flight.plan import Phase
 from companion.flight.session import FlightSession, controller_options, mission_metrics_mask
+from companion.flight.step import CompanionStep
 from companion.flight.attitude_metrics import geometric_metrics
 from companion.flightlog.recorder import FlightRecorder
 from companion.links import mocap_datagram
 from companion.links.mocap_input import MocapInput
 from companion.links.fc_link import BRIDGE_STATUS_RATE_HZ, OWN_COMPID
-from companion.runtime.process import vision_due
 from firmware_bridge.generated import ehgo_bridge as mavlink
 from firmware_bridge.protocol import (MSG_ID_BRIDGE_STATUS, MotorCommandFlags, make_mavlink, motor_command_message,
                                       output_scale)
@@ -131,26 +132,46 @@ def simulate(
     check_rates(scenario, options.rate_hz)
     seed = scenario.seed if seed is None else seed
     session = FlightSession(vehicle, mission, options)
-    controller = session.controller
-    T = session.period_s
     _warm_up(session, vehicle, scenario, seed, parameters)
 
-    log = recorder = sitl_log = None
+    log = None
     if log_path is not None:
         log = open_sim_log(log_path, scenario, vehicle, seed, runner="in-process",
                            airframe_path=airframe_for(scenario, vehicle).path)
-        recorder = FlightRecorder(log, session)
-        sitl_log = SitlLog(log, owns_log=False)
-    sim = Simulator(vehicle, scenario, seed, frozen=True, log=sitl_log, parameters=parameters)
-    plant = sim.plant
+    sim = Simulator(vehicle, scenario, seed, frozen=True, log=SitlLog(log, owns_log=False) if log else None,
+                    parameters=parameters)
     comp = _Companion(sim, vehicle, mission.landing.target_body if mission.landing is not None else None)
-
-    # the runtime's handshake: streams, arm, companion control (each answered at once)
-    comp.deliver()
     # the geometric mode (also as a flip recovery's) flies on the quaternion: stream it with every sample
     geometric = options.attitude == "geometric" or vehicle.control.flip_recovery_tilt_rad > 0
-    for msg_id, interval in ((mavlink.MAVLINK_MSG_ID_ATTITUDE, round(T * 1e6)),
-                             (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, round(T * 1e6) if geometric else -1),
+    _handshake(sim, comp, session.period_s, geometric)
+    step = CompanionStep(session)
+    step.begin(sim.now_s, comp.mocap.newest.position)
+    wall0 = time.perf_counter()
+    flight = _tick_loop(sim, comp, step, geometric, stop_on_crash, log)
+    if flight.stop is not None and flight.stop != "crash":
+        stopped_at = sim.now_s
+        _request_failsafe(session, comp)
+        _fly_failsafe(sim, comp)
+        if not sim.autopilot.armed:
+            flight.fc_disarmed_after_s = sim.now_s - stopped_at
+    flight.wall_s = time.perf_counter() - wall0
+    if log is not None:
+        t_end = round(sim.now_s * 1e9)
+        if session.phase != flight.logged_phase:
+            log.write("/mission", t_end, {"t": t_end * 1e-9, "phase": session.phase.value})
+        if flight.stop:
+            log.event(t_end, "crash" if flight.stop == "crash" else "stopped", reason=flight.stop)
+        sim.log.close()
+        log.close()
+    return SimResult(_metrics(scenario, vehicle, seed, session, sim.plant, flight, geometric), flight.series)
+
+
+def _handshake(sim: Simulator, comp: _Companion, period_s: float, geometric: bool) -> None:
+    """The runtime's handshake (`companion.runtime.process`): streams, wait for attitude and
+    mocap, arm, companion control; each answered at once."""
+    comp.deliver()
+    for msg_id, interval in ((mavlink.MAVLINK_MSG_ID_ATTITUDE, round(period_s * 1e6)),
+                             (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, round(period_s * 1e6) if geometric else -1),
                              (MSG_ID_BRIDGE_STATUS, round(1e6 / BRIDGE_STATUS_RATE_HZ))):
         comp.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval)
     comp.deliver()
@@ -167,12 +188,21 @@ def simulate(
     comp.deliver()
     if sim.frozen or comp.mocap.newest is None:
         raise RuntimeError("the simulated flight controller did not enter companion control")
-    t0 = sim.now_s
-    session.begin(t0, comp.mocap.newest.position)
-    horizon = session.plan.land_end_s + MISSION_SLACK_S
-    n_ticks = int(round(horizon / T)) + 1
-    n = vehicle.n_rotors
-    rec = {
+
+
+@dataclass
+class _Flight:
+    """What the tick loop leaves for the metrics: one row a commanded tick."""
+
+    series: dict[str, np.ndarray]
+    stop: str | None = None  # why the companion stopped, None: landed and disarmed
+    logged_phase: Phase | None = None  # the phase the log's /mission has last said
+    wall_s: float = 0.0
+    fc_disarmed_after_s: float | None = None  # None: still armed at the failsafe horizon (or no stop)
+
+
+def _series(n_ticks: int, n: int) -> dict[str, np.ndarray]:
+    return {
         "t": np.zeros(n_ticks), "position": np.zeros((n_ticks, 3)), "position_ref": np.zeros((n_ticks, 3)),
         "euler": np.zeros((n_ticks, 3)), "euler_ref": np.zeros((n_ticks, 3)), "tilt": np.zeros(n_ticks),
         "yaw_ref": np.zeros(n_ticks), "spin_rate": np.zeros(n_ticks), "tilt_error": np.zeros(n_ticks),
@@ -180,121 +210,128 @@ def simulate(
         "pwm": np.zeros((n_ticks, n)), "w_model": np.zeros((n_ticks, n)), "w_true": np.zeros((n_ticks, n)),
         "psi": np.zeros(n_ticks),
     }
-    X_t, X_r, w_model = controller.state.Xt, controller.state.Xr, controller.state.w_model
+
+
+class _CrashWatch:
+    """The crash rule, tick by tick (`stop_on_crash`), as the metrics score it afterwards:
+    the error limit `CRASH_POSITION_ERROR_M`, a landing's on top of its start
+    (`companion.flight.metrics.landing_error_limit_m`, with the running largest error of the
+    start window), and the tilt (not in the geometric mode, which flies any tilt)."""
+
+    def __init__(self, landing: bool, geometric: bool) -> None:
+        self.landing, self.geometric = landing, geometric
+        self._first: float | None = None
+        self._start_error = 0.0
+
+    def crashed(self, tau: float, error: float, tilt: float) -> bool:
+        limit = CRASH_POSITION_ERROR_M
+        if self.landing:
+            if self._first is None:
+                self._first = tau
+            if tau <= self._first + LANDING_START_WINDOW_S:
+                self._start_error = max(self._start_error, error)
+            limit = landing_error_limit_m(self._start_error)
+        return error > limit or (tilt > CRASH_TILT_RAD and not self.geometric)
+
+
+def _tick_loop(sim: Simulator, comp: _Companion, step: CompanionStep, geometric: bool, stop_on_crash: bool,
+               log) -> _Flight:
+    """The companion's ticks, one per attitude sample, until it lands and disarms, stops,
+    crashes (with `stop_on_crash`) or the plan's end is `MISSION_SLACK_S` past."""
+    session, plant = step.session, sim.plant
+    t0, T = session.t_start, session.period_s
+    n_ticks = int(round((session.plan.land_end_s + MISSION_SLACK_S) / T)) + 1
+    rec = _series(n_ticks, session.vehicle.n_rotors)
+    flight = _Flight(rec)
+    recorder = FlightRecorder(log, session) if log is not None else None
     position, rotor_speeds = plant.position, plant.rotor_speeds  # live views
-    phase = None
-    crash_distance = None  # a landing on a target starts far from it (the seed: 10 m): the limit is on top of that
-    vision_t = None
-    ticks = 0
-    stop = None
-    wall0 = time.perf_counter()
-    for k in range(n_ticks):
-        t_us = sim.next_attitude_us()
-        sim.advance_to(t_us)
+    watch = _CrashWatch(session.landing is not None, geometric)
+    k = 0  # rows: the commanded ticks
+    for _ in range(n_ticks):
+        sim.advance_to(sim.next_attitude_us())
         comp.deliver()
-        msg = comp.attitude
+        msg, mq = comp.attitude, comp.attitude_quaternion
         t = msg.time_boot_ms * 1e-3
-        sample = comp.mocap.take()
-        p_meas = sample.position if sample is not None else None
-        eta = np.array([msg.roll, msg.pitch, msg.yaw])
-        mq = comp.attitude_quaternion
         q = np.array([mq.q1, mq.q2, mq.q3, mq.q4]) if geometric and mq.time_boot_ms == msg.time_boot_ms else None
-        age = comp.mocap.age(t)
-        target_input = comp.mocap.target
+        mocap, target_input = comp.mocap, comp.mocap.target
+        sample = mocap.take()
         target = target_input.take() if target_input is not None else None
-        res = session.tick(t, p_meas, eta, age, q, target=target.position if target is not None else None,
-                           target_age_s=target_input.age_on(comp.mocap.clock, t) if target_input is not None else math.inf)
+        res = step.on_attitude(t, np.array([msg.roll, msg.pitch, msg.yaw]), q,
+                               sample.position if sample is not None else None, mocap.age(t), mocap.newest.position,
+                               target=target.position if target is not None else None,
+                               target_age_s=target_input.age_on(mocap.clock, t) if target_input is not None
+                               else math.inf)
         if res.pwm is None:
-            stop = res.reason or session.phase.value
-            break
-        if session.controller is not controller:  # a flip recovery switched to the geometric mode
-            controller = session.controller
-            X_t, X_r, w_model = controller.state.Xt, controller.state.Xr, controller.state.w_model
-        comp.send_motors(res.pwm, round(t * 1e6), controller.mode)
-        session.finish_tick()
-        due, vision_t = vision_due(t, vision_t)
-        if due:
+            if res.stopped:
+                flight.stop = res.reason or session.phase.value
+                break
+            continue  # a dropped sample: no command, no row
+        comp.send_motors(res.pwm, round(t * 1e6), res.recovery)
+        phase = step.finish()
+        if res.vision_due:
             comp.send_vision()
-        a = controller.active
-        out = controller.output
+        c = session.controller  # (a flip recovery switches to the geometric one)
         euler, tilt = plant.attitude_truth()
-        tau = t - t0
-        rec["t"][k] = tau
+        rec["t"][k] = t - t0
         rec["position"][k] = position
-        rec["position_ref"][k] = res.ref[0]
+        rec["position_ref"][k] = res.log.ref[0]
         rec["euler"][k] = euler
-        rec["euler_ref"][k] = out.eta_r[a]
+        rec["euler_ref"][k] = c.attitude_reference[0]
         rec["tilt"][k] = tilt
-        rec["yaw_ref"][k] = res.yaw
-        rec["spin_rate"][k] = out.spin_rate
-        rec["tilt_error"][k] = out.tilt_error
-        rec["sigma_rho"][k] = X_t[a, :, 2]
-        rec["varsigma_xi"][k] = X_r[a, :, 2]
+        rec["yaw_ref"][k] = res.log.yaw
+        rec["spin_rate"][k] = c.output.spin_rate
+        rec["tilt_error"][k] = c.output.tilt_error
+        rec["sigma_rho"][k] = c.translational_disturbance
+        rec["varsigma_xi"][k] = c.rotational_disturbance
         rec["pwm"][k] = res.pwm
-        rec["w_model"][k] = w_model
+        rec["w_model"][k] = c.rotor_speeds_model
         rec["w_true"][k] = rotor_speeds
-        if controller.options.attitude == "geometric":
-            rec["psi"][k] = out.psi
-        ticks = k + 1
+        if c.options.attitude == "geometric":
+            rec["psi"][k] = c.output.psi
+        k += 1
         if log is not None:
-            t_ns = round(t * 1e9)
-            if session.phase != phase:
-                phase = session.phase
-                log.write("/mission", t_ns, {"t": t, "phase": phase.value})
-            for tau_e, kind, detail in session.events:  # the landing manoeuvre's steps
-                log.event(round((t0 + tau_e) * 1e9), kind, **detail)
-            if session.landing is not None:
-                log.write("/target", t_ns, session.landing.log_message(t))
-            recorder.tick(t_ns, p_meas if p_meas is not None else comp.mocap.newest.position, eta, q, res.ref,
-                          res.yaw, seq=comp.seq, mocap_age_s=age)
-            sitl_log.write_pending()
-        session.events.clear()
-        if crash_distance is None and (session.landing is None or target is not None):
-            # (a landing: from its first sight of the target, whose distance is on top of the limit)
-            crash_distance = CRASH_POSITION_ERROR_M + (_distance(position, target.position) if session.landing else 0.0)
-        off = crash_distance is not None and _distance(position, res.ref[0]) > crash_distance
-        if stop_on_crash and ((tilt > CRASH_TILT_RAD and not geometric) or off):
-            stop = "crash"
+            if phase != flight.logged_phase:
+                flight.logged_phase = phase
+                log.write("/mission", round(t * 1e9), {"t": t, "phase": phase.value})
+            for t_event, kind, detail in res.events:  # the landing manoeuvre's steps
+                log.event(round(t_event * 1e9), kind, **detail)
+            recorder.record(res.log, comp.seq)
+            sim.log.write_pending()
+        if stop_on_crash and watch.crashed(t - t0, _distance(position, res.log.ref[0]), tilt):
+            flight.stop = "crash"
             break
         if session.ready_to_disarm:
             comp.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
             if not sim.autopilot.armed:
                 session.disarmed()
             else:
-                stop = "disarm refused after landing"
+                flight.stop = "disarm refused after landing"
             break
     else:
-        stop = f"not landed {MISSION_SLACK_S:g} s after the plan's end"
-    fc_disarmed_after = None
-    if stop is not None and stop != "crash":
-        stopped_at = sim.now_s
-        _request_failsafe(session, comp)
-        _fly_failsafe(sim, comp)
-        if not sim.autopilot.armed:
-            fc_disarmed_after = sim.now_s - stopped_at
-    wall = time.perf_counter() - wall0
-    if log is not None:
-        t_end = round(sim.now_s * 1e9)
-        if session.phase != phase:
-            log.write("/mission", t_end, {"t": t_end * 1e-9, "phase": session.phase.value})
-        if stop:
-            log.event(t_end, "crash" if stop == "crash" else "stopped", reason=stop)
-        sitl_log.close()
-        log.close()
-    rec = {key: v[:ticks] for key, v in rec.items()}
+        flight.stop = f"not landed {MISSION_SLACK_S:g} s after the plan's end"
+    flight.series = {key: v[:k] for key, v in rec.items()}
+    return flight
+
+
+def _metrics(scenario: Scenario, vehicle: Vehicle, seed: int, session: FlightSession, plant, flight: _Flight,
+             geometric: bool) -> dict:
+    """The flight's metrics (`companion sim --metrics`), scored on the companion's ticks."""
+    rec, mission, T = flight.series, scenario.mission, session.period_s
+    ticks = len(rec["t"])
     scored = mission_metrics_mask(rec["t"], 0.0, session.plan)
     if session.landing is not None:  # approach and descent, no track phase: unscored, as the review of its log
         scored[:] = False
     metrics = tracking_metrics(rec["t"], rec["position"], rec["position_ref"], rec["euler"], rec["euler_ref"],
                                rec["tilt"], scored=scored, crash_tilt_rad=math.pi + 1.0 if geometric else CRASH_TILT_RAD)
-    if session.landing is not None and crash_distance is not None:  # (the approach starts far from its reference)
-        bad = (rec["tilt"] > CRASH_TILT_RAD) | (np.linalg.norm(rec["position"] - rec["position_ref"], axis=1) > crash_distance)
-        metrics.update(crashed=bool(bad.any()), crash_time_s=float(rec["t"][np.argmax(bad)]) if bad.any() else None)
+    error = np.linalg.norm(rec["position"] - rec["position_ref"], axis=1)
+    if session.landing is not None:  # (the approach starts far from the deck)
+        metrics.update(landing_crash(rec["t"], error, rec["tilt"]))
     if session.flip_recovery_at is not None or vehicle.control.flip_recovery_tilt_rad > 0:
         metrics["flip_recovery_at_s"] = session.flip_recovery_at
     if geometric:
         metrics.update(geometric_metrics(rec["t"], rec["psi"], rec["position"], rec["position_ref"], scored,
                                          session.plan.ground_z))
+    wall = flight.wall_s
     metrics.update({
         "scenario": scenario.name, "mission": mission.name, "vehicle": vehicle.name, "seed": seed,
         "duration_s": ticks * T, "ticks": ticks, "wall_s": wall,
@@ -305,13 +342,13 @@ def simulate(
     if scenario.deck is not None:
         metrics.update(deck_metrics(plant, session))
     score_touchdown(metrics)  # (on a deck: the speed relative to it)
+    stop = flight.stop
     if stop and stop != "crash":
         metrics["stop_reason"] = stop
-        metrics["fc_disarmed_after_stop_s"] = fc_disarmed_after  # None: still armed at the failsafe horizon
+        metrics["fc_disarmed_after_stop_s"] = flight.fc_disarmed_after_s  # None: still armed at the failsafe horizon
     failure_time = scenario.failures[0].time_s if scenario.failures else None
     if session.detector is not None:
         d = session.detector
-        error = np.linalg.norm(rec["position"] - rec["position_ref"], axis=1)
         metrics.update(failure_metrics(rec["t"], error, failure_time, d.detected_at, d.isolated_at,
                                        d.isolated_rotor, metrics["crashed"], position=rec["position"],
                                        yaw=rec["euler"][:, 2], yaw_ref=rec["yaw_ref"]))
@@ -323,7 +360,7 @@ def simulate(
         metrics["baseline_detected_at_s"] = b.failed_at
         metrics["baseline_false_alarms"] = int(b.failed_at is not None and (failure_time is None or b.failed_at < failure_time
                                                                             or b.failed_rotor != scenario.failures[0].rotor))
-    return SimResult(metrics, rec)
+    return metrics
 
 
 def _request_failsafe(session: FlightSession, comp: _Companion) -> None:

@@ -19,7 +19,8 @@ from companion.config.mission import load_mission
 from companion.config.vehicle import load_vehicle
 from companion.flight.session import controller_options
 from companion.links import mocap_datagram
-from companion.runtime.process import VISION_RATE_HZ, CompanionRuntime
+from companion.flight.step import VISION_RATE_HZ
+from companion.runtime.process import CompanionRuntime
 from firmware_bridge.generated import ehgo_bridge as mavlink
 from firmware_bridge.protocol import make_mavlink
 
@@ -149,8 +150,10 @@ def fly(script, *, mocap: str, log_path=None):
     mocap_port = None if mocap == "mavlink" else _free_port()
     fc = ScriptedFc(script, mocap_port=mocap_port)
     vehicle, mission = load_vehicle("hex550"), load_mission("hover")
-    runtime = CompanionRuntime(f"udpout:127.0.0.1:{fc.port}", None if mocap_port is None else f"127.0.0.1:{mocap_port}",
-                               vehicle, mission, controller_options(mission, vehicle), log_path, None, timeout_s=20.0)
+    runtime = CompanionRuntime(fc=f"udpout:127.0.0.1:{fc.port}",
+                               mocap=None if mocap_port is None else f"127.0.0.1:{mocap_port}", vehicle=vehicle,
+                               mission=mission, options=controller_options(mission, vehicle), log_path=log_path,
+                               timeout_s=20.0)
     try:
         result = asyncio.run(asyncio.wait_for(runtime.run(), 30.0))
     finally:

@@ -91,10 +91,10 @@ def main(args: argparse.Namespace) -> int:
     if not mavlink and args.mocap == "mavlink":
         raise ConfigError("--mocap mavlink needs a MAVLink link to PX4; with --fc dds give HOST:PORT (or --attitude)")
     tlog = args.tlog or args.log.with_suffix(".tlog") if mavlink else None
-    runtime = CompanionRuntime(args.fc, None if args.mocap == "mavlink" else args.mocap, vehicle, mission,
-                               controller_options(mission, vehicle), args.log, tlog, timeout_s=args.timeout,
-                               progress=sys.stdout if args.progress else None, busy_wait=args.busy_wait,
-                               px4_release=args.px4, attitude_conn=args.attitude)
+    runtime = CompanionRuntime(fc=args.fc, mocap=None if args.mocap == "mavlink" else args.mocap, vehicle=vehicle,
+                               mission=mission, options=controller_options(mission, vehicle), log_path=args.log,
+                               tlog_path=tlog, timeout_s=args.timeout, progress=sys.stdout if args.progress else None,
+                               busy_wait=args.busy_wait, px4_release=args.px4, attitude_conn=args.attitude)
     result = asyncio.run(runtime.run())
     if args.metrics:
         args.metrics.write_text(json.dumps({"phase": result.phase, "reason": result.reason, **result.stats}, indent=2) + "\n")

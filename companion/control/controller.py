@@ -623,3 +623,71 @@ class FlightController:
         control_tick(self.params.array, self.state.array, self.output.array, self.active,
                      position if has_position else self._no_position, has_position, eta, ref, psi_r, psi_r_dot)
         return self.output
+
+    # -- accessors (companion.control.interface.Controller) ------------------------------
+    @property
+    def position_estimate(self) -> np.ndarray:
+        return self.state.Xt[self.active, :, 0].copy()
+
+    @property
+    def velocity_estimate(self) -> np.ndarray:
+        return self.state.Xt[self.active, :, 1].copy()
+
+    @property
+    def translational_states(self) -> np.ndarray:
+        return self.state.Xt[self.active].copy()
+
+    @property
+    def rotational_states(self) -> np.ndarray:
+        return self.state.Xr[self.active].copy()
+
+    @property
+    def translational_disturbance(self) -> np.ndarray:
+        return self.state.Xt[self.active, :, 2].copy()
+
+    @property
+    def rotational_disturbance(self) -> np.ndarray:
+        return self.state.Xr[self.active, :, 2].copy()
+
+    @property
+    def flown_rotational_disturbance(self) -> np.ndarray:
+        # with heading second (the reduced law, or a yaw excess) yaw may be far from its
+        # reference: the absolute attitude chain's estimate, not the error chain's
+        return self.state.Xa[:, 2].copy() if self.heading_reduced else self.rotational_disturbance
+
+    @property
+    def acceleration_command(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.output.f_t[self.active].copy(), self.output.f_t_dot[self.active].copy()
+
+    @property
+    def attitude_reference(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.output.eta_r[self.active].copy(), self.output.eta_r_dot[self.active].copy()
+
+    @property
+    def thrust_reference(self) -> float:
+        return float(self.output.thrust_ref[self.active])
+
+    @property
+    def thrust_command(self) -> float:
+        return float(self.output.thrust_ref[self.active] + self.state.trim)
+
+    @property
+    def yaw_free(self) -> bool:
+        return bool(self.params.yaw_free[self.active])
+
+    @property
+    def rotor_speeds_model(self) -> np.ndarray:
+        return self.state.w_model.copy()
+
+    @property
+    def rotor_forces_model(self) -> np.ndarray:
+        return force_from_speed(self.state.w_model.copy(), self.params.c_fwd, self.params.c_rev)
+
+    def take_over_from(self, other: "FlightController") -> None:
+        """Continue from `other`'s translational estimates (of its active model, in every
+        model here), modelled rotor speeds, allocated forces and thrust trim."""
+        S, O = self.state, other.state
+        S.Xt[:] = O.Xt[other.active]
+        S.w_model[:] = O.w_model
+        S.f_alloc[:] = O.f_alloc
+        S.set("trim", float(O.trim))

@@ -182,6 +182,17 @@ class GeometricFlightController(FlightController):
                        quaternion, ref, psi_r)
         return self.output
 
+    # -- accessors (companion.control.interface.Controller) ------------------------------
+    @property
+    def flown_rotational_disturbance(self) -> np.ndarray:
+        return self.output.sigma_I.copy()  # the SO(3) observer's (inertial) estimate
+
+    def take_over_from(self, other: FlightController) -> None:
+        """As `FlightController.take_over_from`; the SO(3) observers start at the next
+        measured attitude."""
+        super().take_over_from(other)
+        self.state.set("so3_started", False)
+
 
 def _extended(record: Record, **fields) -> Record:
     """A new record with the fields of `record` (values copied) and `fields` added."""

@@ -45,6 +45,34 @@ def tracking_metrics(
     }
 
 
+LANDING_START_WINDOW_S = 2.0  # of a landing on a target: the start offset is the largest error in this window
+
+
+def landing_error_limit_m(start_error_m: float) -> float:
+    """The position-error crash limit (m) of a landing on a moving target (mission
+    [landing]): `CRASH_POSITION_ERROR_M` on top of `start_error_m`, the largest error to the
+    reference in the flight's first `LANDING_START_WINDOW_S` (what the start adds: a
+    reference that jumps to the deck there, or the capture's start transient; the approach's
+    reference starts where the vehicle is, docs/deck-landing.md). The distance to the deck
+    is not a tracking error and is not added: on top of the seed's 10 m start it would let
+    a vehicle 20 m off its reference pass for flying."""
+    return CRASH_POSITION_ERROR_M + start_error_m
+
+
+def landing_crash(t: np.ndarray, error: np.ndarray, tilt: np.ndarray, crash_tilt_rad: float = CRASH_TILT_RAD) -> dict:
+    """`crashed` and `crash_time_s` of a landing on a moving target from its tick times
+    `t` (s), position error norms `error` (m) and tilts (rad): a tilt beyond
+    `crash_tilt_rad` or an error beyond `landing_error_limit_m`. (Within the start window
+    no error exceeds the limit: it includes that error; a runner checking tick by tick with
+    the running largest error decides the same.)"""
+    if not len(t):
+        return {"crashed": False, "crash_time_s": None}
+    limit = landing_error_limit_m(float(error[t <= t[0] + LANDING_START_WINDOW_S].max()))
+    bad = (tilt > crash_tilt_rad) | (error > limit)
+    crashed = bool(bad.any())
+    return {"crashed": crashed, "crash_time_s": float(t[np.argmax(bad)]) if crashed else None}
+
+
 def score_touchdown(metrics: dict) -> None:
     """A touchdown faster than CRASH_TOUCHDOWN_SPEED_M_S (vertical, m/s) is a crash, not a
     landing: the simulated ground stops any impact and levels the vehicle, so without this a

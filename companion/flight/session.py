@@ -36,7 +36,6 @@ from companion.control.controller import ControllerOptions, FlightController
 from companion.models.rotation import euler_from_quat, quat_from_euler, tilt_angle
 from companion.fault.detector import Decision, DetectorConfig, FailureDetector
 from companion.fault.health_ekf import HealthEkfConfig, RotorHealthEKF
-from companion.models.rotor import force_from_speed
 from companion.config.mission import Mission
 from companion.config.vehicle import Vehicle
 from companion.flight.metrics import SETTLE_S
@@ -239,9 +238,10 @@ class FlightSession:
                                             and self.landing.phase == LandingPhase.TOUCHDOWN):
             if target is not None and not _finite3(target):
                 target = None
-            X = self.controller.state.Xt[self.controller.active]
-            out, a = self.controller.output, self.controller.active  # (the last tick's acceleration command)
-            ref = self.landing.step(tau, target, target_age_s, X[:, :2], out.f_t[a], out.f_t_dot[a])
+            c = self.controller
+            own = np.column_stack((c.position_estimate, c.velocity_estimate))
+            f_t, f_t_dot = c.acceleration_command  # (the last tick's)
+            ref = self.landing.step(tau, target, target_age_s, own, f_t, f_t_dot)
             self.controller.set_tilt_limit(self.landing.tilt_limit_rad)
             yaw, yaw_rate = self._landing_yaw, 0.0
         elif cached is not None and abs(cached[0] - tau) <= REFERENCE_REUSE_S:
@@ -249,8 +249,7 @@ class FlightSession:
         else:
             ref, yaw, yaw_rate = self.reference(tau)
         if self.baseline is not None:
-            c = self.controller
-            self.baseline.update(tau, eta, force_from_speed(c.state.w_model.copy(), c.params.c_fwd, c.params.c_rev))
+            self.baseline.update(tau, eta, self.controller.rotor_forces_model)
         if self._flip_controller is not None and quaternion is not None and self.controller.mode == 0 \
                 and tilt_angle(quaternion) > self.vehicle.control.flip_recovery_tilt_rad:
             self._flip_recovery(tau)
@@ -260,7 +259,7 @@ class FlightSession:
         out = self.controller.step(position, eta, ref, yaw, yaw_rate, quaternion)
         self._decision = None  # set only on ticks the detector runs
         if self.detector is not None and self.phase in DETECTION_PHASES and \
-                self.plan.ground_z - self.controller.state.Xt[self.controller.active, 2, 0] \
+                self.plan.ground_z - self.controller.position_estimate[2] \
                 >= self.mission.failure.detect_above_m:
             self._detect_at = tau  # see finish_tick
         pwm = out.pwm
@@ -270,13 +269,10 @@ class FlightSession:
                 or not all(lo <= v <= hi for v in pwm.tolist()):  # a NaN fails both comparisons
             return self._stop("controller output not finite or outside the pulse limits")
         if self.controller.mode == 0 and self.phase != Phase.LANDED:
-            c = self.controller
             # the Euler chain's estimate, or with the reduced-attitude heading law (whose yaw may
-            # be far from its reference when the rotors cannot hold it) the absolute chain's
-            if c.options.attitude == "geometric":
-                s = c.output.sigma_I  # the SO(3) observer's (inertial) rotational disturbance estimate
-            else:
-                s = c.state.Xa[:, 2] if c.heading_reduced else c.state.Xr[c.active, :, 2]
+            # be far from its reference when the rotors cannot hold it) the absolute chain's, or
+            # the SO(3) observer's (inertial) estimate in the geometric mode
+            s = self.controller.flown_rotational_disturbance
             self.model_disturbance += self._model_gain * (math.sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2])
                                                           - self.model_disturbance)
             if self.model_disturbance > self._model_limit:
@@ -316,12 +312,8 @@ class FlightSession:
         flip_recovery_tilt_deg`): the geometric controller takes over for good, from the
         Euler controller's translational estimates and modelled rotor speeds; its SO(3)
         observers start at the measured attitude. Failure detection ends with it."""
-        c, g = self.controller, self._flip_controller
-        g.state.Xt[0] = c.state.Xt[c.active]
-        g.state.w_model[:] = c.state.w_model
-        g.state.f_alloc[:] = c.state.f_alloc
-        g.state.set("trim", float(c.state.trim))
-        g.state.set("so3_started", False)
+        g = self._flip_controller
+        g.take_over_from(self.controller)
         self.controller, self._flip_controller = g, None
         self.detector = None
         self._detect_at = None
@@ -332,8 +324,7 @@ class FlightSession:
         reconfigured controller, over where the vehicle is now (its active model's
         position estimate) or the mission's safe point. It is never handed back."""
         f = self.mission.failure
-        c = self.controller
-        here = c.state.Xt[c.active, :, 0].copy()
+        here = self.controller.position_estimate
         yaw = float(self.reference(tau)[1])
         self.plan = recovery_landing(self.plan, tau, here, yaw, f.land_hold_s, f.land_speed_m_s, f.safe_point_m)
         self._landed = LandedDetector(self.plan.ground_z)
@@ -362,8 +353,7 @@ class FlightSession:
         self.landing.events.clear()
         if lp == LandingPhase.ABORT:
             f = self.mission.failure
-            c = self.controller
-            here = c.state.Xt[c.active, :, 0].copy()
+            here = self.controller.position_estimate
             self.plan = recovery_landing(self.plan, tau, here, self._landing_yaw, f.land_hold_s, f.land_speed_m_s)
             self._landed = LandedDetector(self.plan.ground_z)
             self.phase = Phase.LAND
@@ -380,8 +370,8 @@ class FlightSession:
                 self._advance_landing(tau)
                 return
         if self.phase in (Phase.LAND, Phase.RECOVERY) and tau > self.plan.track_end_s + 0.5 * (self.plan.land_end_s - self.plan.track_end_s):
-            X = self.controller.state.Xt[self.controller.active]
-            if self._landed.update(tau, X[2, 0], X[2, 1]):
+            c = self.controller
+            if self._landed.update(tau, c.position_estimate[2], c.velocity_estimate[2]):
                 self.phase = Phase.LANDED
 
     @property

@@ -15,6 +15,7 @@ import math
 import numpy as np
 
 from companion.flight.session import FlightSession
+from companion.flight.step import TickRecord
 from firmware_bridge.protocol import setpoint_from_pwm
 from companion.flightlog.writer import FlightLog
 
@@ -28,6 +29,15 @@ class FlightRecorder:
         self._esc = (v.esc.pwm_min_us, v.esc.pwm_max_us, v.esc.reversible)
         self._seen = {"detected": False, "isolated": 0, "mode": 0, "baseline": 0}
 
+    def record(self, tick: TickRecord, seq: int, sent: bool = True, attitude_age_s: float = 0.0) -> None:
+        """A commanded tick of `companion.flight.step.CompanionStep`: `tick` and, in a
+        landing on a moving target, `/target`."""
+        t_ns = round(tick.t * 1e9)
+        self.tick(t_ns, tick.position, tick.euler, tick.quaternion, tick.ref, tick.yaw, seq, sent=sent,
+                  mocap_age_s=tick.mocap_age_s, attitude_age_s=attitude_age_s)
+        if tick.target is not None:
+            self.log.write("/target", t_ns, tick.target)
+
     def tick(self, t_ns: int, position: np.ndarray, euler: np.ndarray, quaternion: np.ndarray | None,
              ref: np.ndarray, yaw: float, seq: int, sent: bool = True,
              mocap_age_s: float = 0.0, attitude_age_s: float = 0.0) -> None:
@@ -37,24 +47,26 @@ class FlightRecorder:
                 self.controller.vehicle.control.flip_recovery_tilt_rad), 3), at_s=self.session.flip_recovery_at)
         c, log = self.controller, self.log
         t = t_ns * 1e-9
-        a = c.active
-        S, O = c.state, c.output
+        O = c.output  # (the tick's own outputs; the active model's through the accessors)
         log.write("/measurement", t_ns, {"t": t, "position": position, "euler": euler,
                                          "quaternion": quaternion if quaternion is not None else [],
                                          "mocap_age_s": mocap_age_s, "attitude_age_s": attitude_age_s})
-        log.write("/estimate/translation", t_ns, {"t": t, "model": c.modes[a], "states": S.Xt[a], "sigma_rho": S.Xt[a, :, 2]})
-        log.write("/estimate/rotation", t_ns, {"t": t, "model": c.modes[a], "states": S.Xr[a], "varsigma_xi": S.Xr[a, :, 2]})
+        log.write("/estimate/translation", t_ns, {"t": t, "model": c.mode, "states": c.translational_states,
+                                                  "sigma_rho": c.translational_disturbance})
+        log.write("/estimate/rotation", t_ns, {"t": t, "model": c.mode, "states": c.rotational_states,
+                                               "varsigma_xi": c.rotational_disturbance})
+        eta_r, eta_r_dot = c.attitude_reference
         log.write("/reference", t_ns, {"t": t, "position": ref[0], "velocity": ref[1], "acceleration": ref[2],
-                                       "jerk": ref[3], "yaw": yaw, "euler": O.eta_r[a], "euler_rate": O.eta_r_dot[a],
-                                       "thrust_n": float(O.thrust_ref[a])})
-        log.write("/command", t_ns, {"t": t, "seq": seq, "mode": c.modes[a], "thrust_n": float(O.thrust_ref[a] + S.trim),
+                                       "jerk": ref[3], "yaw": yaw, "euler": eta_r, "euler_rate": eta_r_dot,
+                                       "thrust_n": c.thrust_reference})
+        log.write("/command", t_ns, {"t": t, "seq": seq, "mode": c.mode, "thrust_n": c.thrust_command,
                                      "torque_nm": O.torque, "forces_n": O.forces, "rotor_speed_cmd": O.w_cmd,
                                      "pwm_us": O.pwm, "normalized": setpoint_from_pwm(O.pwm, *self._esc), "sent": sent})
-        log.write("/rotor_speed/model", t_ns, {"t": t, "rad_s": S.w_model})
+        log.write("/rotor_speed/model", t_ns, {"t": t, "rad_s": c.rotor_speeds_model})
         if c.mode != 0:  # after a failure: what the reduced-attitude mode flies (docs/fault-tolerance.md)
-            log.write("/recovery", t_ns, {"t": t, "mode": c.mode, "yaw_free": bool(c.params.yaw_free[a]),
+            log.write("/recovery", t_ns, {"t": t, "mode": c.mode, "yaw_free": c.yaw_free,
                                           "spin_rate_rad_s": float(O.spin_rate), "tilt_error_rad": float(O.tilt_error),
-                                          "thrust_n": float(O.thrust_ref[a])})
+                                          "thrust_n": c.thrust_reference})
         if c.options.attitude == "geometric":  # what the SO(3) mode flies (docs/geometric-flight.md)
             log.write("/attitude/geometric", t_ns, {"t": t, "psi": float(O.psi), "e_R": O.e_R, "e_W": O.e_W,
                                                     "omega_b": O.omega_b, "omega_bd": O.omega_bd, "sigma_I": O.sigma_I,

@@ -423,17 +423,13 @@ def review_metrics(flight: FlightData) -> dict:
 
 def deck_landing_metrics(flight: FlightData, ev, tr: Tracking | None, mission) -> dict:
     """A landing on a moving target (mission [landing]): the deck keys (`companion.review.deck`),
-    and the crash rule on top of the approach's start: the seed's starts 10 m from its
-    reference, which the fixed `CRASH_POSITION_ERROR_M` would call a crash (the largest error of
-    the first 2 s is taken as that start: the reference jumps to the target at its first sight)."""
-    from companion.flight.metrics import CRASH_POSITION_ERROR_M, CRASH_TILT_RAD
+    and the crash rule of a landing (`companion.flight.metrics.landing_crash`, as the simulator's)."""
+    from companion.flight.metrics import landing_crash
     from companion.review.deck import deck_metrics_from_log
 
     m = deck_metrics_from_log(flight, ev)
     if mission is not None and mission.landing is not None and tr is not None and len(tr.t):
-        limit = CRASH_POSITION_ERROR_M + float(tr.error[tr.t <= tr.t[0] + 2.0].max())
-        bad = (tr.tilt > CRASH_TILT_RAD) | (tr.error > limit)
-        m.update(crashed=bool(bad.any()), crash_time_s=float(tr.t[np.argmax(bad)]) if bad.any() else None)
+        m.update(landing_crash(tr.t, tr.error, tr.tilt))
     if m.get("touchdown_speed_m_s") is None:
         m.pop("touchdown_speed_m_s", None)  # (the ground touchdown's, when there was no deck contact)
     return m

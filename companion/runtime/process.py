@@ -46,7 +46,8 @@ from companion.runtime.busy_wait import SPIN_WINDOW_S, busy_wait_possible
 from companion.control.controller import ControllerOptions
 from companion.flightlog.writer import FlightLog, LogHandler
 from companion.flightlog.recorder import FlightRecorder, bridge_status_message
-from companion.flight.session import ATTITUDE_GAP_PERIODS, FlightSession
+from companion.flight.session import ATTITUDE_GAP_PERIODS, MOCAP_TIMEOUT_S, FlightSession
+from companion.flight.step import VISION_RATE_HZ, CompanionStep
 from companion.links import px4_modes
 from companion.links.fc_link import FcLink, open_fc_link
 from companion.flight.plan import Phase
@@ -57,7 +58,6 @@ from firmware_bridge.protocol import BridgeState, BridgeStatus
 
 log = logging.getLogger("companion")
 
-VISION_RATE_HZ = 40.0
 VISION_IDLE_S = 0.05  # no tick for this long (wall clock): vision is forwarded from housekeeping
 RETRY_S = 1.0
 RETRIES = 5
@@ -66,17 +66,6 @@ STREAM_LOST_WARN_S = 0.1  # no attitude sample for this long (wall clock): say s
 STREAM_LOST_ABORT_S = 1.0  # ... for this long: stop for good
 HOUSEKEEPING_S = 0.01  # mocap polling (vision forwarding at 40 Hz) and the stream watchdog
 BUSY_SLICE_S = 0.001  # --busy-wait: longest stretch the link is polled without yielding to the event loop
-
-
-def vision_due(t: float, next_due: float | None) -> tuple[bool, float | None]:
-    """Whether the attitude sample at t (s, sample clock) forwards vision, and when the next
-    one is due: at VISION_RATE_HZ of the sample clock, in lockstep as in real time, on a
-    1 / VISION_RATE_HZ grid restarted after a gap (so 100 Hz samples give 40 Hz, not
-    every third sample's 33 Hz)."""
-    if next_due is not None and t < next_due - 1e-9:
-        return False, next_due
-    late = next_due is None or t - next_due >= 1.0 / VISION_RATE_HZ
-    return True, (t if late else next_due) + 1.0 / VISION_RATE_HZ
 
 
 @dataclass
@@ -88,15 +77,19 @@ class RunResult:
 
 
 class CompanionRuntime:
-    def __init__(self, fc: str | FcLink, mocap: str | None, vehicle: Vehicle, mission: Mission,
-                 options: ControllerOptions, log_path: str | Path | None, tlog_path: str | Path | None,
+    def __init__(self, *, fc: str | FcLink, mocap: str | None, vehicle: Vehicle, mission: Mission,
+                 options: ControllerOptions, log_path: str | Path | None = None, tlog_path: str | Path | None = None,
                  timeout_s: float = 600.0, progress=None, busy_wait: bool = False,
                  px4_release: str | None = None, attitude_conn: str | None = None) -> None:
-        """`fc`: a connection string (`open_fc_link`) or a link; `px4_release`: for `dds`;
-        `attitude_conn`: with `dds`, PX4's MAVLink link the attitude comes from."""
+        """`fc`: a connection string (`open_fc_link`) or a link; `mocap`: the mocap datagrams'
+        UDP address, or None for MAVLink vision; `log_path`: the flight log (MCAP, None: none);
+        `tlog_path`: the MAVLink telemetry log; `timeout_s`: the longest flight; `progress`: a
+        text stream for progress lines; `busy_wait`: see the module docstring; `px4_release`:
+        for `dds`; `attitude_conn`: with `dds`, PX4's MAVLink link the attitude comes from."""
         self.vehicle = vehicle
         self.mission = mission
         self.session = FlightSession(vehicle, mission, options)
+        self.step = CompanionStep(self.session)
         self.period_s = self.session.period_s
         self.link = open_fc_link(fc, vehicle, tlog_path, px4_release, attitude_conn) if isinstance(fc, str) else fc
         self.mocap = MocapInput(mocap, mission.landing.target_body if mission.landing is not None else None)
@@ -125,7 +118,6 @@ class CompanionRuntime:
         # attitude samples
         self._t_sample: float | None = None  # newest sample time (s, FC clock)
         self._t_sample_wall: float | None = None
-        self._t_ticked: float | None = None
         self._newest_attitude: tuple | None = None  # (t, eta, rx wall time, quaternion or None) of _t_sample
         self._stamp_ns: int | None = None  # see _t_ns
         self._fc_clock_running = False  # the last sample was newer than the one before
@@ -138,7 +130,6 @@ class CompanionRuntime:
         self.handler_errors = 0
         self.out_of_order_samples = 0
         self._last_vision_wall = 0.0
-        self._vision_t: float | None = None  # sample time the next vision forwarded from a tick is due
         self._deferred: deque[tuple[Callable, tuple]] = deque()  # see _later
         self._last_tick_wall: float | None = None
         self._logged_phase: Phase | None = None
@@ -274,53 +265,45 @@ class CompanionRuntime:
         self._stream_lost_logged = False
         self.mocap.poll()  # the datagram sent with this sample is already in the socket
         self.mocap.note_attitude(t, rx_wall)  # releases the frames that arrived before the sample
-        if not self.phase.commanding or (self._t_ticked is not None and t <= self._t_ticked):
+        if not self.phase.commanding or not self.step.wants(t):
             return  # not flying, or a repeat of a sample already used (frozen SITL clock)
         tick_start = time.perf_counter()
-        sample = self.mocap.take()
-        position = sample.position if sample is not None else None
-        age = self.mocap.age(t)
-        period = t - self._t_ticked if self._t_ticked is not None else self.period_s
-        target = self.mocap.target.take() if self.mocap.target is not None else None
-        res = self.session.tick(t, position, eta, age, quaternion,
-                                target=target.position if target is not None else None,
-                                target_age_s=self.mocap.target.age_on(self.mocap.clock, t)
-                                if self.mocap.target is not None else math.inf)
-        for _, kind, detail in self.session.events:  # the landing manoeuvre's steps
-            self._event(kind, logging.INFO, f"landing: {kind} {detail}", **detail)
-        self.session.events.clear()
-        self._t_ticked = t
-        sent = False
+        period = t - self.step.t_ticked if self.step.t_ticked is not None else self.period_s
+        mocap, target_input = self.mocap, self.mocap.target
+        sample = mocap.take()
+        target = target_input.take() if target_input is not None else None
+        res = self.step.on_attitude(t, eta, quaternion, sample.position if sample is not None else None, mocap.age(t),
+                                    mocap.newest.position if mocap.newest is not None else None,
+                                    target=target.position if target is not None else None,
+                                    target_age_s=target_input.age_on(mocap.clock, t) if target_input is not None
+                                    else math.inf)
         if res.pwm is not None:
-            self._send_command(res.pwm, round(t * 1e6))
-            sent = True
+            self._send_command(res.pwm, round(t * 1e6), res.recovery)
         latency = time.time() - rx_wall  # from the sample's arrival to the command's sending
         compute = time.perf_counter() - tick_start
-        self.session.finish_tick()
+        phase = self.step.finish()
         self._last_tick_wall = time.time()
-        due, self._vision_t = vision_due(t, self._vision_t)
-        if due:
-            self._later(self._forward_vision, self._last_tick_wall, self.mocap.newest, self.mocap.newest_control_time)
+        if res.vision_due:
+            self._later(self._forward_vision, self._last_tick_wall, mocap.newest, mocap.newest_control_time)
+        for _, kind, detail in res.events:  # the landing manoeuvre's steps
+            self._event(kind, logging.INFO, f"landing: {kind} {detail}", **detail)
         if res.reason is not None:
-            if self.session.phase == Phase.FAILSAFE:
+            if res.stopped:
                 self._stop_commanding(res.reason)
             else:
                 self._event("sample_dropped", logging.WARNING, res.reason, reason=res.reason)
-        if self.flight_log is not None and res.ref is not None:
-            t_ns = round(t * 1e9)
-            self.recorder.tick(t_ns, position if position is not None else self.mocap.newest.position, eta,
-                               quaternion, res.ref, res.yaw, self.seq, sent=sent, mocap_age_s=age, attitude_age_s=latency)
-            if self.session.landing is not None:
-                self.flight_log.write("/target", t_ns, self.session.landing.log_message(t))
-            self.flight_log.write("/timing", t_ns, {"t": t, "period_s": period, "latency_s": latency,
-                                                    "compute_s": compute, "overrun": period > 1.5 * self.period_s})
-        if self.session.phase != self.phase and self.phase.commanding:
-            self._set_phase(self.session.phase)
+        if self.flight_log is not None and res.log is not None:
+            self.recorder.record(res.log, self.seq, attitude_age_s=latency)
+            self.flight_log.write("/timing", round(t * 1e9), {"t": t, "period_s": period, "latency_s": latency,
+                                                               "compute_s": compute,
+                                                               "overrun": period > 1.5 * self.period_s})
+        if phase != self.phase and self.phase.commanding:
+            self._set_phase(phase)
 
-    def _send_command(self, pwm: np.ndarray, time_usec: int) -> None:
+    def _send_command(self, pwm: np.ndarray, time_usec: int, recovery: bool) -> None:
         """The pulses (whole us, checked by the session) of the sample taken at `time_usec`."""
         self.seq += 1
-        self.link.send_motors(pwm, time_usec, recovery=self.session.controller.mode != 0)
+        self.link.send_motors(pwm, time_usec, recovery=recovery)
         self.commands_sent += 1
 
     # -- sending helpers ---------------------------------------------------------------
@@ -369,7 +352,8 @@ class CompanionRuntime:
                 self._log_stats()
             if self.progress is not None and now - last_progress >= 0.5:
                 last_progress = now
-                t = self._t_ticked - self.session.t_start if self._t_ticked is not None and self.session.t_start is not None else 0.0
+                ticked = self.step.t_ticked
+                t = ticked - self.session.t_start if ticked is not None and self.session.t_start is not None else 0.0
                 print(f"progress t={t:.2f} phase={self.phase.value} commands={self.commands_sent}", file=self.progress, flush=True)
             await asyncio.sleep(HOUSEKEEPING_S)
 
@@ -455,7 +439,7 @@ class CompanionRuntime:
             if not await self._command(command, *params, what=what):
                 return self._abort(f"the flight controller refused {what}")
         log.info("waiting for attitude and mocap")
-        while self._t_sample is None or self.mocap.newest is None or self.mocap.age(self._fc_time_now()) > 0.3:
+        while self._t_sample is None or self.mocap.newest is None or self.mocap.age(self._fc_time_now()) > MOCAP_TIMEOUT_S:
             await asyncio.sleep(0.01)
         self._set_phase(Phase.ARMING)
         if not await self._command(mavcommon.MAV_CMD_COMPONENT_ARM_DISARM, 1, what="arm"):
@@ -468,7 +452,7 @@ class CompanionRuntime:
         if not await self._command(mavcommon.MAV_CMD_DO_SET_MODE, mavcommon.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
                                    px4_modes.MAIN_OFFBOARD, 0, what="companion control (OFFBOARD)"):
             return self._abort("companion control (OFFBOARD) refused")
-        self.session.begin(self._t_sample, self.mocap.newest.position)
+        self.step.begin(self._t_sample, self.mocap.newest.position)
         self._control_wall = (time.perf_counter(), self._t_sample)
         self._stamp_ns = round(self._t_sample * 1e9)
         self._event("control_started", logging.INFO, "companion in control", on_ground=on_ground)
@@ -549,9 +533,9 @@ class CompanionRuntime:
     def stats(self) -> dict:
         s, m = self.link.stats(), self.mocap.stats
         flight = {}
-        if self._control_wall is not None and self._t_ticked is not None:
+        if self._control_wall is not None and self.step.t_ticked is not None:
             wall = time.perf_counter() - self._control_wall[0]
-            flown = self._t_ticked - self._control_wall[1]
+            flown = self.step.t_ticked - self._control_wall[1]
             flight = {"flight_s": flown, "flight_wall_s": wall, "realtime_factor": flown / wall if wall > 0 else None}
         return {"link_rx_msgs": s.rx_msgs, "link_rx_errors": s.rx_errors, "link_rx_dropped": s.rx_dropped,
                 "commands_sent": self.commands_sent, "watchdog_events": self.watchdog_events,
