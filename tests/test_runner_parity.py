@@ -44,3 +44,35 @@ def test_in_process_and_lockstep_mavlink_agree_within_2_percent(tmp_path, name):
     assert abs(over_mavlink["position_rms_m"] / in_process["position_rms_m"] - 1) < 0.02
     # the losses were applied: the SITL lost frames and the companion counted the gaps
     assert over_mavlink["mocap_lost"] > 0
+
+
+def deck_variation(tmp_path: Path) -> Path:
+    """Not a shipped scenario: the seed's deck landing from another start, over a slower deck."""
+    text = (SCENARIO_DIR / "land-moving-deck.toml").read_text()
+    text = text.replace('name = "land-moving-deck"', 'name = "land-moving-deck-variation"')
+    text = text.replace("position = [-10.0, 1.0, -5.0]", "position = [-7.0, 3.0, -4.0]")
+    text = text.replace("velocity_m_s = [1.0, 0.0]", "velocity_m_s = [0.8, 0.0]")
+    assert "[-7.0, 3.0, -4.0]" in text and "[0.8, 0.0]" in text
+    path = tmp_path / "land-moving-deck-variation.toml"
+    path.write_text(text)
+    return path
+
+
+def test_a_deck_landing_in_process_and_over_mavlink_agree_within_2_percent(tmp_path):
+    """The deck landing's own figures (it is not scored on a track) from the two runners:
+    the in-process metrics from the simulator's session, the two-process ones from the
+    flight log (`companion.review.metrics`), the crash rule the same function in both."""
+    path = deck_variation(tmp_path)
+    scenario = load_scenario(path)
+    seed = 2
+    metrics = tmp_path / "m.json"
+    code = companion_main(["sim", str(path), "--seed", str(seed), "--log", str(tmp_path / "f.mcap"),
+                           "--metrics", str(metrics), "--quiet", "--timeout", "300"])
+    over_mavlink = json.loads(metrics.read_text())
+    in_process = simulate(scenario, seed=seed).metrics
+    assert code == 0 and over_mavlink["watchdog_events"] == 0
+    for m in (over_mavlink, in_process):
+        assert m["landed_on_deck"] and m["deck_ok"] and not m["crashed"] and not m["touched_ground"]
+    for key in ("deck_touchdown_time_s", "duration_s"):
+        assert abs(over_mavlink[key] / in_process[key] - 1) < 0.02, (key, over_mavlink[key], in_process[key])
+    assert abs(over_mavlink["touchdown_offset_m"] - in_process["touchdown_offset_m"]) < 0.02  # (m, of a few cm)
