@@ -6,8 +6,9 @@ It is the lockstep run without its two processes. The simulated side is the `Sim
 motion-capture stream at its rate with its latency, losses and dropouts, the emulated PX4
 with its bridge and failsafe); the companion's side is what shapes each command in
 `companion run`: `MocapInput` pairing the mocap frames with attitude samples by arrival
-and placing them on the control clock, `FlightSession.tick` with its watchdogs, the same
-MOTOR_COMMAND, vision forwarded at the same rate. Messages go between them as the objects
+and placing them on the control clock, `companion.flight.step.CompanionStep` (the flight
+session's tick with its watchdogs, when to forward vision, what to log), the same
+MOTOR_COMMAND. Messages go between them as the objects
 pymavlink would have decoded (mocap frames as their datagrams); the handshake (streams,
 arm, OFFBOARD) is the runtime's, answered at once. So for a scenario and seed it flies what
 the lockstep MAVLink run flies, deterministically, at several times its speed; campaigns

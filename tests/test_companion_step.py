@@ -117,3 +117,26 @@ def test_the_landing_manoeuvre_events_are_passed_through_once():
     s.finish()
     r = s.on_attitude(5.01, LEVEL, None, start, 0.0, start, target=deck, target_age_s=0.0)
     assert r.events == [] and s.session.events == []  # drained: each event once
+
+
+def test_both_controllers_answer_the_controller_protocol_and_one_takes_over_from_the_other():
+    from companion.control.controller import ControllerOptions
+    from companion.control.geometric_controller import GeometricFlightController
+    from companion.control.interface import Controller
+
+    vehicle, mission = load_vehicle("hex550-flip"), load_mission("hover")
+    s = FlightSession(vehicle, mission, controller_options(mission, vehicle))
+    s.begin(0.0, HOVER)
+    for k in range(20):
+        s.tick(k * T, HOVER + [0.0, 0.01 * k, 0.0], LEVEL, 0.0, np.array([1.0, 0.0, 0.0, 0.0]))
+        s.finish_tick()
+    euler = s.controller
+    geometric = GeometricFlightController(vehicle, ControllerOptions(attitude="geometric"))
+    assert isinstance(euler, Controller) and isinstance(geometric, Controller)
+    assert np.linalg.norm(euler.velocity_estimate) > 0.1  # it saw the vehicle move east
+    geometric.take_over_from(euler)
+    np.testing.assert_array_equal(geometric.position_estimate, euler.position_estimate)
+    np.testing.assert_array_equal(geometric.velocity_estimate, euler.velocity_estimate)
+    np.testing.assert_array_equal(geometric.rotor_speeds_model, euler.rotor_speeds_model)
+    np.testing.assert_array_equal(geometric.rotor_forces_model, euler.rotor_forces_model)
+    assert geometric.thrust_command - geometric.thrust_reference == pytest.approx(float(euler.state.trim))

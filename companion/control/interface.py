@@ -10,13 +10,35 @@ caller may keep.
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from companion._kernels.record import Record
+    from companion.control.controller import ControllerOptions
 
 
 @runtime_checkable
 class Controller(Protocol):
+    options: ControllerOptions
+    period_s: float  # the control period (s)
+    modes: tuple[int, ...]  # the failure modes of the family (0: nominal)
+    output: Record  # the last tick's outputs (torque, forces, pulses, detector signals, ...)
+
+    def reset(self, position: np.ndarray, velocity: np.ndarray, rotor_speeds: np.ndarray, yaw: float = 0.0) -> None:
+        """Start the observers at a known state and the ESC model at the rotors' speeds."""
+
+    def step(self, position: np.ndarray | None, eta: np.ndarray, ref: np.ndarray, psi_r: float, psi_r_dot: float,
+             quaternion: np.ndarray | None = None) -> Record:
+        """One tick (`companion.control.controller.FlightController.step`)."""
+
+    def switch_to(self, mode: int) -> None:
+        """Fly failure mode `mode`'s model from the next tick on."""
+
+    def set_tilt_limit(self, tilt_rad: float | None) -> None:
+        """Bound the reference tilt (rad; None: the vehicle file's)."""
+
     @property
     def mode(self) -> int:
         """The active model: 0 nominal, k the model with rotor k out (docs/fault-tolerance.md)."""

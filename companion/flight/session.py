@@ -1,8 +1,10 @@
 """One flight, tick by tick: mission phases, watchdogs, controller (pure; no I/O, no clock).
 
 Both the companion runtime (over MAVLink) and the in-process simulator drive a flight
-through `FlightSession.tick()`, once per attitude sample, so what is flown and when the
-companion refuses to command are the same code in both.
+through `FlightSession.tick()`, once per attitude sample (by way of
+`companion.flight.step.CompanionStep`), so what is flown and when the companion refuses to
+command are the same code in both. The controller is read through its accessors
+(`companion.control.interface.Controller`), never its arrays.
 
 Safety rules (checked every tick, before and after the controller):
 - an attitude sample with a non-finite value is dropped (no tick, no command) and counted;
@@ -33,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.control.controller import ControllerOptions, FlightController
+from companion.control.interface import Controller
 from companion.models.rotation import euler_from_quat, quat_from_euler, tilt_angle
 from companion.fault.detector import Decision, DetectorConfig, FailureDetector
 from companion.fault.health_ekf import HealthEkfConfig, RotorHealthEKF
@@ -83,6 +86,8 @@ class TickResult:
 
 
 class FlightSession:
+    controller: Controller  # the controller flown (a flip recovery replaces it)
+
     def __init__(self, vehicle: Vehicle, mission: Mission, options: ControllerOptions) -> None:
         self.vehicle = vehicle
         self.mission = mission

@@ -1,7 +1,7 @@
 """The companion process: asyncio edge around the pure flight session.
 
     FC link (companion.links.fc_link: MAVLink over serial or UDP, or PX4 uXRCE-DDS)
-        --attitude sample--> tick: drain mocap -> FlightSession.tick -> motor pulses -> flight log
+        --attitude sample--> tick: drain mocap -> CompanionStep.on_attitude -> motor pulses -> flight log
     mocap (UDP datagrams or MAVLink vision) -> newest sample -> vision to the flight controller
 
 One control tick runs per attitude sample, inside the link's reader callback, with the
