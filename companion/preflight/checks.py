@@ -25,7 +25,7 @@ class Limits:
     attitude_rate_hz: float  # the rate the companion asks for (the vehicle's control rate)
     attitude_rate_tolerance: float = 0.1  # fraction below the asked rate still accepted
     attitude_jitter_ms: float | None = None  # p95 - min of (arrival - sample time); None: one attitude period
-    mocap_rate_hz: float = 40.0  # at least the vision forwarding rate (companion.runtime.process.VISION_RATE_HZ)
+    mocap_rate_hz: float = 40.0  # at least the vision forwarding rate (companion.flight.step.VISION_RATE_HZ)
     mocap_age_ms: float = 50.0  # p95 age of the newest frame at an attitude sample
     timesync_rtt_ms: float = 10.0  # a round trip on the FC link
     clock_rate_tolerance: float = 0.02  # |FC clock rate / wall clock rate - 1|
