@@ -104,7 +104,7 @@ import sys
 from numba.core.registry import CPUDispatcher
 from companion.config.vehicle import load_vehicle
 from companion.flight.session import FlightSession, controller_options
-from sitl.inprocess import simulate
+from sitl.inprocess import _warm_up, simulate
 from sitl.scenario import Failure, load_scenario
 
 def calls():
@@ -113,7 +113,10 @@ def calls():
 
 scenario = load_scenario("mission-hover").with_overrides(failures=(Failure(3, 3.5),))
 vehicle = load_vehicle(scenario.vehicle)
-FlightSession(vehicle, scenario.mission, controller_options(scenario.mission, vehicle)).warm_up()
+# the companion's warm-up, and the simulator's: a cold-cache plant kernel compiles the shared
+# model kernels it calls (speed_from_pwm, rotor_force) with signatures of its own, which are
+# not the companion's first calls in flight
+_warm_up(FlightSession(vehicle, scenario.mission, controller_options(scenario.mission, vehicle)), vehicle, scenario, 1)
 before = calls()
 m = simulate(scenario, vehicle=vehicle, seed=1).metrics
 after = calls()
