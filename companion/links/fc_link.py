@@ -17,6 +17,7 @@ for DDS, anything else (`udpin:`, `udpout:`, `DEVICE,BAUD`) for MAVLink.
 from __future__ import annotations
 
 import asyncio
+import logging
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,6 +37,10 @@ from firmware_bridge.protocol import (MSG_ID_BRIDGE_STATUS, BridgeStatus, MotorC
 FC_SYSID, FC_COMPID = 1, 1
 OWN_SYSID, OWN_COMPID = 1, 191  # MAV_COMP_ID_ONBOARD_COMPUTER
 HEARTBEAT_S = 1.0
+VERIFY_TRIES, VERIFY_WAIT_S = 3, 1.0  # asking the tick stream's interval
+STREAM_TOLERANCE = 0.1  # relative: a reported interval further from the one asked is refused
+ATTITUDE_MESSAGES = {"ATTITUDE": mavcommon.MAVLINK_MSG_ID_ATTITUDE,
+                     "ATTITUDE_QUATERNION": mavcommon.MAVLINK_MSG_ID_ATTITUDE_QUATERNION}
 BRIDGE_STATUS_RATE_HZ = 20.0
 
 
@@ -92,6 +97,10 @@ class FcLink(Protocol):
 
     def send_command(self, command: int, params: tuple[float, ...]) -> None: ...
 
+    async def verify_streams(self, period_s: float) -> str | None:
+        """After `stream_requests` were accepted: what is wrong with the attitude stream the
+        flight controller reports (None: the ticks come every `period_s`, or it cannot say)."""
+
     async def prepare_companion_control(self) -> None:
         """Return when the flight controller may be asked for companion control (OFFBOARD)."""
 
@@ -135,6 +144,18 @@ def open_fc_link(conn: str, vehicle: Vehicle, tlog_path: str | Path | None = Non
     return MavlinkFcLink(conn, vehicle, tlog_path)
 
 
+def stream_problem(msg_id: int, asked_us: int, reported_us: int) -> str | None:
+    """What is wrong when PX4 reports stream `msg_id` at `reported_us` (-1 or 0: off) after
+    it was asked for every `asked_us` (us); None within STREAM_TOLERANCE."""
+    name = next((k for k, v in ATTITUDE_MESSAGES.items() if v == msg_id), f"stream {msg_id}")
+    if reported_us <= 0:
+        return f"the flight controller does not stream {name}, which the ticks need (asked every {asked_us / 1e3:g} ms)"
+    if abs(reported_us - asked_us) > STREAM_TOLERANCE * asked_us:
+        return (f"the flight controller streams {name} every {reported_us / 1e3:g} ms, not the {asked_us / 1e3:g} ms "
+                f"asked: control at {1e6 / asked_us:.0f} Hz needs it")
+    return None
+
+
 class MavlinkFcLink:
     """The flight controller over MAVLink 2 (UDP or serial), motor commands in the
     project's dialect (firmware_bridge, docs/bridge-protocol.md)."""
@@ -151,6 +172,9 @@ class MavlinkFcLink:
         # the geometric attitude mode (also as the flip recovery's) flies on the quaternion:
         # ATTITUDE_QUATERNION drives the ticks
         self._quaternion = vehicle.control.attitude == "geometric" or vehicle.control.flip_recovery_tilt_rad > 0
+        self.ignored_attitude = 0  # samples of the attitude message that does not drive the ticks
+        self.intervals_us: dict[int, int] = {}  # MESSAGE_INTERVAL replies: message id -> interval (us, -1 off)
+        self._acks: dict[int, int] = {}  # the last COMMAND_ACK result per command (verify_streams)
 
     def start(self, loop: asyncio.AbstractEventLoop, events: FcEvents) -> None:
         self._events = events
@@ -168,6 +192,32 @@ class MavlinkFcLink:
         euler_us, quat_us = (-1, rate_us) if self._quaternion else (rate_us, -1)
         return [(interval, (30, euler_us), "stream 30 (ATTITUDE)"), (interval, (31, quat_us), "stream 31 (ATTITUDE_QUATERNION)"),
                 (interval, (MSG_ID_BRIDGE_STATUS, bridge_us), f"stream {MSG_ID_BRIDGE_STATUS} (BRIDGE_STATUS)")]
+
+    async def verify_streams(self, period_s: float) -> str | None:
+        """Ask PX4 the interval of the stream that drives the ticks (MAV_CMD_REQUEST_MESSAGE
+        for MESSAGE_INTERVAL, which PX4 answers with the interval it streams at) and compare
+        it with the one asked. A flight controller that never answers is let through with a
+        warning (an older PX4, or a peer that does not implement it)."""
+        tick = self.tick_message_id
+        request = mavcommon.MAV_CMD_REQUEST_MESSAGE
+        for _ in range(VERIFY_TRIES):
+            self.intervals_us.pop(tick, None)
+            self._acks.pop(request, None)
+            self.send_command(request, (mavcommon.MAVLINK_MSG_ID_MESSAGE_INTERVAL, tick))
+            deadline = time.monotonic() + VERIFY_WAIT_S
+            while time.monotonic() < deadline and not self._refused(request):
+                if tick in self.intervals_us:
+                    return stream_problem(tick, round(period_s * 1e6), self.intervals_us[tick])
+                await asyncio.sleep(0.005)
+            if self._refused(request):
+                break  # asking again will not help
+        logging.getLogger("companion").warning("the flight controller did not report the interval of stream %d: "
+                                               "its rate is not verified", tick)
+        return None
+
+    def _refused(self, command: int) -> bool:
+        """The last COMMAND_ACK of `command` said no (no ack yet: not refused)."""
+        return self._acks.get(command, mavcommon.MAV_RESULT_ACCEPTED) != mavcommon.MAV_RESULT_ACCEPTED
 
     async def prepare_companion_control(self) -> None:
         """Nothing to prepare: the bridge takes OFFBOARD at once."""
@@ -209,23 +259,44 @@ class MavlinkFcLink:
     def close(self) -> None:
         self._link.close()
 
+    @property
+    def tick_message_id(self) -> int:
+        """The attitude message whose samples are the ticks: ATTITUDE_QUATERNION in the
+        geometric mode, else ATTITUDE."""
+        return ATTITUDE_MESSAGES["ATTITUDE_QUATERNION" if self._quaternion else "ATTITUDE"]
+
+    def _on_attitude_message(self, msg, rx_wall: float) -> None:
+        """One tick per attitude sample: only the stream asked for drives the ticks. PX4 may
+        stream the other one too (a stock MAVLink instance does, at its own rate and phase,
+        and the link is not ours to reconfigure); its samples are other instants of the same
+        estimate, and ticking on both gave irregular 2 ms / 8 ms periods the observers and
+        the failure detector take for a fault (issue 29)."""
+        if msg.get_msgId() != self.tick_message_id:
+            self.ignored_attitude += 1
+            return
+        if msg.get_msgId() == mavcommon.MAVLINK_MSG_ID_ATTITUDE:
+            self._events.on_attitude(msg.time_boot_ms * 1e-3, np.array([msg.roll, msg.pitch, msg.yaw], float), rx_wall)
+        else:
+            q = np.array([msg.q1, msg.q2, msg.q3, msg.q4], float)
+            self._events.on_attitude(msg.time_boot_ms * 1e-3, euler_from_quat(q), rx_wall, q)
+
     def _on_message(self, msg, rx_wall: float) -> None:
         ev = self._events
         kind = msg.get_type()
         from_fc = msg.get_srcSystem() == FC_SYSID and msg.get_srcComponent() == FC_COMPID
-        if kind == "ATTITUDE":
+        if kind in ATTITUDE_MESSAGES:
             if from_fc:
-                ev.on_attitude(msg.time_boot_ms * 1e-3, np.array([msg.roll, msg.pitch, msg.yaw], float), rx_wall)
-        elif kind == "ATTITUDE_QUATERNION":
+                self._on_attitude_message(msg, rx_wall)
+        elif kind == "MESSAGE_INTERVAL":
             if from_fc:
-                q = np.array([msg.q1, msg.q2, msg.q3, msg.q4], float)
-                ev.on_attitude(msg.time_boot_ms * 1e-3, euler_from_quat(q), rx_wall, q)
+                self.intervals_us[msg.message_id] = msg.interval_us
         elif kind == "HEARTBEAT":
             if from_fc:
                 armed = bool(msg.base_mode & mavcommon.MAV_MODE_FLAG_SAFETY_ARMED)
                 offboard = px4_modes.main_mode(msg.custom_mode) == px4_modes.MAIN_OFFBOARD
                 ev.on_status(armed, offboard, f"HEARTBEAT: custom mode 0x{msg.custom_mode:08x}", rx_wall)
         elif kind == "COMMAND_ACK":
+            self._acks[msg.command] = msg.result
             ev.on_ack(msg.command, msg.result)
         elif msg.get_msgId() == MSG_ID_BRIDGE_STATUS:
             ev.on_bridge_status(BridgeStatus.from_message(msg), msg)

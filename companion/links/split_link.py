@@ -77,6 +77,9 @@ class SplitFcLink:
         side = self._mav if command == mavcommon.MAV_CMD_SET_MESSAGE_INTERVAL else self._dds
         side.send_command(command, params)
 
+    async def verify_streams(self, period_s: float) -> str | None:
+        return await self._mav.verify_streams(period_s)  # the ticks' stream; its other attitude stream is ignored
+
     async def prepare_companion_control(self) -> None:
         await self._dds.prepare_companion_control()
 

@@ -454,6 +454,9 @@ class CompanionRuntime:
         for command, params, what in requests:
             if not await self._command(command, *params, what=what):
                 return self._abort(f"the flight controller refused {what}")
+        problem = await self.link.verify_streams(self.period_s)
+        if problem:
+            return self._abort(problem)
         log.info("waiting for attitude and mocap")
         while self._t_sample is None or self.mocap.newest is None or self.mocap.age(self._fc_time_now()) > 0.3:
             await asyncio.sleep(0.01)

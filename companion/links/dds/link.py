@@ -112,9 +112,14 @@ class DdsFcLink:
         self.motors_withheld = 0  # motor commands not sent: PX4 was not (yet) reporting OFFBOARD
 
     def _subscribe(self, name: str, message: str, handler) -> None:
-        # a busy-waiting tick wakes for the attitude sample; the rest is drained along
+        # a busy-waiting tick wakes for the attitude sample; the rest is drained along. Every
+        # attitude sample is a tick: queued (QOS_QUEUE), so two that arrive before a drain (a
+        # loaded companion, a late burst) are both ticked, as MAVLink's socket queues them;
+        # with KEEP_LAST(1) the first was overwritten, the ticks came 20-30 ms apart on the
+        # sample clock and the stale-attitude watchdog stopped the flight (issue 29)
+        attitude = name == "vehicle_attitude"
         self._inbox.subscribe(self.release.topic(name, "out"), self.release.types[message], handler,
-                              wakes=name == "vehicle_attitude")
+                              QOS_QUEUE if attitude else QOS, wakes=attitude)
 
     # -- FcLink ---------------------------------------------------------------------------
     def start(self, loop: asyncio.AbstractEventLoop, events: FcEvents) -> None:
@@ -131,6 +136,11 @@ class DdsFcLink:
             raise ValueError(f"a control rate of {1 / period_s:.0f} Hz needs attitude faster than the "
                              f"{px4_modes.DDS_OUT_TOPIC_MAX_HZ:.0f} Hz PX4's uXRCE-DDS client sends: use a MAVLink attitude link")
         return []  # PX4's DDS topics and rates are fixed by its client configuration
+
+    async def verify_streams(self, period_s: float) -> str | None:
+        """Nothing to ask: vehicle_attitude is PX4's only attitude topic here (one tick per
+        sample) and its rate is the client's (`stream_requests` refuses a faster control rate)."""
+        return None
 
     async def prepare_companion_control(self) -> None:
         """Wait until OffboardControlMode has been reaching PX4 for OFFBOARD_LEAD_S: counted
