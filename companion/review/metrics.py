@@ -33,6 +33,7 @@ import numpy as np
 
 from companion.fault.detector import DetectorConfig, armed_at
 from companion.flight.attitude_metrics import geometric_metrics
+from companion.flight.plan import Phase
 from companion.flight.metrics import CRASH_TILT_RAD, SETTLE_S, failure_metrics, score_touchdown, tracking_metrics
 from companion.review.reader import Channel, FlightData
 
@@ -230,12 +231,31 @@ def attached_mission(flight: FlightData):
 
 
 def phases(flight: FlightData) -> list[tuple[float, str]]:
-    """(time on the metrics clock, phase) of every `/mission` message."""
+    """(time on the metrics clock, phase) of every `/mission` message, in flight order (`flight_order`)."""
     ch = flight.get("/mission")
     if ch is None:
         return []
     t0 = time_origin(flight)
-    return [(float(t) - t0, str(p)) for t, p in zip(ch.t, ch.text("phase"))]
+    return flight_order([(float(t) - t0, str(p)) for t, p in zip(ch.t, ch.text("phase"))])
+
+
+PRE_CONTROL_PHASES = ("preflight", "arming", "entering_control")
+_PHASE_RANK = {p.value: i for i, p in enumerate(Phase)}
+
+
+def flight_order(ph: list[tuple[float, str]]) -> list[tuple[float, str]]:
+    """Phase records in the order they were flown, whatever order they were written or
+    merged in: by time, a phase before control (preflight, arming, entering_control) no
+    later than the first phase in control, and at equal times in `Phase`'s order. Before
+    control the companion stamps a phase on the flight controller's clock extrapolated
+    on the wall clock; in real time that can run a few ms past the sample control starts
+    on, which put "entering_control" after "track" of a flight that starts in the air and
+    left its track phase a few ms long: not scored (issue 29). In lockstep both share
+    one instant and only the records' order told them apart."""
+    control = [t for t, p in ph if p not in PRE_CONTROL_PHASES]
+    start = min(control) if control else math.inf
+    keyed = [(min(t, start) if p in PRE_CONTROL_PHASES else t, _PHASE_RANK.get(p, len(_PHASE_RANK)), p) for t, p in ph]
+    return [(t, p) for t, _, p in sorted(keyed)]
 
 
 def scored_samples(ph: list[tuple[float, str]], t: np.ndarray) -> tuple[np.ndarray, str]:
