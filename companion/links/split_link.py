@@ -17,8 +17,15 @@ Acks are taken from both (PX4 acks a command on the link it came in).
 The ticks' times are PX4's MAVLink boot clock, not the DDS clock (the agent's, with
 UXRCE_DDS_SYNCT = 1), so the DDS side stamps its commands 0 ("on receipt"), and vision goes
 over MAVLink, whose times are that boot clock. Each side's events are passed on only for what
-that side owns (a MAVLink HEARTBEAT does not set the arming state, a DDS attitude sample does
-not tick)."""
+that side owns (a MAVLink HEARTBEAT does not set the arming state).
+
+One tick per attitude sample (issue 29): only the MAVLink stream asked for ticks
+(`MavlinkFcLink.tick_message_id`; the ATTITUDE_QUATERNION a stock PX4 keeps streaming on that
+link is ignored, and its interval is left alone: other clients may use it), its interval
+is verified before arming (`verify_streams`), and the DDS side does not subscribe to
+vehicle_attitude at all: decoding 100 samples a second only to drop them cost the ticks
+several ms of latency on a loaded machine (in real time, 30 ms median from sample to the
+SITL applying the motors, against 8 ms without, on 2 cores at load 11)."""
 
 from __future__ import annotations
 

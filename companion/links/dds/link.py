@@ -91,7 +91,8 @@ class DdsFcLink:
         self._w_command = writer("vehicle_command", "VehicleCommand", QOS_QUEUE)
         self._w_vision = writer("vehicle_visual_odometry", "VehicleOdometry")
         self._inbox = Inbox(self._dp)
-        self._subscribe("vehicle_attitude", "VehicleAttitude", self._attitude)
+        if not foreign_clock:  # (with attitude from MAVLink its samples would only be dropped)
+            self._subscribe("vehicle_attitude", "VehicleAttitude", self._attitude)
         self._subscribe("vehicle_status", "VehicleStatus", self._status)
         self._subscribe("vehicle_command_ack", "VehicleCommandAck", self._ack)
         # the status topic of every other release, to name a mismatch
