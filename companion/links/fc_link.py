@@ -37,7 +37,7 @@ from firmware_bridge.protocol import (MSG_ID_BRIDGE_STATUS, BridgeStatus, MotorC
 FC_SYSID, FC_COMPID = 1, 1
 OWN_SYSID, OWN_COMPID = 1, 191  # MAV_COMP_ID_ONBOARD_COMPUTER
 HEARTBEAT_S = 1.0
-VERIFY_TRIES, VERIFY_WAIT_S = 3, 1.0  # asking the tick stream's interval
+VERIFY_TRIES, VERIFY_WAIT_S = 3, 0.5  # asking the tick stream's interval (again only when not acknowledged)
 STREAM_TOLERANCE = 0.1  # relative: a reported interval further from the one asked is refused
 ATTITUDE_MESSAGES = {"ATTITUDE": mavcommon.MAVLINK_MSG_ID_ATTITUDE,
                      "ATTITUDE_QUATERNION": mavcommon.MAVLINK_MSG_ID_ATTITUDE_QUATERNION}
@@ -209,8 +209,8 @@ class MavlinkFcLink:
                 if tick in self.intervals_us:
                     return stream_problem(tick, round(period_s * 1e6), self.intervals_us[tick])
                 await asyncio.sleep(0.005)
-            if self._refused(request):
-                break  # asking again will not help
+            if request in self._acks:
+                break  # it answered the request (and sent no interval, or refused): asking again will not help
         logging.getLogger("companion").warning("the flight controller did not report the interval of stream %d: "
                                                "its rate is not verified", tick)
         return None
