@@ -18,6 +18,7 @@ a drain were one tick (20-30 ms periods, and the stale-attitude watchdog stopped
 """
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -56,17 +57,22 @@ def fly_realtime_and_check(tmp_path: Path, scenario: Path, link: str, rate_hz: i
     log, out = tmp_path / "flight.mcap", tmp_path / "m.json"
     code = companion_main(["sim", str(scenario), "--link", link, "--realtime", "--log", str(log), "--metrics", str(out),
                            "--quiet", "--timeout", "120"])
+    load = os.getloadavg()[0]
     m = json.loads(out.read_text())
     ref = simulate(load_scenario(scenario)).metrics
-    detected = [d for _, _, d in messages(log, "/event") if d["kind"] in ("failure_detected", "rotor_isolated")]
-    assert not detected and not m.get("false_alarms"), f"false alarm (no rotor failed): {detected[:2]}"
+    detected = [(round(d["t"], 3), d["kind"]) for _, _, d in messages(log, "/event")
+                if d["kind"] in ("failure_detected", "rotor_isolated")]
     ticks = np.array([d["t"] for _, _, d in messages(log, "/timing")])  # sample times of the ticks (FC clock)
     period = float(np.median(np.diff(ticks)))
-    assert abs(period * rate_hz - 1) <= 0.1, f"median tick period {1e3 * period:.2f} ms at {rate_hz} Hz"
-    assert code == 0 and m["landed"] and not m["crashed"], f"exit {code}, stop reason {m.get('stop_reason')!r}"
-    assert m["pacing"] == "real time" and ref["landed"]
-    assert abs(m["position_rms_m"] / ref["position_rms_m"] - 1) <= 0.2, \
-        f"{100 * m['position_rms_m']:.2f} cm RMS in real time, {100 * ref['position_rms_m']:.2f} cm in lockstep"
+    rms_ratio = m["position_rms_m"] / ref["position_rms_m"]
+    figures = (f"{link} at {rate_hz} Hz: median tick period {1e3 * period:.2f} ms, detector {detected[:2] or 'quiet'}, "
+               f"{100 * m['position_rms_m']:.2f} cm RMS (lockstep {100 * ref['position_rms_m']:.2f} cm), exit {code}, "
+               f"stop reason {m.get('stop_reason')!r}; load average {load:.1f} on {os.cpu_count()} cores")
+    assert abs(period * rate_hz - 1) <= 0.1, figures
+    assert not detected and not m.get("false_alarms"), "false alarm (no rotor failed): " + figures
+    assert code == 0 and m["landed"] and not m["crashed"] and ref["landed"], figures
+    assert m["pacing"] == "real time"
+    assert abs(rms_ratio - 1) <= 0.2, figures
     return m
 
 
