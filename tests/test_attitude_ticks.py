@@ -92,3 +92,40 @@ def test_the_tick_stream_s_interval_is_asked_back_from_the_flight_controller():
         mocap.close()
     assert ok is None
     assert slower is not None and "ATTITUDE every 5 ms, not the 2.5 ms asked" in slower
+
+
+def test_dds_attitude_samples_that_arrive_before_one_drain_are_each_a_tick():
+    """vehicle_attitude is queued on the companion's side: samples a loaded companion did not
+    take in time (or a late burst) are each a tick, in order, as MAVLink's socket keeps
+    them. Kept one deep, the newest overwrote the others: ticks 20-30 ms apart on the
+    sample clock, and the stale-attitude watchdog stopped a real-time flight."""
+    import time
+
+    from cyclonedds.pub import DataWriter
+    from cyclonedds.topic import Topic
+
+    from companion.links.dds import px4_msgs as msgs
+    from companion.links.dds.link import DdsFcLink
+    from companion.links.dds.participant import QOS, delete_participant, participant
+
+    domain = 200 + __import__("os").getpid() % 30
+    link = DdsFcLink(domain, load_vehicle("hex550"))
+    samples = Samples()
+    link._events = samples
+    dp = participant(domain)
+    r = link.release
+    writer = DataWriter(dp, Topic(dp, r.topic("vehicle_attitude", "out"), r.types["VehicleAttitude"], qos=QOS), qos=QOS)
+    try:
+        deadline = time.monotonic() + 10
+        while writer.get_publication_matched_status().current_count == 0 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        for k in range(4):
+            writer.write(msgs.VehicleAttitude(timestamp=0, timestamp_sample=10_000 * (k + 1), q=[1.0, 0.0, 0.0, 0.0],
+                                              delta_q_reset=[0.0] * 4, quat_reset_counter=0))
+        while len(samples.t) < 4 and time.monotonic() < deadline:
+            time.sleep(0.05)  # all four are in before the first drain
+            link.poll()
+    finally:
+        link.close()
+        delete_participant(dp)
+    assert samples.t == pytest.approx([0.01, 0.02, 0.03, 0.04])
