@@ -80,6 +80,10 @@ class FcLink(Protocol):
 
     def send_command(self, command: int, params: tuple[float, ...]) -> None: ...
 
+    async def verify_streams(self, period_s: float) -> str | None:
+        """After `stream_requests` were accepted: what is wrong with the attitude stream the
+        flight controller reports (None: the ticks come every `period_s`, or it cannot say)."""
+
     async def prepare_companion_control(self) -> None:
         """Return when the flight controller may be asked for companion control (OFFBOARD)."""
 
