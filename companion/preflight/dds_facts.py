@@ -24,7 +24,7 @@ import time
 import numpy as np
 
 from companion.links.dds import px4_msgs as msgs
-from companion.links.dds.participant import Inbox, delete_participant, participant
+from companion.links.dds.participant import QOS_QUEUE, Inbox, delete_participant, participant
 from companion.links.mocap_input import MocapInput
 from companion.preflight import mavlink_facts
 from companion.preflight.checks import Facts
@@ -85,7 +85,8 @@ def gather(domain: int, mocap: str | None, *, release: str, rate_hz: float, wind
                 if mocap_input.target is not None and mocap_input.target.newest is not None:
                     target_ages.append(mocap_input.target.age_on(mocap_input.clock, t))
 
-        inbox.subscribe(rel.topic("vehicle_attitude", "out"), rel.types["VehicleAttitude"], on_attitude)
+        # queued: every sample counts for the rate (kept last, two arriving before a drain count as one)
+        inbox.subscribe(rel.topic("vehicle_attitude", "out"), rel.types["VehicleAttitude"], on_attitude, QOS_QUEUE)
     measuring = False
     try:
         deadline = time.monotonic() + STATUS_WAIT_S
