@@ -202,11 +202,18 @@ def test_a_flight_beyond_the_carriers_thrust_stops_as_lost_control(tmp_path):
     assert r["lost_control"] and r["ticks"] == m["ticks"]
 
 
-def test_the_two_process_run_is_refused_with_a_reason(capsys):
+def test_without_in_process_it_flies_in_process_and_says_so_and_refuses_a_link(capsys, tmp_path):
+    import json
+
     from companion.cli import main
 
-    assert main(["sim", "carrier-platform", "--no-log"]) == 2
-    assert "in-process only" in capsys.readouterr().err
+    metrics = tmp_path / "m.json"
+    assert main(["sim", "carrier-platform", "--no-log", "--metrics", str(metrics)]) == 0
+    out = capsys.readouterr()
+    assert out.err.count("\n") == 1 and "carrier-platform flies in-process" in out.err
+    assert "(in-process)" in out.out and json.loads(metrics.read_text())["runner"] == "in-process"
+    assert main(["sim", "carrier-platform", "--no-log", "--serial"]) == 2  # a link it has not: refused, named
+    assert "--serial does not apply" in capsys.readouterr().err
 
 
 def test_bad_files_name_the_field_and_the_reason(tmp_path):

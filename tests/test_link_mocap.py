@@ -36,7 +36,22 @@ def test_mocap_datagram_round_trip_and_rejections():
         mocap_datagram.decode(nan)
 
 
-@pytest.mark.exclusive
+def _until_kernel_stamped(receive, send, timeout_s: float = 30.0) -> None:
+    """Send warm-up datagrams until one is read with the kernel's receive stamp (older than
+    its read by the wait between): Linux switches receive timestamping on system-wide,
+    lazily, from a work queue, when the first socket asks for it (and off with the last);
+    a datagram that arrives meanwhile carries no kernel stamp and is stamped when read. On a
+    loaded machine the switch can take longer than any fixed wait."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        send()
+        time.sleep(0.02)
+        read_at = time.time()
+        if any(read_at - arrival >= 0.01 for arrival in receive()):
+            return
+    raise AssertionError("no datagram carried a kernel receive stamp")
+
+
 def test_a_stalled_reader_pairs_each_attitude_sample_with_the_frame_that_arrived_before_it():
     # A process stopped for a few periods finds, when it resumes, attitude samples and mocap
     # frames waiting in both sockets. The kernel's arrival stamps keep them in order: the
@@ -46,13 +61,10 @@ def test_a_stalled_reader_pairs_each_attitude_sample_with_the_frame_that_arrived
     m = MocapInput(f"127.0.0.1:{port}")
     attitude = UdpIn("127.0.0.1", 0)
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    # Linux switches receive timestamping on system-wide, lazily, when the first socket asks
-    # for it (and off with the last): a datagram that arrives meanwhile carries no kernel
-    # stamp and is stamped when read. One datagram each first, read and dropped.
-    tx.sendto(b"warm-up", attitude.local_address)
-    tx.sendto(b"warm-up", ("127.0.0.1", port))
+    _until_kernel_stamped(lambda: [arrival for _, _, arrival in attitude.read()],
+                          lambda: tx.sendto(b"warm-up", attitude.local_address))
+    tx.sendto(b"warm-up", ("127.0.0.1", port))  # and one for the mocap socket, read and dropped
     time.sleep(0.02)
-    attitude.read()
     m.poll()
     for k in range(1, 4):
         tx.sendto(mocap_datagram.encode(k, k * 10_000, [float(k), 0.0, -1.0]), ("127.0.0.1", port))

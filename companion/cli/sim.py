@@ -38,31 +38,77 @@ from companion.config.validated_toml import ConfigError
 from sitl.scenario import add_override_arguments, with_cli_overrides
 
 DEFAULT_SCENARIO = "mission-ch3"
-READY_TIMEOUT_S = 120.0
+READY_TIMEOUT_S = 300.0  # a hung SITL (one that died ends the wait at once); a loaded machine starts one slowly
+
+
+DESCRIPTION = """\
+Fly a scenario in simulation and print a summary. A scenario names the mission
+the companion flies and the simulated world around it (disturbances, noise,
+motion-capture latency and loss, rotor failures).
+
+By default the simulator (`sitl serve`: a simulated PX4 and vehicle) and the
+companion (`companion run`) fly as two processes talking MAVLink over UDP, in
+lockstep (deterministic); --in-process flies the same scenario in one loop,
+several times faster. It writes flight.mcap (with the simulator's ground truth)
+and, over MAVLink, flight.tlog. Exit code 0 when the flight completed, 3 when
+the companion stopped commanding, 2 for bad arguments or files."""
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO, help=f"scenario name or path (default {DEFAULT_SCENARIO})")
-    p.add_argument("--in-process", action="store_true", help="controller and plant in one process, no MAVLink")
-    p.add_argument("--realtime", action="store_true", help="SITL on the wall clock instead of lockstep")
-    p.add_argument("--serial", action="store_true", help="MAVLink over a pseudo-terminal pair (921600 baud) instead of UDP")
+    from companion.config.vehicle import shipped_vehicles
+    from sitl.carrier_platform_scenario import MULTIBODY_SCENARIO_DIR
+    from sitl.scenario import shipped_scenarios
+
+    carrier = sorted(f.stem for f in MULTIBODY_SCENARIO_DIR.glob("*.toml"))
+    p.description = DESCRIPTION
+    p.epilog = "\n".join([
+        "shipped scenarios:", *_wrapped(shipped_scenarios()),
+        "  and the carrier-platform vehicle's (in-process only):", *_wrapped(carrier),
+        "shipped vehicles (--vehicle):", *_wrapped(shipped_vehicles()),
+        "examples:",
+        "  companion sim                                  mission-ch3, two processes",
+        "  companion sim rotor-failure --in-process       rotor 4 lost at 14 s",
+        "  companion sim hover --vehicle quad-x --fail-rotor 2 --fail-at 3 --in-process"])
+    p.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO,
+                   help=f"a shipped scenario's name (below) or a scenario file (default {DEFAULT_SCENARIO})")
+    p.add_argument("--in-process", action="store_true",
+                   help="simulator and companion in one loop, no link between them: the same flight, faster")
+    p.add_argument("--realtime", action="store_true", help="fly on the wall clock instead of in lockstep")
+    p.add_argument("--serial", action="store_true",
+                   help="MAVLink over a pseudo-terminal pair at 921600 baud instead of UDP")
     p.add_argument("--mocap-mavlink", action="store_true",
-                   help="the mocap stream on the MAVLink link (ATT_POS_MOCAP, LANDING_TARGET) instead of UDP datagrams")
+                   help="motion capture on the MAVLink link (ATT_POS_MOCAP, LANDING_TARGET) instead of UDP datagrams")
     p.add_argument("--link", choices=("mavlink", "dds", "dds+mavlink"), default="mavlink",
-                   help="flight-controller link of the two processes: MAVLink (default), PX4's uXRCE-DDS topics, "
-                        "or both (motors over DDS, attitude from MAVLink ATTITUDE: control above 100 Hz)")
-    p.add_argument("--px4", default=None, metavar="RELEASE", help="with --link dds: the PX4 release (default: the vehicle's)")
-    p.add_argument("--vehicle", help="vehicle name or path (overrides the scenario's)")
+                   help="the flight-controller link: MAVLink (default), PX4's uXRCE-DDS topics, or both "
+                        "(motors over DDS, attitude from MAVLink ATTITUDE: control above 100 Hz)")
+    p.add_argument("--px4", default=None, metavar="RELEASE",
+                   help="with --link dds: the PX4 release to emulate (1.16, 1.17, 1.18; default: the vehicle file's)")
+    p.add_argument("--vehicle", metavar="NAME|PATH", help="the vehicle to fly instead of the scenario's")
     add_override_arguments(p)
-    p.add_argument("--log", type=Path, default=Path("flight.mcap"), help="flight log to write (default flight.mcap)")
-    p.add_argument("--no-log", action="store_true", help="in-process only: do not write a flight log")
-    p.add_argument("--metrics", type=Path, help="write the flight metrics to this JSON file")
+    p.add_argument("--log", type=Path, default=Path("flight.mcap"), metavar="FILE",
+                   help="the flight log to write (default flight.mcap)")
+    p.add_argument("--no-log", action="store_true", help="with --in-process: write no flight log")
+    p.add_argument("--metrics", type=Path, metavar="FILE",
+                   help="write the tracking, failure and link figures to this JSON file")
     p.add_argument("--no-busy-wait", action="store_true",
                    help="lockstep: both processes sleep between messages instead of polling (slower; frees the cores)")
-    p.add_argument("--timeout", type=float, default=600.0, help="give up after this many seconds of wall time")
+    p.add_argument("--timeout", type=float, default=600.0, metavar="S",
+                   help="give up after S seconds of wall time (default 600)")
     p.add_argument("--quiet", action="store_true", help="no progress and no summary on stdout")
     p.add_argument("--px4-params", type=Path, metavar="FILE",
-                   help="PX4 parameters (.params, `companion px4-params`) for the simulated flight controller")
+                   help="fly the simulated PX4 with these parameters (.params, `companion px4-params`) "
+                        "instead of the ones set up for the vehicle file")
+
+
+def _wrapped(names: list[str], width: int = 76) -> list[str]:
+    """`names`, comma-separated, in lines of at most `width` characters, indented."""
+    lines, line = [], ""
+    for name in names:
+        if line and len(line) + len(name) + 2 > width:
+            lines.append(f"  {line},")
+            line = ""
+        line = f"{line}, {name}" if line else name
+    return [*lines, f"  {line}"] if line else lines
 
 
 def main(args: argparse.Namespace) -> int:

@@ -2,7 +2,8 @@
 
 `companion sim` hands a scenario of this kind (`sitl/scenarios/multibody/`, or a file with
 `kind = "carrier-platform"`) here. It flies in-process only: there is no flight controller
-of this vehicle kind to talk MAVLink to, so the two-process run is refused with a message.
+of this vehicle kind to talk to, so without `--in-process` it flies in-process all the
+same and says so in one line on stderr.
 `--seed`, `--position-noise`, `--vehicle`, `--airframe`, `--log`, `--no-log`, `--metrics`
 and `--quiet` mean what they mean for a multirotor; options that only make sense for one
 (rotor failures, links, PX4 parameters) are refused.
@@ -13,6 +14,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import sys
 from pathlib import Path
 
 from companion.config.validated_toml import ConfigError
@@ -27,14 +29,14 @@ def main(args: argparse.Namespace, scenario_path: Path) -> int:
     from sitl.carrier_platform_sim import simulate_carrier_platform
     from sitl.plant.carrier_platform import load_carrier_platform_airframe
 
-    if not args.in_process:
-        raise ConfigError(f"{scenario_path.name}: the carrier-platform vehicle flies in-process only (no flight "
-                          "controller of its kind speaks MAVLink here): add --in-process")
     for attr, flag in REFUSED:
         if getattr(args, attr, None):
             raise ConfigError(f"{flag} does not apply to the carrier-platform vehicle")
     if getattr(args, "link", "mavlink") != "mavlink":
         raise ConfigError("--link does not apply to the carrier-platform vehicle (in-process only)")
+    if not args.in_process:
+        print(f"companion sim: {scenario_path.stem} flies in-process (no flight controller of the carrier-platform "
+              "kind to talk to)", file=sys.stderr)
     scenario = load_carrier_platform_scenario(scenario_path)
     changes: dict = {}
     if args.seed is not None:

@@ -193,9 +193,18 @@ def resolve_named_file(name_or_path: str, builtin_dir: Path, kind: str) -> Path:
     if builtin.exists():
         return builtin
     names: Sequence[str] = sorted(p.stem for p in builtin_dir.glob("*.toml"))
-    hint = difflib.get_close_matches(name_or_path, names, n=1)
+    # a subfolder (multibody/) holds the files of another vehicle kind: shipped too, so
+    # listed, but flown only by `companion sim` (the carrier-platform, docs/carrier-platform.md)
+    other_kind = {p.stem: p for p in sorted(builtin_dir.glob("*/*.toml"))}
+    if name_or_path in other_kind:
+        folder = other_kind[name_or_path].parent.name
+        raise ConfigError(f"{name_or_path}: a {folder} {kind} ({folder}/{name_or_path}.toml): that vehicle kind flies "
+                          f"in-process only, by `companion sim` with a {folder} scenario (docs/carrier-platform.md)")
+    hint = difflib.get_close_matches(name_or_path, [*names, *other_kind], n=1)
     extra = f" (did you mean '{hint[0]}'?)" if hint else ""
-    raise ConfigError(f"{name_or_path}: no such {kind}{extra}; shipped: {', '.join(names)}")
+    others = "".join(f"; {folder} (in-process, `companion sim`): {', '.join(sorted(n for n, p in other_kind.items() if p.parent.name == folder))}"
+                     for folder in sorted({p.parent.name for p in other_kind.values()}))
+    raise ConfigError(f"{name_or_path}: no such {kind}{extra}; shipped: {', '.join(names)}{others}")
 
 
 def load_toml_extending(name_or_path: str, builtin_dir: Path, kind: str) -> tuple[Path, dict[str, Any]]:
