@@ -15,6 +15,12 @@ own and with no steal to show for it, between two speeds about 2x apart for seco
 time, and the lockstep speed follows. `--repeat N` flies each configuration N times;
 `--lockstep-only` skips the real-time flights (38 s each); `--only LABEL` keeps the
 configurations whose label contains LABEL (e.g. `--only DDS`).
+
+Latency bounds are figures here, not test assertions (issue 23: the suite asserts
+behaviour and passes on a loaded machine). The test suite used to require, over the PTY
+in real time on `mission-hover`, a sample-to-command latency p99 of at most 2 ms and a
+median tick period within 0.1 ms of 10 ms: `--scenario mission-hover --only "PTY 921600,
+real"` prints both, and says whether this machine met them at this moment.
 """
 
 from __future__ import annotations
@@ -93,6 +99,9 @@ def main() -> None:
                   f"latency p50 {np.percentile(lat_ms, 50):.2f} ms p99 {np.percentile(lat_ms, 99):.2f} ms "
                   f"max {lat_ms.max():.2f} ms, period p50 {1e3 * np.median(period):.2f} ms "
                   f"p99 {1e3 * np.percentile(period, 99):.2f} ms, {m['commands_sent']} commands, exit {m['exit']}{steal}{probe}")
+            if "real time" in label:  # the bounds the suite asserted on the PTY before issue 23
+                met = np.percentile(lat_ms, 99) <= 2.0 and abs(np.median(period) - 0.01) < 1e-4
+                print(f"{'':22s}  latency p99 <= 2 ms and period p50 10 +- 0.1 ms: {'met' if met else 'NOT met'}")
 
 
 if __name__ == "__main__":

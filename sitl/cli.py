@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
+import textwrap
 from dataclasses import replace
 from pathlib import Path
 
@@ -25,14 +26,34 @@ from companion.config.validated_toml import ConfigError
 DEFAULT_SCENARIO = "hover"
 
 
+SERVE_DESCRIPTION = """\
+Serve a simulated PX4 and vehicle flying SCENARIO: MAVLink (--mavlink), PX4's
+uXRCE-DDS topics as PX4 with its client and agent (--dds), or both, and the
+motion capture (--mocap). In lockstep (the default) it steps with the motor
+commands; --realtime runs on the wall clock. It prints one line, `sitl ready
+...`, on stdout once it serves. SIGINT or SIGTERM stop it cleanly (exit 0);
+bad arguments or files: exit code 2."""
+
+
+def _serve_epilog() -> str:
+    from sitl.scenario import shipped_scenarios
+
+    names = textwrap.fill("shipped scenarios: " + ", ".join(shipped_scenarios()), 78, subsequent_indent="  ",
+                          break_on_hyphens=False)
+    return (names + "\n(the carrier-platform scenarios fly in-process only: companion sim carrier-platform)\n"
+            "example:\n  sitl serve mission-hover --mavlink udpin:0.0.0.0:14550 --mocap 127.0.0.1:25000 --realtime")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="sitl", description="software-in-the-loop flight controller and vehicle")
+    parser = argparse.ArgumentParser(prog="sitl", description="A simulated PX4 flight controller and vehicle, for the "
+                                     "companion or any MAVLink or DDS client (docs/sitl.md).")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    p = sub.add_parser("serve", help="serve a simulated PX4 + vehicle over MAVLink and mocap UDP",
-                       description="serve a simulated PX4 + vehicle over MAVLink and mocap UDP")
+    p = sub.add_parser("serve", help="serve a simulated PX4 and vehicle: MAVLink or PX4's DDS topics, and motion capture",
+                       formatter_class=argparse.RawDescriptionHelpFormatter, description=SERVE_DESCRIPTION,
+                       epilog=_serve_epilog())
     p.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO,
-                   help=f"scenario name or path (default {DEFAULT_SCENARIO})")
-    p.add_argument("--mavlink",
+                   help=f"a shipped scenario's name (below) or a scenario file (default {DEFAULT_SCENARIO})")
+    p.add_argument("--mavlink", metavar="CONN",
                    help="udpin:HOST:PORT (listen), udpout:HOST:PORT (send to) or a serial device PATH[,BAUD]")
     p.add_argument("--dds", nargs="?", type=int, const=0, metavar="DOMAIN",
                    help="speak PX4's uXRCE-DDS interface (as PX4 with its client and agent) on DDS domain DOMAIN "
@@ -40,15 +61,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--px4", default=None, metavar="RELEASE",
                    help="with --dds: the PX4 release whose topics and types to speak (1.16, 1.17, 1.18; "
                         "default: the vehicle file's)")
-    p.add_argument("--mocap", required=True, help="where mocap datagrams go: [udpout:]HOST:PORT, or 'mavlink': on the "
+    p.add_argument("--mocap", required=True, metavar="CONN", help="where mocap datagrams go: [udpout:]HOST:PORT, or 'mavlink': on the "
                                                   "MAVLink link as ATT_POS_MOCAP and LANDING_TARGET (sitl.mocap_relay)")
-    p.add_argument("--vehicle", help="vehicle name or path (default: the scenario's)")
+    p.add_argument("--vehicle", metavar="NAME|PATH", help="the vehicle to fly instead of the scenario's")
     add_override_arguments(p)
     pace = p.add_mutually_exclusive_group()
     pace.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
                       help="step with the companion's motor commands (default)")
     pace.add_argument("--realtime", dest="lockstep", action="store_false", help="run on the wall clock")
-    p.add_argument("--log", type=Path, help="write an MCAP flight log (simulation epoch) here")
+    p.add_argument("--log", type=Path, metavar="FILE", help="write a flight log (MCAP, simulation time) here")
     p.add_argument("--mocap-rate", type=float, metavar="HZ", help="mocap frame rate (overrides the scenario's)")
     p.add_argument("--mocap-latency", type=float, metavar="S", help="mocap latency (overrides the scenario's)")
     p.add_argument("--lockstep-timeout", type=float, metavar="S", default=None,

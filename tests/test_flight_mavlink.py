@@ -342,20 +342,21 @@ def _udp_port_of(pid: int, exclude: int) -> int:
     return port
 
 
-def test_serial_pty_real_time_answers_every_attitude_sample_at_100hz(tmp_path):
-    # The behaviour: over the pseudo-terminal pair in real time every attitude sample of the
-    # flight gets its command, at the stream's 100 Hz. How fast (the sample-to-command
-    # latency, p99 about 1 ms on a quiet machine) is a figure: benchmarks/bench_mavlink.py.
+def test_serial_pty_answers_every_attitude_sample_at_100hz(tmp_path):
+    # The behaviour: over the pseudo-terminal pair (921600 baud) every attitude sample of the
+    # flight gets its command, at the stream's 100 Hz, and nothing is lost or garbled on the
+    # line. In lockstep, so it holds on a loaded machine; how fast it answers in real time
+    # (the sample-to-command latency, p99 about 1 ms on a quiet machine, a bound of this
+    # test until issue 23) is a figure: `benchmarks/bench_mavlink.py --only "PTY 921600, real"`.
     log, out = tmp_path / "flight.mcap", tmp_path / "m.json"
-    assert companion_main(["sim", "mission-hover", "--serial", "--realtime", "--log", str(log), "--metrics", str(out),
+    assert companion_main(["sim", "mission-hover", "--serial", "--log", str(log), "--metrics", str(out),
                            "--quiet", "--timeout", "300"]) == 0
     m = json.loads(out.read_text())
-    assert m["landed"] and m["transport"] == "serial" and m["pacing"] == "real time"
+    assert m["landed"] and m["transport"] == "serial" and m["pacing"] == "lockstep"
+    assert m["link_rx_errors"] == 0 and m["watchdog_events"] == 0
     timing = [d for _, _, d in messages(log, "/timing")]
     period = np.array([d["period_s"] for d in timing[10:]])  # on the samples' own clock
-    latency = np.array([d["latency_s"] for d in timing])
-    assert abs(np.median(period) - 0.01) < 1e-4
-    assert np.isfinite(latency).all() and (latency >= 0).all()
+    assert abs(np.median(period) - 0.01) < 1e-4 and not any(d["overrun"] for d in timing[10:])
     assert m["commands_sent"] == len(timing) == m["ticks"]  # one command per tick, none skipped
 
 

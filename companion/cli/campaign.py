@@ -2,8 +2,7 @@
 
     companion campaign CAMPAIGN [--jobs N] [--out results] [--quiet]
 
-CAMPAIGN is a shipped campaign (`sitl/campaigns/*.toml`: failure-matrix,
-failure-matrix-ideal, false-alarms, noise-1mm, eps-sweep) or a path. Writes
+CAMPAIGN is a shipped campaign (`sitl/campaigns/*.toml`, listed by `--help`) or a path. Writes
 `OUT.csv` and `OUT.json` (one row per flight) and `OUT-summary.json`, and prints a summary
 table per disturbance set / noise / strategy.
 """
@@ -14,6 +13,7 @@ import argparse
 import csv
 import json
 import sys
+import textwrap
 from pathlib import Path
 
 COLUMNS = [
@@ -32,9 +32,18 @@ COLUMNS = [
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("campaign", help="campaign name or path")
-    p.add_argument("--jobs", type=int, default=None, help="worker processes (default: all cores)")
-    p.add_argument("--out", type=Path, default=None, help="output path stem (default: the campaign's name)")
+    from sitl.campaign import CAMPAIGN_DIR
+
+    p.description = ("Fly a matrix of simulated flights (in-process) on all cores. Writes one row per\n"
+                     "flight to OUT.csv and OUT.json, a summary to OUT-summary.json, and prints a\n"
+                     "table per disturbance set, noise and strategy. Exit code 1 when a flight failed\n"
+                     "to run, 2 for bad arguments or files.")
+    p.epilog = textwrap.fill("shipped campaigns: " + ", ".join(sorted(f.stem for f in CAMPAIGN_DIR.glob("*.toml"))), 78,
+                             subsequent_indent="  ", break_on_hyphens=False)
+    p.add_argument("campaign", metavar="CAMPAIGN", help="a shipped campaign's name (below) or a campaign file")
+    p.add_argument("--jobs", type=int, default=None, metavar="N", help="worker processes (default: all cores)")
+    p.add_argument("--out", type=Path, default=None, metavar="STEM",
+                   help="where the results go, without the suffix (default: the campaign's name)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 

@@ -29,17 +29,40 @@ from pathlib import Path
 DEFAULT_VEHICLE = "hex550"
 
 
+DESCRIPTION = """\
+Check, before every flight, what the flight depends on, one line each (`ok`,
+`FAIL ...; fix: ...`, or `skip`): the link to PX4 and its release, the attitude
+stream at the vehicle's control rate and its jitter, PX4's clock, the motion
+capture's rate and age (and a landing deck's), PX4's parameters against the
+vehicle's (`companion px4-params`), free disk for the logs and the CPU governor.
+Give it the --fc, --mocap and --vehicle the flight will use. Exit code 0 when
+nothing failed, 1 when something did, 2 for bad arguments or files."""
+
+EPILOG = """\
+examples:
+  companion doctor --fc /dev/ttyACM0,921600 --mocap 0.0.0.0:25000 --vehicle my-hex.toml --params my-hex.params
+  companion doctor --fc dds --attitude /dev/ttyACM0,921600 --mocap 0.0.0.0:25000 --vehicle my-hex.toml
+over DDS alone PX4's parameters cannot be read: add --attitude CONN, or --no-params."""
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--fc", required=True, help="flight-controller link: udpin:HOST:PORT, udpout:HOST:PORT or DEVICE,BAUD "
-                                               "(MAVLink), or dds[:DOMAIN] (PX4 uXRCE-DDS)")
+    p.description, p.epilog = DESCRIPTION, EPILOG
+    p.add_argument("--fc", required=True, metavar="CONN",
+                   help="the flight controller, as `companion run --fc`: dds or dds:DOMAIN (PX4's uXRCE-DDS), "
+                        "DEVICE,BAUD, udpin:HOST:PORT or udpout:HOST:PORT (MAVLink)")
     p.add_argument("--attitude", default=None, metavar="CONN",
-                   help="with --fc dds: PX4's MAVLink link the flight takes its attitude from (companion run --attitude)")
-    p.add_argument("--mocap", required=True, help="HOST:PORT mocap datagrams arrive on, or 'mavlink'")
-    p.add_argument("--vehicle", default=None, help=f"vehicle name or path (default: the mission's, else {DEFAULT_VEHICLE})")
-    p.add_argument("--params", type=Path, help="the expected PX4 parameters (.params; default: the vehicle's own set)")
-    p.add_argument("--no-params", action="store_true", help="do not read and compare the PX4 parameters")
-    p.add_argument("--log-dir", type=Path, default=Path("."), help="where flight logs go (free disk; default .)")
-    p.add_argument("--window", type=float, default=2.0, help="seconds to watch the streams (default 2)")
+                   help="with --fc dds: PX4's MAVLink link the flight takes its attitude from (companion run --attitude); "
+                        "also reads the parameters")
+    p.add_argument("--mocap", required=True, metavar="HOST:PORT|mavlink",
+                   help="where the motion-capture datagrams arrive, or 'mavlink' (as `companion run --mocap`)")
+    p.add_argument("--vehicle", default=None, metavar="NAME|PATH",
+                   help=f"the vehicle file, or a shipped vehicle's name (default: the mission's, else {DEFAULT_VEHICLE})")
+    p.add_argument("--params", type=Path, metavar="FILE",
+                   help="the PX4 parameters expected (.params, `companion px4-params`; default: the vehicle's own set)")
+    p.add_argument("--no-params", action="store_true", help="do not read and compare PX4's parameters")
+    p.add_argument("--log-dir", type=Path, default=Path("."), metavar="DIR",
+                   help="where the flight logs will go: its free disk is checked (default .)")
+    p.add_argument("--window", type=float, default=2.0, metavar="S", help="watch the streams for S seconds (default 2)")
     p.add_argument("--target-body", type=int, default=None, metavar="N",
                    help="also check the stream of mocap body N, the deck a landing mission lands on")
     p.add_argument("--mission", default=None, metavar="NAME|PATH",

@@ -15,12 +15,23 @@ from __future__ import annotations
 
 import argparse
 import sys
+import textwrap
 from pathlib import Path
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("vehicle", help="vehicle name or path")
-    p.add_argument("-o", "--output", type=Path, help="the .params file to write (default: stdout)")
+    from companion.config.vehicle import shipped_vehicles
+
+    p.description = ("Write the PX4 parameters a vehicle file needs, as a QGroundControl .params file\n"
+                     "with a reason for each value. Load it in QGroundControl (Vehicle Setup >\n"
+                     "Parameters > Tools > Load from file) and reboot the flight controller;\n"
+                     "`companion doctor --params FILE` checks PX4 against it, `companion sim\n"
+                     "--px4-params FILE` flies it in simulation first. Exit code 2 when the vehicle\n"
+                     "file is wrong (the message names the field).")
+    p.epilog = textwrap.fill("shipped vehicles: " + ", ".join(shipped_vehicles()), 78, subsequent_indent="  ",
+                             break_on_hyphens=False)
+    p.add_argument("vehicle", metavar="VEHICLE", help="the vehicle file, or a shipped vehicle's name (below)")
+    p.add_argument("-o", "--output", type=Path, metavar="FILE", help="the .params file to write (default: stdout)")
     p.add_argument("--arm-without-rc", action="store_true",
                    help="let PX4 arm and fly offboard with no RC transmitter (COM_RC_IN_MODE 4, COM_RCL_EXCEPT)")
 

@@ -26,6 +26,7 @@ import asyncio
 import json
 import logging
 import sys
+import textwrap
 from pathlib import Path
 
 from companion.config.validated_toml import ConfigError
@@ -35,29 +36,61 @@ DEFAULT_MISSION = "mission-ch3"
 SIMULATION_OPTIONS = ("--seed", "--fail-rotor", "--fail-at", "--position-noise", "--airframe")
 
 
+DESCRIPTION = """\
+Fly a mission on a vehicle through its flight controller: a stock PX4 (1.16,
+1.17, 1.18) over its uXRCE-DDS topics (--fc dds, the Micro XRCE-DDS Agent on
+this computer), or a PX4 with the project's MAVLink motor commands (--fc
+DEVICE,BAUD or udpin:/udpout:). It waits for the flight controller and the
+motion capture, arms, takes control (OFFBOARD), flies the mission, lands and
+disarms, and writes a flight log.
+
+Exit code 0 when the mission completed (landed and disarmed); 3 when the
+companion stopped commanding (the reason is printed and logged; the flight
+controller's failsafe flies on) or never armed; 2 for bad arguments or files."""
+
+EPILOG = """\
+examples:
+  companion run --fc dds --mocap 0.0.0.0:25000 --vehicle my-hex.toml --mission my-mission.toml
+  companion run --fc /dev/ttyAMA0,921600 --mocap 0.0.0.0:25000 --vehicle my-hex.toml --mission my-mission.toml
+check first: companion doctor (same --fc, --mocap, --vehicle)."""
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--fc", help="flight-controller link: udpin:HOST:PORT, udpout:HOST:PORT, DEVICE,BAUD (MAVLink) "
-                                "or dds[:DOMAIN] (PX4 uXRCE-DDS)")
+    from companion.config.mission import shipped_missions
+
+    p.description = DESCRIPTION
+    p.epilog = EPILOG + "\n" + textwrap.fill("shipped missions: " + ", ".join(shipped_missions()), 78,
+                                              subsequent_indent="  ", break_on_hyphens=False)
+    p.add_argument("--fc", metavar="CONN",
+                   help="the flight controller: dds or dds:DOMAIN (PX4's uXRCE-DDS), DEVICE,BAUD, udpin:HOST:PORT or "
+                        "udpout:HOST:PORT (MAVLink with the motor-command dialect); required")
     p.add_argument("--px4", default=None, metavar="RELEASE",
                    help="with --fc dds: the PX4 release (1.16, 1.17, 1.18; default: the vehicle file's [px4] release)")
     p.add_argument("--attitude", default=None, metavar="CONN",
                    help="with --fc dds: take the attitude from PX4's MAVLink on CONN (udpin:/udpout:/DEVICE,BAUD; "
                         "ATTITUDE up to about 200 Hz, where DDS gives 100 Hz); motors, commands and status stay on DDS")
-    p.add_argument("--mocap", help="HOST:PORT to receive mocap datagrams on, or 'mavlink'")
-    p.add_argument("--vehicle", default=None, help="vehicle name or path (default: the mission's)")
-    p.add_argument("--mission", default=DEFAULT_MISSION, help=f"mission name or path (default {DEFAULT_MISSION})")
-    p.add_argument("--log", type=Path, default=Path("flight.mcap"), help="MCAP flight log (default flight.mcap)")
-    p.add_argument("--tlog", type=Path, default=None, help="raw MAVLink log of received traffic (default: next to --log)")
-    p.add_argument("--metrics", type=Path, help="write run statistics to this JSON file")
-    p.add_argument("--timeout", type=float, default=600.0, help="give up after this many seconds (default 600)")
+    p.add_argument("--mocap", metavar="HOST:PORT|mavlink",
+                   help="where the motion-capture datagrams arrive (docs/interfaces.md), or 'mavlink': "
+                        "VISION_POSITION_ESTIMATE / ATT_POS_MOCAP on the flight-controller link; required")
+    p.add_argument("--vehicle", default=None, metavar="NAME|PATH",
+                   help="the vehicle file, or a shipped vehicle's name (default: the mission's)")
+    p.add_argument("--mission", default=DEFAULT_MISSION, metavar="NAME|PATH",
+                   help=f"the mission file, or a shipped mission's name (default {DEFAULT_MISSION})")
+    p.add_argument("--log", type=Path, default=Path("flight.mcap"), metavar="FILE",
+                   help="the flight log (MCAP, default flight.mcap)")
+    p.add_argument("--tlog", type=Path, default=None, metavar="FILE",
+                   help="the raw MAVLink received (default: next to --log, .tlog)")
+    p.add_argument("--metrics", type=Path, metavar="FILE", help="write the run's statistics to this JSON file")
+    p.add_argument("--timeout", type=float, default=600.0, metavar="S",
+                   help="stop commanding after S seconds (default 600)")
     p.add_argument("--progress", action="store_true",
-                   help="print 'progress t=... phase=...' lines on stdout twice a second (for companion sim)")
+                   help="print 'progress t=... phase=...' lines on stdout twice a second (companion sim reads them)")
     p.add_argument("--busy-wait", action="store_true",
-                   help="lockstep simulation: poll the link for each sample instead of sleeping (burns a core; "
-                        "never for a real flight)")
+                   help="against a lockstep simulator: poll the link for each sample instead of sleeping "
+                        "(burns a core; never for a real flight)")
     for flag in SIMULATION_OPTIONS:  # accepted only to be refused with a reason (see main)
         p.add_argument(flag, dest=f"sim_{flag[2:].replace('-', '_')}", default=None, help=argparse.SUPPRESS)
-    p.add_argument("-v", "--verbose", action="store_true")
+    p.add_argument("-v", "--verbose", action="store_true", help="log debug messages on stderr too")
 
 
 def main(args: argparse.Namespace) -> int:

@@ -30,6 +30,7 @@ import socket
 import subprocess
 import sys
 import tempfile
+import textwrap
 import threading
 import time
 from pathlib import Path
@@ -54,21 +55,29 @@ and, over MAVLink, flight.tlog. Exit code 0 when the flight completed, 3 when
 the companion stopped commanding, 2 for bad arguments or files."""
 
 
+def _names(names: list[str]) -> str:
+    return textwrap.fill(", ".join(names), 78, initial_indent="  ", subsequent_indent="  ", break_on_hyphens=False)
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    from companion.config.carrier_platform import MULTIBODY_VEHICLE_DIR
     from companion.config.vehicle import shipped_vehicles
     from sitl.carrier_platform_scenario import MULTIBODY_SCENARIO_DIR
     from sitl.scenario import shipped_scenarios
 
     carrier = sorted(f.stem for f in MULTIBODY_SCENARIO_DIR.glob("*.toml"))
+    carrier_vehicles = sorted(f.stem for f in MULTIBODY_VEHICLE_DIR.glob("*.toml"))
     p.description = DESCRIPTION
     p.epilog = "\n".join([
-        "shipped scenarios:", *_wrapped(shipped_scenarios()),
-        "  and the carrier-platform vehicle's (in-process only):", *_wrapped(carrier),
-        "shipped vehicles (--vehicle):", *_wrapped(shipped_vehicles()),
+        "shipped scenarios:", _names(shipped_scenarios()),
+        "  and the carrier-platform vehicle's (in-process only):", _names(carrier),
+        "shipped vehicles (--vehicle):", _names(shipped_vehicles()),
+        "  and the carrier-platform scenarios' own:", _names(carrier_vehicles),
         "examples:",
         "  companion sim                                  mission-ch3, two processes",
         "  companion sim rotor-failure --in-process       rotor 4 lost at 14 s",
-        "  companion sim hover --vehicle quad-x --fail-rotor 2 --fail-at 3 --in-process"])
+        "  companion sim land-moving-deck --in-process    land on a moving deck",
+        "  companion sim carrier-platform                 chapter 4's vehicle (in-process)"])
     p.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO,
                    help=f"a shipped scenario's name (below) or a scenario file (default {DEFAULT_SCENARIO})")
     p.add_argument("--in-process", action="store_true",
@@ -98,17 +107,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--px4-params", type=Path, metavar="FILE",
                    help="fly the simulated PX4 with these parameters (.params, `companion px4-params`) "
                         "instead of the ones set up for the vehicle file")
-
-
-def _wrapped(names: list[str], width: int = 76) -> list[str]:
-    """`names`, comma-separated, in lines of at most `width` characters, indented."""
-    lines, line = [], ""
-    for name in names:
-        if line and len(line) + len(name) + 2 > width:
-            lines.append(f"  {line},")
-            line = ""
-        line = f"{line}, {name}" if line else name
-    return [*lines, f"  {line}"] if line else lines
 
 
 def main(args: argparse.Namespace) -> int:
