@@ -1,0 +1,34 @@
+"""docs/cli.md lists what the command line has: every block of it holds the options of its
+command's `--help` (tools/cli_reference.py writes them), and every command has a block."""
+
+import importlib.util
+import re
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+OPTION = re.compile(r"(?<![\w-])--[a-z][a-z0-9-]*")
+
+
+def _reference():
+    spec = importlib.util.spec_from_file_location("cli_reference", ROOT / "tools" / "cli_reference.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_every_block_of_docs_cli_lists_the_options_of_its_command():
+    ref = _reference()
+    documented = ref.blocks(ref.DOC.read_text())
+    assert len(documented) >= 15
+    for command, text in documented.items():
+        have, written = set(OPTION.findall(ref.help_text(command))), set(OPTION.findall(text))
+        assert have == written, f"docs/cli.md, {command}: missing {sorted(have - written)}, gone {sorted(written - have)}"
+
+
+def test_every_command_has_a_block():
+    from companion.cli import SUBCOMMANDS
+
+    documented = _reference().blocks((ROOT / "docs" / "cli.md").read_text())
+    assert {"companion", "sitl serve"} <= set(documented)
+    for name in SUBCOMMANDS:
+        assert any(c == f"companion {name}" or c.startswith(f"companion {name} ") for c in documented), name
