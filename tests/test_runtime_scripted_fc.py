@@ -47,9 +47,12 @@ class ScriptedFc:
     custom_mode: int = 0
     attitude: bool = True
     commands: list = field(default_factory=list)  # FC time of each MOTOR_COMMAND
+    command_samples: list = field(default_factory=list)  # the attitude sample time (s) each one answers
     vision: list = field(default_factory=list)  # (FC time, usec) of each VISION_POSITION_ESTIMATE received
     control_at: float | None = None  # FC time OFFBOARD was selected
     changed_at: float | None = None  # wall time of the change the script made (see leave())
+    changed_sample: float | None = None  # the time of the last attitude sample sent before it
+    last_sample: float | None = None  # the time of the last attitude sample sent
     attitude_stopped_at: float | None = None
 
     def __post_init__(self) -> None:
@@ -84,6 +87,7 @@ class ScriptedFc:
         if disarm:
             self.armed = False
         self.changed_at = time.monotonic()
+        self.changed_sample = self.last_sample
         self.heartbeat()
 
     def _on(self, msg) -> None:
@@ -99,6 +103,7 @@ class ScriptedFc:
                 self.heartbeat()
         elif kind == "MOTOR_COMMAND":
             self.commands.append(self.now())
+            self.command_samples.append(msg.time_usec * 1e-6)
         elif kind == "VISION_POSITION_ESTIMATE":
             self.vision.append((self.now(), msg.usec))
 
@@ -127,6 +132,7 @@ class ScriptedFc:
                 self.mocap_tx.sendto(mocap_datagram.encode(k, usec, list(HOVER)), ("127.0.0.1", self.mocap_port))
             if self.attitude:
                 self.send(self.mav.attitude_encode(round(t_k * 1e3), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+                self.last_sample = t_k
             elif self.attitude_stopped_at is None:
                 self.attitude_stopped_at = t_k
             self.script(self, t)
@@ -182,7 +188,9 @@ def test_heartbeat_out_of_offboard_stops_the_commands(mavlink_mocap_flight):
     assert result.stats["watchdog_events"] == 1
     changed = fc.changed_at - fc.t0
     assert sum(1 for t in fc.commands if t < changed) > 150  # it flew on mocap from the FC link
-    assert all(t - changed < 0.05 for t in fc.commands)  # and stopped at once (a few ms in flight)
+    # and stopped at once: no sample sent after the HEARTBEAT got a command (on the samples'
+    # clock, so it holds however late a loaded machine delivers them)
+    assert max(fc.command_samples) <= fc.changed_sample
 
 
 def test_mocap_over_the_fc_link_is_used_and_vision_is_forwarded_at_40hz(mavlink_mocap_flight):
@@ -208,7 +216,7 @@ def test_heartbeat_disarmed_in_offboard_stops_the_commands():
     assert result.exit_code == 3 and "left companion control (HEARTBEAT: disarmed)" in result.reason
     changed = fc.changed_at - fc.t0
     assert sum(1 for t in fc.commands if t < changed) > 70
-    assert all(t - changed < 0.05 for t in fc.commands)
+    assert max(fc.command_samples) <= fc.changed_sample  # none for a sample sent after the HEARTBEAT
 
 
 def test_attitude_stream_lost_for_a_second_stops_and_says_why(tmp_path):
@@ -228,7 +236,7 @@ def test_attitude_stream_lost_for_a_second_stops_and_says_why(tmp_path):
     result, fc = fly(script, mocap="udp", log_path=log)
     assert result.exit_code == 3 and result.phase == "failsafe"
     assert result.reason.startswith("attitude stream lost for 1.")
-    assert all(t <= fc.attitude_stopped_at + 0.05 for t in fc.commands)
+    assert max(fc.command_samples) < fc.attitude_stopped_at  # none without a sample to answer
     ev = events(read_flight(log))
     warned = next(t for t, kind, _ in ev if kind == "attitude_stream_lost")
     stopped = next(t for t, kind, d in ev if kind == "watchdog")
