@@ -81,15 +81,18 @@ def test_arming_on_the_ground_autopilot_version_and_acks():
         assert not hb.base_mode & SAFETY_ARMED and hb.system_status == mavlink.MAV_STATE_STANDBY
         assert c.wait_type("EXTENDED_SYS_STATE", 2.0).landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
         # Announced at once, not at the next 1 Hz beat: arm just after a scheduled beat, so
-        # the next one is a second away, and the armed HEARTBEAT must come within 150 ms
+        # the next one is a second (100 attitude samples) away on the SITL's clock; the armed
+        # HEARTBEAT must come within a few samples of the ack. Counted in samples, not wall
+        # time, so it holds however late a loaded machine delivers them.
         c.pending.clear()
         c.wait_type("HEARTBEAT", 2.0)
-        beat = time.monotonic()
         assert c.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, drop_earlier=True) == mavlink.MAV_RESULT_ACCEPTED
-        acked = time.monotonic()
-        assert acked - beat < 0.3
-        hb = c.wait_type("HEARTBEAT", 0.15)
-        assert time.monotonic() - beat < 0.6  # well before the next scheduled beat (1 s after `beat`)
+        after, deadline = list(c.pending), time.monotonic() + 30.0
+        while not any(m.get_type() == "HEARTBEAT" for m in after) and time.monotonic() < deadline:
+            after += c.read(0.05)
+        at = next(i for i, m in enumerate(after) if m.get_type() == "HEARTBEAT")
+        hb, c.pending[:] = after[at], after[at + 1:]
+        assert sum(m.get_type() == "ATTITUDE" for m in after[:at]) <= 10  # the next beat: about 100
         assert hb.base_mode & SAFETY_ARMED and hb.system_status == mavlink.MAV_STATE_ACTIVE
         assert c.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == 0
         version = c.wait_type("AUTOPILOT_VERSION")
