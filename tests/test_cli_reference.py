@@ -32,3 +32,28 @@ def test_every_command_has_a_block():
     assert {"companion", "sitl serve"} <= set(documented)
     for name in SUBCOMMANDS:
         assert any(c == f"companion {name}" or c.startswith(f"companion {name} ") for c in documented), name
+
+
+def test_a_wrong_name_lists_every_shipped_name_and_a_multibody_name_says_where_it_flies(capsys):
+    from companion.cli import main
+
+    assert main(["sim", "carrier-platfrom"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "did you mean 'carrier-platform'" in err
+    for name in ("mission-ch3", "land-moving-deck", "carrier-platform,", "carrier-platform-ablation"):
+        assert name in err, name
+    assert main(["sim", "--vehicle", "no-such", "--in-process"]) == 2
+    assert "hex550-tuned" in (err := capsys.readouterr().err) and err.rstrip().endswith("carrier-platform")
+    assert main(["px4-params", "carrier-platform"]) == 2
+    err = capsys.readouterr().err
+    assert "a multibody vehicle" in err and "in-process only, by `companion sim`" in err
+
+
+def test_help_lists_the_shipped_names():
+    ref = _reference()
+    sim = ref.help_text("companion sim")
+    for name in ("carrier-platform-ablation", "rotor-failure", "hex550-tuned", "quad-x"):
+        assert name in sim, name
+    assert "tumble-starts" in ref.help_text("companion campaign")
+    assert "land-on-target" in ref.help_text("companion run")
+    assert "MAVLink or PX4's uXRCE-DDS" in ref.help_text("companion")
