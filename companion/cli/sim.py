@@ -30,6 +30,7 @@ import socket
 import subprocess
 import sys
 import tempfile
+import textwrap
 import threading
 import time
 from pathlib import Path
@@ -39,34 +40,77 @@ from companion.review.strict_json import write_json
 from sitl.cli import add_override_arguments, with_cli_overrides
 
 DEFAULT_SCENARIO = "mission-ch3"
-READY_TIMEOUT_S = 120.0
+READY_TIMEOUT_S = 300.0  # a hung SITL (one that died ends the wait at once); a loaded machine starts one slowly
+
+
+DESCRIPTION = """\
+Fly a scenario in simulation and print a summary. A scenario names the mission
+the companion flies and the simulated world around it (disturbances, noise,
+motion-capture latency and loss, rotor failures).
+
+By default the simulator (`sitl serve`: a simulated PX4 and vehicle) and the
+companion (`companion run`) fly as two processes talking MAVLink over UDP, in
+lockstep (deterministic); --in-process flies the same scenario in one loop,
+several times faster. It writes flight.mcap (with the simulator's ground truth)
+and, over MAVLink, flight.tlog. Exit code 0 when the flight completed, 3 when
+the companion stopped commanding, 2 for bad arguments or files."""
+
+
+def _names(names: list[str]) -> str:
+    return textwrap.fill(", ".join(names), 78, initial_indent="  ", subsequent_indent="  ", break_on_hyphens=False)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO, help=f"scenario name or path (default {DEFAULT_SCENARIO})")
-    p.add_argument("--in-process", action="store_true", help="controller and plant in one process, no MAVLink")
-    p.add_argument("--realtime", action="store_true", help="SITL on the wall clock instead of lockstep")
-    p.add_argument("--serial", action="store_true", help="MAVLink over a pseudo-terminal pair (921600 baud) instead of UDP")
+    from companion.config.carrier_platform import MULTIBODY_VEHICLE_DIR
+    from companion.config.vehicle import shipped_vehicles
+    from sitl.carrier_platform.scenario import MULTIBODY_SCENARIO_DIR
+    from sitl.scenario import shipped_scenarios
+
+    carrier = sorted(f.stem for f in MULTIBODY_SCENARIO_DIR.glob("*.toml"))
+    carrier_vehicles = sorted(f.stem for f in MULTIBODY_VEHICLE_DIR.glob("*.toml"))
+    p.description = DESCRIPTION
+    p.epilog = "\n".join([
+        "shipped scenarios:", _names(shipped_scenarios()),
+        "  and the carrier-platform vehicle's (in-process only):", _names(carrier),
+        "shipped vehicles (--vehicle):", _names(shipped_vehicles()),
+        "  and the carrier-platform scenarios' own:", _names(carrier_vehicles),
+        "examples:",
+        "  companion sim                                  mission-ch3, two processes",
+        "  companion sim rotor-failure --in-process       rotor 4 lost at 14 s",
+        "  companion sim land-moving-deck --in-process    land on a moving deck",
+        "  companion sim carrier-platform                 chapter 4's vehicle (in-process)"])
+    p.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO,
+                   help=f"a shipped scenario's name (below) or a scenario file (default {DEFAULT_SCENARIO})")
+    p.add_argument("--in-process", action="store_true",
+                   help="simulator and companion in one loop, no link between them: the same flight, faster")
+    p.add_argument("--realtime", action="store_true", help="fly on the wall clock instead of in lockstep")
+    p.add_argument("--serial", action="store_true",
+                   help="MAVLink over a pseudo-terminal pair at 921600 baud instead of UDP")
     p.add_argument("--mocap-mavlink", action="store_true",
-                   help="the mocap stream on the MAVLink link (ATT_POS_MOCAP, LANDING_TARGET) instead of UDP datagrams")
+                   help="motion capture on the MAVLink link (ATT_POS_MOCAP, LANDING_TARGET) instead of UDP datagrams")
     p.add_argument("--link", choices=("mavlink", "dds", "dds+mavlink"), default="mavlink",
-                   help="flight-controller link of the two processes: MAVLink (default), PX4's uXRCE-DDS topics, "
-                        "or both (motors over DDS, attitude from MAVLink ATTITUDE: control above 100 Hz)")
-    p.add_argument("--px4", default=None, metavar="RELEASE", help="with --link dds: the PX4 release (default: the vehicle's)")
-    p.add_argument("--vehicle", help="vehicle name or path (overrides the scenario's)")
+                   help="the flight-controller link: MAVLink (default), PX4's uXRCE-DDS topics, or both "
+                        "(motors over DDS, attitude from MAVLink ATTITUDE: control above 100 Hz)")
+    p.add_argument("--px4", default=None, metavar="RELEASE",
+                   help="with --link dds: the PX4 release to emulate (1.16, 1.17, 1.18; default: the vehicle file's)")
+    p.add_argument("--vehicle", metavar="NAME|PATH", help="the vehicle to fly instead of the scenario's")
     add_override_arguments(p)
     p.add_argument("--airframe-mismatch-ok", action="store_true",
                    help="fly an airframe the vehicle file does not describe (other ESCs, rotors elsewhere or spinning "
                         "the other way; refused otherwise): a deliberate mismatch study")
-    p.add_argument("--log", type=Path, default=Path("flight.mcap"), help="flight log to write (default flight.mcap)")
-    p.add_argument("--no-log", action="store_true", help="in-process only: do not write a flight log")
-    p.add_argument("--metrics", type=Path, help="write the flight metrics to this JSON file")
+    p.add_argument("--log", type=Path, default=Path("flight.mcap"), metavar="FILE",
+                   help="the flight log to write (default flight.mcap)")
+    p.add_argument("--no-log", action="store_true", help="with --in-process: write no flight log")
+    p.add_argument("--metrics", type=Path, metavar="FILE",
+                   help="write the tracking, failure and link figures to this JSON file")
     p.add_argument("--no-busy-wait", action="store_true",
                    help="lockstep: both processes sleep between messages instead of polling (slower; frees the cores)")
-    p.add_argument("--timeout", type=float, default=600.0, help="give up after this many seconds of wall time")
+    p.add_argument("--timeout", type=float, default=600.0, metavar="S",
+                   help="give up after S seconds of wall time (default 600)")
     p.add_argument("--quiet", action="store_true", help="no progress and no summary on stdout")
     p.add_argument("--px4-params", type=Path, metavar="FILE",
-                   help="PX4 parameters (.params, `companion px4-params`) for the simulated flight controller")
+                   help="fly the simulated PX4 with these parameters (.params, `companion px4-params`) "
+                        "instead of the ones set up for the vehicle file")
 
 
 def main(args: argparse.Namespace) -> int:
