@@ -34,6 +34,7 @@ from companion.flightlog.recorder import bridge_status_message
 from companion.flightlog.writer import FlightLog
 from firmware_bridge.generated import ehgo_bridge as mavlink
 from firmware_bridge.protocol import BridgeStatus
+from sitl.flight_controller.ulog import UlogEncoder
 from sitl.plant import dynamics as plant_dynamics
 from sitl.plant.vehicle import SimulatedVehicle
 from sitl.scenario import Scenario
@@ -143,3 +144,35 @@ class SitlLog:
         self.write_pending()
         if self._owns_log:
             self._log.close()
+
+
+class UlogFile:
+    """The emulated PX4's ULog (`sitl.flight_controller.ulog.UlogEncoder`) written to `path`
+    as the flight goes: each message appended whole, so a crash leaves a file that reads to
+    its last message; `flush` at least once a second of wall time keeps it on disk."""
+
+    def __init__(self, path: str | Path, encoder: UlogEncoder) -> None:
+        self.path = Path(path)
+        self.encoder = encoder
+        self._fh = open(self.path, "wb")
+        self._fh.write(encoder.definitions())
+        self._fh.flush()
+
+    def write(self, topic: str, values: dict, instance: int = 0) -> None:
+        self._fh.write(self.encoder.data(topic, values, instance))
+
+    def log(self, level: int, timestamp_us: int, text: str) -> None:
+        self._fh.write(self.encoder.logged(level, timestamp_us, text))
+
+    def flush(self) -> None:
+        self._fh.flush()
+
+    def close(self) -> None:
+        if not self._fh.closed:
+            self._fh.close()
+
+    def __enter__(self) -> "UlogFile":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

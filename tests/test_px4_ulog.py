@@ -1,5 +1,5 @@
-"""The emulated PX4's ULog writer (sitl/flight_controller/ulog.py), read back with pyulog,
-PX4's own ULog reader."""
+"""The emulated PX4's ULog (sitl/flight_controller/ulog.py, written by sitl/sitl_log.py's
+UlogFile), read back with pyulog, PX4's own ULog reader."""
 
 from __future__ import annotations
 
@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 from pyulog import ULog
 
-from sitl.flight_controller.ulog import TOPIC_LAYOUTS, UlogWriter, topic_fields
+from sitl.flight_controller.ulog import TOPIC_LAYOUTS, UlogEncoder, topic_fields
+from sitl.sitl_log import UlogFile
 
 DIGEST = json.loads((Path(__file__).parent / "data" / "px4_msgs_layouts.json").read_text())
 MESSAGE_OF_TOPIC = {
@@ -29,8 +30,9 @@ def test_every_topic_layout_is_px4_msgs_of_its_release(release):
 
 def _write(path: Path, release: str = "1.16") -> None:
     topics = list(MESSAGE_OF_TOPIC)
-    with UlogWriter(path, release, topics, start_us=1_000, info={"sys_name": "PX4", "ver_hw": "SITL", "time_ref_utc": 0},
-                    parameters={"COM_OF_LOSS_T": 1.0, "MAV_SYS_ID": 1}) as log:
+    encoder = UlogEncoder(release, topics, start_us=1_000, info={"sys_name": "PX4", "ver_hw": "SITL", "time_ref_utc": 0},
+                          parameters={"COM_OF_LOSS_T": 1.0, "MAV_SYS_ID": 1})
+    with UlogFile(path, encoder) as log:
         for k in range(50):
             t = 10_000 + 4_000 * k
             log.write("vehicle_attitude", {"timestamp": t, "timestamp_sample": t - 200, "q": [1.0, 0.0, 0.0, 0.001 * k]})
@@ -82,11 +84,13 @@ def test_a_log_cut_short_reads_to_its_last_whole_message(tmp_path):
     assert ulog.logged_messages == []
 
 
-def test_a_sample_of_an_undeclared_topic_or_a_wrong_array_is_refused(tmp_path):
-    with UlogWriter(tmp_path / "px4.ulg", "1.16", ["actuator_motors"], start_us=0) as log:
-        with pytest.raises(KeyError, match="vehicle_attitude"):
-            log.write("vehicle_attitude", {"timestamp": 1})
-        with pytest.raises(ValueError, match="actuator_motors.control: 13 values for 12"):
-            log.write("actuator_motors", {"timestamp": 1, "control": [0.0] * 13})
+def test_a_sample_of_an_undeclared_topic_or_a_wrong_array_is_refused():
+    encoder = UlogEncoder("1.16", ["actuator_motors"], start_us=0)
+    with pytest.raises(KeyError, match="vehicle_attitude"):
+        encoder.data("vehicle_attitude", {"timestamp": 1})
+    with pytest.raises(ValueError, match="actuator_motors.control: 13 values for 12"):
+        encoder.data("actuator_motors", {"timestamp": 1, "control": [0.0] * 13})
+    # a refused sample subscribes nothing: the next good one is the topic's first
+    assert encoder.data("actuator_motors", {"timestamp": 2})[2] == ord("A")
     with pytest.raises(ValueError, match="no ULog layout of 'vehicle_odometry'"):
-        UlogWriter(tmp_path / "other.ulg", "1.16", ["vehicle_odometry"], start_us=0)
+        UlogEncoder("1.16", ["vehicle_odometry"], start_us=0)

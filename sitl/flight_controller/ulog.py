@@ -11,7 +11,8 @@ topic instance, data, logged strings, sync markers). Every message is a 3-byte h
 (uint16 size, uint8 type) and its payload, little-endian. Topics are written in the field
 order of PX4's `.msg` files, without the padding PX4's logger inserts for alignment: the
 format line describes the bytes, so any ULog reader decodes them. Messages are appended and
-flushed as they come, so a crash leaves a file that reads up to its last whole message.
+written as they come (`sitl.sitl_log.UlogFile`), so a crash leaves a file that reads up to
+its last whole message.
 
 The topic layouts are those of px4_msgs (the release's `.msg` field names, types and array
 lengths; `tests/test_px4_ulog.py` checks them against `tests/data/px4_msgs_layouts.json`).
@@ -21,8 +22,6 @@ from __future__ import annotations
 
 import struct
 from collections.abc import Mapping
-from pathlib import Path
-from typing import BinaryIO
 
 ULOG_MAGIC = b"ULog\x01\x12\x35"
 ULOG_VERSION = 1
@@ -165,77 +164,76 @@ def _info_value(value) -> tuple[str, bytes]:
     return "float", struct.pack("<f", value)
 
 
-class UlogWriter:
-    """A ULog file written as the flight goes.
+class UlogEncoder:
+    """The bytes of a ULog file, message by message (pure: the caller writes them, in order;
+    `sitl.sitl_log.UlogFile` writes them to a file as the flight goes).
 
-    `topics`: the topics that will be logged (format lines are part of the definitions,
+    `topics`: the topics that will be logged (their formats are part of the definitions,
     which precede all data). `info`: information messages ("sys_name", "ver_sw", ...);
     `parameters`: PX4 parameter values (int -> int32_t, float -> float). Times are the
     emulated PX4's boot clock in microseconds, as every PX4 timestamp is."""
 
-    def __init__(self, path: str | Path, release: str, topics: list[str], start_us: int,
-                 info: Mapping[str, object] | None = None, parameters: Mapping[str, int | float] | None = None) -> None:
-        self.path = Path(path)
+    def __init__(self, release: str, topics: list[str], start_us: int, info: Mapping[str, object] | None = None,
+                 parameters: Mapping[str, int | float] | None = None) -> None:
         self._formats = {t: _Format(t, topic_fields(release, t)) for t in topics}
         self._ids: dict[tuple[str, int], int] = {}
-        self._fh: BinaryIO = open(self.path, "wb")
-        self.messages_written = 0
-        self._fh.write(ULOG_MAGIC + bytes([ULOG_VERSION]) + struct.pack("<Q", start_us))
-        # flag bits: no compatible or incompatible flags, no appended data
-        self._message("B", bytes(16) + struct.pack("<3Q", 0, 0, 0))
-        for key, value in (info or {}).items():
-            ulog_type, data = _info_value(value)
-            self._keyed("I", f"{ulog_type} {key}", data)
-        for name, value in (parameters or {}).items():
+        self._start_us = start_us
+        self._info = dict(info or {})
+        self._parameters = dict(parameters or {})
+        for name, value in self._parameters.items():
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise TypeError(f"parameter {name}: {value!r} is neither int nor float")
-            if isinstance(value, int):
-                self._keyed("P", f"int32_t {name}", struct.pack("<i", value))
-            else:
-                self._keyed("P", f"float {name}", struct.pack("<f", value))
-        for fmt in self._formats.values():
-            self._message("F", fmt.line.encode())
-        self._fh.flush()
+        for key, value in self._info.items():
+            _info_value(value)  # (refused now, not when the definitions are written)
 
-    def write(self, topic: str, values: Mapping[str, object], instance: int = 0) -> None:
-        """One sample of `topic` (`values` by PX4 field name; `timestamp` in us)."""
+    def definitions(self) -> bytes:
+        """The file's start: the header and the definitions section. First, once."""
+        out = [ULOG_MAGIC + bytes([ULOG_VERSION]) + struct.pack("<Q", self._start_us),
+               # flag bits: no compatible or incompatible flags, no appended data
+               _message("B", bytes(16) + struct.pack("<3Q", 0, 0, 0))]
+        for key, value in self._info.items():
+            ulog_type, data = _info_value(value)
+            out.append(_keyed("I", f"{ulog_type} {key}", data))
+        for name, value in self._parameters.items():
+            if isinstance(value, int):
+                out.append(_keyed("P", f"int32_t {name}", struct.pack("<i", value)))
+            else:
+                out.append(_keyed("P", f"float {name}", struct.pack("<f", value)))
+        out.extend(_message("F", fmt.line.encode()) for fmt in self._formats.values())
+        return b"".join(out)
+
+    def data(self, topic: str, values: Mapping[str, object], instance: int = 0) -> bytes:
+        """One sample of `topic` (`values` by PX4 field name; `timestamp` in us), preceded by
+        the topic instance's subscription the first time."""
         fmt = self._formats.get(topic)
         if fmt is None:
             raise KeyError(f"{topic!r} was not declared when the log was opened")
+        payload = struct.pack("<H", 0) + fmt.pack(values)  # (packed first: a bad sample subscribes nothing)
         key = (topic, instance)
         msg_id = self._ids.get(key)
-        if msg_id is None:  # the first sample subscribes the topic instance
+        first = b""
+        if msg_id is None:
             msg_id = self._ids[key] = len(self._ids)
-            self._message("A", struct.pack("<BH", instance, msg_id) + topic.encode())
-        self._message("D", struct.pack("<H", msg_id) + fmt.pack(values))
+            first = _message("A", struct.pack("<BH", instance, msg_id) + topic.encode())
+        return first + _message("D", struct.pack("<H", msg_id) + payload[2:])
 
-    def log(self, level: int, timestamp_us: int, text: str) -> None:
+    @staticmethod
+    def logged(level: int, timestamp_us: int, text: str) -> bytes:
         """A logged string (PX4's console message: level 0 emergency .. 7 debug; 3 error,
         4 warning, 6 info), as PX4 logs its failsafe and mode messages."""
-        self._message("L", struct.pack("<BQ", ord("0") + level, timestamp_us) + text.encode())
+        return _message("L", struct.pack("<BQ", ord("0") + level, timestamp_us) + text.encode())
 
-    def sync(self) -> None:
-        self._message("S", bytes([0x2F, 0x73, 0x13, 0x20, 0x25, 0x0C, 0xBB, 0x12]))
+    @staticmethod
+    def sync() -> bytes:
+        return _message("S", bytes([0x2F, 0x73, 0x13, 0x20, 0x25, 0x0C, 0xBB, 0x12]))
 
-    def flush(self) -> None:
-        self._fh.flush()
 
-    def close(self) -> None:
-        if not self._fh.closed:
-            self._fh.close()
+def _keyed(kind: str, key: str, data: bytes) -> bytes:
+    k = key.encode()
+    return _message(kind, bytes([len(k)]) + k + data)
 
-    def __enter__(self) -> UlogWriter:
-        return self
 
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-    def _keyed(self, kind: str, key: str, data: bytes) -> None:
-        k = key.encode()
-        self._message(kind, bytes([len(k)]) + k + data)
-
-    def _message(self, kind: str, payload: bytes) -> None:
-        if len(payload) > 0xFFFF:
-            raise ValueError(f"ULog message of {len(payload)} bytes (at most 65535)")
-        self._fh.write(struct.pack("<HB", len(payload), ord(kind)) + payload)
-        self.messages_written += 1
+def _message(kind: str, payload: bytes) -> bytes:
+    if len(payload) > 0xFFFF:
+        raise ValueError(f"ULog message of {len(payload)} bytes (at most 65535)")
+    return struct.pack("<HB", len(payload), ord(kind)) + payload
