@@ -1,8 +1,8 @@
 """The emulated PX4's own flight log: a ULog file, as PX4's `logger` module writes one.
 
-A real flight leaves two logs, PX4's ULog and the companion's MCAP; the SITL writes its
-PX4 side as the same kind of file so that the review, pyulog, PlotJuggler and PX4 Flight
-Review treat a simulated flight as a real one.
+A real flight leaves two logs, PX4's ULog and the companion's MCAP. This is the encoding
+the SITL's PX4 side is to write its log in, so that the review, pyulog, PlotJuggler and PX4
+Flight Review treat a simulated flight as a real one (the simulator does not write one yet).
 
 The file follows PX4's ULog format (version 1; docs.px4.io "ULog File Format"): a 16-byte
 header (magic, version, start time in us), then the definitions section (the flag bits,
