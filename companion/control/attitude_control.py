@@ -10,6 +10,10 @@ gives `xi'' = -beta1 xi1 - beta2 xi2`. Since `G = Psi J^-1` and
 with `eta2 = xi2 + eta_r'bar` the Euler-rate estimate and `Omega = W eta2`: the desired body
 angular acceleration `W eta'' + W' eta'` times J, plus the gyroscopic term. No matrix
 inverse is needed (W is Psi's inverse in closed form).
+
+Gains (fields of the controller's params record, built by `attitude_gains`):
+  inertia (3,) diag(J) kg m^2; beta1, beta2 (3,) per Euler axis: roll and pitch
+  `[control] beta`, yaw `beta_yaw` (also the heading loop's, `heading_control`)
 """
 
 from __future__ import annotations
@@ -17,7 +21,15 @@ from __future__ import annotations
 import numpy as np
 
 from companion._kernels.jit import kernel
+from companion.config.vehicle import Vehicle
 from companion.models.rotation import body_rate_matrix, body_rate_matrix_dot, cross, matvec3
+
+
+def attitude_gains(vehicle: Vehicle) -> dict:
+    """The rotational law's fields of the params record, from the vehicle file."""
+    c = vehicle.control
+    return dict(inertia=vehicle.inertia.astype(float), beta1=np.array([c.beta[0], c.beta[0], c.beta_yaw[0]]),
+                beta2=np.array([c.beta[1], c.beta[1], c.beta_yaw[1]]))
 
 
 @kernel

@@ -1,8 +1,15 @@
 """One control tick: EHGO family -> feedback linearization -> allocation -> ESC map.
 
-This module only composes the pure pieces (`ehgo`, `dynamics`, `position_control`,
-`attitude_control`, `allocation`, `rotor`, `esc_model`, `esc_map`) into the per-tick
-computation of spec 5.2-5.5 and 7; it owns no maths of its own and does no I/O.
+This module composes the pure pieces into the per-tick computation of spec 5.2-5.5 and 7
+and does no I/O. Each law is a module of its own, with the fields of the params record it
+reads built and documented beside it: the observers `ehgo`; the translational law
+`position_control` and the rotational one `attitude_control` (Euler) or
+`reduced_attitude` (the thrust direction on S^2) with `heading_control` (a heading loop
+on top of it), `spin_regulation` and `relaxed_hover_lqr` (a mode that spins), `yaw_tracker`
+(the yaw reference of a mode that gives yaw up) and `yaw_excess` (when heading comes
+second); `tilt_error`; the noise level of the measurements `noise_level`; the steps from
+the wrench to the rotors `actuation` (allocation, whole-microsecond pulses, ESC model)
+with `thrust_trim`; the failure-detection signals `detector_signals`.
 
 The observers form a family of K models (K = 1 for the plain controller; K = n + 1 for
 failure detection, spec 7). Model k assumes failure mode `modes[k]` (0 nominal, j = rotor j
@@ -11,17 +18,24 @@ translational law every tick (its rotational observer measures `eta - eta_r^(k)`
 needs its own attitude reference); only the active model's attitude law and allocation
 produce the command. All models are updated with the input actually applied.
 
-Order within a tick k (measurement at t_k):
- 1. translational observers corrected with the measured position (if a new mocap sample
-    came since the last tick; otherwise they only predict);
- 2. per model: acceleration command f_t, attitude reference eta_r and thrust u_fd, the
-    analytic reference rate eta_r'bar, then the rotational observer corrected with
-    `wrap(eta - eta_r)`;
- 3. active model: torque, allocation, rotor speeds, PWM (rounded to whole microseconds, as
-    the ESC receives it) and the speed the ESC will settle at for that pulse;
- 4. the companion's ESC model is advanced over the tick and every observer propagated with
-    the mean force over the tick (or, with the actuator model off, with the commanded
-    speeds as if the rotors followed instantly: Remark 2.1).
+Order within a tick k (measurement at t_k), one step function each:
+ 1. per model, `_translational_step`: the translational observer corrected with the
+    measured position (if a new mocap sample came since the last tick; otherwise it only
+    predicts; the active model's innovations feed the noise level), the acceleration
+    command f_t and its rate;
+ 2. per model, `_attitude_reference_step`: the attitude reference eta_r and thrust u_fd,
+    the analytic reference rate eta_r'bar; `_rotational_observer_step`: the rotational
+    observer corrected with `wrap(eta - eta_r)` (and a yaw-free model's yaw tracker);
+    then `_absolute_chain_step` (the absolute-attitude chain and the yaw-excess filter)
+    and `detector_signals`;
+ 3. active model: `_body_rates`, the wrench (`_reduced_attitude_wrench` or
+    `_euler_wrench`), then the rotors: `_relaxed_hover_step` (a mode that spins) or
+    `allocate_pulses` (allocation, rotor speeds, PWM rounded to whole microseconds as the
+    ESC receives it, and the speed the ESC will settle at for that pulse);
+ 4. `esc_step`: the companion's ESC model advanced over the tick; `trim_step`: the thrust
+    trim; `_propagate_observers`: every observer propagated with the mean force over the
+    tick (or, with the actuator model off, with the commanded speeds as if the rotors
+    followed instantly: Remark 2.1).
 Besides, for failure detection (spec 7, `companion.fault.detector`): the nominal model's Lyapunov
 statistic, an absolute-attitude chain whose disturbance estimate is free of the attitude
 reference, each rotor's loss signature, and `|varsigma^(i)|` per model. Failure modes
@@ -33,60 +47,100 @@ rotor speeds rad/s, pulses us.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 import numpy as np
 
-from companion.control import allocation
-from companion.estimation import ehgo
-from companion.control.attitude_control import torque_command
-from companion.models.dynamics import rotational_known_part, translational_known_part
-from companion.models.esc_map import pwm_from_speed, speed_from_pwm
-from companion.models.esc_model import EscDiscretisation, advance, mean_force
-from companion._kernels.jit import kernel
-from companion._kernels.record import Record
+from companion.control.actuation import (ALLOC_CLIP, ALLOC_WLS, actuation_params, allocate_pulses, allocation_params,
+                                         esc_step, pulses, trim_step)
+from companion.control.attitude_control import attitude_gains, torque_command
+from companion.control.detector_signals import detector_params, detector_signals
+from companion.control.heading_control import heading_torque
 from companion.control.position_control import (
     acceleration_command,
     acceleration_command_rate,
     attitude_reference,
     attitude_reference_rate,
     limit_tilt,
+    translational_gains,
     MIN_THRUST_FRACTION,
 )
-from companion.models.rotation import (body_rate_matrix, euler_rate_matrix, matvec3, rotation_from_euler, thrust_axis,
-                                      wrap_angle)
 from companion.control.reduced_attitude import reduced_attitude_command
-from companion.control import relaxed_hover_lqr
-from companion.control.relaxed_hover_lqr import relaxed_hover_speeds, scheduled_design
-from companion.estimation.noise_level import NOISE_WINDOW_S, filter_weight, innovation_gain
+from companion.control.relaxed_hover_lqr import relaxed_hover_params, relaxed_hover_speeds, scheduled_design
+from companion.control.spin_regulation import spin_params, spin_torque
+from companion.control.thrust_trim import delivered_thrust, trim_params
+from companion.control.tilt_error import tilt_error
+from companion.control.yaw_excess import filtered_yaw_excess, yaw_excess_params
+from companion.control.yaw_tracker import track_yaw, yaw_tracker_params
+from companion.estimation import ehgo
+from companion.estimation.noise_level import filter_weight, innovation_mean_square, noise_params
 from companion.estimation.spin_rates import rotation_log_rate, update_spin_rates
-from companion.fault.detector import lyapunov_blocks
-from companion.fault.reconfiguration import yaw_range
-from companion.fault.recovery import YAW_PRIORITY, mode_config
-from companion.models.rotor import force_from_speed, speed_from_force
-from companion.config.vehicle import GRAVITY, Vehicle
+from companion.fault.recovery import mode_config
+from companion.models.dynamics import rotational_known_part, translational_known_part
+from companion.models.rotation import body_rate_matrix, matvec3, rotation_from_euler, thrust_axis, wrap_angle
+from companion.models.rotor import force_from_speed
+from companion._kernels.jit import kernel
+from companion._kernels.record import Record
+from companion.config.vehicle import Vehicle
 
-ALLOC_CLIP, ALLOC_WLS = 0, 1  # as in companion.fault.recovery
+__all__ = ["ALLOC_CLIP", "ALLOC_WLS", "ControllerOptions", "FlightController", "control_tick"]
+
+SPIN_RATE_GAIN = 0.3  # SR-3's correction gain (companion.estimation.spin_rates)
+DISTURBANCE_FILTER_ALPHA = (2.0, 1.0)  # the band-limited disturbance chains: (s + 1/tau)^2, control.*disturbance_filter_s
 
 
-# The tick's arguments are three records (see `companion._kernels.record`):
-#  params  - everything fixed between ticks: mass, gravity, inertia (3,), beta1/beta2 (3,)
-#            per axis, gamma1/gamma2, max_tilt; chain matrices Phi_t, Gamma_t, Lc_t and
-#            Phi_r, Gamma_r, Lc_r; saturation bounds sat_t (rho_t,), sat_r (rho_r,) and
-#            position_bound; per model k: effectiveness (K, 4, n) = M F(mode_k), pinv
-#            (K, n, 4), hessian (K, n, n) of the WLS problem, f_min/f_max (K, n),
-#            alloc_method (K,); wls_weights (4,), wls_lambda; rotor and ESC constants
-#            c_fwd, c_rev, esc_decay, esc_k1, esc_k2, map_fwd, map_rev, reversible,
-#            pwm_min, pwm_max; switches actuator_model (observers fed modelled speeds, not
-#            commands: Remark 2.1) and use_disturbance (estimates enter the laws);
-#            trim_gain (T / tau of the collective-thrust trim, 0 = off), trim_limit (N).
-#  state   - what a tick updates: Xt (K, 3, rho_t) translational chains on position
-#            [p, p', sigma_rho, ...]; Xr (K, 3, rho_r) rotational chains on
-#            xi1 = eta - eta_r [xi1, xi2, varsigma_xi, ...]; w_model (n,) modelled rotor
-#            speeds; f_alloc (n,) and working (n,) the WLS warm start; trim (N).
-#  output  - what a tick produced: eta_r, eta_r_dot (K, 3) and thrust_ref (K,) per model;
-#            torque (3,), forces (n,), w_cmd (n,), pwm (n,) whole microseconds, w_applied
-#            (n,) the speeds the ESC settles at for those pulses; wls_iterations.
+# The tick's arguments are three records (see `companion._kernels.record`): `params`,
+# everything fixed between ticks, whose fields each law's module builds and documents
+# (module docstring) and this module's `_observer_params`, `_family_params`,
+# `_tick_params`; `state`, what a tick updates, and `output`, what a tick produced, both
+# built and documented in `FlightController.__init__`.
+
+
+def _observer_params(vehicle: Vehicle, trans: ehgo.ChainDesign, rot: ehgo.ChainDesign, dist: ehgo.ChainDesign,
+                     rdist: ehgo.ChainDesign) -> dict:
+    """The observers' fields of the params record:
+      Phi_t, Gamma_t, Lc_t   the translational chains' design (rho_t states per axis)
+      Phi_r, Gamma_r, Lc_r   the rotational (and absolute-attitude) chains' (rho_r)
+      sat_t (rho_t,), sat_r (rho_r,)  saturation bounds of the estimates (spec 5.3; 1e9:
+                             none), position_bound (m) of the tanh bound on the position
+      dist_filter, Phi_ff, Gamma_ff, Lc_ff   the band-limited sigma_rho^ feed-forward
+                             (`[control] disturbance_filter_s`; 0 = off, the design unused)
+      rot_filter, Phi_rd, Gamma_rd, Lc_rd    the same for varsigma_xi^
+                             (`rotation_disturbance_filter_s`)"""
+    obs = vehicle.observer
+    sat_t = np.full(len(obs.translation.alpha), 1e9)
+    sat_t[1] = obs.sat_velocity
+    sat_t[2:] = obs.sat_translational_disturbance
+    sat_r = np.full(len(obs.rotation.alpha), 1e9)
+    sat_r[0] = obs.sat_attitude_error
+    sat_r[1] = obs.sat_attitude_rate
+    sat_r[2:] = obs.sat_rotational_disturbance
+    c = vehicle.control
+    return dict(
+        Phi_t=trans.Phi, Gamma_t=trans.Gamma, Lc_t=trans.Lc, Phi_r=rot.Phi, Gamma_r=rot.Gamma, Lc_r=rot.Lc,
+        sat_t=sat_t, sat_r=sat_r, position_bound=obs.position_bound_m,
+        dist_filter=c.disturbance_filter_s > 0, Phi_ff=dist.Phi, Gamma_ff=dist.Gamma, Lc_ff=dist.Lc,
+        rot_filter=c.rotation_disturbance_filter_s > 0, Phi_rd=rdist.Phi, Gamma_rd=rdist.Gamma, Lc_rd=rdist.Lc)
+
+
+def _family_params(options: ControllerOptions, configs: list) -> dict:
+    """Which attitude law each model flies (0/1 integers: numba records hold no boolean
+    arrays):
+      yaw_free (K,)          the mode gives yaw up (rotor-loss recovery)
+      reduced_heading (K,)   the mode keeps yaw but flies the thrust direction plus the
+                             heading loop (`heading_law = "reduced"`)
+      reduced_attitude       a yaw-free mode flies the thrust direction on S^2
+      hold_thrust_max (K,)   N, relaxed hover: thrust kept along a tilted axis up to this"""
+    return dict(
+        yaw_free=np.array([c.yaw_free for c in configs], dtype=np.int64),
+        reduced_heading=np.array([int(options.heading_law == "reduced" and not c.yaw_free) for c in configs],
+                                 dtype=np.int64),
+        reduced_attitude=options.reduced_attitude, hold_thrust_max=np.array([c.hold_thrust_max_n for c in configs]))
+
+
+def _tick_params(options: ControllerOptions, period_s: float) -> dict:
+    """period (s) of the tick; use_disturbance (the estimates enter the laws);
+    spin_rate_gain (`companion.estimation.spin_rates`, SR-3)."""
+    return dict(period=period_s, use_disturbance=options.use_disturbance_estimates, spin_rate_gain=SPIN_RATE_GAIN)
 
 
 @kernel
@@ -109,294 +163,195 @@ def _saturated_block(X: np.ndarray, bounds: np.ndarray, position_bound: float, u
 
 
 @kernel
-def _detector_signals(P, S, O, eta: np.ndarray, f_now: np.ndarray, T: float) -> None:
-    """Failure-detection signals of the nominal model (spec 7, [3.14, 3.15]):
-    `s = Vdot^ + |xi^|^2` with `Vdot^ = 2 xi^T P_xi xi^'` (xi^' by finite difference of
-    the corrected estimates), and each rotor's loss signature `-G tau_j = -Psi J^-1 M_j f_j`,
-    the change its failure would make to the nominal disturbance estimate."""
-    X = S.Xr[0]
-    s = 0.0
-    sq = 0.0
+def reference_error_block(P, X: np.ndarray, ref: np.ndarray):
+    """`rho1, rho2, sigma_rho, sigma_rho'`: the saturated estimates of a translational
+    chain X (3, rho_t) relative to the reference sample `ref` (position, velocity rows).
+    Shared by the Euler and the geometric ticks."""
+    rel = X.copy()
     for a in range(3):
-        x1, x2 = X[a, 0], X[a, 1]
-        d1, d2 = (x1 - S.xi_prev[a, 0]) / T, (x2 - S.xi_prev[a, 1]) / T
-        s += 2.0 * (x1 * (P.p11[a] * d1 + P.p12[a] * d2) + x2 * (P.p12[a] * d1 + P.p22[a] * d2))
-        sq += x1 * x1 + x2 * x2
-        S.xi_prev[a, 0], S.xi_prev[a, 1] = x1, x2
-    O.vdot = s
-    O.xi_norm_sq = sq
-    O.detector_stat = s + sq
-    Psi = euler_rate_matrix(eta[0], eta[1])
-    for j in range(f_now.shape[0]):
-        body = np.empty(3)
-        for a in range(3):
-            body[a] = -P.effectiveness[0, 1 + a, j] * f_now[j] / P.inertia[a]
-        O.signatures[j] = matvec3(Psi, body)
+        rel[a, 0] -= ref[0, a]
+        rel[a, 1] -= ref[1, a]
+    return _saturated_block(rel, P.sat_t, P.position_bound, True)
 
 
-YAW_EXCESS_FRACTION = 0.8  # the yaw disturbance, of what every rotor together can answer at hover, that gives up heading first
-YAW_EXCESS_TAU_S = 0.1  # the yaw disturbance estimate is averaged over about this long before it is compared
-SPIN_RATE_GAIN = 0.3  # SR-3's correction gain (companion.estimation.spin_rates)
-DISTURBANCE_FILTER_ALPHA = (2.0, 1.0)  # the band-limited disturbance chains: (s + 1/tau)^2, control.*disturbance_filter_s
 @kernel
-def allocate_pulses(P, S, O, u: np.ndarray, active: int, wls: bool, hessian: np.ndarray, weights: np.ndarray) -> None:
-    """Step 3 of a tick for wrench `u` = [thrust N, torque N m FRD] (spec 6): the forces of
-    model `active` (WLS with bounds and warm start, else the clipped pseudo-inverse), the
-    rotor speeds, the pulses rounded to whole microseconds as the ESC receives them, and the
-    speeds the ESC settles at for those pulses. Shared by the Euler and the geometric ticks."""
-    n = S.f_alloc.shape[0]
-    iterations = 0
-    if wls:
-        iterations = allocation.wls_allocate(hessian, P.effectiveness[active], weights, P.wls_lambda, u,
-                                             np.zeros(n), P.f_min[active], P.f_max[active], S.f_alloc, S.working, 50)
-        O.forces[:] = S.f_alloc
+def _translational_step(P, S, O, k: int, active: int, p_meas: np.ndarray, has_position: bool, eta: np.ndarray,
+                        ref: np.ndarray, f_now: np.ndarray, ff_weight: float, dist: float):
+    """Step 1 for model k: observer correction, `f_t` (tilt-limited) and `f_t'` (written
+    to `O.f_t[k]`, `O.f_t_dot[k]` and returned)."""
+    if has_position:  # no new mocap sample this tick: the observer only predicts
+        if k == active and (P.dist_filter or P.rot_filter):
+            S.innovation_ms = innovation_mean_square(S.innovation_ms, p_meas, S.Xt[k, :, 0], P.noise_rate)
+        ehgo.correct(S.Xt[k], p_meas, P.Lc_t)
+    rho1, rho2, sig, sig_rate = reference_error_block(P, S.Xt[k], ref)
+    if P.dist_filter:
+        # the feed-forward takes sigma_rho^ through a slower ramp-tracking chain: the
+        # observer's bandwidth is there for the state; a disturbance is slow, and at 1 mm
+        # mocap noise the raw estimate swings the thrust direction by degrees (spec 5.6)
+        ehgo.correct(S.sig_f[k], sig, P.Lc_ff)
+        sig = sig + ff_weight * (S.sig_f[k, :, 0] - sig)
+        sig_rate = sig_rate + ff_weight * (S.sig_f[k, :, 1] - sig_rate)
+    f_t = acceleration_command(rho1, rho2, dist * sig, ref[2], P.gamma1, P.gamma2, P.gravity)
+    f_t = limit_tilt(f_t, P.max_tilt, P.gravity)
+    thrust_now = delivered_thrust(P.effectiveness[k], f_now)
+    acc_model = translational_known_part(thrust_now, P.mass, eta, P.gravity) + dist * sig
+    f_t_dot = acceleration_command_rate(rho2, acc_model, ref[2], ref[3], dist * sig_rate, P.gamma1, P.gamma2)
+    O.f_t[k] = f_t
+    O.f_t_dot[k] = f_t_dot
+    return f_t, f_t_dot
+
+
+@kernel
+def _attitude_reference_step(P, S, O, k: int, eta: np.ndarray, f_t: np.ndarray, f_t_dot: np.ndarray, psi_r: float,
+                             psi_r_dot: float) -> None:
+    """Step 2 for model k: `O.eta_r[k]`, `O.eta_r_dot[k]` and `O.thrust_ref[k]` from `f_t`."""
+    if P.yaw_free[k]:
+        # Yaw is given up (recovery): the attitude reference is built around the actual
+        # heading, and the yaw "reference" only follows the measured yaw smoothly
+        # (`yaw_tracker`) so the yaw chain keeps estimating the yaw rate.
+        psi_k, psi_dot_k = S.yaw_track[k, 0], S.yaw_track[k, 1]
+        heading, heading_rate = eta[2], S.Xr[k, 2, 1] + psi_dot_k
     else:
-        O.forces[:] = allocation.clip_allocate(P.pinv[active], u, P.f_min[active], P.f_max[active])
-        S.f_alloc[:] = O.forces
-    O.wls_iterations = iterations
-    if P.actuator_lead != 1.0:
-        # The laws treat the wrench as applied at once, but the rotors follow their speed
-        # targets with the ESC's lag tau_m (59 ms on the seed hexrotor): under beta = [40, 20]
-        # the attitude loop's poles are those of tau_m s^3 + s^2 + beta2 s + beta1, a pair at
-        # 2.9 Hz damped 0.4, which noise excites and the translational loop destabilises
-        # (gamma2 >= 5). Commanding past the modelled force, f^ + k (f - f^), makes the
-        # first-order lag look like tau_m / k; the observers still see the modelled response
-        # to the pulses actually sent (docs/deck-landing.md 4).
-        f_model = force_from_speed(S.w_model, P.c_fwd, P.c_rev)
-        for j in range(n):
-            lead = f_model[j] + P.actuator_lead * (O.forces[j] - f_model[j])
-            O.forces[j] = min(P.f_max[active, j], max(P.f_min[active, j], lead))
-    O.w_cmd[:] = speed_from_force(O.forces, P.c_fwd, P.c_rev)
-    pwm = np.round(pwm_from_speed(O.w_cmd, P.map_fwd, P.map_rev, P.reversible, P.pwm_min, P.pwm_max))
-    O.pwm[:] = pwm
-    O.w_applied[:] = speed_from_pwm(pwm, P.map_fwd, P.map_rev, P.reversible, P.pwm_min, P.pwm_max)
-
-
-SPIN_GAIN = 1.0  # rad/s: how fast a spin outside its band is brought back
-SPIN_BAND_RAD_S = 6.0  # yaw given up without a relaxed-hover rate: the spin is let free within +-this
-CONE_LIMIT_RAD = 0.3  # the static torque never tilts the body rates further from b3 than this
+        psi_k, psi_dot_k = psi_r, psi_r_dot
+        heading, heading_rate = psi_r, psi_r_dot
+    att = attitude_reference(f_t, heading, P.mass)
+    rates = attitude_reference_rate(f_t, f_t_dot, heading, heading_rate)
+    rates[2] = psi_dot_k
+    O.eta_r[k, 0] = att[0]
+    O.eta_r[k, 1] = att[1]
+    O.eta_r[k, 2] = psi_k
+    O.thrust_ref[k] = att[2]
+    O.eta_r_dot[k] = rates
 
 
 @kernel
-def _relaxed_torque(P, active: int, omega: np.ndarray, f_t: np.ndarray) -> np.ndarray:
-    """The static body torque (N m) that regulates the spin of a yaw-free mode
-    (companion.control.reduced_attitude, 6). The tied yaw torque `c0 u + c_xy . tau_s` is
-    made equal to the demand `J_z SPIN_GAIN (r_goal - r)`, with `r_goal` the spin clamped
-    to the mode's band around its relaxed-hover rate r* (`spin_target`, `spin_band`): inside
-    the band nothing is asked. (Feeding the EHGO's yaw disturbance estimate here as well,
-    to cancel the yaw disturbance, made the static torque swing with it and doubled the
-    peak deviation under chapter 3: 45/54 recovered against 54/54.) `tau_s` lies along
-    `c_xy`, its size limited to what the gyroscopic torque balances within
-    `CONE_LIMIT_RAD` at the present spin (`|J_z - J_xy| r^2 tan`), so it is small while
-    the spin is small."""
-    out = np.zeros(3)
-    c = P.tied_yaw[active]
-    cxy2 = c[1] * c[1] + c[2] * c[2]
-    if cxy2 < 1e-12:
-        return out
-    r = omega[2]
-    target, band = P.spin_target[active], P.spin_band[active]
-    goal = min(target + band, max(target - band, r))
-    u = P.mass * math.sqrt(f_t[0] * f_t[0] + f_t[1] * f_t[1] + f_t[2] * f_t[2])
-    need = P.inertia[2] * SPIN_GAIN * (goal - r) - c[0] * u
-    out[0] = c[1] * need / cxy2
-    out[1] = c[2] * need / cxy2
-    size = math.sqrt(out[0] * out[0] + out[1] * out[1])
-    limit = math.tan(CONE_LIMIT_RAD) * abs(P.inertia[2] - 0.5 * (P.inertia[0] + P.inertia[1])) * r * r
-    if size > limit:
-        out[0] *= limit / size
-        out[1] *= limit / size
-    return out
+def _rotational_observer_step(P, S, O, k: int, eta: np.ndarray) -> None:
+    """Step 2 for model k: the rotational chain corrected with `wrap(eta - eta_r)`,
+    `O.sigma_norms[k]`, and a yaw-free model's yaw tracker advanced."""
+    xi_meas = np.empty(3)
+    for a in range(3):
+        xi_meas[a] = wrap_angle(eta[a] - O.eta_r[k, a])
+    ehgo.correct(S.Xr[k], xi_meas, P.Lc_r)
+    O.sigma_norms[k] = np.sqrt(np.sum(S.Xr[k, :, 2] ** 2))
+    if P.yaw_free[k]:
+        track_yaw(S.yaw_track[k], eta[2], P.yaw_track_frequency, P.period)
 
 
 @kernel
-def control_tick(
-    params: np.ndarray, state: np.ndarray, output: np.ndarray, active: int,
-    p_meas: np.ndarray, has_position: bool, eta: np.ndarray, ref: np.ndarray, psi_r: float, psi_r_dot: float,
-) -> None:
-    P, S, O = params[0], state[0], output[0]
-    K = S.Xt.shape[0]
-    n = S.w_model.shape[0]
-    f_now = force_from_speed(S.w_model, P.c_fwd, P.c_rev)
-    dist = 1.0 if P.use_disturbance else 0.0
-    T = P.period
-    w_filter = filter_weight(S.innovation_ms, P.innovation_gain, P.filter_noise[0], P.filter_noise[1])
-
-    # 1-2: every model's translational observer, law and rotational observer
-    for k in range(K):
-        if has_position:  # no new mocap sample this tick: the observer only predicts
-            if k == active and (P.dist_filter or P.rot_filter):
-                ms = 0.0
-                for a in range(3):
-                    ms += (p_meas[a] - S.Xt[k, a, 0]) ** 2
-                S.innovation_ms += P.noise_rate * (ms / 3.0 - S.innovation_ms)
-            ehgo.correct(S.Xt[k], p_meas, P.Lc_t)
-        rel = S.Xt[k].copy()
-        for a in range(3):
-            rel[a, 0] -= ref[0, a]
-            rel[a, 1] -= ref[1, a]
-        rho1, rho2, sig, sig_rate = _saturated_block(rel, P.sat_t, P.position_bound, True)
-        if P.dist_filter:
-            # the feed-forward takes sigma_rho^ through a slower ramp-tracking chain: the
-            # observer's bandwidth is there for the state; a disturbance is slow, and at 1 mm
-            # mocap noise the raw estimate swings the thrust direction by degrees (spec 5.6)
-            ehgo.correct(S.sig_f[k], sig, P.Lc_ff)
-            sig = sig + w_filter * (S.sig_f[k, :, 0] - sig)
-            sig_rate = sig_rate + w_filter * (S.sig_f[k, :, 1] - sig_rate)
-        f_t = acceleration_command(rho1, rho2, dist * sig, ref[2], P.gamma1, P.gamma2, P.gravity)
-        f_t = limit_tilt(f_t, P.max_tilt, P.gravity)
-        if P.yaw_free[k]:
-            # Yaw is given up (recovery): the attitude reference is built around the actual
-            # heading, and the yaw "reference" only follows the measured yaw smoothly (second
-            # order, yaw_track_w) so the yaw chain keeps estimating the yaw rate.
-            psi_k, psi_dot_k = S.yaw_track[k, 0], S.yaw_track[k, 1]
-            heading, heading_rate = eta[2], S.Xr[k, 2, 1] + psi_dot_k
-        else:
-            psi_k, psi_dot_k = psi_r, psi_r_dot
-            heading, heading_rate = psi_r, psi_r_dot
-        att = attitude_reference(f_t, heading, P.mass)
-        thrust_now = 0.0
-        for j in range(n):
-            thrust_now += P.effectiveness[k, 0, j] * f_now[j]
-        acc_model = translational_known_part(thrust_now, P.mass, eta, P.gravity) + dist * sig
-        f_t_dot = acceleration_command_rate(rho2, acc_model, ref[2], ref[3], dist * sig_rate, P.gamma1, P.gamma2)
-        O.f_t[k] = f_t
-        O.f_t_dot[k] = f_t_dot
-        rates = attitude_reference_rate(f_t, f_t_dot, heading, heading_rate)
-        rates[2] = psi_dot_k
-        O.eta_r[k, 0] = att[0]
-        O.eta_r[k, 1] = att[1]
-        O.eta_r[k, 2] = psi_k
-        O.thrust_ref[k] = att[2]
-        O.eta_r_dot[k] = rates
-        xi_meas = np.empty(3)
-        for a in range(3):
-            xi_meas[a] = wrap_angle(eta[a] - O.eta_r[k, a])
-        ehgo.correct(S.Xr[k], xi_meas, P.Lc_r)
-        O.sigma_norms[k] = np.sqrt(np.sum(S.Xr[k, :, 2] ** 2))
-        if P.yaw_free[k]:
-            w = P.yaw_track_w
-            e = wrap_angle(eta[2] - S.yaw_track[k, 0])
-            S.yaw_track[k, 1] += T * (w * w * e - 2.0 * w * S.yaw_track[k, 1])
-            S.yaw_track[k, 0] = wrap_angle(S.yaw_track[k, 0] + T * S.yaw_track[k, 1])
-
-    # absolute-attitude chain of the nominal model (failure detection): measures eta itself,
-    # so its disturbance estimate is free of the attitude reference and of position noise
+def _absolute_chain_step(P, S, O, eta: np.ndarray) -> None:
+    """Step 2, nominal model: the absolute-attitude chain (failure detection) measures eta
+    itself, so its disturbance estimate is free of the attitude reference and of position
+    noise; its yaw disturbance feeds the yaw-excess filter."""
     innov = np.empty(3)
     for a in range(3):
         innov[a] = S.Xa[a, 0] + wrap_angle(eta[a] - S.Xa[a, 0])
     ehgo.correct(S.Xa, innov, P.Lc_r)
     S.Xa[2, 0] = wrap_angle(S.Xa[2, 0])
     if P.yaw_excess_limit > 0.0 and not S.heading_reduced:
-        # A yaw disturbance beyond what the rotors can answer even with none lost: the Euler law
-        # and the clipped pseudo-inverse would give roll and pitch away to it, so from here
-        # heading comes second (the reduced-attitude heading law, yaw last in the allocation)
-        S.yaw_excess += (T / YAW_EXCESS_TAU_S) * (abs(S.Xa[2, 2]) - S.yaw_excess)
+        # beyond what the rotors answer even with none lost, heading comes second (`yaw_excess`)
+        S.yaw_excess = filtered_yaw_excess(S.yaw_excess, S.Xa[2, 2], P.yaw_excess_rate)
         if S.yaw_excess > P.yaw_excess_limit:
             S.heading_reduced = True
     O.sigma_abs[:] = S.Xa[:, 2]
-    _detector_signals(P, S, O, eta, f_now, T)
 
-    # 3: the active model's attitude law and allocation
-    u = np.empty(4)
+
+@kernel
+def _body_rates(P, S, O, active: int, eta: np.ndarray, R: np.ndarray):
+    """Step 3: `(omega^, W)`, the body rates (rad/s) the active model's law flies on and the
+    Euler-rate -> body-rate matrix W at eta: from the absolute chain (Omega = W eta'), or
+    for a mode that spins from the rates on SO(3) (`companion.estimation.spin_rates`),
+    which are updated every tick so they have converged when such a mode takes over."""
     Wb = body_rate_matrix(eta[0], eta[1])
-    omega_hat = matvec3(Wb, S.Xa[:, 1])  # body rates from the absolute chain (Omega = W eta')
-    R = rotation_from_euler(eta[0], eta[1], eta[2])
-    relaxed = P.spin_target[active] != 0.0
-    # updated every tick, so it has converged when a relaxed-hover mode takes over
+    omega_hat = matvec3(Wb, S.Xa[:, 1])
     if S.rates_valid:
-        update_spin_rates(S.omega_sr, rotation_log_rate(S.R_prev, R, T), S.tau_known, P.inertia, T, P.spin_rate_gain)
+        update_spin_rates(S.omega_sr, rotation_log_rate(S.R_prev, R, P.period), S.tau_known, P.inertia, P.period,
+                          P.spin_rate_gain)
     else:
         S.omega_sr[:] = omega_hat
         S.rates_valid = True
     S.R_prev[:] = R
-    if relaxed:  # a spinning vehicle: rates on SO(3) (companion.estimation.spin_rates), not the Euler chain's
+    if P.spin_target[active] != 0.0:
         omega_hat = S.omega_sr.copy()
     O.spin_rate = omega_hat[2]
-    if (P.yaw_free[active] or P.reduced_heading[active] or S.heading_reduced) and P.reduced_attitude:
-        # Yaw given up: the thrust direction on S^2 (companion.control.reduced_attitude),
-        # from R and the absolute chain's rates and disturbance, sigma_b = W sigma_eta.
-        sig_eta = np.empty(3)
-        for a in range(3):
-            sig_eta[a] = ehgo.saturate(S.Xa[a, 2], P.sat_r[2])
-        sigma_b = matvec3(Wb, sig_eta)
-        if relaxed:
-            sigma_b[:] = 0.0
-        tau_s = _relaxed_torque(P, active, omega_hat, O.f_t[active])
-        ra = reduced_attitude_command(R, omega_hat, O.f_t[active], O.f_t_dot[active], dist * sigma_b,
-                                      P.inertia, P.mass, P.beta1[0] / P.beta2[0], P.beta2[0],
-                                      MIN_THRUST_FRACTION * P.mass * P.gravity, tau_s, P.hold_thrust_max[active])
-        tau = ra[:3].copy()
-        if not P.yaw_free[active]:
-            # yaw kept on top of the thrust direction: a heading loop about body z, second in
-            # the allocation's priorities (yaw weight below roll and pitch)
-            e_psi = wrap_angle(psi_r - eta[2])
-            acc_z = P.beta1[2] * e_psi + P.beta2[2] * (psi_r_dot - omega_hat[2]) - dist * sigma_b[2]
-            tau[2] = P.inertia[2] * acc_z + (P.inertia[1] - P.inertia[0]) * omega_hat[0] * omega_hat[1]
-        O.tilt_error = ra[4]
-        u[0] = ra[3] + S.trim
-        O.thrust_ref[active] = ra[3]
-    else:
-        xi1, xi2, vs, _ = _saturated_block(S.Xr[active], P.sat_r, 0.0, False)
-        if P.rot_filter:
-            # the same for varsigma_xi^: it holds -eta_r'' differentiated from a reference that
-            # carries the position noise, and cancelled at the chain's bandwidth it made the
-            # body chase that noise (3x the reference's jitter at 1 mm, docs/deck-landing.md 4)
-            ehgo.correct(S.vs_f, vs, P.Lc_rd)
-            vs = vs + w_filter * (S.vs_f[:, 0] - vs)
-            ehgo.propagate(S.vs_f, np.zeros(3), P.Phi_rd, P.Gamma_rd)
-        if P.yaw_free[active]:
-            # No yaw demand: the yaw acceleration is whatever the tied yaw torque makes it, and
-            # a fictitious demand would leak into roll and pitch through W (by sin(theta) ...).
-            xi1[2] = xi2[2] = vs[2] = 0.0
-        tau = torque_command(xi1, xi2, dist * vs, eta, O.eta_r_dot[active], P.inertia, P.beta1, P.beta2)
-        b3 = thrust_axis(eta[0], eta[1], eta[2])
-        ft = O.f_t[active]
-        nf = math.sqrt(ft[0] * ft[0] + ft[1] * ft[1] + ft[2] * ft[2])
-        O.tilt_error = math.acos(min(1.0, max(-1.0, -(ft[0] * b3[0] + ft[1] * b3[1] + ft[2] * b3[2]) / nf)))
-        u[0] = O.thrust_ref[active] + S.trim
-    O.torque[:] = tau
-    u[1:] = tau
-    if P.rh_on[active]:
-        # a mode that must spin: the LQR about its relaxed hover commands the rotor speeds
-        # (companion.control.relaxed_hover_lqr, RH-4). Its vertical speed error is the
-        # translational law's vertical demand, -(f_t,z + g) / gamma2 = e_v + (gamma1 / gamma2) e_z
-        # + sigma_z / gamma2 (disturbance estimate included), and its integral takes out what the
-        # linearisation gets wrong off the design spin (without it: hovering 1 cm over the ground)
-        v_err = -(O.f_t[active, 2] + P.gravity) / P.gamma2
-        S.rh_zeta += T * v_err
-        g = scheduled_design(P.rh_spin[active], omega_hat[2], P.rh_margin[active])
-        w_cmd = relaxed_hover_speeds(P.rh_gain[active, g], P.rh_n_bar[active, g], P.rh_basis[active, g],
-                                     P.rh_omega_bar[active, g], P.rh_w_bar[active, g], P.rh_running[active], P.rh_w_max,
-                                     R, omega_hat, S.w_model, O.f_t[active], v_err, S.rh_zeta)
-        O.forces[:] = force_from_speed(w_cmd, P.c_fwd, P.c_rev)
-        S.f_alloc[:] = O.forces
-        O.wls_iterations = 0
-        O.w_cmd[:] = w_cmd
-        pwm = np.round(pwm_from_speed(w_cmd, P.map_fwd, P.map_rev, P.reversible, P.pwm_min, P.pwm_max))
-        O.pwm[:] = pwm
-        O.w_applied[:] = speed_from_pwm(pwm, P.map_fwd, P.map_rev, P.reversible, P.pwm_min, P.pwm_max)
-    elif S.heading_reduced and P.alloc_method[active] == ALLOC_CLIP:  # yaw last: the nominal mode's WLS
-        allocate_pulses(P, S, O, u, active, True, P.hessian_prio, P.wls_weights_prio)
-    else:
-        allocate_pulses(P, S, O, u, active, P.alloc_method[active] == ALLOC_WLS, P.hessian[active], P.wls_weights[active])
+    return omega_hat, Wb
 
-    # 4: ESC model and observer propagation with the input the vehicle receives
-    if P.actuator_model:
-        f_bar = mean_force(S.w_model, O.w_applied, P.esc_k1, P.esc_k2, P.c_fwd, P.c_rev)
-    else:
-        f_bar = force_from_speed(O.w_applied, P.c_fwd, P.c_rev)
-    S.w_model[:] = advance(S.w_model, O.w_applied, P.esc_decay)
-    if P.trim_gain > 0.0:
-        # The ESC low-passes rotor speed while force goes with its square, so a noisy
-        # command delivers less mean thrust than it asks for (the hover "sags"). The model
-        # knows what it delivers: integrate the shortfall slowly and ask for it back.
-        delivered = 0.0
-        for j in range(n):
-            delivered += P.effectiveness[active, 0, j] * f_bar[j]
-        trim = S.trim + P.trim_gain * (O.thrust_ref[active] - delivered)
-        S.trim = min(P.trim_limit, max(-P.trim_limit, trim))
-    for k in range(K):
+
+@kernel
+def _reduced_attitude_wrench(P, S, O, active: int, eta: np.ndarray, R: np.ndarray, Wb: np.ndarray,
+                             omega_hat: np.ndarray, psi_r: float, psi_r_dot: float, dist: float) -> np.ndarray:
+    """Step 3, yaw given up or second: the wrench [u N, tau N m] of the thrust direction on
+    S^2 (`reduced_attitude`) from R and the absolute chain's rates and disturbance,
+    sigma_b = W sigma_eta, with the heading loop on top where yaw is kept."""
+    sig_eta = np.empty(3)
+    for a in range(3):
+        sig_eta[a] = ehgo.saturate(S.Xa[a, 2], P.sat_r[2])
+    sigma_b = matvec3(Wb, sig_eta)
+    if P.spin_target[active] != 0.0:
+        sigma_b[:] = 0.0
+    tau_s = spin_torque(P.tied_yaw[active], P.spin_target[active], P.spin_band[active], P.mass, P.inertia, omega_hat,
+                        O.f_t[active])
+    ra = reduced_attitude_command(R, omega_hat, O.f_t[active], O.f_t_dot[active], dist * sigma_b,
+                                  P.inertia, P.mass, P.beta1[0] / P.beta2[0], P.beta2[0],
+                                  MIN_THRUST_FRACTION * P.mass * P.gravity, tau_s, P.hold_thrust_max[active])
+    u = np.empty(4)
+    u[1:] = ra[:3]
+    if not P.yaw_free[active]:
+        u[3] = heading_torque(psi_r, psi_r_dot, eta[2], omega_hat, dist * sigma_b[2], P.inertia, P.beta1[2],
+                              P.beta2[2])
+    O.tilt_error = ra[4]
+    u[0] = ra[3] + S.trim
+    O.thrust_ref[active] = ra[3]
+    return u
+
+
+@kernel
+def _euler_wrench(P, S, O, active: int, eta: np.ndarray, ff_weight: float, dist: float) -> np.ndarray:
+    """Step 3, the Euler law: the wrench [u N, tau N m] of model `active` from its
+    rotational chain (`attitude_control`)."""
+    xi1, xi2, vs, _ = _saturated_block(S.Xr[active], P.sat_r, 0.0, False)
+    if P.rot_filter:
+        # the same for varsigma_xi^: it holds -eta_r'' differentiated from a reference that
+        # carries the position noise, and cancelled at the chain's bandwidth it made the
+        # body chase that noise (3x the reference's jitter at 1 mm, docs/deck-landing.md 4)
+        ehgo.correct(S.vs_f, vs, P.Lc_rd)
+        vs = vs + ff_weight * (S.vs_f[:, 0] - vs)
+        ehgo.propagate(S.vs_f, np.zeros(3), P.Phi_rd, P.Gamma_rd)
+    if P.yaw_free[active]:
+        # No yaw demand: the yaw acceleration is whatever the tied yaw torque makes it, and
+        # a fictitious demand would leak into roll and pitch through W (by sin(theta) ...).
+        xi1[2] = xi2[2] = vs[2] = 0.0
+    u = np.empty(4)
+    u[1:] = torque_command(xi1, xi2, dist * vs, eta, O.eta_r_dot[active], P.inertia, P.beta1, P.beta2)
+    O.tilt_error = tilt_error(O.f_t[active], thrust_axis(eta[0], eta[1], eta[2]))
+    u[0] = O.thrust_ref[active] + S.trim
+    return u
+
+
+@kernel
+def _relaxed_hover_step(P, S, O, active: int, R: np.ndarray, omega_hat: np.ndarray) -> None:
+    """Step 3, a mode that must spin: the LQR about its relaxed hover commands the rotor
+    speeds (`relaxed_hover_lqr`, RH-4), then `pulses`. Its vertical speed error is the
+    translational law's vertical demand, -(f_t,z + g) / gamma2 = e_v + (gamma1 / gamma2) e_z
+    + sigma_z / gamma2 (disturbance estimate included), and its integral takes out what the
+    linearisation gets wrong off the design spin (without it: hovering 1 cm over the ground)."""
+    v_err = -(O.f_t[active, 2] + P.gravity) / P.gamma2
+    S.rh_zeta += P.period * v_err
+    g = scheduled_design(P.rh_spin[active], omega_hat[2], P.rh_margin[active])
+    speeds = relaxed_hover_speeds(P.rh_gain[active, g], P.rh_n_bar[active, g], P.rh_basis[active, g],
+                                  P.rh_omega_bar[active, g], P.rh_w_bar[active, g], P.rh_running[active], P.rh_w_max,
+                                  R, omega_hat, S.w_model, O.f_t[active], v_err, S.rh_zeta)
+    O.forces[:] = force_from_speed(speeds, P.c_fwd, P.c_rev)
+    S.f_alloc[:] = O.forces
+    O.wls_iterations = 0
+    pulses(P, O, speeds)
+
+
+@kernel
+def _propagate_observers(P, S, O, active: int, eta: np.ndarray, f_bar: np.ndarray) -> None:
+    """Step 4: every model's chains propagated over the tick with its known parts under
+    the mean rotor forces `f_bar` (N); the absolute chain on the active model's."""
+    n = f_bar.shape[0]
+    for k in range(S.Xt.shape[0]):
         u_bar = np.zeros(4)
         for i in range(4):
             for j in range(n):
@@ -408,35 +363,49 @@ def control_tick(
         if P.dist_filter:
             ehgo.propagate(S.sig_f[k], np.zeros(3), P.Phi_ff, P.Gamma_ff)
         ehgo.propagate(S.Xr[k], phi_r, P.Phi_r, P.Gamma_r)
-        if k == active:  # the absolute chain runs on the active model's known part
+        if k == active:
             S.tau_known[:] = u_bar[1:]
             phi_a = rotational_known_part(eta, S.Xa[:, 1].copy(), u_bar[1:], P.inertia)
             ehgo.propagate(S.Xa, phi_a, P.Phi_r, P.Gamma_r)
 
 
-def _relaxed_hover_designs(vehicle: Vehicle, configs: list, period_s: float, enabled: bool) -> dict:
-    """Per mode, the gain-scheduled relaxed-hover LQR (companion.control.relaxed_hover_lqr,
-    `SCHEDULE` fractions of the mode's spin rate) of the modes that must spin
-    (`spin_rate_rad_s` != 0), from the vehicle file's mixer, inertia, thrust coefficient and
-    ESC; zeros (and `rh_on` 0) for the others."""
-    K, n, G = len(configs), vehicle.n_rotors, len(relaxed_hover_lqr.SCHEDULE)
-    out = dict(rh_on=np.zeros(K, dtype=np.int64), rh_spin=np.zeros((K, G)), rh_gain=np.zeros((K, G, n, 7 + n)),
-               rh_n_bar=np.zeros((K, G, 3)), rh_basis=np.zeros((K, G, 3, 2)), rh_omega_bar=np.zeros((K, G, 3)),
-               rh_w_bar=np.zeros((K, G, n)), rh_running=np.zeros((K, n)), rh_w_max=vehicle.esc.max_speed,
-               rh_margin=np.zeros(K))
-    for k, c in enumerate(configs):
-        if not (enabled and c.spin_rate_rad_s):
-            continue
-        for g, h in enumerate(relaxed_hover_lqr.schedule(
-                vehicle.mixer, (c.f_max > 0.0).astype(float), vehicle.thrust_coeff_fwd, vehicle.inertia.astype(float),
-                vehicle.mass_kg, GRAVITY, vehicle.esc.time_constant_s, period_s, vehicle.esc.max_speed, c.spin_rate_rad_s)):
-            out["rh_spin"][k, g] = abs(h.spin)
-            out["rh_gain"][k, g], out["rh_n_bar"][k, g], out["rh_basis"][k, g] = h.gain, h.n_bar, h.basis
-            out["rh_omega_bar"][k, g], out["rh_w_bar"][k, g] = h.omega_bar, h.w_bar
-            out["rh_running"][k] = h.running
-        out["rh_on"][k] = 1
-        out["rh_margin"][k] = relaxed_hover_lqr.SCHEDULE_MARGIN * abs(c.spin_rate_rad_s)
-    return out
+@kernel
+def control_tick(
+    params: np.ndarray, state: np.ndarray, output: np.ndarray, active: int,
+    p_meas: np.ndarray, has_position: bool, eta: np.ndarray, ref: np.ndarray, psi_r: float, psi_r_dot: float,
+) -> None:
+    """One tick of the family on the records' buffers: the numbered steps of the module
+    docstring. `p_meas` (m, NED) is used only when `has_position`; `eta` (rad) the measured
+    attitude; `ref` the (5, 3) reference sample; `psi_r`, `psi_r_dot` the yaw reference."""
+    P, S, O = params[0], state[0], output[0]
+    f_now = force_from_speed(S.w_model, P.c_fwd, P.c_rev)
+    dist = 1.0 if P.use_disturbance else 0.0
+    ff_weight = filter_weight(S.innovation_ms, P.innovation_gain, P.filter_noise[0], P.filter_noise[1])
+    # 1-2: every model's translational observer and law, attitude reference, rotational observer
+    for k in range(S.Xt.shape[0]):
+        f_t, f_t_dot = _translational_step(P, S, O, k, active, p_meas, has_position, eta, ref, f_now, ff_weight, dist)
+        _attitude_reference_step(P, S, O, k, eta, f_t, f_t_dot, psi_r, psi_r_dot)
+        _rotational_observer_step(P, S, O, k, eta)
+    _absolute_chain_step(P, S, O, eta)
+    detector_signals(P, S, O, eta, f_now, P.period)
+    # 3: the active model's attitude law, then the rotors
+    R = rotation_from_euler(eta[0], eta[1], eta[2])
+    omega_hat, Wb = _body_rates(P, S, O, active, eta, R)
+    if (P.yaw_free[active] or P.reduced_heading[active] or S.heading_reduced) and P.reduced_attitude:
+        u = _reduced_attitude_wrench(P, S, O, active, eta, R, Wb, omega_hat, psi_r, psi_r_dot, dist)
+    else:
+        u = _euler_wrench(P, S, O, active, eta, ff_weight, dist)
+    O.torque[:] = u[1:]
+    if P.rh_on[active]:
+        _relaxed_hover_step(P, S, O, active, R, omega_hat)
+    elif S.heading_reduced and P.alloc_method[active] == ALLOC_CLIP:  # yaw last: the nominal mode's WLS
+        allocate_pulses(P, S, O, u, active, True, P.hessian_prio, P.wls_weights_prio)
+    else:
+        allocate_pulses(P, S, O, u, active, P.alloc_method[active] == ALLOC_WLS, P.hessian[active], P.wls_weights[active])
+    # 4: ESC model, trim and observer propagation with the input the vehicle receives
+    f_bar = esc_step(P, S, O)
+    trim_step(P, S, O, f_bar, active)
+    _propagate_observers(P, S, O, active, eta, f_bar)
 
 
 @dataclass(frozen=True)
@@ -450,7 +419,7 @@ class ControllerOptions:
     modes: tuple[int, ...] = (0,)  # failure modes of the family; (0,) = single model
     recovery: str = "auto"  # reconfiguration of the failure modes (companion.fault.recovery)
     wls_lambda: float = 1.0e4
-    yaw_track_w: float = 4.0  # rad/s: how fast a yaw-free mode's yaw reference follows the yaw
+    yaw_track_frequency: float = 4.0  # rad/s: how fast a yaw-free mode's yaw reference follows the yaw (yaw_tracker)
     reduced_attitude: bool = True  # a yaw-free mode flies the thrust direction on S^2 (reduced_attitude)
     heading_law: str = "euler"  # "reduced": modes that keep yaw fly the thrust direction plus a heading loop
     attitude: str = "euler"  # "geometric": the attitude on SO(3) (companion.control.geometric_controller)
@@ -475,76 +444,39 @@ class FlightController:
         self.rot_design = ehgo.design_chain(rt.alpha, rt.eps, self.period_s, 2, options.discretisation)
         # sigma_rho^ -> [sigma_f, sigma_f'] and varsigma_xi^ -> [varsigma_f, .]: s^2 + 2 s / tau + 1 / tau^2
         # (critically damped, exact on a ramp); tau 0 = off (the designs are then unused)
-        dist_filter_s = vehicle.control.disturbance_filter_s
-        rot_filter_s = vehicle.control.rotation_disturbance_filter_s
-        self.dist_design = ehgo.design_chain(DISTURBANCE_FILTER_ALPHA, dist_filter_s or 1.0, self.period_s, 1,
-                                             options.discretisation)
-        self.rdist_design = ehgo.design_chain(DISTURBANCE_FILTER_ALPHA, rot_filter_s or 1.0, self.period_s, 1,
+        self.dist_design = ehgo.design_chain(DISTURBANCE_FILTER_ALPHA, vehicle.control.disturbance_filter_s or 1.0,
+                                             self.period_s, 1, options.discretisation)
+        self.rdist_design = ehgo.design_chain(DISTURBANCE_FILTER_ALPHA,
+                                              vehicle.control.rotation_disturbance_filter_s or 1.0, self.period_s, 1,
                                               options.discretisation)
         rho_t, rho_r = len(tr.alpha), len(rt.alpha)
         n = vehicle.n_rotors
         modes = tuple(options.modes)
         K = len(modes)
-        effectiveness = np.array([allocation.mode_effectiveness(vehicle.mixer, m) for m in modes])
-        pinv = np.array([allocation.mode_inverse(vehicle.mixer, m) for m in modes])
         configs = [mode_config(vehicle, m, options.recovery, options.heading_law == "reduced") for m in modes]
-        w_v = np.array([c.weights for c in configs])
-        hessian = np.array([allocation.wls_problem(B, w, options.wls_lambda) for B, w in zip(effectiveness, w_v)])
-        P_xi = [lyapunov_blocks(b1, b2) for b1, b2 in ((vehicle.control.beta[0], vehicle.control.beta[1]),) * 2
-                + ((vehicle.control.beta_yaw[0], vehicle.control.beta_yaw[1]),)]
-        esc = EscDiscretisation(self.period_s, vehicle.esc.time_constant_s)
-        sat_t = np.full(rho_t, 1e9)
-        sat_t[1] = obs.sat_velocity
-        sat_t[2:] = obs.sat_translational_disturbance
-        sat_r = np.full(rho_r, 1e9)
-        sat_r[0] = obs.sat_attitude_error
-        sat_r[1] = obs.sat_attitude_rate
-        sat_r[2:] = obs.sat_rotational_disturbance
-        c = vehicle.control
-        # the nominal mode's allocation once heading comes second (the kernel's yaw_excess switch)
-        w_prio = np.array([1.0, 1.0, 1.0, YAW_PRIORITY * vehicle.arm_length_m / vehicle.drag_ratio_m])
-        yaw_all = yaw_range(vehicle.mixer, np.full(n, vehicle.min_force_n), np.full(n, vehicle.max_force_n),
-                            vehicle.mass_kg * GRAVITY)
-        yaw_excess_limit = 0.0
-        if options.heading_law == "euler" and yaw_all.feasible:
-            yaw_excess_limit = YAW_EXCESS_FRACTION * min(-yaw_all.tau_min, yaw_all.tau_max) / vehicle.inertia[2]
-        rh = _relaxed_hover_designs(vehicle, configs, self.period_s, options.relaxed_hover_lqr)
+        alloc = allocation_params(vehicle, modes, configs, options.wls_lambda)
         self.modes = modes
         self.params = Record(
-            mass=vehicle.mass_kg, gravity=GRAVITY, inertia=vehicle.inertia.astype(float),
-            beta1=np.array([c.beta[0], c.beta[0], c.beta_yaw[0]]), beta2=np.array([c.beta[1], c.beta[1], c.beta_yaw[1]]),
-            gamma1=c.gamma[0], gamma2=c.gamma[1], max_tilt=c.max_tilt_rad,
-            Phi_t=self.trans_design.Phi, Gamma_t=self.trans_design.Gamma, Lc_t=self.trans_design.Lc,
-            Phi_r=self.rot_design.Phi, Gamma_r=self.rot_design.Gamma, Lc_r=self.rot_design.Lc,
-            sat_t=sat_t, sat_r=sat_r, position_bound=obs.position_bound_m,
-            effectiveness=effectiveness, pinv=pinv, hessian=hessian,
-            f_min=np.array([c.f_min for c in configs]), f_max=np.array([c.f_max for c in configs]),
-            alloc_method=np.array([c.method for c in configs], dtype=np.int64), wls_weights=w_v,
-            # (numba records cannot hold boolean arrays: 0/1 integers)
-            wls_lambda=options.wls_lambda, yaw_free=np.array([c.yaw_free for c in configs], dtype=np.int64),
-            yaw_track_w=options.yaw_track_w, period=self.period_s, reduced_attitude=options.reduced_attitude,
-            reduced_heading=np.array([int(options.heading_law == "reduced" and not c.yaw_free) for c in configs], dtype=np.int64),
-            tied_yaw=np.array([c.tied_yaw for c in configs]), spin_target=np.array([c.spin_rate_rad_s for c in configs]),
-            spin_rate_gain=SPIN_RATE_GAIN, yaw_excess_limit=yaw_excess_limit,
-            hessian_prio=allocation.wls_problem(effectiveness[0], w_prio, options.wls_lambda), wls_weights_prio=w_prio,
-            hold_thrust_max=np.array([c.hold_thrust_max_n for c in configs]),
-            spin_band=np.array([0.2 * abs(c.spin_rate_rad_s) if c.spin_rate_rad_s else SPIN_BAND_RAD_S for c in configs]),
-            p11=np.array([p[0] for p in P_xi]), p12=np.array([p[1] for p in P_xi]), p22=np.array([p[2] for p in P_xi]),
-            c_fwd=vehicle.thrust_coeff_fwd, c_rev=max(vehicle.thrust_coeff_rev, 1e-12),
-            esc_decay=esc.decay, esc_k1=esc.k1, esc_k2=esc.k2,
-            map_fwd=vehicle.esc.map_fwd, map_rev=vehicle.esc.map_rev, reversible=vehicle.esc.reversible,
-            pwm_min=vehicle.esc.pwm_min_us, pwm_max=vehicle.esc.pwm_max_us,
-            actuator_model=options.actuator_model, use_disturbance=options.use_disturbance_estimates,
-            trim_gain=self.period_s / c.thrust_trim_s if c.thrust_trim_s > 0 else 0.0,
-            trim_limit=0.1 * vehicle.mass_kg * GRAVITY,
-            dist_filter=dist_filter_s > 0, Phi_ff=self.dist_design.Phi, Gamma_ff=self.dist_design.Gamma,
-            Lc_ff=self.dist_design.Lc,
-            rot_filter=rot_filter_s > 0, Phi_rd=self.rdist_design.Phi, Gamma_rd=self.rdist_design.Gamma,
-            Lc_rd=self.rdist_design.Lc, innovation_gain=innovation_gain(self.trans_design),
-            filter_noise=np.array(vehicle.control.disturbance_filter_noise_m, float), noise_rate=self.period_s / NOISE_WINDOW_S,
-            actuator_lead=vehicle.control.actuator_lead,
-            **rh,
+            **_tick_params(options, self.period_s), **translational_gains(vehicle), **attitude_gains(vehicle),
+            **_observer_params(vehicle, self.trans_design, self.rot_design, self.dist_design, self.rdist_design),
+            **noise_params(self.trans_design, vehicle.control.disturbance_filter_noise_m, self.period_s),
+            **alloc, **_family_params(options, configs), **spin_params(configs),
+            **yaw_tracker_params(options.yaw_track_frequency),
+            **yaw_excess_params(vehicle, options.heading_law, alloc["effectiveness"][0], options.wls_lambda,
+                                self.period_s),
+            **detector_params(vehicle), **actuation_params(vehicle, self.period_s, options.actuator_model),
+            **trim_params(vehicle, self.period_s),
+            **relaxed_hover_params(vehicle, configs, self.period_s, options.relaxed_hover_lqr),
         )
+        # state: what a tick updates. Xt (K, 3, rho_t) translational chains on position
+        # [p, p', sigma_rho, ...]; Xr (K, 3, rho_r) rotational chains on xi1 = eta - eta_r
+        # [xi1, xi2, varsigma_xi, ...]; Xa (3, rho_r) the absolute-attitude chain on eta;
+        # w_model (n,) modelled rotor speeds (rad/s); f_alloc (n,) and working (n,) the WLS
+        # warm start; trim (N); yaw_track (K, 2) yaw-free yaw references [psi, psi'];
+        # xi_prev (3, 2) the detector's last [xi1, xi2]; R_prev, omega_sr, tau_known,
+        # rates_valid the rates on SO(3); yaw_excess (rad/s^2) and heading_reduced;
+        # rh_zeta (m) the relaxed hover's integral; sig_f (K, 3, 2), vs_f (3, 2) the
+        # band-limited disturbance chains; innovation_ms (m^2) the noise level.
         self.state = Record(
             Xt=np.zeros((K, 3, rho_t)), Xr=np.zeros((K, 3, rho_r)), w_model=np.zeros(n),
             f_alloc=np.zeros(n), working=np.zeros(n, dtype=np.int64), trim=0.0,
@@ -553,6 +485,11 @@ class FlightController:
             yaw_excess=0.0, heading_reduced=False, rh_zeta=0.0,
             sig_f=np.zeros((K, 3, 2)), vs_f=np.zeros((3, 2)), innovation_ms=0.0,
         )
+        # output: what a tick produced. Per model: eta_r, eta_r_dot (K, 3), thrust_ref (K,),
+        # f_t, f_t_dot (K, 3), sigma_norms (K,); the active model's torque (3,), forces
+        # (n,), w_cmd (n,), pwm (n,) whole microseconds, w_applied (n,) the speeds the ESC
+        # settles at for those pulses, wls_iterations, spin_rate, tilt_error; the
+        # detector's detector_stat, vdot, xi_norm_sq, sigma_abs (3,), signatures (n, 3).
         self.output = Record(
             eta_r=np.zeros((K, 3)), eta_r_dot=np.zeros((K, 3)), thrust_ref=np.zeros(K), torque=np.zeros(3),
             f_t=np.zeros((K, 3)), f_t_dot=np.zeros((K, 3)), spin_rate=0.0, tilt_error=0.0,

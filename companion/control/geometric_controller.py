@@ -4,7 +4,9 @@ attitude, the R^18 rotational observer, the desired-attitude observer and Lee's 
 the same allocation, ESC map and ESC model.
 
 It composes pure pieces (`ehgo`, `so3_ehgo`, `position_control`, `geometric_attitude`,
-`allocation`, `rotor`, `esc_model`, `esc_map`) and owns no maths of its own. The input is
+`tilt_error`) and the Euler tick's steps from the wrench to the rotors
+(`companion.control.actuation`: allocation, pulses, ESC model, thrust trim), and owns no
+maths of its own. The input is
 the attitude quaternion (w, x, y, z, FRD body -> NED, as ATTITUDE_QUATERNION and
 `vehicle_attitude` carry it); Euler angles never enter the attitude loop, so it flies any
 attitude, upside down included.
@@ -37,13 +39,13 @@ import numpy as np
 from companion._kernels.jit import kernel
 from companion._kernels.record import Record
 from companion.config.vehicle import Vehicle
-from companion.control.controller import ALLOC_WLS, ControllerOptions, FlightController, _saturated_block, allocate_pulses
+from companion.control.actuation import ALLOC_WLS, allocate_pulses, esc_step, trim_step
+from companion.control.controller import ControllerOptions, FlightController, reference_error_block
 from companion.control.geometric_attitude import attitude_error, desired_attitude, lee_torque, thrust_along_axis
 from companion.control.position_control import MIN_THRUST_FRACTION, acceleration_command, limit_tilt
+from companion.control.tilt_error import tilt_error
 from companion.estimation import ehgo, so3_ehgo
-from companion.models.esc_model import advance, mean_force
 from companion.models.rotation import matTvec3, rotation_from_quat
-from companion.models.rotor import force_from_speed
 
 
 @kernel
@@ -66,11 +68,7 @@ def geometric_tick(params: np.ndarray, state: np.ndarray, output: np.ndarray, p_
     Xt = S.Xt[0]
     if has_position:
         ehgo.correct(Xt, p_meas, P.Lc_t)
-    rel = Xt.copy()
-    for a in range(3):
-        rel[a, 0] -= ref[0, a]
-        rel[a, 1] -= ref[1, a]
-    rho1, rho2, sig, _ = _saturated_block(rel, P.sat_t, P.position_bound, True)
+    rho1, rho2, sig, _ = reference_error_block(P, Xt, ref)
     f_t = limit_tilt(acceleration_command(rho1, rho2, dist * sig, ref[2], P.gamma1, P.gamma2, P.gravity),
                      P.max_tilt, P.gravity)
     O.f_t[0] = f_t
@@ -90,16 +88,17 @@ def geometric_tick(params: np.ndarray, state: np.ndarray, output: np.ndarray, p_
     R_hat = so3_ehgo.columns(S.Xg, 0)
     omega_b = _saturate_norm(matTvec3(R_hat, so3_ehgo.inertial_rate(R_hat, so3_ehgo.columns(S.Xg, 1))), P.sat_r[1])
     sigma_I = _saturate_norm(so3_ehgo.disturbance(R, S.Xg), P.sat_r[2])
-    w_d, w_d_dot = so3_ehgo.desired_rates(Rd, S.Xd)
-    w_d = _saturate_norm(w_d, P.sat_r[1])
-    w_d_dot = _saturate_norm(w_d_dot, P.sat_desired_accel)
-    tau, e_R, e_W = lee_torque(R, Rd, omega_b, w_d, w_d_dot, dist * sigma_I, P.inertia, P.kR, P.kW, P.half_angle)
+    omega_d, omega_d_dot = so3_ehgo.desired_rates(Rd, S.Xd)
+    omega_d = _saturate_norm(omega_d, P.sat_r[1])
+    omega_d_dot = _saturate_norm(omega_d_dot, P.sat_desired_accel)
+    tau, e_R, e_W = lee_torque(R, Rd, omega_b, omega_d, omega_d_dot, dist * sigma_I, P.inertia, P.kR, P.kW,
+                               P.half_angle)
     u_ref = thrust_along_axis(f_t, R, P.mass, MIN_THRUST_FRACTION * P.mass * P.gravity)
     O.psi = attitude_error(R, Rd)
     O.e_R[:] = e_R
     O.e_W[:] = e_W
     O.omega_b[:] = omega_b
-    O.omega_bd[:] = w_d
+    O.omega_bd[:] = omega_d
     O.sigma_I[:] = sigma_I
     O.R_d[:] = Rd
     # Z-Y-X Euler angles of Rd: the Euler-mode reference channel, for logs and metrics only
@@ -108,8 +107,7 @@ def geometric_tick(params: np.ndarray, state: np.ndarray, output: np.ndarray, p_
     O.eta_r[0, 2] = math.atan2(Rd[1, 0], Rd[0, 0])
     O.thrust_ref[0] = u_ref
     O.spin_rate = omega_b[2]
-    nf = math.sqrt(f_t[0] * f_t[0] + f_t[1] * f_t[1] + f_t[2] * f_t[2])
-    O.tilt_error = math.acos(min(1.0, max(-1.0, -(f_t[0] * R[0, 2] + f_t[1] * R[1, 2] + f_t[2] * R[2, 2]) / nf)))
+    O.tilt_error = tilt_error(f_t, R[:, 2])
 
     # 3: allocation and the pulses (as the Euler mode's)
     u = np.empty(4)
@@ -118,19 +116,13 @@ def geometric_tick(params: np.ndarray, state: np.ndarray, output: np.ndarray, p_
     O.torque[:] = tau
     allocate_pulses(P, S, O, u, 0, P.alloc_method[0] == ALLOC_WLS, P.hessian[0], P.wls_weights[0])
 
-    # 4: ESC model, trim, propagation with the input the vehicle receives
-    if P.actuator_model:
-        f_bar = mean_force(S.w_model, O.w_applied, P.esc_k1, P.esc_k2, P.c_fwd, P.c_rev)
-    else:
-        f_bar = force_from_speed(O.w_applied, P.c_fwd, P.c_rev)
-    S.w_model[:] = advance(S.w_model, O.w_applied, P.esc_decay)
+    # 4: ESC model, trim, propagation with the input the vehicle receives (as the Euler mode's)
+    f_bar = esc_step(P, S, O)
+    trim_step(P, S, O, f_bar, 0)
     u_bar = np.zeros(4)
     for i in range(4):
         for j in range(n):
             u_bar[i] += P.effectiveness[0, i, j] * f_bar[j]
-    if P.trim_gain > 0.0:
-        trim = S.trim + P.trim_gain * (u_ref - u_bar[0])
-        S.trim = min(P.trim_limit, max(-P.trim_limit, trim))
     phi_t = -(u_bar[0] / P.mass) * R[:, 2]
     phi_t[2] += P.gravity
     ehgo.propagate(Xt, phi_t, P.Phi_t, P.Gamma_t)

@@ -17,6 +17,10 @@ Reference rates [2.19, 2.20] for any yaw: with `f'' = Rz^T f_t' + psi_r' [f'_y, 
 and `f_t' = -gamma1 rho2 - gamma2 (a^ - p_r'') - sigma_rho' + p_r'''` with `a^` the
 acceleration the model predicts from the modelled thrust. `sigma_rho'` is zero for a
 third-order chain and the chain's own estimate for a higher one.
+
+Gains (fields of the controller's params record, built by `translational_gains`):
+  mass (kg), gravity (m/s^2), gamma1, gamma2 (`[control] gamma`), max_tilt (rad, the
+  reference roll/pitch limit; `FlightController.set_tilt_limit` lowers it in flight)
 """
 
 from __future__ import annotations
@@ -26,8 +30,15 @@ import math
 import numpy as np
 
 from companion._kernels.jit import kernel
+from companion.config.vehicle import GRAVITY, Vehicle
 
 MIN_THRUST_FRACTION = 0.2  # never command less than 0.2 g of upward specific thrust
+
+
+def translational_gains(vehicle: Vehicle) -> dict:
+    """The translational law's fields of the params record, from the vehicle file."""
+    c = vehicle.control
+    return dict(mass=vehicle.mass_kg, gravity=GRAVITY, gamma1=c.gamma[0], gamma2=c.gamma[1], max_tilt=c.max_tilt_rad)
 
 
 @kernel

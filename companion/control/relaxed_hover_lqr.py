@@ -41,6 +41,13 @@ schedule of designs (`schedule`, `scheduled_design`).
 
 Pure: arrays in, arrays out; `design` is numpy/scipy (once, at set-up), the per-tick functions
 are kernels.
+
+Parameters (fields of the controller's params record, built by `relaxed_hover_params`; per
+model k of the family and design g of the schedule, zeros for a mode that need not spin):
+  rh_on (K,) 0/1, rh_spin (K, G) |r| rad/s of each design, rh_margin (K,) rad/s
+  (`scheduled_design`), rh_gain (K, G, n, 7 + n), rh_n_bar (K, G, 3), rh_basis (K, G, 3, 2),
+  rh_omega_bar (K, G, 3) rad/s, rh_w_bar (K, G, n) rad/s, rh_running (K, n) 0/1,
+  rh_w_max rad/s (the ESC's largest speed)
 """
 
 from __future__ import annotations
@@ -53,6 +60,7 @@ from scipy.linalg import expm, solve_discrete_are
 from scipy.optimize import least_squares
 
 from companion._kernels.jit import kernel
+from companion.config.vehicle import GRAVITY, Vehicle
 
 # LQR weights (RH-3): the down direction in the body most (it is the tilt); the rates normal
 # to the spin, the vertical speed and its integral gently, the rotor speeds barely. The spin:
@@ -232,6 +240,32 @@ def schedule(M: np.ndarray, running: np.ndarray, c: float, J: np.ndarray, m: flo
     spin weighted `Q_SPIN_CAPTURE` below r*, `Q_SPIN` at r*."""
     return [design(M, running, c, J, m, g, tau_m, T, w_max, f * spin, Q_SPIN if f == SCHEDULE[-1] else Q_SPIN_CAPTURE)
             for f in SCHEDULE]
+
+
+def relaxed_hover_params(vehicle: Vehicle, configs: list, period_s: float, enabled: bool) -> dict:
+    """Per mode, the gain-scheduled relaxed-hover LQR (`SCHEDULE` fractions of the mode's
+    spin rate) of the modes that must spin (`spin_rate_rad_s` != 0 in `configs`, the
+    family's `companion.fault.recovery.ModeConfig`s), from the vehicle file's mixer,
+    inertia, thrust coefficient and ESC; zeros (and `rh_on` 0) for the others, and for all
+    when not `enabled`."""
+    K, n, G = len(configs), vehicle.n_rotors, len(SCHEDULE)
+    out = dict(rh_on=np.zeros(K, dtype=np.int64), rh_spin=np.zeros((K, G)), rh_gain=np.zeros((K, G, n, 7 + n)),
+               rh_n_bar=np.zeros((K, G, 3)), rh_basis=np.zeros((K, G, 3, 2)), rh_omega_bar=np.zeros((K, G, 3)),
+               rh_w_bar=np.zeros((K, G, n)), rh_running=np.zeros((K, n)), rh_w_max=vehicle.esc.max_speed,
+               rh_margin=np.zeros(K))
+    for k, c in enumerate(configs):
+        if not (enabled and c.spin_rate_rad_s):
+            continue
+        for g, h in enumerate(schedule(
+                vehicle.mixer, (c.f_max > 0.0).astype(float), vehicle.thrust_coeff_fwd, vehicle.inertia.astype(float),
+                vehicle.mass_kg, GRAVITY, vehicle.esc.time_constant_s, period_s, vehicle.esc.max_speed, c.spin_rate_rad_s)):
+            out["rh_spin"][k, g] = abs(h.spin)
+            out["rh_gain"][k, g], out["rh_n_bar"][k, g], out["rh_basis"][k, g] = h.gain, h.n_bar, h.basis
+            out["rh_omega_bar"][k, g], out["rh_w_bar"][k, g] = h.omega_bar, h.w_bar
+            out["rh_running"][k] = h.running
+        out["rh_on"][k] = 1
+        out["rh_margin"][k] = SCHEDULE_MARGIN * abs(c.spin_rate_rad_s)
+    return out
 
 
 @kernel

@@ -5,7 +5,9 @@ A unidirectional ESC has only the forward map (c is the pulse at which the motor
 a bidirectional (3D) ESC has both, with a dead band between the reverse map's c (the
 largest pulse that still turns backwards) and the forward map's c. Pulses are clamped to
 the configured limits; the inverse maps a pulse to the speed the ESC settles at, with the
-dead band and anything below a unidirectional ESC's start pulse mapping to 0.
+dead band and anything below a unidirectional ESC's start pulse mapping to 0. The pulses a
+controller sends are whole microseconds (`whole_pulses`): what the ESC receives, and so
+what the speed it settles at must be computed from.
 
 Coefficients travel as float64 arrays `(a, b, c)`; kernels loop over rotors.
 """
@@ -58,6 +60,15 @@ def pwm_from_speed(
             p = _quadratic(rev, w[j])
         out[j] = min(pwm_max, max(pwm_min, p))
     return out
+
+
+@kernel
+def whole_pulses(
+    w: np.ndarray, fwd: np.ndarray, rev: np.ndarray, reversible: bool, pwm_min: float, pwm_max: float
+) -> np.ndarray:
+    """Pulse widths (us) that command speeds `w` (rad/s), clamped to [pwm_min, pwm_max] and
+    rounded to whole microseconds (half to even), as the flight controller forwards them."""
+    return np.round(pwm_from_speed(w, fwd, rev, reversible, pwm_min, pwm_max))
 
 
 @kernel
