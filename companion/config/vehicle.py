@@ -245,7 +245,8 @@ def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
     min_speed = esc_t.number("min_speed_rad_s", 0.0, nonnegative=True)
     esc_t.finish()
     _check_esc_maps(esc_t, map_fwd, map_rev, reversible, pwm_min, pwm_max)
-    esc = EscParams(reversible, tau_m, reversal, pwm_min, pwm_max, map_fwd, map_rev, min_speed)
+    esc = EscParams(reversible=reversible, time_constant_s=tau_m, reversal_time_s=reversal, pwm_min_us=pwm_min,
+                    pwm_max_us=pwm_max, map_fwd=map_fwd, map_rev=map_rev, min_speed_rad_s=min_speed)
 
     ctl = top.table("control")
     rate = ctl.number("rate_hz", positive=True)
@@ -337,9 +338,12 @@ def parse_vehicle(data: dict, source: str = "<vehicle>") -> Vehicle:
         thrust_coeff_fwd=c_fwd,
         thrust_coeff_rev=c_rev if reversible else 0.0,
         esc=esc,
-        control=ControlParams(rate, beta, beta_yaw, gamma, max_tilt, thrust_trim, model_limit, model_window,
-                              attitude_law, attitude, geo_gains, geo_gains_yaw, geo_error, flip_tilt, dist_filter, rot_filter,
-                              filter_noise, actuator_lead),
+        control=ControlParams(
+            rate_hz=rate, beta=beta, beta_yaw=beta_yaw, gamma=gamma, max_tilt_rad=max_tilt, thrust_trim_s=thrust_trim,
+            model_disturbance_limit=model_limit, model_disturbance_window_s=model_window, attitude_law=attitude_law,
+            attitude=attitude, geometric_gains=geo_gains, geometric_gains_yaw=geo_gains_yaw, geometric_error=geo_error,
+            flip_recovery_tilt_rad=flip_tilt, disturbance_filter_s=dist_filter, rotation_disturbance_filter_s=rot_filter,
+            disturbance_filter_noise_m=filter_noise, actuator_lead=actuator_lead),
         observer=observer,
         attitude_std_rad=attitude_std,
         airframe=airframe,
