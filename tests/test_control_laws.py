@@ -148,9 +148,10 @@ HEX = load_vehicle("hex550")
 
 
 def test_thrust_trim_integrates_the_shortfall_and_saturates_at_its_limit():
-    p = trim_params(HEX, 0.01)
-    assert p["trim_gain"] == pytest.approx(0.01 / HEX.control.thrust_trim_s)
-    assert p["trim_limit"] == pytest.approx(0.1 * HEX.mass_kg * GRAVITY)
+    quad = load_vehicle("quad-x")  # (hex550 flies without the trim, as the seed does)
+    p = trim_params(quad, 0.01)
+    assert quad.control.thrust_trim_s > 0.0 and p["trim_gain"] == pytest.approx(0.01 / quad.control.thrust_trim_s)
+    assert p["trim_limit"] == pytest.approx(0.1 * quad.mass_kg * GRAVITY)
     gain, limit = 0.01, 2.0
     assert updated_trim(0.0, 18.0, 17.0, gain, limit) == pytest.approx(0.01)  # 1 N short: asked back slowly
     assert updated_trim(0.5, 17.0, 18.0, gain, limit) == pytest.approx(0.49)  # too much: given back
@@ -166,10 +167,7 @@ def test_thrust_trim_integrates_the_shortfall_and_saturates_at_its_limit():
 
 
 def test_trim_off_when_no_time_constant():
-    import dataclasses
-
-    vehicle = dataclasses.replace(HEX, control=dataclasses.replace(HEX.control, thrust_trim_s=0.0))
-    assert trim_params(vehicle, 0.01)["trim_gain"] == 0.0
+    assert HEX.control.thrust_trim_s == 0.0 and trim_params(HEX, 0.01)["trim_gain"] == 0.0
 
 
 def test_yaw_excess_filter_has_its_time_constant():
@@ -178,7 +176,8 @@ def test_yaw_excess_filter_has_its_time_constant():
     level, ticks = 0.0, round(YAW_EXCESS_TAU_S / T)
     for _ in range(ticks):
         level = filtered_yaw_excess(level, -2.0, rate)  # the size of the disturbance counts, not its sign
-    assert level == pytest.approx(2.0 * (1.0 - math.exp(-1.0)), rel=0.03)  # 63 % after one time constant
+    assert level == pytest.approx(2.0 * (1.0 - (1.0 - T / YAW_EXCESS_TAU_S) ** ticks))  # first order, T / tau a tick
+    assert level == pytest.approx(2.0 * (1.0 - math.exp(-1.0)), rel=0.05)  # about 63 % after one time constant
     for _ in range(20 * ticks):
         level = filtered_yaw_excess(level, 2.0, rate)
     assert level == pytest.approx(2.0, rel=1e-6)

@@ -7,7 +7,10 @@ Two solvers, both pure:
   Exact whenever no bound binds; the seed's nominal allocation.
 - `wls_allocate`: the constrained weighted least-squares problem
 
-      minimise  |f - f_pref|^2 + lam |diag(w_v) (B f - u)|^2   s.t.  f_min <= f <= f_max
+      minimise  |f - f_pref|^2 + lam |diag(wrench_weights) (B f - u)|^2   s.t.  f_min <= f <= f_max
+
+  (`wrench_weights` (4,): how much each of thrust, roll, pitch and yaw counts; the
+  dissertation's w_v [3.6])
 
   solved by a primal active-set method (Härkegård 2002, "Efficient active set algorithms
   for solving constrained least squares problems in aircraft control allocation"): each
@@ -53,9 +56,9 @@ def clip_allocate(M_pinv: np.ndarray, u: np.ndarray, f_min: np.ndarray, f_max: n
     return f
 
 
-def wls_problem(B: np.ndarray, w_v: np.ndarray, lam: float) -> np.ndarray:
-    """The Hessian `H = I + lam B^T diag(w_v^2) B` of the WLS cost (n x n), fixed per mode."""
-    return np.eye(B.shape[1]) + lam * B.T @ np.diag(np.asarray(w_v, float) ** 2) @ B
+def wls_problem(B: np.ndarray, wrench_weights: np.ndarray, lam: float) -> np.ndarray:
+    """The Hessian `H = I + lam B^T diag(wrench_weights^2) B` of the WLS cost (n x n), fixed per mode."""
+    return np.eye(B.shape[1]) + lam * B.T @ np.diag(np.asarray(wrench_weights, float) ** 2) @ B
 
 
 @kernel
@@ -93,7 +96,7 @@ def _cholesky_solve(H: np.ndarray, free: np.ndarray, rhs: np.ndarray) -> np.ndar
 
 @kernel
 def wls_allocate(
-    H: np.ndarray, B: np.ndarray, w_v: np.ndarray, lam: float, u: np.ndarray,
+    H: np.ndarray, B: np.ndarray, wrench_weights: np.ndarray, lam: float, u: np.ndarray,
     f_pref: np.ndarray, f_min: np.ndarray, f_max: np.ndarray,
     f_start: np.ndarray, working: np.ndarray, max_iter: int,
 ) -> int:
@@ -103,12 +106,12 @@ def wls_allocate(
     case `f_start` holds the best feasible point reached).
     """
     n = H.shape[0]
-    # gradient of the cost is H f - g, with g = f_pref + lam B^T diag(w_v^2) u
+    # gradient of the cost is H f - g, with g = f_pref + lam B^T diag(wrench_weights^2) u
     g = f_pref.copy()
     for j in range(n):
         acc = 0.0
         for i in range(B.shape[0]):
-            acc += B[i, j] * w_v[i] * w_v[i] * u[i]
+            acc += B[i, j] * wrench_weights[i] * wrench_weights[i] * u[i]
         g[j] += lam * acc
     f = f_start
     for j in range(n):

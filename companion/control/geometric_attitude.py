@@ -95,9 +95,9 @@ def lee_torque(R: np.ndarray, Rd: np.ndarray, omega_b: np.ndarray, omega_bd: np.
         c = 1.0 + A[0, 0] + A[1, 1] + A[2, 2]
         e_R *= 2.0 / math.sqrt(max(c, HALF_ANGLE_FLOOR))
     C = matTmul3(R, Rd)
-    w_d = matvec3(C, omega_bd)
-    e_W = omega_b - w_d
-    feed = cross(omega_b, w_d) - matvec3(C, omega_bd_dot)
+    omega_d_body = matvec3(C, omega_bd)  # the desired rate seen in the body
+    e_W = omega_b - omega_d_body
+    feed = cross(omega_b, omega_d_body) - matvec3(C, omega_bd_dot)
     acc = -kR * e_R - kW * e_W - feed - matTvec3(R, sigma_I)
     tau = inertia * acc + cross(omega_b, inertia * omega_b)
     return tau, e_R, e_W

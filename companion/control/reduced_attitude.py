@@ -51,7 +51,7 @@ Notation (NED, FRD, SI): `b3 = R e3` the body z axis in NED (thrust acts along -
    aerodynamic yaw drag in the model, so the spin is held by the allocation, not by drag):
    where the rotors left cannot hover level without a yaw torque (`c0 u` of
    `companion.fault.reconfiguration`), the spin is regulated to the rate r* of a hover without
-   yaw torque by a static body torque `tau_s` (the controller's `_relaxed_torque`), which the
+   yaw torque by a static body torque `tau_s` (`companion.control.spin_regulation`), which the
    gyroscopic torque balances when the body rates are tilted from the body z axis:
        Omega_bar = [tau_s,y / ((J_x - J_z) r), tau_s,x / ((J_z - J_y) r), r],  Omega_bar x J Omega_bar = tau_s,
    and the controlled axis becomes the spin axis `n_B = Omega_bar / |Omega_bar|` (its NED
@@ -108,10 +108,10 @@ def reduced_attitude_command(
     along = n[0] * f_t_dot[0] + n[1] * f_t_dot[1] + n[2] * f_t_dot[2]
     b3d_dot = -(f_t_dot - along * n) / norm  # (1)
     e = cross(axis, b3d)  # (2)
-    w_ff = cross(b3d, b3d_dot)
-    omega_d_i = k_p * e + w_ff
-    w_i = matvec3(R, omega)  # inertial angular velocity
-    axis_dot = cross(w_i, axis)
+    omega_ff = cross(b3d, b3d_dot)
+    omega_d_i = k_p * e + omega_ff
+    omega_i = matvec3(R, omega)  # inertial angular velocity
+    axis_dot = cross(omega_i, axis)
     e_dot = cross(axis_dot, b3d) + cross(axis, b3d_dot)
     omega_d = matTvec3(R, omega_d_i) + bar  # (3)
     omega_d_dot = -cross(omega, omega_d) + matTvec3(R, k_p * e_dot)
