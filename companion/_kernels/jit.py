@@ -40,3 +40,13 @@ numba.config.CACHE_DIR = os.environ["NUMBA_CACHE_DIR"]
 def kernel(fn):
     """Compile `fn` as a cached, nopython, non-fastmath (bit-reproducible) kernel."""
     return numba.njit(cache=True, fastmath=False, nogil=True)(fn)
+
+
+def kernel_step(fn):
+    """A kernel that is a step of other kernels (or a small law they call once a model):
+    inlined into its callers at numba's IR level, since a call between separately compiled
+    kernels costs some tens of nanoseconds (their arrays cross as unpacked structures) and
+    the control tick is written as a sequence of steps, several per model of the family.
+    Callable from Python too, as a kernel. (Its name keeps `@kernel` in the source, so the
+    cache key above sees the file.)"""
+    return numba.njit(cache=True, fastmath=False, nogil=True, inline="always")(fn)

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from companion._kernels.jit import kernel
+from companion._kernels.jit import kernel, kernel_step
 from companion.config.vehicle import Vehicle
 from companion.control import allocation
 from companion.control.thrust_trim import delivered_thrust, updated_trim
@@ -66,7 +66,7 @@ def allocation_params(vehicle: Vehicle, modes: tuple[int, ...], configs: list, w
         wls_lambda=wls_lambda)
 
 
-@kernel
+@kernel_step
 def pulses(P, O, speeds: np.ndarray) -> None:
     """Write the commanded `speeds` (rad/s) to `O.w_cmd`, their pulses rounded to whole
     microseconds to `O.pwm` and the speeds the ESC settles at for those pulses to
@@ -108,7 +108,7 @@ def allocate_pulses(P, S, O, u: np.ndarray, active: int, wls: bool, hessian: np.
     pulses(P, O, speed_from_force(O.forces, P.c_fwd, P.c_rev))
 
 
-@kernel
+@kernel_step
 def esc_step(P, S, O) -> np.ndarray:
     """Advance the ESC model `S.w_model` over the tick under the settled speeds
     `O.w_applied`; return the rotor forces (N) to propagate the observers with."""
@@ -120,7 +120,7 @@ def esc_step(P, S, O) -> np.ndarray:
     return f_bar
 
 
-@kernel
+@kernel_step
 def trim_step(P, S, O, f_bar: np.ndarray, k: int) -> None:
     """The thrust trim `S.trim` after a tick in which model k asked for `O.thrust_ref[k]`
     and the rotors delivered `f_bar` (N)."""

@@ -78,7 +78,7 @@ from companion.fault.recovery import mode_config
 from companion.models.dynamics import rotational_known_part, translational_known_part
 from companion.models.rotation import body_rate_matrix, matvec3, rotation_from_euler, thrust_axis, wrap_angle
 from companion.models.rotor import force_from_speed
-from companion._kernels.jit import kernel
+from companion._kernels.jit import kernel, kernel_step
 from companion._kernels.record import Record
 from companion.config.vehicle import Vehicle
 
@@ -162,7 +162,7 @@ def _saturated_block(X: np.ndarray, bounds: np.ndarray, position_bound: float, u
     return s0, s1, s2, s3
 
 
-@kernel
+@kernel_step
 def reference_error_block(P, X: np.ndarray, ref: np.ndarray):
     """`rho1, rho2, sigma_rho, sigma_rho'`: the saturated estimates of a translational
     chain X (3, rho_t) relative to the reference sample `ref` (position, velocity rows).
@@ -174,7 +174,7 @@ def reference_error_block(P, X: np.ndarray, ref: np.ndarray):
     return _saturated_block(rel, P.sat_t, P.position_bound, True)
 
 
-@kernel
+@kernel_step
 def _translational_step(P, S, O, k: int, active: int, p_meas: np.ndarray, has_position: bool, eta: np.ndarray,
                         ref: np.ndarray, f_now: np.ndarray, ff_weight: float, dist: float):
     """Step 1 for model k: observer correction, `f_t` (tilt-limited) and `f_t'` (written
@@ -201,7 +201,7 @@ def _translational_step(P, S, O, k: int, active: int, p_meas: np.ndarray, has_po
     return f_t, f_t_dot
 
 
-@kernel
+@kernel_step
 def _attitude_reference_step(P, S, O, k: int, eta: np.ndarray, f_t: np.ndarray, f_t_dot: np.ndarray, psi_r: float,
                              psi_r_dot: float) -> None:
     """Step 2 for model k: `O.eta_r[k]`, `O.eta_r_dot[k]` and `O.thrust_ref[k]` from `f_t`."""
@@ -224,7 +224,7 @@ def _attitude_reference_step(P, S, O, k: int, eta: np.ndarray, f_t: np.ndarray, 
     O.eta_r_dot[k] = rates
 
 
-@kernel
+@kernel_step
 def _rotational_observer_step(P, S, O, k: int, eta: np.ndarray) -> None:
     """Step 2 for model k: the rotational chain corrected with `wrap(eta - eta_r)`,
     `O.sigma_norms[k]`, and a yaw-free model's yaw tracker advanced."""
@@ -237,7 +237,7 @@ def _rotational_observer_step(P, S, O, k: int, eta: np.ndarray) -> None:
         track_yaw(S.yaw_track[k], eta[2], P.yaw_track_frequency, P.period)
 
 
-@kernel
+@kernel_step
 def _absolute_chain_step(P, S, O, eta: np.ndarray) -> None:
     """Step 2, nominal model: the absolute-attitude chain (failure detection) measures eta
     itself, so its disturbance estimate is free of the attitude reference and of position
@@ -255,7 +255,7 @@ def _absolute_chain_step(P, S, O, eta: np.ndarray) -> None:
     O.sigma_abs[:] = S.Xa[:, 2]
 
 
-@kernel
+@kernel_step
 def _body_rates(P, S, O, active: int, eta: np.ndarray, R: np.ndarray):
     """Step 3: `(omega^, W)`, the body rates (rad/s) the active model's law flies on and the
     Euler-rate -> body-rate matrix W at eta: from the absolute chain (Omega = W eta'), or
@@ -276,7 +276,7 @@ def _body_rates(P, S, O, active: int, eta: np.ndarray, R: np.ndarray):
     return omega_hat, Wb
 
 
-@kernel
+@kernel_step
 def _reduced_attitude_wrench(P, S, O, active: int, eta: np.ndarray, R: np.ndarray, Wb: np.ndarray,
                              omega_hat: np.ndarray, psi_r: float, psi_r_dot: float, dist: float) -> np.ndarray:
     """Step 3, yaw given up or second: the wrench [u N, tau N m] of the thrust direction on
@@ -304,7 +304,7 @@ def _reduced_attitude_wrench(P, S, O, active: int, eta: np.ndarray, R: np.ndarra
     return u
 
 
-@kernel
+@kernel_step
 def _euler_wrench(P, S, O, active: int, eta: np.ndarray, ff_weight: float, dist: float) -> np.ndarray:
     """Step 3, the Euler law: the wrench [u N, tau N m] of model `active` from its
     rotational chain (`attitude_control`)."""
@@ -327,7 +327,7 @@ def _euler_wrench(P, S, O, active: int, eta: np.ndarray, ff_weight: float, dist:
     return u
 
 
-@kernel
+@kernel_step
 def _relaxed_hover_step(P, S, O, active: int, R: np.ndarray, omega_hat: np.ndarray) -> None:
     """Step 3, a mode that must spin: the LQR about its relaxed hover commands the rotor
     speeds (`relaxed_hover_lqr`, RH-4), then `pulses`. Its vertical speed error is the
@@ -346,7 +346,7 @@ def _relaxed_hover_step(P, S, O, active: int, R: np.ndarray, omega_hat: np.ndarr
     pulses(P, O, speeds)
 
 
-@kernel
+@kernel_step
 def _propagate_observers(P, S, O, active: int, eta: np.ndarray, f_bar: np.ndarray) -> None:
     """Step 4: every model's chains propagated over the tick with its known parts under
     the mean rotor forces `f_bar` (N); the absolute chain on the active model's."""

@@ -18,11 +18,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from companion._kernels.jit import kernel
+from companion._kernels.jit import kernel_step
 from companion.models.rotation import wrap_angle
 
 
-@kernel
+@kernel_step
 def heading_torque(psi_r: float, psi_r_dot: float, yaw: float, omega: np.ndarray, sigma_z: float,
                    inertia: np.ndarray, beta1: float, beta2: float) -> float:
     """Body yaw torque (N m) for the heading reference `psi_r` (rad), `psi_r_dot` (rad/s),

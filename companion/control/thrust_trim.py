@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from companion._kernels.jit import kernel
+from companion._kernels.jit import kernel_step
 from companion.config.vehicle import GRAVITY, Vehicle
 
 TRIM_LIMIT_FRACTION = 0.1  # of the weight: the trim answers a sag, never a wrong mass
@@ -32,7 +32,7 @@ def trim_params(vehicle: Vehicle, period_s: float) -> dict:
                 trim_limit=TRIM_LIMIT_FRACTION * vehicle.mass_kg * GRAVITY)
 
 
-@kernel
+@kernel_step
 def delivered_thrust(effectiveness: np.ndarray, forces: np.ndarray) -> float:
     """Collective thrust (N) of rotor forces `forces` (N) through the thrust row of a
     (4, n) effectiveness matrix."""
@@ -42,7 +42,7 @@ def delivered_thrust(effectiveness: np.ndarray, forces: np.ndarray) -> float:
     return total
 
 
-@kernel
+@kernel_step
 def updated_trim(trim: float, wanted: float, delivered: float, gain: float, limit: float) -> float:
     """One tick of the trim (N): the shortfall `wanted - delivered` (N) integrated with
     `gain` (T / tau) and clipped to +-`limit` (N)."""

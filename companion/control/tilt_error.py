@@ -12,10 +12,10 @@ import math
 
 import numpy as np
 
-from companion._kernels.jit import kernel
+from companion._kernels.jit import kernel_step
 
 
-@kernel
+@kernel_step
 def tilt_error(f_t: np.ndarray, b3: np.ndarray) -> float:
     """The angle (rad, in [0, pi]) between `-b3` and `f_t` (both NED; `f_t` nonzero: the
     tilt limit keeps its vertical part)."""

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from companion._kernels.jit import kernel
+from companion._kernels.jit import kernel_step
 from companion.config.vehicle import GRAVITY, Vehicle
 from companion.control import allocation
 from companion.fault.reconfiguration import yaw_range
@@ -52,7 +52,7 @@ def yaw_excess_params(vehicle: Vehicle, heading_law: str, nominal_effectiveness:
                 wls_weights_prio=weights)
 
 
-@kernel
+@kernel_step
 def filtered_yaw_excess(level: float, yaw_disturbance: float, rate: float) -> float:
     """One tick of the filter (rad/s^2): `level` moved by `rate` (T / tau) towards
     |`yaw_disturbance`| (rad/s^2)."""

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from companion._kernels.jit import kernel
+from companion._kernels.jit import kernel_step
 from companion.models.rotation import wrap_angle
 
 
@@ -24,7 +24,7 @@ def yaw_tracker_params(frequency_rad_s: float) -> dict:
     return dict(yaw_track_frequency=frequency_rad_s)
 
 
-@kernel
+@kernel_step
 def track_yaw(track: np.ndarray, yaw: float, frequency: float, T: float) -> None:
     """Advance `track` = [psi_r (rad), psi_r' (rad/s)] in place by one tick of `T` s
     towards the measured `yaw` (rad); the angle is kept wrapped to (-pi, pi]."""

@@ -27,7 +27,7 @@ import math
 
 import numpy as np
 
-from companion._kernels.jit import kernel
+from companion._kernels.jit import kernel, kernel_step
 from companion.estimation.ehgo import ChainDesign
 
 NOISE_WINDOW_S = 1.0  # the innovations' mean square is averaged over about this long
@@ -53,7 +53,7 @@ def innovation_gain(design: ChainDesign) -> float:
     return math.sqrt(total)
 
 
-@kernel
+@kernel_step
 def innovation_mean_square(mean_square: float, measured: np.ndarray, predicted: np.ndarray, rate: float) -> float:
     """The running mean square (m^2, per axis) of the innovations moved by `rate`
     (T / NOISE_WINDOW_S) towards this tick's: `measured` (3,) position against the chain's

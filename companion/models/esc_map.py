@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from companion._kernels.jit import kernel
+from companion._kernels.jit import kernel, kernel_step
 
 
 @kernel
@@ -62,7 +62,7 @@ def pwm_from_speed(
     return out
 
 
-@kernel
+@kernel_step
 def whole_pulses(
     w: np.ndarray, fwd: np.ndarray, rev: np.ndarray, reversible: bool, pwm_min: float, pwm_max: float
 ) -> np.ndarray:
