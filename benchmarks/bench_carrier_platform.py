@@ -1,4 +1,4 @@
-"""Speed of the carrier-platform in-process simulation (spec 10): the seed task (10 s of
+"""Speed of the carrier-platform in-process simulation (docs/equations.md §10): the seed task (10 s of
 flight, 100 Hz control, 1 kHz RK4 plant) flown `--repeat` times after a warm-up, without
 and with the MCAP log, the log's own cost, and the cost of the parts of a control tick. Prints
 real-time factors (on wall time and on the process's CPU time) with the machine's load.

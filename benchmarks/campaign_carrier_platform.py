@@ -1,4 +1,4 @@
-"""Hidden-task campaign of the carrier-platform (spec 10): other end poses, durations of
+"""Hidden-task campaign of the carrier-platform (docs/equations.md §10): other end poses, durations of
 3-8 s, disturbance amplitudes 0.5-2x the seed's, position noise 0.1-1 mm, each flown
 in-process like `companion sim carrier-platform --in-process`. Prints one row per flight
 and the worst case against the bound: no loss of control, pose errors within 3x of the

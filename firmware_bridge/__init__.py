@@ -1,6 +1,6 @@
 """Motor-command bridge between the companion computer and the flight controller.
 
-PX4 has no stock MAVLink path for per-motor commands (spec section 1), so a small
+PX4 has no stock MAVLink path for per-motor commands (docs/interfaces.md, "Motor paths"), so a small
 flight-controller-side component accepts the companion's MOTOR_COMMAND messages and
 applies them, handing control back to the flight controller when the stream goes stale.
 
@@ -16,6 +16,6 @@ documented in docs/bridge-protocol.md.
 
 import os
 
-# Before anything imports pymavlink (spec section 1): without it pymavlink's mavutil builds
+# Before anything imports pymavlink (docs/interfaces.md, "MAVLINK20 before pymavlink"): without it pymavlink's mavutil builds
 # MAVLink 1 parsers without the signing state.
 os.environ.setdefault("MAVLINK20", "1")

@@ -39,7 +39,7 @@ class Disturbance:
     frequency: np.ndarray  # (K, 3) rad/s
     phase: np.ndarray  # (K, 3) rad
     constant: np.ndarray  # (3,)
-    frame: str = "euler"  # rotation only: "euler" (sigma_xi of the spec), "body" or "inertial" (sigma_I, spec 9)
+    frame: str = "euler"  # rotation only: "euler" (sigma_xi of docs/equations.md §3), "body" or "inertial" (sigma_I, docs/equations.md §9)
 
 
 @dataclass(frozen=True)

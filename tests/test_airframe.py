@@ -18,7 +18,7 @@ R, B = 0.275, 0.1  # the seed hexrotor's arm length (m) and drag-to-thrust ratio
 
 def test_hex550_airframe_gives_the_dissertations_hexrotor_matrix():
     """Thrust, roll, pitch and yaw per newton of rotor force, from the airframe's rotor
-    positions and spins, against the matrix printed in [A.5] (spec 2.1), typed here."""
+    positions and spins, against the matrix printed in [A.5] (docs/equations.md §2.1), typed here."""
     a = load_airframe("hex550")
     B_f, B_q = a.wrench_matrices()
     s3 = math.sqrt(3.0)

@@ -119,7 +119,7 @@ def test_branch_inverse_matches_esc_map():
                     np.where(pwm < rev[2], speed_on_branch(pwm, rev, False), 0.0))
     theirs = esc_map.speed_from_pwm(pwm, fwd, rev, True, 1000.0, 2000.0)
     np.testing.assert_allclose(ours, theirs, atol=1e-9)
-    assert ours[-1] == pytest.approx(910.0, abs=1.0) and ours[0] == pytest.approx(-948.0, abs=1.0)  # spec 2.4
+    assert ours[-1] == pytest.approx(910.0, abs=1.0) and ours[0] == pytest.approx(-948.0, abs=1.0)  # docs/equations.md §2.4
 
 
 def test_robust_fit_rejects_outliers_and_reports_them():

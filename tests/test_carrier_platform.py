@@ -1,4 +1,4 @@
-"""The chapter 4 carrier-platform vehicle (spec 10): its plant, its model, and its flight."""
+"""The chapter 4 carrier-platform vehicle (docs/equations.md §10): its plant, its model, and its flight."""
 
 from __future__ import annotations
 

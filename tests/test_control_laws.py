@@ -1,4 +1,4 @@
-"""Dynamics model, attitude reference (with the printed-sign check), torque law (spec 3-5)."""
+"""Dynamics model, attitude reference (with the printed-sign check), torque law (docs/equations.md §3-5)."""
 
 import math
 

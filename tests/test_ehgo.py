@@ -1,4 +1,4 @@
-"""EHGO chains: exact discretisation, pole matching, O(eps) recovery, Euler's limit (spec 5)."""
+"""EHGO chains: exact discretisation, pole matching, O(eps) recovery, Euler's limit (docs/equations.md §5)."""
 
 import math
 

@@ -51,7 +51,7 @@ def test_no_false_alarm_under_chapter3_disturbances_at_both_noise_levels():
 
 def test_seed_fixed_threshold_false_alarms_at_1mm_noise():
     """The seed's a0 = 2 on the Lyapunov statistic fires right after the arming window at
-    1 mm mocap noise (spec 7): why the residual statistic and adaptive thresholds exist."""
+    1 mm mocap noise (docs/equations.md §7): why the residual statistic and adaptive thresholds exist."""
     m = fly("seed-ch3", rotor=0, noise=1e-3, duration=10.0, statistic="lyapunov", adaptive_threshold=False, recovery="none")
     assert m["false_alarms"] == 1 and m["failure_detected_at_s"] < 3.0
 

@@ -1,4 +1,4 @@
-"""Geometric flight on SO(3) (spec 9, issue 15): the R^18 observer, the desired-attitude
+"""Geometric flight on SO(3) (docs/equations.md §9, issue 15): the R^18 observer, the desired-attitude
 observer, Lee's law, and two seed flights in-process."""
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ def _vee(S):
 
 def test_column_observer_is_stable_at_the_seeds_eps_and_rate_and_converges():
     """The nine column chains share the rotation chain's exact, pole-matched design
-    (spec 5.4): discrete error poles inside the unit circle at eps = 0.025, 100 Hz, and
+    (docs/equations.md §5.4): discrete error poles inside the unit circle at eps = 0.025, 100 Hz, and
     an estimate of R', sigma_I that converges on a rigid body spun by a known torque."""
     v = load_vehicle("hex550-geometric")
     T = 1.0 / v.control.rate_hz
@@ -90,7 +90,7 @@ def test_desired_attitude_is_right_handed_and_points_the_thrust():
         psi = rng.uniform(-math.pi, math.pi)
         Rd = desired_attitude(f, psi)
         assert np.allclose(Rd.T @ Rd, np.eye(3), atol=1e-12)
-        assert np.linalg.det(Rd) == pytest.approx(1.0)  # the handedness check of spec 9
+        assert np.linalg.det(Rd) == pytest.approx(1.0)  # the handedness check of docs/equations.md §9
         assert np.allclose(-Rd[:, 2], f / np.linalg.norm(f))  # thrust (along -b3) along f_t
         p = np.array([math.cos(psi), math.sin(psi), 0.0])  # heading point: b1d in the plane of b3d and p
         assert abs(Rd[:, 1] @ p) < 1e-12 and Rd[:, 0] @ p > 0
@@ -162,7 +162,7 @@ def test_vehicle_file_switch_is_validated(tmp_path):
 
 
 def test_seed_inverted_start_and_circle_in_process():
-    """The seed's two SO(3) flights (spec 9), shipped as scenarios."""
+    """The seed's two SO(3) flights (docs/equations.md §9), shipped as scenarios."""
     from sitl.inprocess import simulate
     from sitl.scenario import load_scenario
 

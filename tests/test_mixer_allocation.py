@@ -1,4 +1,4 @@
-"""Mixer matrices from geometry (spec 2.1), failure modes (2.5), allocation (6), App. E."""
+"""Mixer matrices from geometry (docs/equations.md §2.1), failure modes (§2.5), allocation (§6), App. E."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""Signed rotor force (spec 2.2), ESC first-order model (2.3), PWM maps (2.4)."""
+"""Signed rotor force (docs/equations.md §2.2), ESC first-order model (§2.3), PWM maps (§2.4)."""
 
 import numpy as np
 import pytest
@@ -27,7 +27,7 @@ def test_pwm_map_both_directions_round_trip():
     pwm = esc.pwm(w)
     assert np.all(np.diff(pwm) > 0)
     np.testing.assert_allclose(esc.speed(pwm), w, atol=1e-6)
-    # seed calibration endpoints (spec 2.4)
+    # seed calibration endpoints (docs/equations.md §2.4)
     assert esc.pwm(np.array([910.0]))[0] == pytest.approx(2000, abs=1)
     assert esc.pwm(np.array([-948.0]))[0] == pytest.approx(1000, abs=1)
 

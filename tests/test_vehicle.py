@@ -30,11 +30,11 @@ def test_hex550_carries_the_seed_parameters():
     assert v.esc.time_constant_s == 0.059 and v.esc.reversible
     assert v.control.beta == (40.0, 20.0) and v.control.gamma == (2.0, 1.5) and v.control.rate_hz == 100
     assert v.observer.rotation.eps == 0.025 and v.observer.rotation.alpha == (3.0, 3.0, 0.6)
-    # spec 2.6: hover needs about 2.98 N a rotor, 405 rad/s, about 1670 us
+    # docs/equations.md §2.6: hover needs about 2.98 N a rotor, 405 rad/s, about 1670 us
     assert v.hover_force_n == pytest.approx(2.98, abs=0.01)
     assert v.hover_speed_rad_s == pytest.approx(405, abs=1)
     assert v.esc.pwm(np.array([v.hover_speed_rad_s]))[0] == pytest.approx(1670, abs=2)
-    # spec 2.4: PWM 2000 is about +910 rad/s, 1000 about -948 rad/s
+    # docs/equations.md §2.4: PWM 2000 is about +910 rad/s, 1000 about -948 rad/s
     assert v.esc.max_speed == pytest.approx(910, abs=2)
     assert v.esc.max_reverse_speed == pytest.approx(-948, abs=2)
 

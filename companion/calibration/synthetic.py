@@ -10,7 +10,7 @@ the shipped file companion/vehicles/hex550.toml (`HEX550_*`, the dissertation's 
 5 to 20 % in every calibrated quantity: a calibration that wrote nothing, or wrote the
 shipped numbers back, would be told apart from one that fitted the data.
 
-The reversal model is the plant's (spec 2.3): brake first order toward zero until the motor
+The reversal model is the plant's (docs/equations.md §2.3): brake first order toward zero until the motor
 stalls (|w| below a small speed, then 0), a dwell at zero, then a first-order rise to the
 reverse speed.
 """

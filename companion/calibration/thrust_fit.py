@@ -6,7 +6,7 @@ with w the rotor speed (rad/s, negative in reverse), f the rotor force (N, posit
 forward thrust direction, so a reversed rotor pushes with f < 0) and c+, c- > 0 (N s^2).
 Each direction is a robust least-squares line through the origin in w^2 (residuals in N).
 When the yaw reaction torque Q (N m) is measured, the drag ratio of the mixer
-(spec 2.1, row 4: `s_j b f_j`) is the robust line through the origin Q = b f over every
+(docs/equations.md §2.1, row 4: `s_j b f_j`) is the robust line through the origin Q = b f over every
 turning sample; b > 0 in the vehicle file, so its magnitude is reported (the sign only says
 which way the measured rotor spins).
 Samples with |w| <= the stall speed carry no information about c and are left out.

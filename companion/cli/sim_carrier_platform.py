@@ -1,4 +1,4 @@
-"""`companion sim carrier-platform --in-process`: the chapter 4 vehicle (spec 10).
+"""`companion sim carrier-platform --in-process`: the chapter 4 vehicle (docs/equations.md §10).
 
 `companion sim` hands a scenario of this kind (`sitl/scenarios/multibody/`, or a file with
 `kind = "carrier-platform"`) here. It flies in-process only: there is no flight controller

@@ -1,11 +1,11 @@
 """The carrier-platform vehicle file (`companion/vehicles/multibody/*.toml`): what the
-companion believes about the chapter 4 vehicle (spec 10) and how it is tuned.
+companion believes about the chapter 4 vehicle (docs/equations.md §10) and how it is tuned.
 
 A vehicle of its own kind (`kind = "carrier-platform"`): the model's parameters of
 (4.1)-(4.2) (masses, inertias, rod length), the input limits the controller respects,
 the gains of (4.7) and the EHGO of (4.10) (one chain design for the three platform
 coordinates, one for the carrier angle), and the saturation bounds of the estimates the
-control sees (spec 5.3). Validated on load; an error names the file, the field and the
+control sees (docs/equations.md §5.3). Validated on load; an error names the file, the field and the
 reason.
 """
 

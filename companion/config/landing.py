@@ -15,12 +15,12 @@ class LandingParams:
     """Vehicle file `[landing]`."""
 
     gear_height_m: float = 0.20  # centre of mass above the feet (m)
-    descend_error_m: float = 0.04  # horizontal error under which the descent may begin (spec 8: 4 cm)
+    descend_error_m: float = 0.04  # horizontal error under which the descent may begin (docs/equations.md §8: 4 cm)
     descend_dwell_s: float = 1.0  # ... held this long
     target_eps: float = 0.1  # time scale of the target's fourth-order chain (s; alpha: observer.reference_alpha)
     target_feedforward_s: float = 0.0  # time scale of its acceleration and jerk fed forward (s; 0: the chain's own)
     target_feedforward_noise_m: tuple[float, float] = (0.0, 0.0)  # ... blended in from [0] to [1] of estimated noise (m)
-    target_velocity_m_s: float = 5.0  # saturation of the target's estimated velocity (spec 5.3)
+    target_velocity_m_s: float = 5.0  # saturation of the target's estimated velocity (docs/equations.md §5.3)
     target_acceleration_m_s2: float = 5.0  # ... acceleration
     target_jerk_m_s3: float = 20.0  # ... jerk
     gear_radius_m: float = 0.0  # horizontal distance of the feet from the centre of mass (m): a tilt lowers one by r sin(tilt)

@@ -58,7 +58,7 @@ class Phases:
 
 @dataclass(frozen=True)
 class FailureOptions:
-    """Rotor-failure detection and recovery (spec 7)."""
+    """Rotor-failure detection and recovery (docs/equations.md §7)."""
 
     detection: bool = True  # run the model family and the detector
     statistic: str = "residual"  # or the seed's "lyapunov"

@@ -25,14 +25,14 @@ from companion.config.px4_settings import Px4Settings, parse_px4_table
 from companion.config.landing import LandingParams, parse_vehicle_landing
 
 VEHICLE_DIR = Path(__file__).resolve().parents[1] / "vehicles"
-GRAVITY = 9.81  # m/s^2, spec section 1
+GRAVITY = 9.81  # m/s^2, docs/equations.md §1
 
 
 @dataclass(frozen=True)
 class EscParams:
     reversible: bool
     time_constant_s: float  # tau_m
-    reversal_time_s: float  # full reversal from hover speed (brake, dwell, rise), spec 2.3
+    reversal_time_s: float  # full reversal from hover speed (brake, dwell, rise), docs/equations.md §2.3
     pwm_min_us: float
     pwm_max_us: float
     map_fwd: np.ndarray  # (a, b, c): PWM = a w^2 + b w + c for w >= 0
@@ -68,8 +68,8 @@ class ChainParams:
 class ObserverParams:
     translation: ChainParams  # position block (chi1)
     rotation: ChainParams  # attitude-error block (chi2)
-    reference_alpha: tuple[float, ...]  # order-4 reference-system block (spec 5.2, chi3)
-    position_bound_m: float  # delta_rho of the tanh bound (spec 5.3)
+    reference_alpha: tuple[float, ...]  # order-4 reference-system block (docs/equations.md §5.2, chi3)
+    position_bound_m: float  # delta_rho of the tanh bound (docs/equations.md §5.3)
     sat_velocity: float  # m/s
     sat_translational_disturbance: float  # m/s^2
     sat_attitude_error: float  # rad
@@ -82,9 +82,9 @@ class ObserverParams:
 @dataclass(frozen=True)
 class ControlParams:
     rate_hz: float
-    beta: tuple[float, float]  # rotation gains (spec 4), roll and pitch
+    beta: tuple[float, float]  # rotation gains (docs/equations.md §4), roll and pitch
     beta_yaw: tuple[float, float]  # rotation gains for yaw (default: beta)
-    gamma: tuple[float, float]  # translation gains (spec 4)
+    gamma: tuple[float, float]  # translation gains (docs/equations.md §4)
     max_tilt_rad: float  # reference roll/pitch limit
     thrust_trim_s: float  # time constant of the collective-thrust trim; 0 = off
     model_disturbance_limit: float  # rad/s^2: a rotational disturbance estimate this large, held, means a wrong model
@@ -120,7 +120,7 @@ class Vehicle:
     observer: ObserverParams
     attitude_std_rad: float  # expected noise of the flight controller's attitude estimate
     airframe: str  # the physical airframe this file describes (its simulated twin: sitl/airframes)
-    mixer: np.ndarray = field(repr=False)  # (4, n), spec 2.1
+    mixer: np.ndarray = field(repr=False)  # (4, n), docs/equations.md §2.1
     path: Path | None = None  # the file it was loaded from (logged with every flight)
     px4_release: str = "1.16"  # [px4] release: the PX4 release whose uXRCE-DDS messages it speaks
     px4: Px4Settings = field(default_factory=Px4Settings)  # the PX4 set-up ([px4], companion.config.px4_settings)
@@ -291,7 +291,7 @@ def _parse_rotors(rotors: Table) -> _Rotors:
 
 
 def _rotor_geometry(rotors: _Rotors) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(angles (rad), yaw signs, mixer (4, n), spec 2.1); the mixer must have rank 4."""
+    """(angles (rad), yaw signs, mixer (4, n), docs/equations.md §2.1); the mixer must have rank 4."""
     angles = np.radians(np.array(rotors.angles_deg, float))
     yaw_signs = np.array(rotors.yaw_signs, float)
     M = mixer.mixer_matrix(angles, rotors.arm_length_m, yaw_signs, rotors.drag_ratio_m)
@@ -369,7 +369,7 @@ def _parse_control(ctl: Table) -> ControlParams:
 
 def _parse_observer(obs: Table) -> ObserverParams:
     """`[observer]`: the EHGO's eps and chain gains (Hurwitz), per block where given, and
-    its `[observer.saturation]` (spec 5.1-5.3)."""
+    its `[observer.saturation]` (docs/equations.md §5.1-5.3)."""
     eps = obs.number("eps", positive=True)
     alpha = obs.vector("alpha", min_length=3, positive=True)
     _check_hurwitz(obs, "alpha", alpha)

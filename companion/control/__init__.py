@@ -1,1 +1,1 @@
-"""Control laws, allocation and the per-tick composition (spec 4, 5.5, 6)."""
+"""Control laws, allocation and the per-tick composition (docs/equations.md §4, §5.5, §6)."""

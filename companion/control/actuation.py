@@ -2,11 +2,11 @@
 (`companion.control.controller`) and the geometric one (`geometric_controller`).
 
 - `allocate_pulses`: the wrench `u` = [thrust N, torque N m FRD] of model k allocated to
-  rotor forces (spec 6: the clipped pseudo-inverse, or the active-set WLS with bounds and
+  rotor forces (docs/equations.md §6: the clipped pseudo-inverse, or the active-set WLS with bounds and
   warm start), optionally led past the modelled forces (`actuator_lead`), then `pulses`;
 - `pulses`: rotor speeds -> pulses in whole microseconds (as the ESC receives them) -> the
   speeds the ESC settles at for those pulses;
-- `esc_step`: the companion's ESC model over the tick (spec 2.3), returning the mean rotor
+- `esc_step`: the companion's ESC model over the tick (docs/equations.md §2.3), returning the mean rotor
   force over it that the observers are propagated with (with the actuator model off, the
   force of the settled speeds, as if the rotors followed at once: Remark 2.1);
 - `trim_step`: the collective-thrust trim (`companion.control.thrust_trim`) on what the

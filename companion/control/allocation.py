@@ -1,4 +1,4 @@
-"""Control allocation: from `u = [u_f; tau]` to rotor forces (spec 6, [2.27, 3.11, 3.6]).
+"""Control allocation: from `u = [u_f; tau]` to rotor forces (docs/equations.md §6, [2.27, 3.11, 3.6]).
 
 Two solvers, both pure:
 
@@ -35,7 +35,7 @@ from companion.models.mixer import failure_matrix, min_energy_inverse
 
 
 def mode_effectiveness(M: np.ndarray, mode: int) -> np.ndarray:
-    """`M F(i)`: the failed rotor's column zeroed (spec 2.5). Mode 0 is nominal."""
+    """`M F(i)`: the failed rotor's column zeroed (docs/equations.md §2.5). Mode 0 is nominal."""
     return M @ failure_matrix(M.shape[1], mode)
 
 

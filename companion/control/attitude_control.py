@@ -1,4 +1,4 @@
-"""Rotational feedback linearization in Euler angles (spec 4 [2.12], 5.5 [2.25]).
+"""Rotational feedback linearization in Euler angles (docs/equations.md §4 [2.12], §5.5 [2.25]).
 
 With tracking errors `xi1 = eta - eta_r`, `xi2 = eta' - eta_r'` and the lumped disturbance
 `varsigma_xi`, the law `G tau = -beta1 xi1 - beta2 xi2 - varsigma_xi - f(xi, eta, eta_r'bar)`

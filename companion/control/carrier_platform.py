@@ -1,14 +1,14 @@
-"""Output feedback of the carrier-platform (spec 10; dissertation 4.7, 4.10): feedback
+"""Output feedback of the carrier-platform (docs/equations.md §10; dissertation 4.7, 4.10): feedback
 linearization of the platform pose with EHGO estimates, the inverse map to the carrier's
 thrust and attitude, and the carrier's attitude loop.
 
 One control tick (period T, states and frames as in `companion.models.carrier_platform`):
 
-1. EHGO correction with the new measurement (spec 5.4 structure, `companion.estimation.ehgo`):
+1. EHGO correction with the new measurement (docs/equations.md §5.4 structure, `companion.estimation.ehgo`):
    chains on xP, yP (one design) and alpha (its own eps), measured: the platform's position
    and angle, state `[q, q', sigma_q, (sigma_q')]` per coordinate; and the carrier's chain
    on its measured angle (step 4).
-2. Pose law (4.7), with the saturated estimates (spec 5.3):
+2. Pose law (4.7), with the saturated estimates (docs/equations.md §5.3):
    `tau_c = M(q^) (-k1 e1 - k2 e2 - sigma_q^ + q_d'') + C(q^, q'^) q'^ + G(q^)`,
    e1 = q^ - q_d, e2 = q'^ - q_d' (`M (-f)` written out: no inverse needed).
 3. Inverse map: `u3 = tau1 c(alpha) + tau2 s(alpha) + tau3 / L`,
@@ -19,7 +19,7 @@ One control tick (period T, states and frames as in `companion.models.carrier_pl
    measured beta, state `[beta, beta', sigma_beta]`;
    `u2 = IQ (beta_r'' - k3 (beta^ - beta_r) - k4 (beta'^ - beta_r') - sigma_beta^)`.
    This departs from the seed's chain on `beta~ = beta - beta_c` whose lumped varsigma_beta
-   carries -beta_c'' (spec 10): beta_c is recomputed every tick from noisy estimates, and
+   carries -beta_c'' (docs/equations.md §10): beta_c is recomputed every tick from noisy estimates, and
    differentiating that staircase twice inside the observer kept u2 on its limit and lost
    the platform within 1.5 s at the seed's noise (docs/carrier-platform.md, with numbers).
 5. The inputs are clipped to the vehicle file's limits; the chains are propagated over the
@@ -51,7 +51,7 @@ N_OUT = 7
 
 @kernel
 def inverse_map(tau: np.ndarray, alpha: float, L: float) -> tuple[float, float, float]:
-    """`(u1, u3, beta_c)` whose generalised forces (4.1) are `tau` (spec 10): the exact
+    """`(u1, u3, beta_c)` whose generalised forces (4.1) are `tau` (docs/equations.md §10): the exact
     inverse of `companion.models.carrier_platform.input_map` for u1 > 0."""
     ca, sa = math.cos(alpha), math.sin(alpha)
     u3 = tau[0] * ca + tau[1] * sa + tau[2] / L

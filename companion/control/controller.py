@@ -1,6 +1,6 @@
 """One control tick: EHGO family -> feedback linearization -> allocation -> ESC map.
 
-This module composes the pure pieces into the per-tick computation of spec 5.2-5.5 and 7
+This module composes the pure pieces into the per-tick computation of docs/equations.md §5.2-5.5 and §7
 and does no I/O. Each law is a module of its own, with the fields of the params record it
 reads built and documented beside it: the observers `ehgo`; the translational law
 `position_control` and the rotational one `attitude_control` (Euler) or
@@ -12,7 +12,7 @@ the wrench to the rotors `actuation` (allocation, whole-microsecond pulses, ESC 
 with `thrust_trim`; the failure-detection signals `detector_signals`.
 
 The observers form a family of K models (K = 1 for the plain controller; K = n + 1 for
-failure detection, spec 7). Model k assumes failure mode `modes[k]` (0 nominal, j = rotor j
+failure detection, docs/equations.md §7). Model k assumes failure mode `modes[k]` (0 nominal, j = rotor j
 produces no force): its known parts use `M F(i) f(w^)`. Every model runs its observer and
 translational law every tick (its rotational observer measures `eta - eta_r^(k)`, so it
 needs its own attitude reference); only the active model's attitude law and allocation
@@ -36,7 +36,7 @@ Order within a tick k (measurement at t_k), one step function each:
     trim; `_propagate_observers`: every observer propagated with the mean force over the
     tick (or, with the actuator model off, with the commanded speeds as if the rotors
     followed instantly: Remark 2.1).
-Besides, for failure detection (spec 7, `companion.fault.detector`): the nominal model's Lyapunov
+Besides, for failure detection (docs/equations.md §7, `companion.fault.detector`): the nominal model's Lyapunov
 statistic, an absolute-attitude chain whose disturbance estimate is free of the attitude
 reference, each rotor's loss signature, and `|varsigma^(i)|` per model. Failure modes
 allocate as `recovery` configures them (WLS with bounds, yaw given up in "yaw-free").
@@ -100,7 +100,7 @@ def _observer_params(vehicle: Vehicle, trans: ehgo.ChainDesign, rot: ehgo.ChainD
     """The observers' fields of the params record:
       Phi_t, Gamma_t, Lc_t   the translational chains' design (rho_t states per axis)
       Phi_r, Gamma_r, Lc_r   the rotational (and absolute-attitude) chains' (rho_r)
-      sat_t (rho_t,), sat_r (rho_r,)  saturation bounds of the estimates (spec 5.3; 1e9:
+      sat_t (rho_t,), sat_r (rho_r,)  saturation bounds of the estimates (docs/equations.md §5.3; 1e9:
                              none), position_bound (m) of the tanh bound on the position
       dist_filter, Phi_ff, Gamma_ff, Lc_ff   the band-limited sigma_rho^ feed-forward
                              (`[control] disturbance_filter_s`; 0 = off, the design unused)
@@ -145,7 +145,7 @@ def _tick_params(options: ControllerOptions, period_s: float) -> dict:
 
 @kernel
 def _saturated_block(X: np.ndarray, bounds: np.ndarray, position_bound: float, use_position_bound: bool):
-    """Saturated copies of the first three states of a (3, rho) block (spec 5.3)."""
+    """Saturated copies of the first three states of a (3, rho) block (docs/equations.md §5.3)."""
     s0 = np.empty(3)
     s1 = np.empty(3)
     s2 = np.empty(3)
@@ -187,7 +187,7 @@ def _translational_step(P, S, O, k: int, active: int, p_meas: np.ndarray, has_po
     if P.dist_filter:
         # the feed-forward takes sigma_rho^ through a slower ramp-tracking chain: the
         # observer's bandwidth is there for the state; a disturbance is slow, and at 1 mm
-        # mocap noise the raw estimate swings the thrust direction by degrees (spec 5.6)
+        # mocap noise the raw estimate swings the thrust direction by degrees (docs/equations.md §5.6)
         ehgo.correct(S.sig_f[k], sig, P.Lc_ff)
         sig = sig + ff_weight * (S.sig_f[k, :, 0] - sig)
         sig_rate = sig_rate + ff_weight * (S.sig_f[k, :, 1] - sig_rate)
@@ -501,7 +501,7 @@ class FlightController:
 
     def reset(self, position: np.ndarray, velocity: np.ndarray, rotor_speeds: np.ndarray, yaw: float = 0.0) -> None:
         """Start the observers at a known state (e.g. hover) and the ESC model at the speeds
-        the rotors actually have (spec 5.4: not at 0 when starting in flight)."""
+        the rotors actually have (docs/equations.md §5.4: not at 0 when starting in flight)."""
         S = self.state
         self.active = 0
         S.yaw_track[:, 0] = yaw

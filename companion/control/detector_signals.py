@@ -1,4 +1,4 @@
-"""The failure-detection signals the control tick computes for the nominal model (spec 7,
+"""The failure-detection signals the control tick computes for the nominal model (docs/equations.md §7,
 [3.14, 3.15]; read by `companion.fault.detector`).
 
 - The Lyapunov statistic `s = Vdot^ + |xi^|^2`, with `V = xi^T P_xi xi` over the

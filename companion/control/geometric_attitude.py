@@ -1,14 +1,14 @@
 """Geometric attitude control on SO(3): the desired attitude from the translational law and
-Lee's law with disturbance compensation (spec 9, [2.53, 2.61, 2.63-2.65, 2.67]).
+Lee's law with disturbance compensation (docs/equations.md §9, [2.53, 2.61, 2.63-2.65, 2.67]).
 
 Frames: R, Rd map body / desired body (FRD) to NED; body rates rad/s FRD; torques N m FRD;
 `sigma_I` the rotational disturbance as an inertial angular acceleration (rad/s^2, NED).
 
-Desired attitude [2.63-2.65]. With the translational command `f_t` (m/s^2, NED, spec 4,
+Desired attitude [2.63-2.65]. With the translational command `f_t` (m/s^2, NED, docs/equations.md §4,
 including `-g e3`), the desired thrust force is `F = m f_t` and thrust acts along `-b3`, so
 `b3d = -F/|F|`. For a heading point `p = [cos psi_r, sin psi_r, 0]` (the seed's `[1, 0, 0]`
 is psi_r = 0), `b2d = (b3d x p)/|b3d x p|` and `b1d = b2d x b3d`, which equals the
-spec's `-(b3d x (b3d x p))/|.|`. Handedness: `b1d x b2d = (b2d x b3d) x b2d = b3d`, so
+dissertation's (2.64) `-(b3d x (b3d x p))/|.|`. Handedness: `b1d x b2d = (b2d x b3d) x b2d = b3d`, so
 `Rd = [b1d b2d b3d]` has determinant +1 (the dissertation's printed order does not;
 tests/test_geometric_attitude.py checks it). At hover (`f_t = -g e3`, psi_r = 0) Rd = I.
 
@@ -20,7 +20,7 @@ Lee's law [2.53, 2.61], with `C = R^T Rd`:
 With `J Omega_b' = tau - Omega_b x J Omega_b + J R^T sigma_I` (the plant) and
 `d/dt(C Omega_bd) = -S(Omega_b) C Omega_bd + C Omega_bd'`, it gives exactly
 `e_W' = -kR e_R - kW e_W` when the disturbance estimate is right; near Rd, `e_R' ~ e_W`, so
-kR, kW play the roles of beta1, beta2 of the Euler law (spec 4) per body axis.
+kR, kW play the roles of beta1, beta2 of the Euler law (docs/equations.md §4) per body axis.
 
 Upside down. `|e_R| = sin(theta)` (theta the angle of Rd^T R) is zero at theta = pi: the
 printed law's torque from the seed's R(0), 178.2 deg from Rd, is only sin(1.8 deg) = 3 % of

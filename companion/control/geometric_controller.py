@@ -1,5 +1,5 @@
 """One control tick of the geometric attitude mode (vehicle file `[control] attitude =
-"geometric"`, spec 9): translational EHGO and law as in the Euler mode, then the desired
+"geometric"`, docs/equations.md §9): translational EHGO and law as in the Euler mode, then the desired
 attitude, the R^18 rotational observer, the desired-attitude observer and Lee's law, then
 the same allocation, ESC map and ESC model.
 
@@ -13,7 +13,7 @@ attitude, upside down included.
 
 Order within a tick (measurement at t_k), as in `companion.control.controller`:
  1. translational observer corrected with the measured position (when a new sample came);
-    saturated estimates -> `f_t` (spec 4, 5.5), tilt-limited;
+    saturated estimates -> `f_t` (docs/equations.md §4, §5.5), tilt-limited;
  2. `Rd` from `f_t` and the yaw reference [2.63-2.65]; both SO(3) observers corrected (the
     attitude observer with the measured R, projected, App. D; the desired-attitude
     observer with Rd); `Omega_b^`, `sigma_I^`, `Omega_bd^`, `Omega_bd'^` (saturated);
@@ -23,7 +23,7 @@ Order within a tick (measurement at t_k), as in `companion.control.controller`:
 On the first tick after `reset` both SO(3) observers start at what they measure (R, Rd at
 rest), so taking over a tumbling vehicle does not start from a wrong attitude.
 
-Failure-mode families (failure detection, spec 7) stay with the Euler mode: the geometric
+Failure-mode families (failure detection, docs/equations.md §7) stay with the Euler mode: the geometric
 mode runs the nominal model only (`GeometricFlightController` refuses more).
 
 Frames and units: positions m NED, R body FRD -> NED, rates rad/s, torques N m FRD, forces

@@ -1,4 +1,4 @@
-"""Translational feedback linearization and the attitude reference it induces (spec 4, 5.5).
+"""Translational feedback linearization and the attitude reference it induces (docs/equations.md §4, §5.5).
 
 Desired acceleration command [2.17]:
     f_t = -gamma1 rho1 - gamma2 rho2 - sigma_rho + p_r'' - g e3            (m/s^2, NED)

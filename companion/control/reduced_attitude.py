@@ -17,11 +17,11 @@ derived here, not copied from those papers. It uses the rotation matrix R
 (body FRD -> NED), so it has no singularity and no preferred heading.
 
 Notation (NED, FRD, SI): `b3 = R e3` the body z axis in NED (thrust acts along -b3);
-`f_t` the desired specific thrust from the translational law (spec 4 [2.17], m/s^2,
+`f_t` the desired specific thrust from the translational law (docs/equations.md §4 [2.17], m/s^2,
 `-(u/m) b3 = f_t` wanted) and `f_t'` its rate; `Omega` the body angular velocity (rad/s);
 `sigma_b` the body angular-acceleration disturbance (rad/s^2).
 
-1. Desired thrust axis and its rate (spec 9 [2.63] with F = m f_t):
+1. Desired thrust axis and its rate (docs/equations.md §9 [2.63] with F = m f_t):
        b3d = -f_t / |f_t|,   b3d' = -(I - n n^T) f_t' / |f_t|,  n = f_t / |f_t|.
 2. Reduced-attitude error and the desired angular velocity normal to b3 (the kinematics
    `b3' = omega x b3`, omega = R Omega; the reduced-attitude error of Chaturvedi, Sanyal,
@@ -35,7 +35,7 @@ Notation (NED, FRD, SI): `b3 = R e3` the body z axis in NED (thrust acts along -
    loop lags the spin.
 4. Rate loop on the two components normal to the body z axis (x, y), the spin (z) free:
        Omega'_des,xy = Omega_d,xy' + k_d (Omega_d - Omega)_xy,   Omega'_des,z = 0,
-   and the feedback linearization of `J Omega' = tau - Omega x J Omega + J sigma_b` (spec 3):
+   and the feedback linearization of `J Omega' = tau - Omega x J Omega + J sigma_b` (docs/equations.md §3):
        tau = J (Omega'_des - sigma_b) + Omega x J Omega.
    The yaw torque is left to the allocation (yaw weight 0: it is whatever the rotors'
    roll and pitch torques make it).
@@ -59,7 +59,7 @@ Notation (NED, FRD, SI): `b3 = R e3` the body z axis in NED (thrust acts along -
    the thrust is divided by `n_B,z`, the cosine of the cone the thrust axis sweeps.
 
 Gains: `k_d = beta2`, `k_p = beta1 / beta2`, so the linearised tilt error obeys
-`e'' + beta2 e' + beta1 e = 0`, the same poles as the Euler law (spec 4).
+`e'' + beta2 e' + beta1 e = 0`, the same poles as the Euler law (docs/equations.md §4).
 """
 
 from __future__ import annotations

@@ -10,7 +10,7 @@ torque, not by drag). The equation numbers RH-1..RH-4 are ours.
 
 State (body FRD, SI): `n = R^T e3` the NED down direction seen in the body (R body -> NED), the
 body rates Omega (rad/s), the running rotors' speeds w (rad/s), the vertical speed v_d (m/s,
-down) and its integral zeta (m). With the rotor forces `f = c w^2` and the mixer M (spec 2.1:
+down) and its integral zeta (m). With the rotor forces `f = c w^2` and the mixer M (docs/equations.md §2.1:
 thrust up and body torque per newton, drag torque included), `[u; tau] = M f`:
 
     (RH-1)  n' = -Omega x n,   J Omega' = tau(w) - Omega x J Omega,
@@ -148,7 +148,7 @@ def design(M: np.ndarray, running: np.ndarray, c: float, J: np.ndarray, m: float
            T: float, w_max: float, spin: float, q_spin: float = Q_SPIN) -> RelaxedHover:
     """The relaxed hover at `spin` (rad/s, signed) of the rotors with `running` (n,) 1 and its
     discrete LQR for the tick T (s). `M` (4, n): thrust up (N) and body torque (N m, FRD) per
-    newton of each rotor's force (spec 2.1, drag torque included); `c` the thrust coefficient
+    newton of each rotor's force (docs/equations.md §2.1, drag torque included); `c` the thrust coefficient
     (N s^2), `J` (3,) kg m^2, `m` kg, `tau_m` the ESC's time constant (s), `w_max` rad/s.
     The free parameter of RH-2 is fixed by making the two running rotors nearest the stopped
     ones turn equally fast. `q_spin` weights the spin in Q."""
@@ -286,7 +286,7 @@ def relaxed_hover_speeds(K: np.ndarray, n_bar: np.ndarray, E: np.ndarray, omega_
                          running: np.ndarray, w_max: float, R: np.ndarray, omega: np.ndarray, w: np.ndarray,
                          f_t: np.ndarray, v_down_error: float, zeta: float) -> np.ndarray:
     """One tick of the relaxed-hover capture in the controller: the translational law's
-    specific-thrust command `f_t` (NED, m/s^2, spec 4 [2.17]) gives the wanted thrust axis
+    specific-thrust command `f_t` (NED, m/s^2, docs/equations.md §4 [2.17]) gives the wanted thrust axis
     `d = -f_t / |f_t|`, its tilt from down limited to `WANTED_AXIS_MAX_TILT_RAD`; the LQR
     (RH-4) is flown on `n = R^T d` (R body -> NED), the body rates `omega`, the modelled
     rotor speeds `w`, the vertical speed error (m/s, down) and its integral `zeta` (m).

@@ -1,6 +1,6 @@
 """How far the body's thrust axis is from the thrust direction the translational law asks
 for: the angle (rad) between `-b3` (body z up, in NED) and the acceleration command `f_t`
-(m/s^2, NED; spec 4 [2.17]). Logged and shown in the review; no law feeds on it.
+(m/s^2, NED; docs/equations.md §4 [2.17]). Logged and shown in the review; no law feeds on it.
 
 Shared by the Euler tick (`b3` from the measured Euler angles) and the geometric tick
 (`b3` the third column of the measured R).

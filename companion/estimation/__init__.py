@@ -1,1 +1,1 @@
-"""Extended high-gain observers and their discretisation (spec 5)."""
+"""Extended high-gain observers and their discretisation (docs/equations.md §5)."""

@@ -1,4 +1,4 @@
-"""Extended high-gain observer chains and their discretisation (spec 5.1, 5.3, 5.4).
+"""Extended high-gain observer chains and their discretisation (docs/equations.md §5.1, §5.3, §5.4).
 
 A measured signal y with relative degree r (here 2: position, attitude error) whose r-th
 derivative is `phi(known) + sigma` is observed by a chain of order rho = len(alpha):
@@ -22,7 +22,7 @@ a correction with the new measurement followed by a prediction over the tick:
 - "exact" (default): Phi = expm(A T) and Gamma its input vector for phi held over the
   tick (the chain's exact discrete model), and the gain placed by pole matching: the error
   poles `eig(Phi - Phi Lc C)` sit at `exp(lambda_i T / eps)`, the images of the continuous
-  poles. Unbiased and stable for every eps (spec 5.4).
+  poles. Unbiased and stable for every eps (docs/equations.md §5.4).
 - "euler": forward Euler of the continuous observer, Phi = I + A T, Gamma = T e_r,
   predictor gain T H. Stable only for T/eps below about 1.2 with alpha = (3, 3, 0.6).
 
@@ -30,7 +30,7 @@ Both expose the corrected estimate x^[k|k] to the controller (for "euler" this i
 seed's estimate plus the correction it would apply next tick; the error dynamics, and so
 stability, are those of forward Euler).
 
-Saturation against peaking (spec 5.3, App. C) is applied to what the controller sees, never
+Saturation against peaking (docs/equations.md §5.3, App. C) is applied to what the controller sees, never
 to the observer state: `saturate` per component, `position_bound` the smooth tanh bound.
 """
 
@@ -182,11 +182,11 @@ def propagate(X: np.ndarray, phi: np.ndarray, Phi: np.ndarray, Gamma: np.ndarray
 
 @kernel
 def saturate(x: float, k: float) -> float:
-    """`k sat(x / k)` (spec 5.3, [2.24])."""
+    """`k sat(x / k)` (docs/equations.md §5.3, [2.24])."""
     return min(k, max(-k, x))
 
 
 @kernel
 def position_bound(x: float, delta: float) -> float:
-    """`delta tanh(x / delta)`: smooth bound on a large position error (spec 5.3, [2.43])."""
+    """`delta tanh(x / delta)`: smooth bound on a large position error (docs/equations.md §5.3, [2.43])."""
     return delta * math.tanh(x / delta)

@@ -1,5 +1,5 @@
 """The rotational EHGO on SO(3): the columns of R and their rates as vectors in R^18
-(spec 9, [2.49-2.58], App. D), and the desired-attitude observer (spec 9, [2.59, 2.60]).
+(docs/equations.md §9, [2.49-2.58], App. D), and the desired-attitude observer (docs/equations.md §9, [2.59, 2.60]).
 
 Frames: R maps body (FRD) to inertial (NED), column i is body axis i in NED. `Omega_I` is
 the angular velocity in NED, `Omega_b = R^T Omega_I` in FRD (rad/s); torques N m FRD;
@@ -19,7 +19,7 @@ The observer is a third-order chain [r_i, r_i', varsigma_i] per component of eac
 (2.56): nine scalar chains of relative degree 2, stored as one (9, 3) block (row 3 i + a is
 component a of column i) and updated by the same batched `ehgo.correct` / `ehgo.propagate`
 kernels, with the same exact discretisation and pole-matched gain as the Euler chains
-(spec 5.4; `ehgo.design_chain`). Its outputs [2.57, 2.58]:
+(docs/equations.md §5.4; `ehgo.design_chain`). Its outputs [2.57, 2.58]:
 
     sigma_I^ = (sum_i r_i x varsigma_i^)/2,   Omega_I^ = (sum_i r_i^ x r_i'^)/2,   Omega_b^ = R^^T Omega_I^.
 

@@ -1,22 +1,22 @@
 """The moving target's state from its measured position: the fourth-order EHGO chain chi3
-of spec 5.2 per axis (pure: arrays in, arrays out).
+of docs/equations.md §5.2 per axis (pure: arrays in, arrays out).
 
 The target (a ground vehicle's deck) is a rigid body of the motion-capture stream; only
 its position `x_p1` (NED, m) is measured. Per axis the chain `[x_p1, x_p2, x_p3,
 sigma_xp]` models the position as a cubic whose jerk `sigma_xp` is the unknown input
 (relative degree 3, no known part: phi = 0), discretised like every other chain of the
-project (`companion.estimation.ehgo.design_chain`, pole-matched by default, spec 5.4),
+project (`companion.estimation.ehgo.design_chain`, pole-matched by default, docs/equations.md §5.4),
 with the vehicle file's `observer.reference_alpha` (default (4, 6, 4, 1)) and
 `landing.target_eps`. A tick corrects with a new sample (if one came) and the estimate
 it exposes is that corrected one; then it predicts one period on.
 
-The reference the multirotor tracks (spec 8) is the target's estimate predicted `ahead_s`
+The reference the multirotor tracks (docs/equations.md §8) is the target's estimate predicted `ahead_s`
 on (the sample's age: the deck's stream may lag the multirotor's own) plus an offset,
 with the estimated velocity, acceleration and jerk as the reference's derivatives. Those
-enter the control saturated (spec 5.3: `k sat(x / k)`, the vehicle file's
+enter the control saturated (docs/equations.md §5.3: `k sat(x / k)`, the vehicle file's
 `landing.target_*` bounds), so a peaking chain (its first samples, a target re-acquired
 elsewhere) cannot throw the controller; the position error itself is bounded by the
-controller's tanh (`observer.position_bound_m`, spec 5.3 [2.43]), which is what takes the
+controller's tanh (`observer.position_bound_m`, docs/equations.md §5.3 [2.43]), which is what takes the
 seed's 10 m initial error.
 
 The acceleration and jerk fed forward need not be as fast as the chain (docs/deck-landing.md
@@ -51,7 +51,7 @@ class TargetEstimator:
         `feedforward_s`: time scale (s) of the acceleration and jerk fed forward (0: the
         chain's), blended in from `feedforward_noise_m[0]` to `[1]` of estimated noise (m)."""
         if len(alpha) != 4:
-            raise ValueError(f"the target chain is of order 4 (spec 5.2, chi3), got {len(alpha)} gains")
+            raise ValueError(f"the target chain is of order 4 (docs/equations.md §5.2, chi3), got {len(alpha)} gains")
         self.design = ehgo.design_chain(tuple(alpha), eps, period_s, 3, discretisation)
         self.feedforward_s = feedforward_s
         self.ff_design = ehgo.design_chain(FEEDFORWARD_ALPHA, feedforward_s or 1.0, period_s, 1, discretisation)

@@ -1,1 +1,1 @@
-"""Rotor-failure detection, isolation and reconfiguration, and the EKF baseline (spec 7)."""
+"""Rotor-failure detection, isolation and reconfiguration, and the EKF baseline (docs/equations.md §7)."""

@@ -1,4 +1,4 @@
-"""Lyapunov-derivative failure detection (spec 7, [3.14, 3.15]).
+"""Lyapunov-derivative failure detection (docs/equations.md §7, [3.14, 3.15]).
 
 The rotational error dynamics under state feedback are `xi' = A xi` with
 `A = [[0, I3], [-beta1 I3, -beta2 I3]]`; `V = xi^T P xi` with `P A + A^T P = -I6` is their
@@ -141,7 +141,7 @@ class FailureDetector:
     change of `sigma_abs` since just before the failure is compared with each rotor's
     signature (cosine similarity); the rotor is named as soon as one matches clearly. The
     seed's `argmin_i |varsigma^(i)|` (3.16) is also reported: it is biased by the
-    disturbance until the estimates converge (spec 7).
+    disturbance until the estimates converge (docs/equations.md §7).
     """
 
     def __init__(self, config: DetectorConfig, period_s: float) -> None:

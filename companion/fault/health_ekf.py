@@ -1,7 +1,7 @@
-"""Baseline for comparison: an extended Kalman filter of rotor health (spec 7, [3.5, 91]).
+"""Baseline for comparison: an extended Kalman filter of rotor health (docs/equations.md §7, [3.5, 91]).
 
 State `x = [eta (3), eta' (3), h (n)]`: Euler angles, their rates and a health factor per
-rotor (rotor force = h_j x modelled force). Model: the rotational dynamics of spec 3 with
+rotor (rotor force = h_j x modelled force). Model: the rotational dynamics of docs/equations.md §3 with
 no disturbance term, `eta'' = f0(eta, eta') + Psi J^-1 M_tau diag(h) f`, and a random walk
 on h; measurement: the attitude. A rotor is declared failed when its health falls below
 0.5 (the cutoff of [91]). Because the model has no disturbance, a torque disturbance is
@@ -76,7 +76,7 @@ def _accel(x: np.ndarray, forces: np.ndarray, M_tau: np.ndarray, inertia: np.nda
 @kernel
 def _ekf_step(x: np.ndarray, P: np.ndarray, Q: np.ndarray, R: np.ndarray, M_tau: np.ndarray, inertia: np.ndarray,
               forces: np.ndarray, eta: np.ndarray, T: float) -> tuple[np.ndarray, np.ndarray]:
-    """One predict (the rotational model of spec 3 with health-scaled forces, Euler step) and
+    """One predict (the rotational model of docs/equations.md §3 with health-scaled forces, Euler step) and
     correct (the measured attitude) of the health EKF: the new (x, P). A kernel: it ran at
     0.3 ms a tick in numpy, a third of a flight's time when the baseline is on."""
     dim = x.shape[0]

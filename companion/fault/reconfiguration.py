@@ -1,12 +1,12 @@
 """Which reconfiguration a failure calls for, from the remaining rotors' attainable wrench
-(spec 6 and 7; docs/fault-tolerance.md, "Choosing the reconfiguration").
+(docs/equations.md §6 and §7; docs/fault-tolerance.md, "Choosing the reconfiguration").
 
 Pure: geometry and limits in, a decision out. Nothing here is a table of airframes; the
 same computation runs for a quad, a hex, an octo or a custom layout.
 
 With rotor i lost, the rotors left produce `[u_f; tau] = M F(i) f` with each force in
 `[f_min_j, f_max_j]` (N). Reversal is not counted on: a real ESC needs about 450 ms to
-reverse (spec 2.3), so a rotor's lower bound here is its forward idle force, never a
+reverse (docs/equations.md §2.3), so a rotor's lower bound here is its forward idle force, never a
 reverse force. At hover the vehicle needs `u_f = m g` and zero roll and pitch torque;
 the yaw torques it can then make form an interval
 
@@ -21,7 +21,7 @@ additionally stopped rotors (none, or one more), the choice is the one whose rem
 rotors still span thrust, roll and pitch (rank 3) and whose level-hover allocation leaves
 the smallest yaw acceleration `|tau_z| / J_z` (between equals, the lowest peak rotor
 force: the most thrust margin). For the hexrotor that stops the rotor opposite
-the failed one: `tau_z = (b / r)(tau_x - sqrt3 tau_y)`, zero at level hover (spec 7). For
+the failed one: `tau_z = (b / r)(tau_x - sqrt3 tau_y)`, zero at level hover (docs/equations.md §7). For
 a quadrotor no choice gives zero: with rotor i out, level hover needs the diagonal partner at 0 and
 the other two at `m g / 2`, so `|tau_z| = b m g`; the vehicle must spin (the
 reduced-attitude mode, `companion.control.reduced_attitude`).
@@ -89,7 +89,7 @@ def yaw_range(M: np.ndarray, f_min: np.ndarray, f_max: np.ndarray, thrust_n: flo
 def level_hover(M: np.ndarray, f_max: np.ndarray, thrust_n: float) -> np.ndarray | None:
     """The rotor forces (N) of the level hover the yaw-free allocation flies with the rotors
     whose `f_max > 0`: the minimum-norm forces for `[u_f, tau_x, tau_y] = [thrust_n, 0, 0]`
-    (the WLS allocation with yaw weight 0, spec 6). None when those rotors do not span
+    (the WLS allocation with yaw weight 0, docs/equations.md §6). None when those rotors do not span
     thrust, roll and pitch (rank 3) or the forces leave `[0, f_max]`."""
     active = f_max > 0.0
     A = M[:3, active]

@@ -1,5 +1,5 @@
 """Reconfiguration after a rotor failure: how each failure mode's controller allocates
-(spec 6 and 7).
+(docs/equations.md §6 and §7).
 
 A mode's configuration is the allocation problem its controller solves: force bounds per
 rotor, WLS weights `w_v` on (thrust, roll, pitch, yaw), and whether yaw is controlled.
@@ -20,7 +20,7 @@ Mode 0 (nominal) is the pseudo-inverse with clipping to [idle, max]. For failure
 - "yaw-free-reversed": as "yaw-free", but j may reverse once and then stays reversed
   (bounds [max reverse force, 0]): one sign of yaw torque comes back, weighted lightly.
 - "seed": the dissertation's reconfiguration (3.6): j negative only, yaw weighted low but
-  controlled. With level hover it leaves one sign of yaw torque (spec 7) and yaws away.
+  controlled. With level hover it leaves one sign of yaw torque (docs/equations.md §7) and yaws away.
 - "bidirectional": every rotor reverses freely, in the nominal mode too (the seed's
   idealised simulation, fig. 3.2, and its eps study, remark 3.2); only meaningful with
   the plant's ideal reversal.

@@ -1,4 +1,4 @@
-"""Figures of a flight in the geometric attitude mode (spec 9): how fast the attitude error
+"""Figures of a flight in the geometric attitude mode (docs/equations.md §9): how fast the attitude error
 `Psi = tr(I - Rd^T R)/2` [2.67] comes down, what altitude a recovery costs, and the
 tracking after the start-up (issue 15's targets). The same for a simulated and a logged
 flight: time series in, numbers out.

@@ -1,4 +1,4 @@
-"""Flight metrics of the carrier-platform task (spec 10), one definition for the simulator
+"""Flight metrics of the carrier-platform task (docs/equations.md §10), one definition for the simulator
 and the review: the platform's pose errors after the first `SETTLE_S`, the input peaks,
 whether the inputs stayed within the limits, and the disturbance estimates' error.
 

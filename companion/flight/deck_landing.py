@@ -1,4 +1,4 @@
-"""The landing manoeuvre on a moving target (spec 8; docs/deck-landing.md): pure logic,
+"""The landing manoeuvre on a moving target (docs/equations.md §8; docs/deck-landing.md): pure logic,
 one call a control tick, no clock and no I/O.
 
 Phases (`LandingPhase`), every change an event:
@@ -13,7 +13,7 @@ Phases (`LandingPhase`), every change an event:
   offset vanishes at T) decays onto that point (the capture, T from the peak speed
   `approach_speed_m_s` relative to the deck and the peak acceleration `approach_accel_m_s2`:
   `capture_duration`). A reference that jumps 10 m
-  (the seed's start) is bounded by the controller's tanh (spec 5.3), but the attitude
+  (the seed's start) is bounded by the controller's tanh (docs/equations.md §5.3), but the attitude
   reference then steps to the tilt limit and the rotational chain peaks: at 13 m and
   1.5 m/s of deck speed its disturbance estimate tripped the model watchdog;
 - descend: once the estimated horizontal error has stayed under `descend_error_m` for
@@ -23,7 +23,7 @@ Phases (`LandingPhase`), every change an event:
   in a varying wind the vehicle must tilt (the seed's case needs up to 19 deg), and a
   touchdown tilted more than a few degrees puts one foot down first. When the tilt the
   controller will command until the feet reach the deck stays under `touchdown_tilt_deg`
-  (predicted from its acceleration command f_t and that command's rate f_t', spec 4:
+  (predicted from its acceleration command f_t and that command's rate f_t', docs/equations.md §4:
   the thrust direction of `f_t + f_t' s` for s from now to the contact, `flare_height_m /
   final_descent_speed_m_s` plus `CONTACT_LAG_S`) and the horizontal error under
   `descend_error_m` (twice that after `flare_wait_s`; after twice `flare_wait_s` at any

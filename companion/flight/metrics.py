@@ -91,7 +91,7 @@ def failure_metrics(
     isolated_at_s: float | None, isolated_rotor: int, crashed: bool, bound_m: float = RECOVERY_BOUND_M,
     position: np.ndarray | None = None, yaw: np.ndarray | None = None, yaw_ref: np.ndarray | None = None,
 ) -> dict:
-    """Detection, isolation and recovery figures of one flight (spec 7, issue 4).
+    """Detection, isolation and recovery figures of one flight (docs/equations.md §7, issue 4).
 
     `error` is the 3-D position error at times `t`. A detection before the failure (or
     in a flight without one) is a false alarm. `recovered`: no crash and, from some time

@@ -2,7 +2,7 @@
 
 Every trajectory answers `sample(t)` with a `(5, 3)` array `[p, p', p'', p''', p'''']` and a
 yaw reference with its rate. The controller needs p'' (feed-forward) and p''' (reference
-rates, spec 4); p'''' is there for smoothness checks and for the observer-based variants.
+rates, docs/equations.md §4); p'''' is there for smoothness checks and for the observer-based variants.
 
 - `Hold`: a fixed point.
 - `RestToRest`: 9th-order polynomial between two points, all derivatives to 4th order zero

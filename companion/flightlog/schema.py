@@ -141,7 +141,7 @@ FOXGLOVE_LOG_SCHEMA = {
     },
 }
 
-# The chapter 4 carrier-platform (spec 10; sitl.carrier_platform.simulation, companion.review.carrier_platform):
+# The chapter 4 carrier-platform (docs/equations.md §10; sitl.carrier_platform.simulation, companion.review.carrier_platform):
 # vertical plane, y up, angles counter-clockwise; q1 = [xP, yP, alpha] (m, m, rad).
 CHANNELS.update({
     "/carrier_platform/truth": _obj("ehgo.CarrierPlatformTruth", {

@@ -1,1 +1,1 @@
-"""The physics the controller believes (pure): rotation, rigid-body dynamics, mixer, rotor force, ESC model and map (spec 1-3)."""
+"""The physics the controller believes (pure): rotation, rigid-body dynamics, mixer, rotor force, ESC model and map (docs/equations.md §1-3)."""

@@ -1,4 +1,4 @@
-"""The carrier-platform model of spec section 10 (dissertation 4.1, 4.2), as the controller
+"""The carrier-platform model of docs/equations.md §10 (dissertation 4.1, 4.2), as the controller
 believes it.
 
 Vertical plane, y up, angles counter-clockwise. A carrier multirotor (mass mQ, inertia IQ,

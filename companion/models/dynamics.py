@@ -1,4 +1,4 @@
-"""The multirotor model in the form the observer and controller use (spec section 3).
+"""The multirotor model in the form the observer and controller use (docs/equations.md §3).
 
 Translation (NED, m/s^2):  `p'' = -(u_f/m) R3(eta) + g e3 + sigma_rho`.
 Rotation (Euler Z-Y-X, rad/s^2):  `eta'' = f0(eta, eta') + Psi(eta) J^-1 tau + sigma_xi`,

@@ -1,4 +1,4 @@
-"""Rotor speed <-> ESC PWM pulse width (spec 2.4, [A.2, A.15]).
+"""Rotor speed <-> ESC PWM pulse width (docs/equations.md §2.4, [A.2, A.15]).
 
 Each direction is a calibrated quadratic `PWM = a w^2 + b w + c` (w in rad/s, PWM in us).
 A unidirectional ESC has only the forward map (c is the pulse at which the motor starts);

@@ -1,4 +1,4 @@
-"""The companion's model of the ESC/motor: first order, discretised exactly (spec 2.3).
+"""The companion's model of the ESC/motor: first order, discretised exactly (docs/equations.md §2.3).
 
 `tau_m w' = w_des - w` with `w_des` held over a tick of length T gives
 `w[k+1] = w[k] + (1 - exp(-T/tau_m)) (w_des - w[k])` and, along the way,

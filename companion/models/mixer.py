@@ -1,4 +1,4 @@
-"""Control-effectiveness ("mixer") matrices built from rotor geometry (spec 2.1, 2.5).
+"""Control-effectiveness ("mixer") matrices built from rotor geometry (docs/equations.md §2.1, §2.5).
 
 `[u_f; tau] = M f`: f are the signed rotor forces (N, positive = lift along -b3), u_f the
 collective thrust (N) and tau the body torque (N m, FRD). Rotor j sits at angle a_j
@@ -28,7 +28,7 @@ def rotor_positions(angles_rad: np.ndarray, radius: float) -> np.ndarray:
 
 
 def mixer_matrix(angles_rad: np.ndarray, radius: float, yaw_signs: np.ndarray, drag_ratio: float) -> np.ndarray:
-    """The 4 x n matrix M of spec 2.1 (rows: thrust, roll, pitch, yaw)."""
+    """The 4 x n matrix M of docs/equations.md §2.1 (rows: thrust, roll, pitch, yaw)."""
     xy = rotor_positions(np.asarray(angles_rad, float), radius)
     n = xy.shape[0]
     M = np.empty((4, n))
@@ -43,7 +43,7 @@ def mixer_matrix(angles_rad: np.ndarray, radius: float, yaw_signs: np.ndarray, d
 
 
 def failure_matrix(n_rotors: int, mode: int) -> np.ndarray:
-    """`F(i) = diag(d)`, d_j = 0 for j = i else 1; mode 0 is nominal (spec 2.5).
+    """`F(i) = diag(d)`, d_j = 0 for j = i else 1; mode 0 is nominal (docs/equations.md §2.5).
 
     Modes and rotors are 1-based as in the dissertation.
     """
@@ -62,7 +62,7 @@ def opposite_rotor(rotor: int, n_rotors: int) -> int:
 
 
 def min_energy_inverse(M: np.ndarray) -> np.ndarray:
-    """`M^+ = M^T (M M^T)^-1` for a full-row-rank M; pinv otherwise (spec 6)."""
+    """`M^+ = M^T (M M^T)^-1` for a full-row-rank M; pinv otherwise (docs/equations.md §6)."""
     if np.linalg.matrix_rank(M) == M.shape[0]:
         return M.T @ np.linalg.inv(M @ M.T)
     return np.linalg.pinv(M)

@@ -1,4 +1,4 @@
-"""Attitude kinematics in the project's conventions (spec section 1).
+"""Attitude kinematics in the project's conventions (docs/equations.md §1).
 
 Inertial frame NED, body frame FRD. Euler angles Z-Y-X, `eta = [phi, theta, psi]` (rad),
 `R = Rz(psi) Ry(theta) Rx(phi)` maps body vectors to NED. Quaternions are Hamilton,
@@ -24,7 +24,7 @@ def wrap_angle(a: float) -> float:
 
 @kernel
 def thrust_axis(phi: float, theta: float, psi: float) -> np.ndarray:
-    """`R3(eta)`, the third column of R: the body z axis in NED (spec section 1)."""
+    """`R3(eta)`, the third column of R: the body z axis in NED (docs/equations.md §1)."""
     cf, sf = math.cos(phi), math.sin(phi)
     ct, st = math.cos(theta), math.sin(theta)
     cp, sp = math.cos(psi), math.sin(psi)
@@ -56,7 +56,7 @@ def rotation_from_euler(phi: float, theta: float, psi: float) -> np.ndarray:
 
 @kernel
 def euler_rate_matrix(phi: float, theta: float) -> np.ndarray:
-    """`Psi(eta)` with `eta' = Psi Omega` (spec section 1, [2.1.1])."""
+    """`Psi(eta)` with `eta' = Psi Omega` (docs/equations.md §1, [2.1.1])."""
     cf, sf = math.cos(phi), math.sin(phi)
     ct, tt = math.cos(theta), math.tan(theta)
     P = np.empty((3, 3))
@@ -74,7 +74,7 @@ def euler_rate_matrix(phi: float, theta: float) -> np.ndarray:
 
 @kernel
 def body_rate_matrix(phi: float, theta: float) -> np.ndarray:
-    """`W = Psi^-1` with `Omega = W eta'` (spec section 1)."""
+    """`W = Psi^-1` with `Omega = W eta'` (docs/equations.md §1)."""
     cf, sf = math.cos(phi), math.sin(phi)
     ct, st = math.cos(theta), math.sin(theta)
     W = np.empty((3, 3))

@@ -1,4 +1,4 @@
-"""Rotor force from signed rotor speed and back (spec 2.2, [2.1.4, 3.4, A.16]).
+"""Rotor force from signed rotor speed and back (docs/equations.md §2.2, [2.1.4, 3.4, A.16]).
 
 `f = c+ w^2` for `w >= 0` and `f = -c- w^2` for `w < 0` (w in rad/s, f in N along -b3).
 A reversed rotor's yaw torque flips with its force (it is `s_j b f_j`, see `mixer`), so

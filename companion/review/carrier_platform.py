@@ -1,4 +1,4 @@
-"""`companion review` of a carrier-platform flight (spec 10): its channels, metrics and summary.
+"""`companion review` of a carrier-platform flight (docs/equations.md §10): its channels, metrics and summary.
 
 A log whose `flight` metadata says `vehicle_kind = carrier-platform` (written by
 `sitl.carrier_platform.log`) is reviewed with these instead of the multirotor's:

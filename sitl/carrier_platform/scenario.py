@@ -1,5 +1,5 @@
 """Carrier-platform scenarios (`sitl/scenarios/multibody/*.toml`, `kind = "carrier-platform"`):
-the chapter 4 task and the simulated world it is flown in (spec 10).
+the chapter 4 task and the simulated world it is flown in (docs/equations.md §10).
 
 The task is the seed's: a 9th-order rest-to-rest polynomial of the platform pose
 `q1 = [xP, yP, alpha]` from `start` to `end` in `duration_s` (derivatives to 4th order zero

@@ -1,4 +1,4 @@
-"""In-process simulation of the carrier-platform (spec 10): the plant
+"""In-process simulation of the carrier-platform (docs/equations.md §10): the plant
 (`sitl.plant.carrier_platform`, from its own airframe file) and the companion's controller
 (`companion.control.carrier_platform`, from its vehicle file) in one loop, a kernel (`fly`):
 a Python loop's per-tick calls and row copies cost as much as the kernels they called.

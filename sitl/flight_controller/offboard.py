@@ -1,5 +1,5 @@
 """PX4's offboard direct-actuator path, as the emulated autopilot's motor-command source on
-the uXRCE-DDS link (spec px4-dds.md, "Semantics"); the MAVLink dialect's counterpart is
+the uXRCE-DDS link (docs/interfaces.md, "uXRCE-DDS semantics"); the MAVLink dialect's counterpart is
 `firmware_bridge.bridge.MotorBridge`, and the autopilot drives either through the same
 calls (`set_armed`, `set_companion_mode`, `state`, `outputs`, `handback_detail`).
 

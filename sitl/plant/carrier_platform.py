@@ -2,7 +2,7 @@
 from the plant's own description (`sitl/airframes/multibody/*.toml`).
 
 It does not use the controller's model (`companion.models.carrier_platform`, the reduced
-coordinates of spec 10 / dissertation 4.1): it integrates the Newton-Euler equations of
+coordinates of docs/equations.md §10 / dissertation 4.1): it integrates the Newton-Euler equations of
 each body in maximal coordinates `z = [xP, yP, alpha, xQ, yQ, beta]` (vertical plane, y up,
 angles counter-clockwise; m, rad) with the joint as a holonomic constraint
 

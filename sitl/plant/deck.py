@@ -1,5 +1,5 @@
 """The deck of a ground vehicle: a rigid horizontal platform moving along a path, and the
-contact of the multirotor's feet with it (docs/deck-landing.md, spec section 8).
+contact of the multirotor's feet with it (docs/deck-landing.md, docs/equations.md §8).
 
 Frames and units: NED (m, s). The deck is a level rectangle `size_m = [length, width]`
 (north, east extents; it translates and does not turn) whose top surface is at

@@ -9,9 +9,9 @@ h (1 ms by default; `tests/test_plant.py` checks the step against a 20x finer on
     v' = R F_b / m + g e3 + sigma_rho(t)
     q' = q (x) [0, Omega] / 2
     Omega' = J^-1 (tau_b - Omega x J Omega) + W(eta) sigma_xi(t)   (sigma_xi in Euler-rate
-             coordinates as in the spec, or directly in body axes: `rot_dist_in_body`, or as
-             the inertial angular acceleration sigma_I of spec 9: `rot_dist_inertial`, W = R^T)
-    w' = (w_target - w) / tau_m        (ESC, spec 2.3)
+             coordinates as in docs/equations.md §3, or directly in body axes: `rot_dist_in_body`, or as
+             the inertial angular acceleration sigma_I of docs/equations.md §9: `rot_dist_inertial`, W = R^T)
+    w' = (w_target - w) / tau_m        (ESC, docs/equations.md §2.3)
 
 with the body wrench `[F_b; tau_b] = B_f diag(health) f(w) + B_q diag(health) q(w)` built
 from the airframe's own rotor positions, thrust axes and spins (`sitl.plant.airframe`),
@@ -19,7 +19,7 @@ never from the companion's mixer: `f = c+ w^2` (`-c- w^2` reversed) and the drag
 `q = k+ w^2` (`-k- w^2`), the same law (`companion.models.rotor.rotor_force`).
 
 The ESC receives a pulse width, converts it with its own (true) map to a target speed
-and follows it in first order. A change of direction is slower (spec 2.3, fig. A.8): the
+and follows it in first order. A change of direction is slower (docs/equations.md §2.3, fig. A.8): the
 ESC brakes the motor (first order towards zero) until it stalls below `w_stop`, holds it
 stopped for `dwell_s`, then spins up the other way. `dwell_from_reversal_time` derives the
 dwell from the airframe's reversal time. With `ideal_reversal` the rotor passes through
@@ -206,7 +206,7 @@ def advance(params: np.ndarray, state: np.ndarray, work: np.ndarray, pwm: np.nda
     for _ in range(steps):
         t = S.time
         _esc_targets(P, S, K, w_cmd, h)
-        if P.rot_dist_inertial:  # sigma_I (NED angular acceleration, spec 9): R^T to body axes
+        if P.rot_dist_inertial:  # sigma_I (NED angular acceleration, docs/equations.md §9): R^T to body axes
             W[:, :] = rotation_from_quat(S.x[6:10]).T
         elif not P.rot_dist_in_body:
             eta = euler_from_quat(S.x[6:10])

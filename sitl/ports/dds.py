@@ -1,6 +1,6 @@
 """The emulated PX4's uXRCE-DDS interface (`sitl serve --dds [DOMAIN] --px4 RELEASE`): what
 PX4's `uxrce_dds_client` and the Micro XRCE-DDS Agent together put on the companion's DDS
-domain, with PX4's topic and type names, QoS and rules (spec px4-dds.md).
+domain, with PX4's topic and type names, QoS and rules (docs/interfaces.md, "PX4 facts").
 
     in  rt/fmu/in/offboard_control_mode     -> the offboard path's heartbeat (COM_OF_LOSS_T)
         rt/fmu/in/actuator_motors           -> the motors, while OFFBOARD with direct_actuator

@@ -1,7 +1,7 @@
 """The px4_msgs types the companion uses, per supported PX4 release, as Cyclone DDS
 `IdlStruct`s with the exact field types of the release's `.msg` files.
 
-Layouts (spec px4-dds.md, "Layouts"): declaration order is the XCDR1 order; every type is
+Layouts (docs/interfaces.md, "uXRCE-DDS layouts"): declaration order is the XCDR1 order; every type is
 final, little-endian, without a DHEADER. Python's int and float would be 64-bit in Cyclone,
 so every field carries its exact type. The agent registers opaque types and endpoints match
 on names only, so a wrong layout is not caught by DDS: `tests/test_dds_layouts.py` checks

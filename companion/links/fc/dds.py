@@ -1,7 +1,7 @@
 """The flight controller over PX4's uXRCE-DDS interface (`companion run --fc dds[:DOMAIN]`).
 
 PX4 (v1.16+, stock) with its `uxrce_dds_client`, the Micro XRCE-DDS Agent on the companion,
-and this link as a plain DDS participant (Cyclone DDS) on the agent's domain (spec px4-dds.md).
+and this link as a plain DDS participant (Cyclone DDS) on the agent's domain (docs/interfaces.md, "PX4 facts").
 
     in  (PX4 reads)   rt/fmu/in/offboard_control_mode    direct_actuator only, from the tick
                       rt/fmu/in/actuator_motors          only while PX4 reports OFFBOARD
