@@ -324,3 +324,32 @@ def test_the_cycle_checker_sees_a_cycle_wherever_it_is(tmp_path):
     (pkg / "sections" / "b.py").write_text("helper = 1\n")
     (pkg / "metrics.py").write_text("def f():\n    return 1\n")
     assert import_cycles(import_graph(tmp_path, ("companion",))) == []
+
+
+MAX_FUNCTION_LINES = 120
+
+
+def long_functions(root: Path, packages: tuple[str, ...], limit: int) -> list[str]:
+    """Functions (and methods) longer than `limit` lines, generated code aside."""
+    found = []
+    for package in packages:
+        for path in sorted((root / package).rglob("*.py")):
+            if "generated" in path.parts:
+                continue
+            for node in ast.walk(ast.parse(path.read_text())):
+                if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                    length = node.end_lineno - node.lineno + 1
+                    if length > limit:
+                        found.append(f"{path.relative_to(root)}:{node.lineno} {node.name}: {length} lines")
+    return found
+
+
+def test_no_function_is_longer_than_a_screenful_or_two():
+    assert long_functions(ROOT, CYCLE_PACKAGES, MAX_FUNCTION_LINES) == []
+
+
+def test_the_length_check_sees_a_long_function(tmp_path):
+    pkg = tmp_path / "pkg"
+    pkg.mkdir()
+    (pkg / "long.py").write_text("def f():\n" + "    x = 1\n" * 130 + "\n\ndef g():\n    return 1\n")
+    assert long_functions(tmp_path, ("pkg",), MAX_FUNCTION_LINES) == ["pkg/long.py:1 f: 131 lines"]
