@@ -5,8 +5,8 @@ DDS, attitude from MAVLink), on scenarios that are not shipped (another seed and
 height, written to tmp_path).
 
 Each fails on a false alarm (the failure detector fired, and no rotor failed), on a median
-tick period more than 10 % off the mission's, and on a position error more than 20 % off
-the same flight in lockstep (in-process, which the lockstep two-process flights equal
+tick period more than 10 % off the mission's, and on a position error more than 20 % (and
+1 mm) off the same flight in lockstep (in-process, which the lockstep two-process flights equal
 within 2 %: test_flight_mavlink, test_flight_dds). The period is measured on the flight
 controller's sample clock (the sample times of consecutive ticks in the flight log), not
 on the wall clock: a loaded machine delays the ticks but does not change it.
@@ -72,7 +72,9 @@ def fly_realtime_and_check(tmp_path: Path, scenario: Path, link: str, rate_hz: i
     assert not detected and not m.get("false_alarms"), "false alarm (no rotor failed): " + figures
     assert code == 0 and m["landed"] and not m["crashed"] and ref["landed"], figures
     assert m["pacing"] == "real time"
-    assert abs(rms_ratio - 1) <= 0.2, figures
+    # within 20 % of lockstep, or 1 mm: a hover's error is a few millimetres, where another
+    # noise realisation and the real-time pacing alone move it by more than 20 %
+    assert abs(rms_ratio - 1) <= 0.2 or abs(m["position_rms_m"] - ref["position_rms_m"]) <= 1e-3, figures
     return m
 
 
