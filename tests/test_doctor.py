@@ -3,6 +3,7 @@ in its own process) with a good and with a wrong configuration, and its checks o
 
 from __future__ import annotations
 
+import re
 import socket
 import subprocess
 import sys
@@ -217,8 +218,10 @@ def test_doctor_over_dds_passes_names_a_release_mismatch_and_reads_parameters_ov
         sitl.stop()
     assert good.returncode == 0, good.stdout + good.stderr
     for line in (f"ok    link      PX4 rt/fmu/out/vehicle_status_v1 on dds:{domain}", "ok    px4       ",
-                 "ok    attitude  100 Hz (asked 100 Hz)", "ok    clock", "ok    mocap     "):
+                 "ok    attitude  ", "ok    clock", "ok    mocap     "):
         assert line in good.stdout, line
+    # the rate measured on a loaded machine may read 98 or 99 Hz: the check's own tolerance judges it
+    assert re.search(r"ok    attitude  \d+ Hz \(asked 100 Hz\)", good.stdout), good.stdout
     assert mismatch.returncode == 1
     assert ("FAIL  px4       PX4 publishes rt/fmu/out/vehicle_status_v1 (release 1.16), the companion's DDS messages "
             "are for 1.18; fix: set [px4] release = \"1.16\"") in mismatch.stdout
