@@ -110,7 +110,8 @@ class Lines:
             self.queue.put(raw.decode(errors="replace"))
         self.queue.put(None)  # end of output
 
-    def wait_for(self, text: str, timeout: float = 120.0) -> str:
+    def wait_for(self, text: str | tuple[str, ...], timeout: float = 120.0) -> str:
+        texts = (text,) if isinstance(text, str) else text
         deadline = time.monotonic() + timeout
         while (left := deadline - time.monotonic()) > 0:
             try:
@@ -119,7 +120,7 @@ class Lines:
                 break
             if line is None:
                 raise AssertionError(f"{text!r} never came: the process ended (exit {self.proc.poll()})")
-            if text in line:
+            if any(t in line for t in texts):
                 return line
         raise AssertionError(f"{text!r} did not come within {timeout:g} s")
 
@@ -227,11 +228,12 @@ def test_garbage_into_both_ends_is_rejected_and_counted_and_the_flight_lands(tmp
                                   f"127.0.0.1:{mocap}", "--mission", mission, "--log", str(tmp_path / "c.mcap"),
                                   "--metrics", str(metrics), "--progress", "--timeout", "600"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
     try:
-        Lines(companion).wait_for("phase=takeoff", timeout=300)  # flying
+        # flying (a quiet machine can be past the take-off by the first progress line, 0.5 s in)
+        Lines(companion).wait_for(("phase=takeoff", "phase=track"), timeout=300)
         companion_port = _udp_port_of(companion.pid, exclude=mocap)
-        # up to 10 MB at half a megabyte a second, a sixth to each end (about what a
-        # 921600-baud line could carry), for as long as the flight lasts
-        accepted = _flood([("127.0.0.1", sitl_port), ("127.0.0.1", mocap), ("127.0.0.1", companion_port)], 10, 20.0,
+        # up to 10 MB at 2 MB a second, round-robin to the three ends, for as long as the flight
+        # lasts: a quiet machine flies this lockstep flight in about 1.3 s of wall time
+        accepted = _flood([("127.0.0.1", sitl_port), ("127.0.0.1", mocap), ("127.0.0.1", companion_port)], 10, 5.0,
                           until=lambda: companion.poll() is not None)
         assert accepted >= 1e6  # the flood went on for seconds of the flight
         assert companion.wait(timeout=600) == 0  # landed and disarmed despite the flood

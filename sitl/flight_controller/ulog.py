@@ -208,14 +208,14 @@ class UlogEncoder:
         fmt = self._formats.get(topic)
         if fmt is None:
             raise KeyError(f"{topic!r} was not declared when the log was opened")
-        payload = struct.pack("<H", 0) + fmt.pack(values)  # (packed first: a bad sample subscribes nothing)
+        body = fmt.pack(values)  # (packed first: a bad sample subscribes nothing)
         key = (topic, instance)
         msg_id = self._ids.get(key)
         first = b""
         if msg_id is None:
             msg_id = self._ids[key] = len(self._ids)
             first = _message("A", struct.pack("<BH", instance, msg_id) + topic.encode())
-        return first + _message("D", struct.pack("<H", msg_id) + payload[2:])
+        return first + _message("D", struct.pack("<H", msg_id) + body)
 
     @staticmethod
     def logged(level: int, timestamp_us: int, text: str) -> bytes:
